@@ -1,0 +1,473 @@
+"""Scenario files (version 1, DESIGN.md): schema, loading, validation, units.
+
+A scenario is read in two passes:
+
+1. the *schema* (pydantic models below) checks keys, types, ranges and NaN,
+   and reports every problem at once with its key path (``uavs[1].start``);
+2. the *physics* check rejects fixed data that already break a constraint of
+   MODEL.md (an end point out of reach in ``v_max T``, starts closer than
+   ``d_min``, a start inside a jammer's uncertainty region...), before any solve.
+
+The result is a frozen :class:`Scenario` whose positions are numpy arrays in
+local ENU metres around ``origin`` (geodetic positions are converted with
+:mod:`mavplan.geodesy`), powers in W, angles in degrees, times in seconds.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from mavplan.errors import InputError, Problem
+from mavplan.geodesy import GeodeticOrigin, geodetic_to_enu
+
+# --------------------------------------------------------------------------- schema
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+class GeoPosition(_Strict):
+    """A geodetic position; ``alt`` is height above the origin's ellipsoidal height (m)."""
+
+    lat: Annotated[float, Field(ge=-90, le=90)]
+    lon: Annotated[float, Field(ge=-180, le=180)]
+    alt: float = 0.0
+
+
+Position = Union[Annotated[list[float], Field(min_length=3, max_length=3)], GeoPosition]
+
+
+class OriginModel(_Strict):
+    lat: Annotated[float, Field(ge=-90, le=90)]
+    lon: Annotated[float, Field(ge=-180, le=180)]
+    alt_amsl: float = 0.0
+
+
+class TimeModel(_Strict):
+    horizon: Annotated[float, Field(gt=0)]
+    slot: Annotated[float, Field(gt=0)]
+
+
+class LimitsModel(_Strict):
+    v_max: Annotated[float, Field(gt=0)]
+    v_min: Annotated[float, Field(ge=0)] = 0.0
+    h_min: float
+    h_max: float
+    d_min: Annotated[float, Field(ge=0)] = 0.0
+    jammer_margin: Annotated[float, Field(ge=0)] = 0.0
+    turn_max_deg: Annotated[float, Field(gt=0, le=180)] = 180.0
+    climb_max_deg: Annotated[float, Field(gt=0, le=90)] = 90.0
+
+
+class RadioModel(_Strict):
+    p_mean: Annotated[float, Field(gt=0)]
+    p_peak: Annotated[float, Field(gt=0)]
+    noise_dbm_per_hz: float
+    bandwidth_hz: Annotated[float, Field(gt=0)] = 1.0
+    beta0_db: float
+
+
+class LinkModel(_Strict):
+    url: str
+    sysid: Annotated[int, Field(ge=1, le=255)] = 1
+    compid: Annotated[int, Field(ge=0, le=255)] = 1
+
+
+class UavModel(_Strict):
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    start: Position
+    end: Position
+    link: LinkModel | None = None
+    home: Position | None = None
+
+
+class GroundTerminalModel(_Strict):
+    name: Annotated[str, Field(min_length=1)]
+    position: Position
+
+
+class JammerModel(_Strict):
+    name: Annotated[str, Field(min_length=1)]
+    position: Position
+    radius: Annotated[float, Field(ge=0)]
+    power: Annotated[float, Field(ge=0)]
+
+
+class InitialModel(_Strict):
+    association: dict[str, list[str]] | None = None
+
+
+class SolverModel(_Strict):
+    tolerance: Annotated[float, Field(gt=0, lt=1)] = 1e-3
+    max_iterations: Annotated[int, Field(ge=1, le=1000)] = 30
+    sca_steps: Annotated[int, Field(ge=1, le=100)] = 10
+
+
+class VehicleModel(_Strict):
+    firmware: Literal["ardupilot", "px4"] = "ardupilot"
+    type: Literal["plane"] = "plane"
+    cruise_speed: Annotated[float, Field(gt=0)] = 22.0
+    airspeed_min: Annotated[float, Field(gt=0)] = 10.0
+    airspeed_max: Annotated[float, Field(gt=0)] = 30.0
+    max_bank_deg: Annotated[float, Field(gt=0, lt=90)] = 45.0
+    max_climb_rate: Annotated[float, Field(gt=0)] = 5.0
+    takeoff_alt: Annotated[float, Field(gt=0)] = 60.0
+    end: Literal["loiter", "rtl", "land"] = "loiter"
+    home: Position = [0.0, 0.0, 0.0]
+
+
+class ScenarioModel(_Strict):
+    version: Literal[1]
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    origin: OriginModel = OriginModel(lat=-35.363261, lon=149.165230, alt_amsl=584.0)
+    time: TimeModel
+    limits: LimitsModel
+    radio: RadioModel
+    uavs: Annotated[list[UavModel], Field(min_length=1)]
+    ground_terminals: Annotated[list[GroundTerminalModel], Field(min_length=1)]
+    jammers: list[JammerModel] = []
+    initial: InitialModel | None = None
+    solver: SolverModel = SolverModel()
+    vehicle: VehicleModel = VehicleModel()
+
+    @field_validator("uavs", "ground_terminals", "jammers")
+    @classmethod
+    def _unique_names(cls, items):
+        names = [item.name for item in items]
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise ValueError(f"names must be unique; repeated: {', '.join(duplicates)}")
+        return items
+
+
+# --------------------------------------------------------------------------- the loaded scenario
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Kinematic and safety limits (m, m/s, degrees)."""
+
+    v_max: float
+    v_min: float
+    h_min: float
+    h_max: float
+    d_min: float
+    jammer_margin: float
+    turn_max_deg: float
+    climb_max_deg: float
+
+    @property
+    def has_turn_limit(self) -> bool:
+        return self.turn_max_deg < 180.0
+
+    @property
+    def has_climb_limit(self) -> bool:
+        return self.climb_max_deg < 90.0
+
+
+@dataclass(frozen=True)
+class Radio:
+    """Radio parameters in linear units: W, linear gain at 1 m, Hz."""
+
+    p_mean_w: float
+    p_peak_w: float
+    noise_w: float  # sigma^2 = N0 * B
+    beta0: float
+    bandwidth_hz: float
+
+
+@dataclass(frozen=True)
+class Link:
+    """Where a UAV's autopilot is reached for upload (pymavlink URL, MAVLink ids)."""
+
+    url: str
+    sysid: int = 1
+    compid: int = 1
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Airframe and mission-building settings (DESIGN.md ``vehicle:``)."""
+
+    firmware: str
+    type: str
+    cruise_speed: float
+    airspeed_min: float
+    airspeed_max: float
+    max_bank_deg: float
+    max_climb_rate: float
+    takeoff_alt: float
+    end: str
+    home_enu: np.ndarray  # (3,) m
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    tolerance: float
+    max_iterations: int
+    sca_steps: int
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A validated scenario in local ENU metres (arrays are read-only)."""
+
+    name: str
+    origin: GeodeticOrigin
+    horizon_s: float
+    slot_s: float
+    limits: Limits
+    radio: Radio
+    uav_names: tuple[str, ...]
+    starts: np.ndarray  # (U, 3) m
+    ends: np.ndarray  # (U, 3) m
+    uav_links: tuple[Link | None, ...]
+    uav_homes: np.ndarray  # (U, 3) m, each UAV's home (vehicle.home unless overridden)
+    gt_names: tuple[str, ...]
+    gt_positions: np.ndarray  # (K, 3) m
+    jammer_names: tuple[str, ...]
+    jammer_positions: np.ndarray  # (J, 3) m, the estimates c_j
+    jammer_radii: np.ndarray  # (J,) m, Q_j
+    jammer_powers: np.ndarray  # (J,) W, PJ_j
+    initial_association: dict[str, tuple[str, ...]] | None
+    solver: SolverSettings
+    vehicle: Vehicle
+    document: dict = field(repr=False, default_factory=dict)  # the validated YAML, for embedding
+
+    @property
+    def n_slots(self) -> int:
+        """N = T / dt."""
+        return int(round(self.horizon_s / self.slot_s))
+
+    @property
+    def n_uavs(self) -> int:
+        return len(self.uav_names)
+
+    @property
+    def n_gts(self) -> int:
+        return len(self.gt_names)
+
+    @property
+    def n_jammers(self) -> int:
+        return len(self.jammer_names)
+
+    def with_radius_scale(self, scale: float) -> "Scenario":
+        """The same scenario with every jammer radius Q_j multiplied by ``scale`` (0 = no error)."""
+        if not (scale >= 0 and math.isfinite(scale)):
+            raise InputError(Problem("--radius-scale", scale, "a finite number >= 0"))
+        doc = copy.deepcopy(self.document)
+        for j in doc.get("jammers", []):
+            j["radius"] = j["radius"] * scale
+        return replace(self, jammer_radii=_ro(self.jammer_radii * scale), document=doc)
+
+    def without_angle_limits(self) -> "Scenario":
+        """The same scenario with no turning (180 deg) or climbing (90 deg) limit."""
+        doc = copy.deepcopy(self.document)
+        doc["limits"]["turn_max_deg"] = 180.0
+        doc["limits"]["climb_max_deg"] = 90.0
+        return replace(
+            self,
+            limits=replace(self.limits, turn_max_deg=180.0, climb_max_deg=90.0),
+            document=doc,
+        )
+
+
+def _ro(a) -> np.ndarray:
+    arr = np.array(a, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+# --------------------------------------------------------------------------- loading
+
+
+_BRANCH_TAGS = ("list[float]", "GeoPosition")
+
+
+def _path_of(loc: tuple) -> str:
+    """pydantic's error location -> ``uavs[1].start``; union-branch tags are dropped."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in _BRANCH_TAGS:
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _schema_problems(error: ValidationError) -> list[Problem]:
+    """One Problem per schema error, with the two branches of a position merged sensibly."""
+    problems: list[Problem] = []
+    wrong_shape: dict[str, Any] = {}
+    for err in error.errors(include_url=False):
+        path = _path_of(err["loc"])
+        branch = next((t for t in err["loc"] if t in _BRANCH_TAGS), None)
+        if branch is not None and err["type"] in ("list_type", "model_type", "dict_type", "model_attributes_type"):
+            wrong_shape[path] = err.get("input")  # this branch does not apply to the value's shape
+            continue
+        msg = err["msg"]
+        value = err.get("input")
+        if err["type"] == "extra_forbidden":
+            msg = "no such key (unknown keys are not allowed)"
+        elif err["type"] == "missing":
+            msg, value = "this required key to be present", None
+        elif err["type"] == "finite_number":
+            msg = "a finite number (NaN and infinity are not allowed)"
+        elif err["type"] in ("too_short", "too_long") and branch == "list[float]":
+            msg = "a position [x, y, z] of three numbers (m) or {lat, lon, alt}"
+        problems.append(Problem(path, value, msg))
+    reported = {p.path for p in problems}
+    for path, value in wrong_shape.items():
+        if not any(r == path or r.startswith(path + "[") or r.startswith(path + ".") for r in reported):
+            problems.append(Problem(path, value, "a position [x, y, z] in metres or {lat, lon, alt}"))
+    return problems
+
+
+def _to_enu(pos, origin: GeodeticOrigin) -> np.ndarray:
+    if isinstance(pos, GeoPosition):
+        e, n, u = geodetic_to_enu(pos.lat, pos.lon, origin.height_m + pos.alt, origin)
+        return np.array([float(e), float(n), float(u)])
+    return np.array(pos, dtype=float)
+
+
+def parse_scenario(document: Any, source: str | None = None) -> Scenario:
+    """Validate a parsed YAML document and build the :class:`Scenario` (raises InputError)."""
+    if not isinstance(document, dict):
+        raise InputError(Problem("", type(document).__name__, "a mapping with version, name, time, ..."), source)
+    try:
+        model = ScenarioModel.model_validate(document)
+    except ValidationError as exc:
+        raise InputError(_schema_problems(exc), source) from None
+
+    origin = GeodeticOrigin(model.origin.lat, model.origin.lon, model.origin.alt_amsl)
+    vehicle_home = _to_enu(model.vehicle.home, origin)
+    r = model.radio
+    radio = Radio(
+        p_mean_w=r.p_mean,
+        p_peak_w=r.p_peak,
+        noise_w=10 ** ((r.noise_dbm_per_hz - 30.0) / 10.0) * r.bandwidth_hz,
+        beta0=10 ** (r.beta0_db / 10.0),
+        bandwidth_hz=r.bandwidth_hz,
+    )
+    assoc = None
+    if model.initial is not None and model.initial.association is not None:
+        assoc = {k: tuple(v) for k, v in model.initial.association.items()}
+    v = model.vehicle
+    scenario = Scenario(
+        name=model.name,
+        origin=origin,
+        horizon_s=model.time.horizon,
+        slot_s=model.time.slot,
+        limits=Limits(**model.limits.model_dump()),
+        radio=radio,
+        uav_names=tuple(u.name for u in model.uavs),
+        starts=_ro([_to_enu(u.start, origin) for u in model.uavs]),
+        ends=_ro([_to_enu(u.end, origin) for u in model.uavs]),
+        uav_links=tuple(Link(u.link.url, u.link.sysid, u.link.compid) if u.link else None for u in model.uavs),
+        uav_homes=_ro([_to_enu(u.home, origin) if u.home is not None else vehicle_home for u in model.uavs]),
+        gt_names=tuple(g.name for g in model.ground_terminals),
+        gt_positions=_ro([_to_enu(g.position, origin) for g in model.ground_terminals]),
+        jammer_names=tuple(j.name for j in model.jammers),
+        jammer_positions=_ro(np.array([_to_enu(j.position, origin) for j in model.jammers]).reshape(-1, 3)),
+        jammer_radii=_ro([j.radius for j in model.jammers]),
+        jammer_powers=_ro([j.power for j in model.jammers]),
+        initial_association=assoc,
+        solver=SolverSettings(**model.solver.model_dump()),
+        vehicle=Vehicle(
+            firmware=v.firmware,
+            type=v.type,
+            cruise_speed=v.cruise_speed,
+            airspeed_min=v.airspeed_min,
+            airspeed_max=v.airspeed_max,
+            max_bank_deg=v.max_bank_deg,
+            max_climb_rate=v.max_climb_rate,
+            takeoff_alt=v.takeoff_alt,
+            end=v.end,
+            home_enu=_ro(vehicle_home),
+        ),
+        document=model.model_dump(mode="json"),
+    )
+    problems = physics_problems(scenario)
+    if problems:
+        raise InputError(problems, source)
+    return scenario
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file (raises InputError for every problem found)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(Problem("SCENARIO", str(path), "an existing scenario YAML file"))
+    try:
+        document = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
+        raise InputError(Problem(where, getattr(exc, "problem", str(exc)), "valid YAML"), str(p)) from None
+    return parse_scenario(document, source=str(p))
+
+
+# --------------------------------------------------------------------------- physics checks
+
+
+def physics_problems(s: Scenario) -> list[Problem]:
+    """Fixed data that already break a constraint of MODEL.md (C1-C10), one Problem each."""
+    out: list[Problem] = []
+    lim = s.limits
+    n_exact = s.horizon_s / s.slot_s
+    if abs(n_exact - round(n_exact)) > 1e-9 * max(1.0, n_exact) or round(n_exact) < 2:
+        out.append(Problem("time.slot", s.slot_s, f"a slot that divides time.horizon={s.horizon_s} into N >= 2 equal slots"))
+    if lim.h_min > lim.h_max:
+        out.append(Problem("limits.h_min", lim.h_min, f"<= limits.h_max={lim.h_max} (C3)"))
+    if lim.v_min > lim.v_max:
+        out.append(Problem("limits.v_min", lim.v_min, f"<= limits.v_max={lim.v_max} (C9 vs C2)"))
+    if s.radio.p_mean_w > s.radio.p_peak_w:
+        out.append(Problem("radio.p_mean", s.radio.p_mean_w, f"<= radio.p_peak={s.radio.p_peak_w} (C5)"))
+    v = s.vehicle
+    if v.airspeed_min > v.airspeed_max:
+        out.append(Problem("vehicle.airspeed_min", v.airspeed_min, f"<= vehicle.airspeed_max={v.airspeed_max}"))
+
+    reach = lim.v_max * s.horizon_s
+    for u, name in enumerate(s.uav_names):
+        for key, point in (("start", s.starts[u]), ("end", s.ends[u])):
+            if not (lim.h_min - 1e-9 <= point[2] <= lim.h_max + 1e-9):
+                out.append(Problem(f"uavs[{u}].{key}", point.round(3).tolist(), f"altitude within [h_min, h_max] = [{lim.h_min}, {lim.h_max}] m (C3)"))
+            for j, jn in enumerate(s.jammer_names):
+                keep = s.jammer_radii[j] + lim.jammer_margin
+                d = float(np.linalg.norm(point - s.jammer_positions[j]))
+                if d < keep - 1e-9:
+                    out.append(Problem(f"uavs[{u}].{key}", point.round(3).tolist(), f"at least {keep:g} m from jammer {jn}'s estimate (C10), is {d:.2f} m"))
+        span = float(np.linalg.norm(s.ends[u] - s.starts[u]))
+        if span > reach + 1e-9:
+            out.append(Problem(f"uavs[{u}].end", s.ends[u].round(3).tolist(), f"reachable from the start within v_max*T = {reach:g} m (C2), is {span:.2f} m away"))
+    for key, pts in (("start", s.starts), ("end", s.ends)):
+        for a in range(s.n_uavs):
+            for b in range(a + 1, s.n_uavs):
+                d = float(np.linalg.norm(pts[a] - pts[b]))
+                if d < lim.d_min - 1e-9:
+                    out.append(Problem(f"uavs[{b}].{key}", pts[b].round(3).tolist(), f"at least d_min={lim.d_min:g} m from uavs[{a}].{key} (C8), is {d:.2f} m"))
+    for j, jn in enumerate(s.jammer_names):
+        if s.jammer_positions[j][2] > lim.h_min + 1e-9:
+            out.append(Problem(f"jammers[{j}].position", s.jammer_positions[j].round(3).tolist(), f"height <= h_min={lim.h_min:g} m (the worst-case distance assumes UAVs above the estimate)"))
+    for g, gn in enumerate(s.gt_names):
+        if s.gt_positions[g][2] >= lim.h_min:
+            out.append(Problem(f"ground_terminals[{g}].position", s.gt_positions[g].round(3).tolist(), f"height below h_min={lim.h_min:g} m"))
+    if s.initial_association is not None:
+        for uav, gts in s.initial_association.items():
+            if uav not in s.uav_names:
+                out.append(Problem(f"initial.association.{uav}", uav, f"one of the UAV names {list(s.uav_names)}"))
+            for i, gt in enumerate(gts):
+                if gt not in s.gt_names:
+                    out.append(Problem(f"initial.association.{uav}[{i}]", gt, f"one of the ground terminal names {list(s.gt_names)}"))
+    return out
