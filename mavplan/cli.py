@@ -15,6 +15,7 @@ from pathlib import Path
 
 import click
 from rich.console import Console
+from rich.markup import escape
 
 from mavplan.errors import InputError, JobError
 
@@ -30,10 +31,10 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except InputError as exc:
             for line in exc.render().splitlines():
-                err_console.print(f"[red]error:[/red] {line}", markup=True, highlight=False)
+                err_console.print(f"[red]error:[/red] {escape(line)}", markup=True, highlight=False, soft_wrap=True)
             ctx.exit(2)
         except JobError as exc:
-            err_console.print(f"[red]failed:[/red] {exc}", markup=True, highlight=False)
+            err_console.print(f"[red]failed:[/red] {escape(str(exc))}", markup=True, highlight=False, soft_wrap=True)
             ctx.exit(1)
 
 
@@ -43,9 +44,357 @@ def cli() -> None:
     """Plan robust anti-jamming UAV trajectories and fly them as MAVLink missions."""
 
 
+@cli.command("upload")
+@click.argument("path", metavar="DIR|FILE", type=click.Path(path_type=Path))
+@click.option("--udp", "udp", metavar="[HOST:]PORT", help="Listen for the vehicles on UDP (udpin), as a GCS does for SITL and radios; HOST defaults to 0.0.0.0.")
+@click.option("--udp-out", "udp_out", metavar="HOST:PORT", help="Send to a vehicle listening on UDP (udpout).")
+@click.option("--tcp", "tcp", metavar="HOST:PORT", help="Connect over TCP (ArduPilot SITL: 127.0.0.1:5760).")
+@click.option("--serial", "serial", metavar="DEV", help="Serial device of a telemetry radio or USB link.")
+@click.option("--baud", type=click.IntRange(min=1), default=57600, show_default=True, help="Serial baud rate.")
+@click.option("--sysid", type=click.IntRange(1, 255), help="MAVLink system id of the single target vehicle.")
+@click.option("--dry-run", is_flag=True, help="Read the plans and show what would be sent, without a link.")
+@click.option("--timeout", type=click.FloatRange(min=0.1), default=5.0, show_default=True, help="Seconds to wait for each vehicle's heartbeat.")
+@click.option("--retries", type=click.IntRange(min=0), default=5, show_default=True, help="Re-sends of a lost MISSION_COUNT or request (QGC: 5).")
+@click.option("--signing-key", "signing_key", metavar="HEX|PASSPHRASE", help="MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 as MAVProxy does.")
+def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeout, retries, signing_key) -> None:
+    """Upload each UAV's mission, fence and rally from DIR (or one FILE), read them back and compare.
+
+    Exit status 0 only when every vehicle's read-back matched what was sent.
+    """
+    from mavplan.errors import Problem
+    from mavplan.link.connection import parse_signing_key
+    from mavplan.link.upload import load_plans, require_verified, scenario_links, targets_for, upload_plans
+
+    given = [(name, value) for name, value in (("--udp", udp), ("--udp-out", udp_out), ("--tcp", tcp), ("--serial", serial)) if value]
+    if len(given) > 1:
+        raise InputError(Problem(" ".join(n for n, _ in given), " ".join(v for _, v in given), "at most one of --udp, --udp-out, --tcp, --serial"))
+    url = None
+    if udp:
+        host, _, port = udp.rpartition(":")
+        url = f"udpin:{host or '0.0.0.0'}:{port}"
+    elif udp_out:
+        url = f"udpout:{udp_out}"
+    elif tcp:
+        url = f"tcp:{tcp}"
+    elif serial:
+        url = serial
+    if url is not None and not serial:
+        _host, _, port = url.rpartition(":")
+        if not port.isdigit() or not 0 < int(port) < 65536:
+            raise InputError(Problem(given[0][0], given[0][1], "[HOST:]PORT with a port 1..65535"))
+    key = parse_signing_key(signing_key) if signing_key is not None else None
+    plans = load_plans(path)
+    directory = path if path.is_dir() else path.parent
+    targets = targets_for(plans, url=url, baud=baud, sysid=sysid, scenario=scenario_links(directory))
+    results = upload_plans(
+        plans, targets, signing_key=key, timeout=timeout, retries=retries, progress=True, dry_run=dry_run, console=console
+    )
+    require_verified(results)
+
+
+@cli.command("check")
+@click.argument("solution_path", metavar="SOLUTION", type=click.Path(path_type=Path))
+@click.option("--monte-carlo", "monte_carlo", type=click.IntRange(min=0), default=1000, show_default=True,
+              help="Random actual jammer positions (uniform in each uncertainty half-ball) to realize the throughput for; 0 = none.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the Monte Carlo draws.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (the solution.json 'check' block) instead of a table.")
+def check_command(solution_path, monte_carlo, seed, as_json) -> None:
+    """Re-verify every constraint (C1-C10) and the worst-case throughput of SOLUTION exactly.
+
+    SOLUTION is a solution.json (or a directory holding one); its embedded
+    scenario is the one checked against.  Exit status 0 when feasible and
+    consistent, 1 when a violation is found, 2 for bad input.
+    """
+    import json as _json
+
+    from mavplan.check import check_solution
+    from mavplan.solution import read_solution, scenario_of
+
+    solution = read_solution(solution_path)
+    scenario = scenario_of(solution, source=f"{solution_path}:scenario_document")
+    report = check_solution(solution, scenario, monte_carlo=monte_carlo, seed=seed)
+    if as_json:
+        click.echo(_json.dumps(report.to_json(), indent=2))
+    else:
+        console.print(report.render())
+    if not report.feasible:
+        click.get_current_context().exit(1)
+
+
 def main() -> None:  # console-script entry point
     cli(prog_name="mavplan")
 
 
-if __name__ == "__main__":  # pragma: no cover
-    main()
+# --------------------------------------------------------------------------- plan
+
+
+def _print_iteration(record) -> None:
+    change = "" if record.relative_change is None else f"{record.relative_change:+.2e}"
+    console.print(
+        f"  iter {record.iteration:>3}  throughput {record.throughput_bits_per_hz:10.4f} bit/Hz"
+        f"  change {change:>10}  sca {record.sca_steps:>3}  {record.seconds:7.2f} s"
+    )
+
+
+@cli.command()
+@click.argument("scenario_file", metavar="SCENARIO", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output directory [default: out/<scenario name>/].")
+@click.option("--scheme", type=click.Choice(["joint", "no-opt", "only-traj"]), default="joint", show_default=True,
+              help="Joint (Algorithm 1), No opt. (initial point) or Only Tra. (trajectory only).")
+@click.option("--radius-scale", type=float, default=1.0, show_default=True,
+              help="Multiply every jammer uncertainty radius Q_j (0 = No error exists).")
+@click.option("--no-angle", is_flag=True, help="Drop the turning and climbing limits (180 / 90 deg).")
+@click.option("--firmware", type=click.Choice(["ardupilot", "px4"]), default=None,
+              help="Firmware of the missions [default: the scenario's vehicle.firmware].")
+@click.option("--monte-carlo", type=click.IntRange(min=0), default=200, show_default=True,
+              help="Jammer-position draws for the checker's Monte Carlo.")
+@click.option("--no-figures", is_flag=True, help="Skip the figures.")
+@click.option("--no-missions", is_flag=True, help="Skip mission building and export.")
+@click.option("--upload-mock", is_flag=True,
+              help="Start a mock vehicle per UAV on loopback, upload the missions over MAVLink and verify them.")
+def plan(scenario_file: Path, out_dir: Path | None, scheme: str, radius_scale: float, no_angle: bool,
+         firmware: str | None, monte_carlo: int, no_figures: bool, no_missions: bool, upload_mock: bool) -> None:
+    """Optimize SCENARIO and write solution.json, schedule.csv, missions and figures."""
+    from mavplan.pipeline import run_plan
+
+    run_plan(
+        scenario_file,
+        out_dir=out_dir,
+        scheme=scheme,
+        radius_scale=radius_scale,
+        no_angle=no_angle,
+        firmware=firmware,
+        monte_carlo=monte_carlo,
+        figures=not no_figures,
+        missions=not no_missions,
+        upload_mock=upload_mock,
+        console=console,
+        on_iteration=_print_iteration,
+    )
+
+
+# --------------------------------------------------------------------------- report and sweep
+
+
+@cli.command("report")
+@click.argument("solution_path", metavar="SOLUTION", type=click.Path(path_type=Path))
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Directory of the PNG figures [default: the solution's directory / figures].")
+@click.option("--firmware", type=click.Choice(["ardupilot", "px4"]), default=None,
+              help="Firmware of the missions drawn over the path [default: the scenario's vehicle.firmware].")
+@click.option("--no-missions", is_flag=True, help="Skip the mission-waypoints figure (no mission building).")
+def report_command(solution_path: Path, out_dir: Path | None, firmware: str | None, no_missions: bool) -> None:
+    """Draw the paper's figures of SOLUTION (solution.json or its directory) as PNG files."""
+    from mavplan.report import write_figures
+    from mavplan.solution import read_solution, scenario_of
+
+    solution = read_solution(solution_path)
+    scenario = scenario_of(solution, source=f"{solution_path}:scenario_document")
+    home = solution_path if solution_path.is_dir() else solution_path.parent
+    out_dir = out_dir if out_dir is not None else home / "figures"
+    missions = None
+    if not no_missions:
+        from mavplan.mission.builder import build_vehicle_plans
+
+        missions = build_vehicle_plans(solution, scenario, firmware)
+    paths = write_figures(solution, scenario, out_dir, missions=missions)
+    for path in paths:
+        console.print(f"  wrote {path}")
+    console.print(f"{len(paths)} figures in {out_dir}")
+
+
+@cli.command("sweep")
+@click.argument("sweep_file", metavar="SWEEP.yaml", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Directory of <name>.csv and <name>.png [default: out/sweeps/<name>/].")
+@click.option("--scheduler", metavar="ADDRESS", default=None,
+              help="Run on the Dask cluster whose scheduler is at ADDRESS (e.g. tcp://127.0.0.1:8786) "
+                   "[default: a local cluster of worker processes].")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Worker processes of the local cluster [default: min(cores, points)].")
+@click.option("--limit", type=click.IntRange(min=0), default=None,
+              help="Run at most this many of the missing points now (the rest on the next run).")
+@click.option("--retry-failed", is_flag=True, help="Run again the points whose CSV row records an error.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+def sweep_command(sweep_file: Path, out_dir: Path | None, scheduler: str | None, workers: int | None,
+                  limit: int | None, retry_failed: bool, no_progress: bool) -> None:
+    """Solve a grid of scenario variants in parallel; write one CSV and a throughput figure.
+
+    Points already in the CSV are not run again.  Exit status 1 when a point failed
+    (its error is in the CSV's error column), 2 for a bad sweep file.
+    """
+    from mavplan.errors import Problem
+    from mavplan.sweep import load_sweep, run_sweep
+
+    if scheduler is not None and workers is not None:
+        raise InputError(Problem("--workers", workers, "no --workers with --scheduler (the cluster has its own)"))
+    spec = load_sweep(sweep_file)
+    out_dir = out_dir if out_dir is not None else Path("out") / "sweeps" / spec.name
+    console.print(
+        f"[bold]sweep {spec.name}[/bold]: {len(spec.points())} points "
+        f"({len(spec.variants)} variants x {len(spec.points()) // len(spec.variants)} grid points), "
+        f"base {spec.base_path}"
+    )
+    outcome = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, limit=limit,
+                        retry_failed=retry_failed, progress=not no_progress)
+    missing = outcome.total - len([p for p in spec.points() if p.point_id in outcome.rows])
+    console.print(
+        f"{len(outcome.executed)} points run now, {outcome.already_done} already done, "
+        f"{len(outcome.failed)} failed, {missing} not run yet"
+    )
+    console.print(f"  results {outcome.csv_path}")
+    console.print(f"  figure  {outcome.figure_path}")
+    for point_id in outcome.failed:
+        row = outcome.rows[point_id]
+        err_console.print(f"  point {point_id} ({row['variant']}): {row['error']}", highlight=False, markup=False)
+    if outcome.failed:
+        raise JobError(f"{len(outcome.failed)} of {outcome.total} points failed (see the error column of {outcome.csv_path})")
+
+
+# --------------------------------------------------------------------------- mock-vehicle
+
+
+def _host_port(option: str, text: str) -> tuple[str, int]:
+    from mavplan.errors import Problem
+
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise InputError(Problem(option, text, "HOST:PORT with a port 0..65535 (0: any free port)"))
+    return host, int(port)
+
+
+@cli.command("mock-vehicle")
+@click.option("--udp", "udp", metavar="HOST:PORT", help="Vehicle listens on UDP (GCS: udpout:HOST:PORT). Default 127.0.0.1:0 (a free port).")
+@click.option("--udp-out", "udp_out", metavar="HOST:PORT", help="Vehicle sends to a GCS listening on UDP (GCS: udpin:HOST:PORT).")
+@click.option("--tcp", "tcp", metavar="HOST:PORT", help="Vehicle listens on TCP, like SITL's 5760 (GCS: tcp:HOST:PORT).")
+@click.option("--firmware", type=click.Choice(["ardupilot", "px4"]), default="ardupilot", show_default=True)
+@click.option("--sysid", "sysids", type=click.IntRange(1, 255), multiple=True, help="System id; repeat for several vehicles (default 1).")
+@click.option("--count", type=click.IntRange(1, 255), help="Run K vehicles, sysids from the first --sysid (default 1) upwards.")
+@click.option("--separate-ports", is_flag=True, help="One port per vehicle (PORT, PORT+1, ...; free ports for 0) instead of all on one port.")
+@click.option("--loss", type=click.FloatRange(0, 1), default=0.0, show_default=True, help="Probability a message is dropped, each way.")
+@click.option("--dup", type=click.FloatRange(0, 1), default=0.0, show_default=True, help="Probability a message is duplicated, each way.")
+@click.option("--reorder", type=click.FloatRange(0, 1), default=0.0, show_default=True, help="Probability a message is held back behind the next ones, each way.")
+@click.option("--delay", "delay_ms", type=click.FloatRange(min=0), default=0.0, show_default=True, help="Delay of every message, ms, each way.")
+@click.option("--reject", metavar="RESULT[@SEQ]", help="Answer uploads with this MAV_MISSION_RESULT (e.g. NO_SPACE, INVALID_PARAM7@3) on MISSION_COUNT or at item SEQ.")
+@click.option("--reboot-at", "reboot_at", type=click.IntRange(min=0), help="Reboot when upload item SEQ arrives (once): transfer state lost, silent for --reboot-s.")
+@click.option("--reboot-s", "reboot_s", type=click.FloatRange(min=0), default=2.0, show_default=True, help="Seconds a reboot keeps the vehicle silent.")
+@click.option("--max-items", "max_items", type=click.IntRange(min=0), help="Item limit per plan (default 700 ArduPilot, 65534 PX4 SITL).")
+@click.option("--signing-key", "signing_key", metavar="HEX|PASSPHRASE", help="Require MAVLink 2 signing with this key (64 hex digits or a passphrase).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the fault injection.")
+@click.option("--silent", is_flag=True, help="Send heartbeats but never answer (for GCS timeout tests).")
+@click.option("--duration", type=click.FloatRange(min=0), help="Seconds to run (default: until Ctrl-C).")
+def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_ports, loss, dup, reorder, delay_ms,
+                         reject, reboot_at, reboot_s, max_items, signing_key, seed, silent, duration) -> None:
+    """Run mock fixed-wing vehicles: the vehicle side of the MAVLink mission protocol, for tests and demos.
+
+    Prints one line per vehicle (the URL a ground station opens) and one line per finished transfer.
+    """
+    from mavplan.errors import Problem
+    from mavplan.link.connection import parse_signing_key
+    from mavplan.link.mock_vehicle import (
+        LinkFaults, LinkMode, MockFleet, MockVehicleConfig, Rejection, Transport, parse_mission_result, serve,
+    )
+    from mavplan.mission.items import Firmware
+
+    given = [(n, v) for n, v in (("--udp", udp), ("--udp-out", udp_out), ("--tcp", tcp)) if v]
+    if len(given) > 1:
+        raise InputError(Problem(" ".join(n for n, _ in given), " ".join(v for _, v in given), "at most one of --udp, --udp-out, --tcp"))
+    option, text = given[0] if given else ("--udp", "127.0.0.1:0")
+    host, port = _host_port(option, text)
+    mode = LinkMode.CONNECT if option == "--udp-out" else LinkMode.LISTEN
+    transport = Transport.TCP if option == "--tcp" else Transport.UDP
+    if mode is LinkMode.CONNECT and port == 0:
+        raise InputError(Problem(option, text, "the port the ground station listens on (1..65535)"))
+    first = sysids[0] if sysids else 1
+    if count is not None:
+        if len(sysids) > 1:
+            raise InputError(Problem("--count", count, "either --count or several --sysid, not both"))
+        if first + count - 1 > 255:
+            raise InputError(Problem("--count", count, f"sysids {first}..{first + count - 1} within 1..255"))
+        ids = list(range(first, first + count))
+    else:
+        ids = list(dict.fromkeys(sysids)) or [1]
+    rejection = None
+    if reject:
+        result_text, _, seq_text = reject.partition("@")
+        try:
+            result = parse_mission_result(result_text)
+        except ValueError:
+            raise InputError(Problem("--reject", reject, "a MAV_MISSION_RESULT name or number, e.g. NO_SPACE or INVALID_PARAM7@3")) from None
+        if seq_text and not seq_text.isdigit():
+            raise InputError(Problem("--reject", reject, "RESULT@SEQ with SEQ a whole number"))
+        rejection = Rejection(result=result, seq=int(seq_text) if seq_text else None)
+    key = parse_signing_key(signing_key) if signing_key is not None else None
+    faults = LinkFaults(loss=loss, duplicate=dup, reorder=reorder, delay_s=delay_ms / 1000.0)
+    if separate_ports and mode is LinkMode.CONNECT and len(ids) > 1:
+        raise InputError(Problem("--separate-ports", True, "listen mode (--udp/--tcp); with --udp-out all vehicles send to one GCS port"))
+    configs = [
+        MockVehicleConfig(
+            sysid=sysid, firmware=Firmware(firmware), host=host,
+            port=(port + i if port and separate_ports else port), mode=mode, transport=transport,
+            max_items=max_items, signing_key=key, faults_in=faults, faults_out=faults, seed=seed,
+            reject=rejection, reboot_at=reboot_at, reboot_s=reboot_s, silent=silent,
+        )
+        for i, sysid in enumerate(ids)
+    ]
+    try:
+        fleet = MockFleet(configs, share_port=not separate_ports, on_event=lambda line: click.echo(line))
+    except OSError as exc:
+        raise JobError(f"cannot open {option} {text}: {exc}") from None
+    for vehicle in fleet.vehicles:
+        where = "sends to" if mode is LinkMode.CONNECT else f"listens on {transport.value}"
+        click.echo(
+            f"mock vehicle sysid {vehicle.sysid} {firmware} fixed wing {where} "
+            f"{vehicle.url.split(':', 1)[1]}: connect a ground station with {vehicle.url}"
+        )
+    serve(fleet, duration)
+
+
+# --------------------------------------------------------------------------- export
+
+
+@cli.command("export")
+@click.argument("solution_path", metavar="SOLUTION", type=click.Path(path_type=Path))
+@click.option("--format", "formats", type=click.Choice(["plan", "waypoints", "geojson", "csv"]), multiple=True,
+              help="File format to write; repeat for several [default: all]. plan = <uav>.plan (QGroundControl, "
+                   "MAVSDK), waypoints = <uav>.waypoints (Mission Planner, MAVProxy), geojson = mission.geojson, "
+                   "csv = schedule.csv + power.csv.")
+@click.option("--firmware", type=click.Choice(["px4", "ardupilot"]), default=None,
+              help="Firmware of the missions [default: the scenario's vehicle.firmware].")
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output directory [default: the solution's directory].")
+@click.option("--tolerance", "tolerance_m", type=click.FloatRange(min=0.0, min_open=True), default=5.0, show_default=True,
+              metavar="M", help="Largest distance (m) of the simplified mission path from the optimized trajectory.")
+@click.option("--strict", is_flag=True, help="A leg over the airframe's limits (flyability report) is an error; nothing is written.")
+def export_command(solution_path: Path, formats: tuple[str, ...], firmware: str | None, out_dir: Path | None,
+                   tolerance_m: float, strict: bool) -> None:
+    """(Re)write the mission files of SOLUTION (solution.json or its directory) for a firmware.
+
+    Always writes flyability.txt and flyability.json beside the chosen formats.
+    Exit status 1 when a mission would exceed the firmware's item limit or,
+    with --strict, a leg exceeds the airframe's limits: then nothing is written.
+    """
+    from rich.table import Table
+
+    from mavplan.mission.export import FORMATS, export_solution
+    from mavplan.solution import read_solution, scenario_of
+
+    solution = read_solution(solution_path)
+    scenario = scenario_of(solution, source=f"{solution_path}:scenario_document")
+    home = solution_path if solution_path.is_dir() else solution_path.parent
+    result = export_solution(
+        solution, scenario, formats=formats or FORMATS, firmware=firmware,
+        out_dir=out_dir if out_dir is not None else home, tolerance_m=tolerance_m, strict=strict,
+    )
+    table = Table(title=f"{solution.scenario_name}: {result.firmware.value} missions", title_justify="left")
+    for column in ("UAV", "items", "fence", "rally", "timed WPs", "max dev m", "flagged legs"):
+        table.add_column(column, justify="left" if column == "UAV" else "right")
+    for m in result.missions:
+        table.add_row(m.name, str(len(m.plan.mission)), str(len(m.plan.fence)), str(len(m.plan.rally)),
+                      str(len(m.timed_seqs)), f"{m.max_deviation_m:.2f}", str(len(m.flyability.flagged_legs)))
+    console.print(table)
+    for note in result.notes:
+        console.print(f"  note: {note}")
+    for path in result.files:
+        console.print(f"  wrote {path}")

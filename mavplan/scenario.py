@@ -32,7 +32,8 @@ from mavplan.geodesy import GeodeticOrigin, geodetic_to_enu
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    # strict: a string "60" or a boolean is a wrong type, not a number (ints still pass as floats)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, strict=True)
 
 
 class GeoPosition(_Strict):
@@ -326,12 +327,24 @@ def _schema_problems(error: ValidationError) -> list[Problem]:
             msg = "a finite number (NaN and infinity are not allowed)"
         elif err["type"] in ("too_short", "too_long") and branch == "list[float]":
             msg = "a position [x, y, z] of three numbers (m) or {lat, lon, alt}"
+        elif err["type"] == "too_short" and isinstance(value, list):
+            msg = f"a list of at least {err.get('ctx', {}).get('min_length', 1)} item(s)"
+        else:
+            msg = _plain(msg)
         problems.append(Problem(path, value, msg))
     reported = {p.path for p in problems}
     for path, value in wrong_shape.items():
         if not any(r == path or r.startswith(path + "[") or r.startswith(path + ".") for r in reported):
             problems.append(Problem(path, value, "a position [x, y, z] in metres or {lat, lon, alt}"))
     return problems
+
+
+def _plain(msg: str) -> str:
+    """pydantic's 'Input should be a valid number' -> 'a valid number' (the line already says 'expected')."""
+    for prefix in ("Value error, ", "Input should be "):
+        if msg.startswith(prefix):
+            msg = msg[len(prefix):]
+    return msg
 
 
 def _to_enu(pos, origin: GeodeticOrigin) -> np.ndarray:

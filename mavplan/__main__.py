@@ -1,0 +1,5 @@
+"""``python -m mavplan`` runs the command line."""
+
+from mavplan.cli import main
+
+main()

@@ -1,0 +1,328 @@
+"""Uploading the plans of a whole team: one thread per UAV, a progress bar each, a table at the end.
+
+Each UAV's :class:`~mavplan.mission.items.VehiclePlan` goes to a
+:class:`Target`: a link URL and a MAVLink system id.  Targets that share a URL
+share one :class:`~mavplan.link.client.Link` (several SITL instances sending
+to one ground-station port), and must then have distinct system ids; the link
+routes each vehicle's messages to its own client, so they upload concurrently
+without seeing each other's traffic.
+
+An upload counts only when it was read back and compared item by item
+(:meth:`MissionClient.upload_plan`); :func:`require_verified` turns anything
+less into a :class:`~mavplan.errors.JobError` (exit status 1).
+"""
+
+from __future__ import annotations
+
+import importlib
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from mavplan.errors import InputError, JobError, Problem
+from mavplan.link.client import Link, MissionClient, Timing, UploadResult
+from mavplan.link.connection import normalize_url
+from mavplan.mission.items import MissionType, VehiclePlan
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where one UAV's autopilot is reached: a pymavlink URL and its MAVLink ids.
+
+    ``system_id`` None means "the only autopilot on this link".
+    """
+
+    url: str
+    system_id: int | None = None
+    component_id: int | None = None
+    baud: int = 57600
+
+    def describe(self) -> str:
+        sysid = self.system_id if self.system_id is not None else "any"
+        return f"{self.url} sysid {sysid}"
+
+
+def check_targets(plans: Sequence[VehiclePlan], targets: Sequence[Target]) -> None:
+    """One target per plan; on a shared link every target has its own system id."""
+    problems: list[Problem] = []
+    if len(plans) != len(targets):
+        problems.append(Problem("targets", len(targets), f"one target per plan ({len(plans)})"))
+    by_url: dict[str, list[tuple[VehiclePlan, Target]]] = {}
+    for plan, target in zip(plans, targets):
+        by_url.setdefault(normalize_url(target.url), []).append((plan, target))
+    for url, members in by_url.items():
+        if len(members) < 2:
+            continue
+        seen: dict[int | None, str] = {}
+        for plan, target in members:
+            if target.system_id is None:
+                problems.append(
+                    Problem(f"{plan.name}.sysid", None, f"a system id: {len(members)} UAVs share {url}")
+                )
+            elif target.system_id in seen:
+                problems.append(
+                    Problem(
+                        f"{plan.name}.sysid",
+                        target.system_id,
+                        f"a system id not used by {seen[target.system_id]} on {url}",
+                    )
+                )
+            else:
+                seen[target.system_id] = plan.name
+    if problems:
+        raise InputError(problems)
+
+
+def upload_plans(
+    plans: Sequence[VehiclePlan],
+    targets: Sequence[Target],
+    *,
+    signing_key: bytes | None = None,
+    timeout: float = 5.0,
+    retries: int = 5,
+    progress: bool = True,
+    dry_run: bool = False,
+    timing: Timing | None = None,
+    console: Console | None = None,
+) -> list[UploadResult]:
+    """Upload every plan to its target concurrently; return one result per plan, in order.
+
+    ``timeout`` (s) is how long to wait for each vehicle's heartbeat;
+    ``retries`` how often a lost MISSION_COUNT / request is re-sent (QGC: 5).
+    ``timing`` overrides all protocol timeouts (tests use short ones).
+    With ``progress`` a bar per vehicle and the final table are printed on
+    ``console``.  Ctrl-C cancels every running transfer (the vehicles are
+    told OPERATION_CANCELLED) and returns what was reached.
+    """
+    check_targets(plans, targets)
+    console = console or Console(stderr=True, highlight=False)
+    if dry_run:
+        results = [
+            UploadResult(
+                vehicle=plan.name,
+                target=target.describe(),
+                items={t: len(plan.items_of(t)) for t in MissionType},
+                system_id=target.system_id,
+                dry_run=True,
+                notes=["dry run: nothing sent"],
+            )
+            for plan, target in zip(plans, targets)
+        ]
+        if progress:
+            console.print(results_table(results))
+        return results
+
+    timing = timing or Timing(heartbeat_timeout=timeout, retries=retries)
+    results: list[UploadResult | None] = [None] * len(plans)
+    links: dict[tuple[str, int], Link] = {}
+    clients: list[MissionClient] = []
+    try:
+        for target in targets:
+            key = (normalize_url(target.url), target.baud)
+            if key not in links:
+                try:
+                    links[key] = Link(key[0], baud=target.baud, signing_key=signing_key)
+                except OSError as exc:
+                    raise JobError(f"cannot open {target.url}: {exc}") from exc
+        for target in targets:
+            link = links[(normalize_url(target.url), target.baud)]
+            clients.append(
+                MissionClient(
+                    link,
+                    target_system=target.system_id,
+                    target_component=target.component_id,
+                    timing=timing,
+                )
+            )
+        bars = Progress(
+            TextColumn("{task.description:<12}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=console,
+            disable=not progress,
+            transient=False,
+        )
+        with bars:
+            for plan, client in zip(plans, clients):
+                total = 2 * sum(len(plan.items_of(t)) for t in MissionType)
+                task = bars.add_task(plan.name, total=max(total, 1))
+                client.on_item = lambda task=task: bars.advance(task)
+
+            def run(index: int) -> None:
+                results[index] = clients[index].upload_plan(plans[index])
+
+            threads = [
+                threading.Thread(target=run, args=(i,), name=f"upload {plans[i].name}", daemon=True)
+                for i in range(len(plans))
+            ]
+            for thread in threads:
+                thread.start()
+            try:
+                for thread in threads:
+                    thread.join()
+            except KeyboardInterrupt:
+                for client in clients:
+                    client.cancel()
+                for thread in threads:
+                    thread.join(timeout=5.0)
+    finally:
+        for client in clients:
+            client.close()
+        for link in links.values():
+            link.close()
+    final = [
+        r
+        if r is not None
+        else UploadResult(
+            vehicle=plan.name,
+            target=target.describe(),
+            items={t: len(plan.items_of(t)) for t in MissionType},
+            error="cancelled before it finished",
+        )
+        for r, plan, target in zip(results, plans, targets)
+    ]
+    if progress:
+        console.print(results_table(final))
+    return final
+
+
+def results_table(results: Sequence[UploadResult]) -> Table:
+    """The final per-vehicle table: items per plan type, verified, seconds, what failed."""
+    table = Table(title="upload", show_lines=False)
+    table.add_column("vehicle")
+    table.add_column("target")
+    table.add_column("items", justify="right")
+    table.add_column("mission/fence/rally", justify="right")
+    table.add_column("verified")
+    table.add_column("seconds", justify="right")
+    table.add_column("error / notes", overflow="fold")
+    for r in results:
+        counts = "/".join(str(r.items.get(t, 0)) for t in MissionType)
+        if r.dry_run:
+            status = "dry run"
+        else:
+            status = "[green]yes[/green]" if r.verified else "[red]NO[/red]"
+        detail = r.error if r.error else "; ".join(r.notes)
+        table.add_row(
+            r.vehicle, r.target, str(sum(r.items.values())), counts, status, f"{r.seconds:.2f}", detail or ""
+        )
+    return table
+
+
+def require_verified(results: Sequence[UploadResult]) -> None:
+    """Raise :class:`JobError` unless every vehicle verified (dry runs count when error-free)."""
+    failed = [r for r in results if not r.ok]
+    if failed:
+        raise JobError(
+            f"{len(failed)} of {len(results)} uploads not verified: "
+            + "; ".join(f"{r.vehicle}: {r.error or 'not verified'}" for r in failed)
+        )
+
+
+# --------------------------------------------------------------------------- plan files
+
+PLAN_SUFFIXES = (".plan", ".waypoints")
+
+
+def _reader(suffix: str):
+    """The reader for a mission file type (written in mavplan.mission by another stage)."""
+    module_name, function = {
+        ".plan": ("mavplan.mission.plan_file", "read_plan"),
+        ".waypoints": ("mavplan.mission.wpl", "read_waypoints"),
+    }[suffix]
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:  # pragma: no cover - only until the reader exists
+        raise InputError(Problem(suffix, module_name, f"the {suffix} reader ({exc})")) from exc
+    return getattr(module, function)
+
+
+def load_plans(path: str | Path) -> list[VehiclePlan]:
+    """The plans in ``path``: one ``.plan`` or ``.waypoints`` file, or a directory of them.
+
+    In a directory a UAV with both a ``.plan`` and a ``.waypoints`` file is
+    read from the ``.plan`` (it also carries fence and rally).
+    """
+    path = Path(path)
+    if path.is_file():
+        if path.suffix not in PLAN_SUFFIXES:
+            raise InputError(Problem(str(path), path.suffix, "a .plan or .waypoints file, or a directory of them"))
+        return [_reader(path.suffix)(path)]
+    if not path.is_dir():
+        raise InputError(Problem("DIR|FILE", str(path), "an existing directory or mission file"))
+    chosen: dict[str, Path] = {}
+    for suffix in PLAN_SUFFIXES:  # .plan first: it wins over .waypoints
+        for file in sorted(path.glob(f"*{suffix}")):
+            chosen.setdefault(file.stem, file)
+    if not chosen:
+        raise InputError(Problem("DIR", str(path), "a directory holding <uav>.plan or <uav>.waypoints files"))
+    return [_reader(file.suffix)(file) for _stem, file in sorted(chosen.items())]
+
+
+def scenario_links(directory: Path) -> dict[str, Target]:
+    """Each UAV's link from the scenario embedded in ``directory/solution.json`` (empty if none)."""
+    solution_path = directory / "solution.json"
+    if not solution_path.is_file():
+        return {}
+    from mavplan.solution import read_solution, scenario_of
+
+    scenario = scenario_of(read_solution(solution_path), source=str(solution_path))
+    out: dict[str, Target] = {}
+    for name, link in zip(scenario.uav_names, scenario.uav_links):
+        if link is not None:
+            out[name] = Target(url=link.url, system_id=link.sysid, component_id=link.compid)
+    return out
+
+
+def targets_for(
+    plans: Sequence[VehiclePlan],
+    *,
+    url: str | None,
+    baud: int = 57600,
+    sysid: int | None = None,
+    scenario: dict[str, Target] | None = None,
+) -> list[Target]:
+    """The target of each plan, from one link given on the command line or the scenario's links.
+
+    With ``url`` every plan goes over that link: a single plan to ``sysid``
+    (or the scenario's sysid for that UAV, or whichever autopilot answers);
+    several plans to the scenario's sysids, else to 1, 2, ... in order.
+    Without ``url`` each UAV's ``link`` from the scenario is used.
+    """
+    scenario = scenario or {}
+    if url is not None:
+        url = normalize_url(url, option="link")
+        if len(plans) == 1:
+            known = scenario.get(plans[0].name)
+            chosen = sysid if sysid is not None else (known.system_id if known else None)
+            return [Target(url, chosen, known.component_id if known else None, baud)]
+        if sysid is not None:
+            raise InputError(
+                Problem("--sysid", sysid, f"a single plan ({len(plans)} given); several UAVs take their ids from the scenario or 1, 2, ...")
+            )
+        targets = []
+        for index, plan in enumerate(plans):
+            known = scenario.get(plan.name)
+            targets.append(
+                Target(url, known.system_id if known else index + 1, known.component_id if known else None, baud)
+            )
+        return targets
+    problems = [
+        Problem(f"uavs[{plan.name}].link", None, "a link in the scenario, or --udp/--udp-out/--tcp/--serial")
+        for plan in plans
+        if plan.name not in scenario
+    ]
+    if problems:
+        raise InputError(problems)
+    targets = []
+    for plan in plans:
+        known = scenario[plan.name]
+        system_id = sysid if (sysid is not None and len(plans) == 1) else known.system_id
+        targets.append(Target(normalize_url(known.url, option=f"uavs[{plan.name}].link.url"), system_id, known.component_id, baud))
+    return targets

@@ -1,0 +1,696 @@
+"""Build one MAVLink mission per UAV, for PX4 or ArduPilot, from an optimized :class:`Solution`.
+
+API (stable; the exporters and ``mavplan export`` build on it)::
+
+    from mavplan.mission.builder import build_vehicle_plans, BuiltMission
+    built: list[BuiltMission] = build_vehicle_plans(solution, scenario, firmware=None, tolerance_m=5.0)
+    b = built[0]
+    b.plan               # VehiclePlan: .mission/.fence/.rally MissionItems, .home_lat_lon_alt (deg, deg, m AMSL), .notes
+    b.waypoint_indices   # trajectory rows kept by the simplification (0 .. N)
+    b.max_deviation_m    # flown polyline vs optimized polyline (m), see mavplan.mission.simplify
+    b.slot_to_seq        # slot_to_seq[n-1] = seq of the NAV_WAYPOINT the UAV flies toward in slot n
+    b.seq_for_slot(n)    # the same, for slot n = 1..N
+    b.release_seq        # MISSION_SET_CURRENT(release_seq) ends the hold and starts the lead-in
+    b.release            # hold centre/radius, release point, lead-in length and time (Release)
+    b.timing             # planned vs simulated arrival per timed waypoint (TimingCheck)
+    b.speed              # the timed waypoints with planned times and the speed commands (SpeedPlan)
+    b.timed_seqs         # seq of each timed waypoint (same order as b.speed.points, incl. inserted
+                         # speed-trigger waypoints, b.speed.inserted[k] True)
+    b.seq_of_row         # {trajectory row: seq} for the kept rows
+    b.flyability         # FlyabilityReport (render(), to_json())
+    b.fence_decisions    # per jammer: included or why not
+    b.notes              # everything a user should read (also in b.plan.notes)
+    b.path_enu           # (P, 3) ENU m of the positional mission items, in mission order
+
+Keyword options of :func:`build_vehicle_plans` (all with defaults): ``min_spacing_m``,
+``acceptance_radius_m``, ``groundspeed_ratio``, ``speed_step_m_s``, ``tau_s``,
+``lead_s``, ``lead_in_min_m``, ``hold_radius_min_m``, ``takeoff_pitch_deg``,
+``landing_alt_m``, ``landing_slope_deg``, ``max_items``, ``strict``.
+
+Mission layout (seq numbers for ArduPilot; PX4 has no home item, so subtract 1)::
+
+    0  NAV_WAYPOINT         home; GLOBAL_INT, z = home AMSL             (ArduPilot only; current=1)
+    1  NAV_TAKEOFF          param1 = min pitch 15 deg, z = takeoff_alt   (AP ignores lat/lon and climbs
+                            out on its heading at arming; PX4 uses lat/lon as the takeoff course,
+                            here toward the hold, param4 = NaN "keep yaw")
+    2  DO_CHANGE_SPEED      param1 0 (airspeed), param2 lead-in speed, param3 -1 (throttle unchanged)
+    3  NAV_LOITER_UNLIM     the hold: centre on the lead-in line extended backwards, param3 = radius
+                            (+ = clockwise), at the altitude of the first trajectory point
+    4  NAV_WAYPOINT         lead-in start A = q0 - L d (release_seq)
+    5  NAV_WAYPOINT         q0, the first trajectory point (planned time 0)
+    .. NAV_WAYPOINT ...     the simplified timed trajectory, DO_CHANGE_SPEED after the waypoint
+                            whose completion must trigger it
+    .. DO_CHANGE_SPEED      back to cruise_speed after the last timed waypoint
+    .. end: NAV_LOITER_UNLIM at the end point | NAV_RETURN_TO_LAUNCH |
+            land: ArduPilot DO_LAND_START (with the approach location), NAV_LOITER_TO_ALT
+            (descend), NAV_WAYPOINT approach, NAV_LAND at home; PX4 DO_LAND_START,
+            NAV_LOITER_TO_ALT approach, NAV_LAND at home
+
+Frames: positional items ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (z = height above
+home, ellipsoidal difference, not the ENU up coordinate: they differ by d^2/2R),
+non-positional ones ``MAV_FRAME_MISSION`` with x = y = 0 (required by PX4;
+ArduPilot reads them back as frame 0).  No NaN on ArduPilot.  The first item
+has ``current=1``, no other.
+
+Why this shape (MAVLINK.md 9.1: a naive mission arrived 20 m low, on the runway
+heading, and overshot the first turn by 84 m):
+
+* the hold is flown at the first trajectory point's altitude and at the
+  lead-in speed, so after the release the UAV needs no climb and no speed
+  change; the lead-in leg ``A -> q0`` is aligned with the first optimized
+  segment ``d`` and at least ``max(lead_in_min_m, 3 hold radii)`` long, so the
+  UAV arrives at q0 at altitude and on heading;
+* all UAVs get the same lead-in *time* ``L_u / v_u``: released together, each
+  from its release point (the circle point where its loiter heading equals
+  ``d``), they reach their q0 together, at t = 0 of the schedule.
+  ``release.time_to_start_s(p)`` gives the time from any position, for
+  staggered releases;
+* the hold radius is at least ``hold_radius_min_m`` (80 m = WP_LOITER_RAD) and
+  25 % above the turn radius at the lead-in speed and ``max_bank_deg``.
+
+Waypoint spacing and acceptance: ArduPlane completes a waypoint inside
+param2 (set small, ``acceptance_radius_m`` = 3 m, so it does not turn tens of
+metres early) or on crossing the line through the waypoint perpendicular to
+the leg, so close waypoints are completed in order (SITL: all of 50 at 25 m).
+PX4 switches to the next waypoint at max(NAV_ACC_RAD, L1 ~ 70 m): waypoints
+closer than that are passed one after another as soon as they come within
+70 m, so the UAV tracks a leg that ends up to 70 m ahead and cuts curves.
+Legs shorter than ``min_spacing_m`` (ArduPilot 20 m, PX4 70 m) are merged
+(``mavplan.mission.simplify.merge_short_legs``) and the extra deviation is
+reported in the notes.  Trigger waypoints inserted for speed commands lie on
+the flown legs, so they change no geometry.
+
+Speed (see :mod:`mavplan.mission.timing`): DO_CHANGE_SPEED only where the
+leg speed changes by more than ``speed_step_m_s``, issued ``lead_s`` ahead,
+clamped to ``airspeed_min..airspeed_max`` (noted); ``timing`` says whether the
+arrivals stay within one slot of the schedule's clock.
+
+PX4 and the end behaviour: PX4 rejects a fixed-wing mission without a landing
+by default (MIS_TKO_LAND_REQ = 2), so for ``end: loiter`` and ``end: rtl`` a
+landing sequence (DO_LAND_START, NAV_LOITER_TO_ALT, NAV_LAND) is appended
+after the loiter / RTL item: the mission still ends as asked, the landing is
+flown only when the operator moves on (MISSION_SET_CURRENT to the
+DO_LAND_START seq, or RTL with RTL_TYPE = 1).  A note says so.
+
+Item count over the firmware's limit (ArduPilot ~700 on Pixhawk-class
+boards, PX4 500 on NuttX; ``max_items``) raises :class:`JobError` naming the
+UAV, the count and what to change, before anything is written.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from mavplan.errors import InputError, JobError, Problem
+from mavplan.geodesy import GeodeticOrigin, enu_points_to_geodetic, relative_altitude
+from mavplan.mission.fence import FenceDecision, FlownGeometry, jammer_fence, rally_at
+from mavplan.mission.flyability import (
+    FlyabilityReport,
+    Leg,
+    VehicleLimits,
+    check_flyability,
+    fillet_radius,
+    make_leg,
+    turn_radius_for_bank,
+)
+from mavplan.mission.items import Firmware, MissionItem, VehiclePlan, deg_to_e7
+from mavplan.mission.simplify import Simplification, simplify_trajectory
+from mavplan.mission.timing import SpeedPlan, SpeedSettings, TimingCheck, plan_speeds, simulate_arrivals
+
+#: Most mission items a firmware stores (incl. ArduPilot's home item): MAVLINK.md 2.1.
+MAX_ITEMS = {Firmware.ARDUPILOT: 700, Firmware.PX4: 500}
+#: Legs shorter than this are merged (m): ArduPlane completes close waypoints in order;
+#: PX4 switches at its ~70 m L1 distance.
+MIN_SPACING_M = {Firmware.ARDUPILOT: 20.0, Firmware.PX4: 70.0}
+#: How far before a waypoint the firmware counts it as reached (m): ArduPlane at
+#: param2 (acceptance) or its finish line, PX4 at the L1 switch distance.
+PX4_SWITCH_DISTANCE_M = 70.0
+
+_POSITIONAL_FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+_NONPOSITIONAL_FRAME = mavlink.MAV_FRAME_MISSION
+
+
+@dataclass(frozen=True)
+class Release:
+    """The hold and the lead-in of one UAV (ENU m, m/s, s)."""
+
+    hold_seq: int
+    release_seq: int  # first NAV item after the hold: MISSION_SET_CURRENT target
+    hold_centre_enu: np.ndarray
+    hold_radius_m: float
+    release_point_enu: np.ndarray  # where the clockwise loiter heads along the lead-in course
+    course_deg: float  # lead-in course, degrees clockwise from north
+    lead_in_start_enu: np.ndarray  # waypoint A
+    start_enu: np.ndarray  # q0
+    lead_in_m: float  # |A - q0|
+    ground_speed_m_s: float  # hold and lead-in ground speed (planned)
+    release_to_start_s: float  # from the release point to q0
+
+    def time_to_start_s(self, position_enu) -> float:
+        """Time (s) from ``position_enu`` to q0 flying straight to A, then the lead-in, at the lead-in speed."""
+        p = np.asarray(position_enu, dtype=float)
+        d = float(np.linalg.norm((self.lead_in_start_enu - p)[:2])) + self.lead_in_m
+        return d / self.ground_speed_m_s
+
+
+@dataclass
+class BuiltMission:
+    """One UAV's mission for one firmware, with how it relates to the optimized plan."""
+
+    name: str
+    uav_index: int
+    plan: VehiclePlan
+    waypoint_indices: tuple[int, ...]
+    max_deviation_m: float
+    simplification: Simplification
+    timed_seqs: tuple[int, ...]
+    slot_to_seq: tuple[int, ...]
+    release: Release
+    speed: SpeedPlan
+    timing: TimingCheck
+    flyability: FlyabilityReport
+    fence_decisions: list[FenceDecision]
+    path_enu: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def release_seq(self) -> int:
+        return self.release.release_seq
+
+    @property
+    def firmware(self) -> Firmware:
+        return self.plan.firmware
+
+    @property
+    def seq_of_row(self) -> dict[int, int]:
+        """Mission seq of each kept trajectory row (``waypoint_indices``); inserted trigger waypoints have none."""
+        rows = self.speed.trajectory_index
+        return {int(round(r)): s for r, s, ins in zip(rows, self.timed_seqs, self.speed.inserted) if not ins}
+
+    def seq_for_slot(self, n: int) -> int:
+        """Seq of the NAV_WAYPOINT the UAV is flying toward in slot ``n`` (1..N), judged at mid-slot."""
+        if not 1 <= n <= len(self.slot_to_seq):
+            raise IndexError(f"slot {n} outside 1..{len(self.slot_to_seq)}")
+        return self.slot_to_seq[n - 1]
+
+    def summary(self) -> dict:
+        """Small JSON-able digest (counts, deviations, timing, flags) for reports."""
+        return {
+            "uav": self.name,
+            "firmware": self.firmware.value,
+            "mission_items": len(self.plan.mission),
+            "fence_items": len(self.plan.fence),
+            "rally_items": len(self.plan.rally),
+            "timed_waypoints": len(self.timed_seqs),
+            "trajectory_points": int(self.waypoint_indices[-1]) + 1 if self.waypoint_indices else 0,
+            "max_deviation_m": round(self.max_deviation_m, 3),
+            "release_seq": self.release_seq,
+            "release_to_start_s": round(self.release.release_to_start_s, 3),
+            "speed_commands": len(self.speed.commands),
+            "timing_max_abs_error_s": round(self.timing.max_abs_error_s, 3),
+            "timing_within_one_slot": self.timing.within_one_slot,
+            "flyability_flagged_legs": len(self.flyability.flagged_legs),
+            "notes": list(self.notes),
+        }
+
+
+# --------------------------------------------------------------------------- geometry helpers
+
+
+def _unit_xy(v) -> np.ndarray | None:
+    v = np.asarray(v, dtype=float)
+    n = float(np.hypot(v[0], v[1]))
+    return None if n < 1e-6 else np.array([v[0] / n, v[1] / n, 0.0])
+
+
+def _first_course(q: np.ndarray, home: np.ndarray) -> np.ndarray:
+    """Horizontal unit direction of the first optimized segment that moves (fallbacks: from home, east)."""
+    for a, b in zip(q[:-1], q[1:]):
+        d = _unit_xy(b - a)
+        if d is not None:
+            return d
+    return _unit_xy(q[0] - home) if _unit_xy(q[0] - home) is not None else np.array([1.0, 0.0, 0.0])
+
+
+def _turn_deg(a_dir, b_dir) -> float:
+    """Horizontal angle (deg) between two direction vectors; 0 if either has no horizontal part."""
+    a, b = _unit_xy(a_dir), _unit_xy(b_dir)
+    if a is None or b is None:
+        return 0.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b)))))
+
+
+def _course_deg(d: np.ndarray) -> float:
+    return math.degrees(math.atan2(d[0], d[1])) % 360.0
+
+
+# --------------------------------------------------------------------------- item construction
+
+
+class _ItemList:
+    """Mission items in order, with the ENU point of each positional one (seq assigned at the end)."""
+
+    def __init__(self, origin: GeodeticOrigin, home_enu: np.ndarray):
+        self.origin = origin
+        self.home = np.asarray(home_enu, dtype=float)
+        self.items: list[MissionItem] = []
+        self.points: list[np.ndarray] = []
+
+    @property
+    def next_seq(self) -> int:
+        return len(self.items)
+
+    def nav(self, command: int, point_enu, *, p1=0.0, p2=0.0, p3=0.0, p4=0.0, z: float | None = None) -> int:
+        p = np.asarray(point_enu, dtype=float)
+        lat, lon, _h = enu_points_to_geodetic(p, self.origin)[0]
+        if z is None:
+            z = float(relative_altitude(p.reshape(1, 3), self.home, self.origin)[0])
+        self.items.append(
+            MissionItem(
+                seq=self.next_seq, frame=_POSITIONAL_FRAME, command=command,
+                param1=float(p1), param2=float(p2), param3=float(p3), param4=float(p4),
+                x=deg_to_e7(lat), y=deg_to_e7(lon), z=float(z),
+            )
+        )
+        self.points.append(p)
+        return self.next_seq - 1
+
+    def command(self, command: int, *, p1=0.0, p2=0.0, p3=0.0, p4=0.0) -> int:
+        self.items.append(
+            MissionItem(
+                seq=self.next_seq, frame=_NONPOSITIONAL_FRAME, command=command,
+                param1=float(p1), param2=float(p2), param3=float(p3), param4=float(p4),
+            )
+        )
+        return self.next_seq - 1
+
+    def change_speed(self, airspeed_m_s: float) -> int:
+        return self.command(
+            mavlink.MAV_CMD_DO_CHANGE_SPEED, p1=mavlink.SPEED_TYPE_AIRSPEED, p2=airspeed_m_s, p3=-1.0, p4=0.0
+        )
+
+    def home_item(self, lat: float, lon: float, alt_amsl: float) -> int:
+        self.items.append(
+            MissionItem(
+                seq=self.next_seq, frame=mavlink.MAV_FRAME_GLOBAL_INT, command=mavlink.MAV_CMD_NAV_WAYPOINT,
+                x=deg_to_e7(lat), y=deg_to_e7(lon), z=float(alt_amsl),
+            )
+        )
+        self.points.append(self.home.copy())
+        return self.next_seq - 1
+
+    def finished(self) -> list[MissionItem]:
+        """Items numbered from 0, ``current=1`` on the first only."""
+        return [replace(it, seq=i, current=1 if i == 0 else 0) for i, it in enumerate(self.items)]
+
+
+# --------------------------------------------------------------------------- options
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """Everything tunable about mission building (m, m/s, s, deg); see the module docstring."""
+
+    tolerance_m: float = 5.0
+    min_spacing_m: float | None = None  # None: MIN_SPACING_M[firmware]
+    acceptance_radius_m: float = 3.0  # NAV_WAYPOINT param2
+    groundspeed_ratio: float = 1.0
+    speed_step_m_s: float = 2.0
+    tau_s: float = 4.0
+    lead_s: float | None = None  # None: tau_s
+    lead_in_min_m: float = 300.0
+    hold_radius_min_m: float = 80.0
+    takeoff_pitch_deg: float = 15.0
+    landing_alt_m: float = 40.0
+    landing_slope_deg: float = 4.0
+    max_items: int | None = None  # None: MAX_ITEMS[firmware]
+    strict: bool = False
+
+    def problems(self) -> list[Problem]:
+        out = []
+        positive = ("tolerance_m", "acceptance_radius_m", "groundspeed_ratio", "speed_step_m_s", "tau_s",
+                    "hold_radius_min_m", "landing_alt_m")
+        for name in positive:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                out.append(Problem(name, v, "a finite number > 0"))
+        for name in ("lead_in_min_m", "min_spacing_m", "lead_s"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                out.append(Problem(name, v, "a finite number >= 0"))
+        if not 0 < self.landing_slope_deg < 15:
+            out.append(Problem("landing_slope_deg", self.landing_slope_deg, "a glide slope in (0, 15) deg"))
+        if not 0 <= self.takeoff_pitch_deg <= 45:
+            out.append(Problem("takeoff_pitch_deg", self.takeoff_pitch_deg, "a pitch in [0, 45] deg"))
+        if self.acceptance_radius_m > 255:
+            out.append(Problem("acceptance_radius_m", self.acceptance_radius_m, "<= 255 m (ArduPilot stores one byte)"))
+        if self.max_items is not None and self.max_items < 1:
+            out.append(Problem("max_items", self.max_items, "an integer >= 1"))
+        return out
+
+
+# --------------------------------------------------------------------------- per UAV
+
+
+@dataclass
+class _Prepared:
+    """First pass per UAV: simplified path and speeds, needed for the common lead-in time."""
+
+    u: int
+    name: str
+    q: np.ndarray
+    simplification: Simplification
+    speed: SpeedPlan
+    lead_ground_speed: float
+    hold_radius: float
+    lead_in_min: float
+    notes: list[str]
+
+
+def _prepare(u: int, name: str, q: np.ndarray, slot_s: float, scenario, fw: Firmware, opt: BuildOptions) -> _Prepared:
+    v = scenario.vehicle
+    min_spacing = MIN_SPACING_M[fw] if opt.min_spacing_m is None else opt.min_spacing_m
+    simp = simplify_trajectory(q, opt.tolerance_m, min_spacing, np.arange(len(q)) * slot_s, 0.25 * slot_s)
+    notes: list[str] = []
+    if simp.merged_indices:
+        notes.append(
+            f"spacing: {len(simp.merged_indices)} waypoints closer than {min_spacing:g} m merged "
+            f"(trajectory rows {list(simp.merged_indices)[:12]}{'...' if len(simp.merged_indices) > 12 else ''}); "
+            f"deviation {simp.tolerance_deviation_m:.2f} -> {simp.max_deviation_m:.2f} m "
+            f"(+{simp.extra_deviation_m:.2f} m over the tolerance pass)"
+        )
+    idx = np.asarray(simp.indices)
+    settings = SpeedSettings(
+        airspeed_min=v.airspeed_min,
+        airspeed_max=v.airspeed_max,
+        groundspeed_ratio=opt.groundspeed_ratio,
+        speed_step_m_s=opt.speed_step_m_s,
+        drift_budget_s=0.25 * slot_s,
+        tau_s=opt.tau_s,
+        lead_s=opt.tau_s if opt.lead_s is None else opt.lead_s,
+        reach_m=PX4_SWITCH_DISTANCE_M if fw is Firmware.PX4 else opt.acceptance_radius_m,
+        snap_m=3.0,
+    )
+    speed = plan_speeds(q[idx], idx * slot_s, [float(i) for i in idx], settings)
+    for c in speed.commands:
+        if c.clamped:
+            notes.append(
+                f"speed: block from t={c.needed_at_s:.1f} s needs airspeed {c.wanted_airspeed_m_s:.1f} m/s, "
+                f"commanded {c.airspeed_m_s:.1f} (clamped to {v.airspeed_min:g}..{v.airspeed_max:g}); the UAV runs off the clock there"
+            )
+    lead_ground = opt.groundspeed_ratio * speed.commands[0].airspeed_m_s
+    radius_bank = turn_radius_for_bank(max(lead_ground, opt.groundspeed_ratio * v.cruise_speed), v.max_bank_deg)
+    hold_radius = float(max(opt.hold_radius_min_m, math.ceil(1.25 * radius_bank)))
+    lead_min = max(opt.lead_in_min_m, 3.0 * hold_radius)
+    return _Prepared(u, name, q, simp, speed, lead_ground, hold_radius, lead_min, notes)
+
+
+def _landing(items: _ItemList, fw: Firmware, end_enu: np.ndarray, home: np.ndarray, radius: float,
+             opt: BuildOptions, cruise_air: float, geometry: FlownGeometry, legs: list[Leg],
+             limits: VehicleLimits) -> int:
+    """Append the landing sequence; returns the DO_LAND_START seq."""
+    u_dir = _unit_xy(end_enu - home)
+    if u_dir is None:
+        u_dir = np.array([1.0, 0.0, 0.0])
+    h_a = opt.landing_alt_m
+    glide = h_a / math.tan(math.radians(opt.landing_slope_deg))
+    cruise_ground = opt.groundspeed_ratio * cruise_air
+    touchdown = home.copy()
+    if fw is Firmware.ARDUPILOT:
+        approach = home + glide * u_dir
+        approach[2] = home[2] + h_a
+        descend = approach + 3.0 * radius * u_dir
+        start = items.nav(mavlink.MAV_CMD_DO_LAND_START, approach, z=h_a)
+        items.nav(mavlink.MAV_CMD_NAV_LOITER_TO_ALT, descend, p2=radius, z=h_a)
+        items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, approach, p2=opt.acceptance_radius_m, z=h_a)
+        items.nav(mavlink.MAV_CMD_NAV_LAND, touchdown, z=0.0)
+        geometry.add_polyline("landing", np.array([end_enu, descend]))
+        geometry.circles.append(("landing loiter", descend, radius))
+        geometry.add_polyline("landing", np.array([descend, approach, touchdown]))
+        approach_len = glide
+    else:
+        # PX4 checks the slope from the loiter's tangent exit point: sqrt(D^2 - R^2) = glide.
+        d = math.sqrt(glide**2 + radius**2)
+        approach = home + d * u_dir
+        approach[2] = home[2] + h_a
+        start = items.command(mavlink.MAV_CMD_DO_LAND_START)
+        items.nav(mavlink.MAV_CMD_NAV_LOITER_TO_ALT, approach, p1=1.0, p2=radius, z=h_a)
+        items.nav(mavlink.MAV_CMD_NAV_LAND, touchdown, z=0.0, p4=math.nan)
+        geometry.add_polyline("landing", np.array([end_enu, approach]))
+        geometry.circles.append(("landing loiter", approach, radius))
+        geometry.add_polyline("landing", np.array([approach, touchdown]))
+        approach_len = glide
+        descend = approach
+    legs.append(make_leg("landing", "landing loiter", length_m=2 * math.pi * radius, ground_speed_m_s=cruise_ground,
+                         commanded_airspeed_m_s=cruise_air, turn_deg=0.0, turn_radius_m=radius, dz_m=0.0,
+                         horizontal_m=2 * math.pi * radius, limits=limits))
+    legs.append(make_leg("landing", "final approach", length_m=math.hypot(approach_len, h_a), ground_speed_m_s=cruise_ground,
+                         commanded_airspeed_m_s=cruise_air, turn_deg=0.0, turn_radius_m=math.inf, dz_m=-h_a,
+                         horizontal_m=approach_len, limits=limits))
+    return start
+
+
+def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: BuildOptions, lead_time_s: float) -> BuiltMission:
+    v = scenario.vehicle
+    origin = scenario.origin
+    home = np.asarray(scenario.uav_homes[p.u], dtype=float)
+    q = p.q
+    speed = p.speed
+    notes = list(p.notes)
+    limits = VehicleLimits(v.airspeed_min, v.airspeed_max, v.max_bank_deg, v.max_climb_rate, opt.groundspeed_ratio)
+    cruise_air = min(max(v.cruise_speed, v.airspeed_min), v.airspeed_max)
+
+    # Geometry of the hold and the lead-in.
+    d = _first_course(q, home)
+    left = np.array([-d[1], d[0], 0.0])
+    q0 = q[0].copy()
+    radius = p.hold_radius
+    lead_in = p.lead_ground_speed * lead_time_s
+    a_point = q0 - lead_in * d
+    hold = a_point - 3.0 * radius * d
+    release_point = hold + radius * left  # clockwise loiter heads along d here
+    release_to_start = (float(np.linalg.norm((a_point - release_point)[:2])) + lead_in) / p.lead_ground_speed
+
+    home_geo = enu_points_to_geodetic(home, origin)[0]
+    items = _ItemList(origin, home)
+    if fw is Firmware.ARDUPILOT:
+        items.home_item(home_geo[0], home_geo[1], home_geo[2])
+
+    # Takeoff: ArduPilot ignores lat/lon (put home there); PX4 takes them as the course.
+    to_hold = _unit_xy(hold - home)
+    course = to_hold if to_hold is not None else d
+    climb_out = v.takeoff_alt / v.max_climb_rate * v.cruise_speed
+    dist_hold = float(np.hypot(*(hold - home)[:2]))
+    takeoff_dist = min(max(climb_out, 100.0), max(dist_hold - radius, 100.0))
+    takeoff_point = home + takeoff_dist * course
+    takeoff_point[2] = home[2] + v.takeoff_alt
+    if fw is Firmware.ARDUPILOT:
+        items.nav(mavlink.MAV_CMD_NAV_TAKEOFF, home, p1=opt.takeoff_pitch_deg, z=v.takeoff_alt)
+        items.points[-1] = takeoff_point  # where it is expected to be when the takeoff completes
+    else:
+        items.nav(mavlink.MAV_CMD_NAV_TAKEOFF, takeoff_point, p1=opt.takeoff_pitch_deg, p4=math.nan, z=v.takeoff_alt)
+    items.change_speed(speed.commands[0].airspeed_m_s)
+    # Hold and lead-in at q0's height above home (level flight; the ENU up axis tilts away from
+    # the vertical by d/R, so equal ENU z would not be equal altitude).
+    z0 = float(relative_altitude(q0.reshape(1, 3), home, origin)[0])
+    hold_seq = items.nav(mavlink.MAV_CMD_NAV_LOITER_UNLIM, hold, p3=radius, z=z0)
+    release_seq = items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, a_point, p2=opt.acceptance_radius_m, z=z0)
+
+    # The timed part.
+    triggers: dict[int, list[float]] = {}
+    for c in speed.commands[1:]:
+        triggers.setdefault(c.trigger_index, []).append(c.airspeed_m_s)
+    timed_seqs: list[int] = []
+    for k, point in enumerate(speed.points):
+        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=opt.acceptance_radius_m))
+        for air in triggers.get(k, []):
+            items.change_speed(air)
+    if abs(speed.commands[-1].airspeed_m_s - cruise_air) > 0.05:
+        items.change_speed(cruise_air)
+
+    # Flown geometry (fence) and legs (flyability) so far.
+    geometry = FlownGeometry()
+    geometry.add_polyline("takeoff and transit", np.array([home, takeoff_point, hold]))
+    geometry.circles.append(("hold", hold, radius))
+    geometry.add_polyline("lead-in", np.array([release_point, a_point, q0]))
+    geometry.add_polyline("timed path", speed.points)
+    legs: list[Leg] = []
+    v_lead = p.lead_ground_speed
+    c0 = speed.commands[0].airspeed_m_s
+    legs.append(make_leg("hold", f"loiter seq {hold_seq}", length_m=2 * math.pi * radius, ground_speed_m_s=v_lead,
+                         commanded_airspeed_m_s=c0, turn_deg=0.0, turn_radius_m=radius, dz_m=0.0,
+                         horizontal_m=2 * math.pi * radius, limits=limits))
+    s_rel = float(np.linalg.norm((a_point - release_point)[:2]))
+    legs.append(make_leg("lead-in", f"release -> seq {release_seq}", length_m=s_rel, ground_speed_m_s=v_lead,
+                         commanded_airspeed_m_s=c0, turn_deg=0.0, turn_radius_m=math.inf, dz_m=0.0,
+                         horizontal_m=s_rel, limits=limits))
+    turn_a = _turn_deg(a_point - release_point, q0 - a_point)
+    legs.append(make_leg("lead-in", f"seq {release_seq} -> {timed_seqs[0]}", length_m=lead_in, ground_speed_m_s=v_lead,
+                         commanded_airspeed_m_s=c0, turn_deg=turn_a, turn_radius_m=fillet_radius(turn_a, s_rel, lead_in),
+                         dz_m=0.0, horizontal_m=lead_in, limits=limits))
+    pts = speed.points
+    lengths = speed.leg_lengths_m
+    gspeeds = speed.leg_speeds_m_s
+    commanded = speed.commanded_airspeed_of_leg()
+    # Turns happen at the optimized waypoints; inserted trigger waypoints lie on straight legs.
+    vertices = [k for k in range(len(pts)) if not speed.inserted[k]]
+    for k in range(len(pts) - 1):
+        turn, r = 0.0, math.inf
+        if not speed.inserted[k]:
+            before = [j for j in vertices if j < k]
+            after = [j for j in vertices if j > k]
+            prev_point = pts[before[-1]] if before else a_point
+            next_point = pts[after[0]]
+            turn = _turn_deg(pts[k] - prev_point, next_point - pts[k])
+            r = fillet_radius(turn, float(np.linalg.norm(pts[k] - prev_point)), float(np.linalg.norm(next_point - pts[k])))
+        legs.append(make_leg(
+            "timed", f"seq {timed_seqs[k]} -> {timed_seqs[k + 1]}", length_m=float(lengths[k]),
+            ground_speed_m_s=float(gspeeds[k]), commanded_airspeed_m_s=float(commanded[k]), turn_deg=turn,
+            turn_radius_m=r, dz_m=float(pts[k + 1][2] - pts[k][2]),
+            horizontal_m=float(np.hypot(*(pts[k + 1] - pts[k])[:2])), limits=limits,
+            turn_speed_m_s=float(gspeeds[k - 1]) if k > 0 else v_lead,
+        ))
+
+    # The end.
+    end = q[-1].copy()
+    cruise_ground = opt.groundspeed_ratio * cruise_air
+    end_radius = float(max(opt.hold_radius_min_m, math.ceil(1.25 * turn_radius_for_bank(cruise_ground, v.max_bank_deg))))
+    land_note_needed = False
+    if v.end == "loiter":
+        s_end = items.nav(mavlink.MAV_CMD_NAV_LOITER_UNLIM, end, p3=end_radius)
+        geometry.circles.append(("end loiter", end, end_radius))
+        legs.append(make_leg("end", f"loiter seq {s_end}", length_m=2 * math.pi * end_radius, ground_speed_m_s=cruise_ground,
+                             commanded_airspeed_m_s=cruise_air, turn_deg=0.0, turn_radius_m=end_radius, dz_m=0.0,
+                             horizontal_m=2 * math.pi * end_radius, limits=limits))
+        land_note_needed = fw is Firmware.PX4
+    elif v.end == "rtl":
+        items.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        geometry.add_polyline("return to launch", np.array([end, home]))
+        land_note_needed = fw is Firmware.PX4
+    if v.end == "land" or land_note_needed:
+        start_land = _landing(items, fw, end, home, end_radius, opt, cruise_air, geometry, legs, limits)
+        if land_note_needed:
+            notes.append(
+                f"PX4 requires a landing in a fixed-wing mission (MIS_TKO_LAND_REQ=2): a landing sequence "
+                f"(DO_LAND_START seq {start_land}) follows the {v.end} item; it is flown only on "
+                f"MISSION_SET_CURRENT {start_land} or RTL with RTL_TYPE=1"
+            )
+    if fw is Firmware.ARDUPILOT:
+        notes.append("ArduPilot ignores NAV_TAKEOFF lat/lon: it climbs out on its heading at arming; "
+                     "point it toward the hold before launch")
+
+    mission = items.finished()
+    report = check_flyability(FlyabilityReport(p.name, limits, legs), strict=opt.strict)
+
+    fence_items, decisions = jammer_fence(
+        geometry, scenario.jammer_names, scenario.jammer_positions, scenario.jammer_radii,
+        scenario.limits.jammer_margin, origin, fw,
+    )
+    for dcs in decisions:
+        if not dcs.included:
+            notes.append(dcs.note(p.name))
+    rally = rally_at(hold, home, origin, z=z0)
+
+    timing = simulate_arrivals(speed, lead_in, solution_slot)
+    if not timing.within_one_slot:
+        worst = int(np.argmax(np.abs(timing.errors_s)))
+        notes.append(
+            f"timing: at the commanded speeds the UAV is {timing.errors_s[worst]:+.2f} s off the schedule's clock "
+            f"at seq {timed_seqs[worst]} (planned t={timing.planned_s[worst]:.1f} s), more than one slot ({solution_slot:g} s)"
+        )
+
+    n_slots = q.shape[0] - 1
+    times = speed.times_s
+    slot_to_seq = []
+    for n in range(1, n_slots + 1):
+        k = int(np.searchsorted(times, (n - 0.5) * solution_slot, side="right"))
+        slot_to_seq.append(timed_seqs[min(k, len(timed_seqs) - 1)])
+
+    plan = VehiclePlan(
+        name=p.name, firmware=fw, mission=mission, fence=fence_items, rally=rally,
+        home_lat_lon_alt=(float(home_geo[0]), float(home_geo[1]), float(home_geo[2])), notes=notes,
+    )
+    release = Release(
+        hold_seq=hold_seq, release_seq=release_seq, hold_centre_enu=hold, hold_radius_m=radius,
+        release_point_enu=release_point, course_deg=_course_deg(d), lead_in_start_enu=a_point, start_enu=q0,
+        lead_in_m=lead_in, ground_speed_m_s=p.lead_ground_speed, release_to_start_s=release_to_start,
+    )
+    return BuiltMission(
+        name=p.name, uav_index=p.u, plan=plan, waypoint_indices=tuple(int(i) for i in p.simplification.indices),
+        max_deviation_m=p.simplification.max_deviation_m, simplification=p.simplification,
+        timed_seqs=tuple(timed_seqs), slot_to_seq=tuple(slot_to_seq), release=release, speed=speed,
+        timing=timing, flyability=report, fence_decisions=decisions, path_enu=np.array(items.points), notes=notes,
+    )
+
+
+# --------------------------------------------------------------------------- public
+
+
+def build_vehicle_plans(
+    solution,
+    scenario,
+    firmware: Firmware | str | None = None,
+    *,
+    tolerance_m: float = 5.0,
+    **options,
+) -> list[BuiltMission]:
+    """One :class:`BuiltMission` per UAV of ``solution``, for ``firmware`` (default: scenario.vehicle.firmware).
+
+    Raises InputError for unusable options or a solution that does not fit
+    the scenario, JobError when a mission would exceed the firmware's item
+    limit (or, with ``strict=True``, a leg exceeds the airframe's limits).
+    Writes nothing.
+    """
+    try:
+        opt = BuildOptions(tolerance_m=tolerance_m, **options)
+    except TypeError as exc:
+        raise InputError(Problem("options", sorted(options), f"options of BuildOptions ({exc})")) from None
+    problems = opt.problems()
+    try:
+        fw = Firmware(firmware if firmware is not None else scenario.vehicle.firmware)
+    except ValueError:
+        problems.append(Problem("--firmware", firmware, "px4 or ardupilot"))
+        fw = None
+    if list(solution.uav_names) != list(scenario.uav_names):
+        problems.append(Problem("uavs", list(solution.uav_names), f"the scenario's UAVs {list(scenario.uav_names)}"))
+    traj = np.asarray(solution.trajectories, dtype=float)
+    if traj.ndim != 3 or traj.shape[2] != 3 or traj.shape[1] < 2 or not np.all(np.isfinite(traj)):
+        problems.append(Problem("trajectories", f"shape {traj.shape}", "(U, N+1, 3) finite ENU metres, N >= 1"))
+    if not (solution.slot_s > 0 and math.isfinite(solution.slot_s)):
+        problems.append(Problem("slot_s", solution.slot_s, "a slot length > 0 s"))
+    if problems:
+        raise InputError(problems)
+
+    prepared = [_prepare(u, name, traj[u], solution.slot_s, scenario, fw, opt) for u, name in enumerate(solution.uav_names)]
+    # Same lead-in time for every UAV: released together, they start the schedule together.
+    lead_time = max(p.lead_in_min / p.lead_ground_speed for p in prepared)
+    built = [_build_one(p, scenario, solution.slot_s, fw, opt, lead_time) for p in prepared]
+
+    _note_hold_conflicts(built, scenario.limits.d_min)
+    limit = opt.max_items if opt.max_items is not None else MAX_ITEMS[fw]
+    over = [b for b in built if len(b.plan.mission) > limit]
+    if over:
+        detail = ", ".join(f"{b.name}: {len(b.plan.mission)} items" for b in over)
+        raise JobError(
+            f"mission too long for {fw.value} (at most {limit} items): {detail}; "
+            f"raise --tolerance (now {opt.tolerance_m:g} m) or the minimum spacing"
+        )
+    return built
+
+
+def _note_hold_conflicts(built: list[BuiltMission], d_min: float) -> None:
+    """Note pairs of UAVs whose hold circles come within d_min of each other at similar altitude."""
+    for i, a in enumerate(built):
+        for b in built[i + 1 :]:
+            ra, rb = a.release, b.release
+            gap = float(np.linalg.norm((ra.hold_centre_enu - rb.hold_centre_enu)[:2])) - ra.hold_radius_m - rb.hold_radius_m
+            dz = abs(float(ra.hold_centre_enu[2] - rb.hold_centre_enu[2]))
+            if gap < max(d_min, 1.0) and dz < max(d_min, 1.0):
+                text = (f"hold: the hold circles of {a.name} and {b.name} come within {gap:.1f} m horizontally "
+                        f"at {dz:.1f} m altitude difference; release one first or separate them")
+                a.notes.append(text)
+                b.notes.append(text)

@@ -1,0 +1,110 @@
+"""Algorithm 1 (block coordinate descent) and its benchmark schemes (MODEL.md).
+
+Each BCD iteration runs the trajectory block (several SCA steps), then the
+joint schedule-and-power block; every block keeps its input when it cannot
+improve the true objective, so the recorded history is monotone.  Iteration 0
+is the initial point.  Convergence: the relative rise of the true objective
+falls below ``scenario.solver.tolerance``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import numpy as np
+
+from mavplan.optimize.feasibility import link_quality, true_throughput
+from mavplan.optimize.init import initial_point
+from mavplan.optimize.schedule import schedule_and_power
+from mavplan.optimize.trajectory import TrajectoryProblem
+from mavplan.scenario import Scenario
+from mavplan.solution import IterationRecord, Solution
+
+SCHEMES = ("joint", "no-opt", "only-traj")
+
+
+def run_scheme(
+    s: Scenario,
+    scheme: str,
+    on_iteration: Callable[[IterationRecord], None] | None = None,
+    max_iterations: int | None = None,
+) -> Solution:
+    """Plan ``s`` with ``scheme`` ("joint": Algorithm 1; "only-traj": trajectory only; "no-opt": the initial point)."""
+    t_start = time.perf_counter()
+    start = initial_point(s)
+    q, schedule, power = start.trajectories, start.schedule, start.power_w
+    value = true_throughput(s, q, schedule, power)
+    history = [IterationRecord(0, value, time.perf_counter() - t_start, None, 0)]
+    if on_iteration:
+        on_iteration(history[0])
+    notes = list(start.notes)
+    converged = True
+    problem = None
+    if scheme != "no-opt":
+        problem = TrajectoryProblem(s)
+        converged = False
+        limit = s.solver.max_iterations if max_iterations is None else max_iterations
+        for it in range(1, limit + 1):
+            previous = value
+
+            def objective(traj, schedule=schedule, power=power):
+                return true_throughput(s, traj, schedule, power)
+
+            yield_to = None
+            if scheme == "joint":
+
+                def yield_to(traj, traj_value, sca_gain, schedule=schedule, power=power):
+                    """Stop the SCA once re-scheduling would gain more than the last SCA step did."""
+                    update = schedule_and_power(
+                        link_quality(s, traj), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s
+                    )
+                    return update.throughput - traj_value > sca_gain
+
+            q, value, taken = problem.improve(
+                q, schedule, power, objective, s.solver.sca_steps, s.solver.tolerance, yield_to
+            )
+            if scheme == "joint":
+                update = schedule_and_power(
+                    link_quality(s, q), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s
+                )
+                if update.throughput >= value:
+                    schedule, power, value = update.schedule, update.power_w, update.throughput
+            change = (value - previous) / max(abs(previous), 1e-12)
+            record = IterationRecord(it, value, time.perf_counter() - t_start, change, taken)
+            history.append(record)
+            if on_iteration:
+                on_iteration(record)
+            if change < s.solver.tolerance:
+                converged = True
+                break
+    else:
+        notes.append("no-opt: the initial trajectories, association and P = p_mean, not optimized")
+    wall = time.perf_counter() - t_start
+    stats = problem.stats if problem is not None else None
+    solver = {
+        "name": "CLARABEL",
+        "seconds": stats.solver_seconds if stats else 0.0,
+        "solves": stats.solves if stats else 0,
+        "wall_seconds": wall,
+        "call_seconds": stats.call_seconds if stats else 0.0,
+        "setup_seconds": stats.setup_seconds if stats else 0.0,
+        "statuses": dict(stats.statuses) if stats else {},
+    }
+    final = true_throughput(s, q, schedule, power)
+    return Solution(
+        scenario_name=s.name,
+        scheme=scheme,
+        slot_s=s.slot_s,
+        uav_names=list(s.uav_names),
+        trajectories=q,
+        gt_names=list(s.gt_names),
+        schedule=np.asarray(schedule, dtype=int),
+        power_w=np.asarray(power, dtype=float),
+        throughput_bits_per_hz=final,
+        history=history,
+        solver=solver,
+        scenario_document=s.document,
+        notes=notes,
+        converged=converged,
+    )

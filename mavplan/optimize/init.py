@@ -1,0 +1,274 @@
+"""The initial point of Algorithm 1 (MODEL.md "Initial point"): trajectories, association, power.
+
+* Trajectories: straight lines from start to end at constant speed.  With a
+  fixed-wing minimum speed (``v_min > 0``, C9) a straight line can be too short
+  to fly in ``T``; the UAV then flies the line at the slowest allowed speed and
+  spends the remaining slots on closed regular polygons ("loiter circles")
+  inserted in the line, each turning ``360/m <= alpha_max`` degrees per slot.
+* Separation (C8): where two initial paths come closer than ``d_min`` (the
+  paper's lines cross exactly at (250, 0, 200) at slot N/2), one UAV is moved
+  vertically by a tent: a plateau over the conflicting slots and linear ramps
+  whose slope stays within the climb limit (C7) and the speed limit (C2).
+* Association: ``scenario.initial_association`` (UAV -> ordered GTs, each GT
+  served over an equal contiguous share of the slots) or, without one, each
+  GT to the UAV whose path passes nearest, in the order the path passes them.
+* Power: ``p_mean`` in every slot.
+
+The result is checked against the true constraints; an infeasible initial
+point is a :class:`~mavplan.errors.JobError`, never silently used.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavplan import model
+from mavplan.errors import JobError
+from mavplan.model import NO_GT
+from mavplan.optimize.feasibility import constraint_violations
+from mavplan.scenario import Scenario
+
+SEPARATION_FACTOR = 1.25  # tents separate conflicting paths by this multiple of d_min
+_RAMP_USE = 0.9  # fraction of the allowed climb per slot a tent ramp may use
+
+
+@dataclass
+class InitialPoint:
+    """Trajectories (U, N+1, 3) m, schedule (N, U), power (K, N) W, and what was done to make them feasible."""
+
+    trajectories: np.ndarray
+    schedule: np.ndarray
+    power_w: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+
+def initial_point(s: Scenario) -> InitialPoint:
+    """The feasible initial point for scenario ``s`` (raises JobError when none can be built)."""
+    notes: list[str] = []
+    paths = []
+    for u in range(s.n_uavs):
+        path, note = single_uav_path(s, u)
+        paths.append(path)
+        if note:
+            notes.append(note)
+    trajectories, sep_notes = separate_paths(s, np.array(paths))
+    notes += sep_notes
+    problems = constraint_violations(s, trajectories)
+    if problems:
+        raise JobError("cannot build a feasible initial point: " + "; ".join(problems))
+    schedule, assoc_notes = initial_schedule(s, trajectories)
+    notes += assoc_notes
+    power = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
+    return InitialPoint(trajectories, schedule, power, notes)
+
+
+# --------------------------------------------------------------------------- one UAV
+
+
+def single_uav_path(s: Scenario, u: int) -> tuple[np.ndarray, str | None]:
+    """Waypoints (N+1, 3) of UAV ``u``: the straight line, or the line with loiter polygons when C9/C7 need it."""
+    lim = s.limits
+    n_slots, dt = s.n_slots, s.slot_s
+    start, end = np.asarray(s.starts[u], float), np.asarray(s.ends[u], float)
+    frac = np.arange(n_slots + 1)[:, None] / n_slots
+    line = start + frac * (end - start)
+    horiz = end[:2] - start[:2]
+    length_h = float(np.linalg.norm(horiz))
+    dz = (end[2] - start[2]) / n_slots
+    step_3d = float(np.linalg.norm(end - start)) / n_slots
+    tan_phi = math.tan(math.radians(lim.climb_max_deg)) if lim.has_climb_limit else math.inf
+    too_slow = lim.v_min > 0 and step_3d < lim.v_min * dt * (1 + 1e-6)
+    too_steep = abs(dz) > tan_phi * length_h / n_slots
+    if not (too_slow or too_steep):
+        return line, None
+
+    # slowest horizontal step that meets C9 (3-D) and C7 with the level change spread evenly
+    need_h = max(math.sqrt(max((lim.v_min * dt) ** 2 - dz**2, 0.0)), abs(dz) / tan_phi if tan_phi < math.inf else 0.0)
+    step_min = need_h * (1 + 1e-3) + 1e-6
+    step_max = math.sqrt(max((lim.v_max * dt) ** 2 - dz**2, 0.0)) * (1 - 1e-9)
+    if step_min > step_max:
+        raise JobError(f"UAV {s.uav_names[u]}: no horizontal speed meets v_min, v_max and the climb limit together")
+    turn = lim.turn_max_deg if lim.has_turn_limit else 180.0
+    polygon_min = max(3, math.ceil(360.0 / turn - 1e-9))
+    n_line = min(n_slots, int(math.floor(length_h / step_min))) if length_h > 0 else 0
+    n_loiter = n_slots - n_line
+    if 0 < n_loiter < polygon_min:
+        n_line, n_loiter = n_slots - polygon_min, polygon_min
+    if n_loiter < polygon_min or (length_h > 0 and (n_line < 1 or length_h / n_line > step_max)):
+        raise JobError(
+            f"UAV {s.uav_names[u]}: the straight path ({length_h:.1f} m horizontally) is too short to fly in "
+            f"T = {s.horizon_s:g} s at v_min = {lim.v_min:g} m/s, and {n_slots} slots do not fit a loiter "
+            f"polygon of {polygon_min} slots (turns <= {turn:g} deg)"
+        )
+    n_polygons = n_loiter // polygon_min
+    sizes = [n_loiter // n_polygons + (1 if i < n_loiter % n_polygons else 0) for i in range(n_polygons)]
+    heading = math.atan2(horiz[1], horiz[0]) if length_h > 0 else 0.0
+    line_step = length_h / n_line if n_line else 0.0
+
+    best = None
+    for where in (n_line // 2, 0, n_line, n_line // 4, (3 * n_line) // 4):
+        for side in (1.0, -1.0):
+            headings, lengths = [heading] * where, [line_step] * where
+            for size in sizes:
+                headings += [heading + side * 2 * math.pi * i / size for i in range(1, size + 1)]
+                lengths += [step_min] * size
+            headings += [heading] * (n_line - where)
+            lengths += [line_step] * (n_line - where)
+            steps = np.column_stack([np.cos(headings) * lengths, np.sin(headings) * lengths, np.full(n_slots, dz)])
+            path = start + np.vstack([np.zeros(3), np.cumsum(steps, axis=0)])
+            path[-1] = end
+            clearance = _jammer_clearance(s, path)
+            if clearance >= 0 and (best is None or clearance > best[0]):
+                best = (clearance, path, where, side)
+        if best is not None:
+            break
+    if best is None:
+        raise JobError(f"UAV {s.uav_names[u]}: every loiter placement of the initial path enters a jammer's uncertainty region")
+    _, path, where, side = best
+    note = (
+        f"initial path of {s.uav_names[u]}: the straight line is too "
+        f"{'short to fly at v_min' if too_slow else 'steep for the climb limit'}; flies it at "
+        f"{step_min / dt:.2f} m/s horizontally with {n_polygons} loiter polygon(s) of {sizes} slots "
+        f"({'left' if side > 0 else 'right'} turns) after slot {where}"
+    )
+    return path, note
+
+
+def _jammer_clearance(s: Scenario, path: np.ndarray) -> float:
+    """Smallest distance (m) beyond ``jammer_margin`` from any uncertainty region (inf without jammers)."""
+    if not s.n_jammers:
+        return math.inf
+    rho = model.hemisphere_distance(path, s.jammer_positions, s.jammer_radii)
+    return float(rho.min() - s.limits.jammer_margin)
+
+
+# --------------------------------------------------------------------------- separation
+
+
+def separate_paths(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Move UAVs vertically (tents) until every pair is ``d_min`` apart between waypoints too."""
+    q = np.array(trajectories, dtype=float)
+    lim = s.limits
+    notes: list[str] = []
+    if s.n_uavs < 2 or lim.d_min <= 0:
+        return q, notes
+    target = SEPARATION_FACTOR * lim.d_min
+    for _ in range(4 * s.n_uavs**2):
+        pairs, seg = model.pair_min_distance_between_waypoints(q)
+        if seg.min() >= lim.d_min * (1 + 1e-3):
+            return q, notes
+        p, i = np.unravel_index(np.argmin(seg), seg.shape)
+        u, v = pairs[p]
+        # the plateau covers the contiguous run of close segments around the worst one
+        run = _contiguous_run(seg[p] < target, int(i))
+        first, last = run[0], run[1] + 1
+        done = False
+        for mover, other in ((v, u), (u, v)):
+            for direction in (-1.0, 1.0):
+                tent = _tent(s, q[mover], q[other], first, last, direction, target)
+                if tent is None:
+                    continue
+                q[mover, :, 2] += tent
+                notes.append(
+                    f"initial paths separated: {s.uav_names[mover]} {'lowered' if direction < 0 else 'raised'} by "
+                    f"up to {np.abs(tent).max():.1f} m around slots {first}-{last} to keep d_min = {lim.d_min:g} m "
+                    f"from {s.uav_names[other]} (straight lines came {seg[p, i]:.1f} m apart)"
+                )
+                done = True
+                break
+            if done:
+                break
+        if not done:
+            raise JobError(
+                f"cannot separate the initial paths of {s.uav_names[u]} and {s.uav_names[v]} "
+                f"({seg[p, i]:.1f} m apart around slot {i + 1}) within [h_min, h_max] and the climb limit"
+            )
+    raise JobError("cannot separate the initial paths: too many conflicts")
+
+
+def _contiguous_run(mask: np.ndarray, at: int) -> tuple[int, int]:
+    lo = hi = at
+    while lo > 0 and mask[lo - 1]:
+        lo -= 1
+    while hi < len(mask) - 1 and mask[hi + 1]:
+        hi += 1
+    return lo, hi
+
+
+def _tent(s: Scenario, path: np.ndarray, other: np.ndarray, first: int, last: int, direction: float, target: float):
+    """Vertical offsets (N+1,) lifting/lowering ``path`` over waypoints ``first..last``, or None if they do not fit."""
+    lim = s.limits
+    n_slots, dt = s.n_slots, s.slot_s
+    gap = direction * (path[first : last + 1, 2] - other[first : last + 1, 2])
+    amplitude = float(np.max(target - gap))
+    if amplitude <= 0:
+        amplitude = 0.0
+    steps = np.diff(path, axis=0)
+    horiz = np.linalg.norm(steps[:, :2], axis=-1)
+    level = np.abs(steps[:, 2])
+    slope = np.sqrt(np.maximum((lim.v_max * dt) ** 2 - horiz**2, 0.0)) - level
+    if lim.has_climb_limit:
+        slope = np.minimum(slope, math.tan(math.radians(lim.climb_max_deg)) * horiz - level)
+    slope_max = _RAMP_USE * float(slope.min())
+    if slope_max <= 0:
+        return None
+    width = max(1, math.ceil(amplitude / slope_max))
+    if first - width < 0 or last + width > n_slots:
+        return None
+    n = np.arange(n_slots + 1)
+    outside = np.maximum.reduce([first - n, n - last, np.zeros_like(n)])
+    offset = direction * amplitude * np.clip(1.0 - outside / width, 0.0, 1.0)
+    z = path[:, 2] + offset
+    if z.min() < lim.h_min or z.max() > lim.h_max:
+        return None
+    return offset
+
+
+# --------------------------------------------------------------------------- association
+
+
+def initial_schedule(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """The initial association as a schedule (N, U) (GT index or -1), and a note on how it was made."""
+    n_slots = s.n_slots
+    schedule = np.full((n_slots, s.n_uavs), NO_GT, dtype=int)
+    notes: list[str] = []
+    if s.initial_association is not None:
+        order = {name: [s.gt_names.index(g) for g in s.initial_association.get(name, ())] for name in s.uav_names}
+        source = "scenario initial.association"
+    else:
+        order = _association_from_geometry(s, trajectories)
+        source = "geometry (each GT to the UAV passing nearest, in passing order)"
+    for u, name in enumerate(s.uav_names):
+        gts = order[name]
+        for i, k in enumerate(gts):
+            lo, hi = (i * n_slots) // len(gts), ((i + 1) * n_slots) // len(gts)
+            schedule[lo:hi, u] = k
+    # C4: a GT talks to at most one UAV per slot; later UAVs yield
+    for n in range(n_slots):
+        seen: set[int] = set()
+        for u in range(s.n_uavs):
+            k = schedule[n, u]
+            if k == NO_GT:
+                continue
+            if k in seen:
+                schedule[n, u] = NO_GT
+                notes.append(f"initial association: {s.gt_names[k]} already heard by another UAV in slot {n + 1}; {s.uav_names[u]} listens to nobody")
+            seen.add(int(k))
+    described = ", ".join(f"{name}: {[s.gt_names[k] for k in order[name]]}" for name in s.uav_names)
+    notes.insert(0, f"initial association from {source}: {described}")
+    return schedule, notes
+
+
+def _association_from_geometry(s: Scenario, trajectories: np.ndarray) -> dict[str, list[int]]:
+    served = np.asarray(trajectories)[:, 1:, :]  # (U, N, 3)
+    dist = np.linalg.norm(served[:, :, None, :] - s.gt_positions[None, None], axis=-1)  # (U, N, K)
+    nearest_uav = np.argmin(dist.min(axis=1), axis=0)  # (K,)
+    order: dict[str, list[int]] = {}
+    for u, name in enumerate(s.uav_names):
+        gts = [k for k in range(s.n_gts) if nearest_uav[k] == u]
+        gts.sort(key=lambda k: int(np.argmin(dist[u, :, k])))
+        order[name] = gts
+    return order

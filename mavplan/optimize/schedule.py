@@ -1,0 +1,102 @@
+"""Scheduling step of Algorithm 1 and the joint (schedule, power) update for a fixed trajectory.
+
+For fixed rates each slot is a bipartite assignment between UAVs and GTs (C4:
+a GT talks to at most one UAV, a UAV hears at most one GT), whose LP has
+integral optima, so an exact per-slot assignment (Hungarian method) is optimal
+and binary.  Pairs with zero rate are dropped (the UAV listens to nobody).
+
+Lock-in (MODEL.md): scored with the current powers, a (GT, slot) that got zero
+power is never scheduled again.  :func:`schedule_and_power` scores with several
+*potential* powers (``p_peak``; each GT's current water level; the current
+powers, i.e. the paper's step), water-fills each candidate schedule, keeps the
+best on the true objective, and repeats until no candidate improves — so the
+result is never worse than the paper's B-step followed by its P-step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from mavplan.model import NO_GT, slot_rates, throughput
+from mavplan.optimize.power import capped_water_filling, potential_power
+
+
+def assign_slots(rates: np.ndarray) -> np.ndarray:
+    """Per-slot maximum-rate assignment. ``rates`` (N, U, K) bit/s/Hz -> schedule (N, U) GT index or -1."""
+    rates = np.asarray(rates, dtype=float)
+    n_slots, n_uavs, _ = rates.shape
+    schedule = np.full((n_slots, n_uavs), NO_GT, dtype=int)
+    for n in range(n_slots):
+        r = rates[n]
+        if not np.any(r > 0):
+            continue
+        rows, cols = linear_sum_assignment(r, maximize=True)
+        keep = r[rows, cols] > 0
+        schedule[n, rows[keep]] = cols[keep]
+    return schedule
+
+
+def scheduled_gains(quality: np.ndarray, schedule: np.ndarray) -> np.ndarray:
+    """SINR per watt of each GT's scheduled link ``(K, N)`` (0 where the GT is not scheduled).
+
+    ``quality`` is ``(N, U, K)`` from :func:`mavplan.model.link_quality`.
+    """
+    n_slots, n_uavs, n_gts = quality.shape
+    gains = np.zeros((n_gts, n_slots))
+    n_idx, u_idx = np.nonzero(schedule >= 0)
+    k_idx = schedule[n_idx, u_idx]
+    gains[k_idx, n_idx] = quality[n_idx, u_idx, k_idx]
+    return gains
+
+
+@dataclass
+class ScheduleAndPower:
+    """Result of the joint (B, P) update: schedule (N, U), power (K, N) W, throughput bit/Hz."""
+
+    schedule: np.ndarray
+    power_w: np.ndarray
+    throughput: float
+    rounds: int
+
+
+def schedule_and_power(
+    quality: np.ndarray,
+    schedule: np.ndarray,
+    power_w: np.ndarray,
+    p_peak: float,
+    p_mean: float,
+    slot_s: float,
+    max_rounds: int = 20,
+) -> ScheduleAndPower:
+    """Best (B, P) found for fixed trajectories, never worse than the current (B, P) on the true objective."""
+    best_b = np.asarray(schedule, dtype=int)
+    best_p = np.asarray(power_w, dtype=float)
+    best_r = throughput(slot_rates(quality, best_b, best_p), slot_s)
+    # the current schedule with its own optimal powers is a candidate too
+    p_wf, levels = capped_water_filling(scheduled_gains(quality, best_b), p_peak, p_mean)
+    r_wf = throughput(slot_rates(quality, best_b, p_wf), slot_s)
+    if r_wf > best_r:
+        best_p, best_r = p_wf, r_wf
+    quality_kn = np.transpose(quality, (1, 2, 0))  # (U, K, N)
+    rounds = 0
+    for rounds in range(1, max_rounds + 1):
+        _, levels = capped_water_filling(scheduled_gains(quality, best_b), p_peak, p_mean)
+        scorings = (
+            np.full_like(best_p, p_peak)[None].repeat(quality.shape[1], axis=0),  # (U, K, N)
+            potential_power(quality_kn, levels, p_peak),
+            np.broadcast_to(best_p, quality_kn.shape),
+        )
+        improved = False
+        for score_power in scorings:
+            rates = np.log2(1.0 + np.transpose(score_power * quality_kn, (2, 0, 1)))  # (N, U, K)
+            cand_b = assign_slots(rates)
+            cand_p, _ = capped_water_filling(scheduled_gains(quality, cand_b), p_peak, p_mean)
+            cand_r = throughput(slot_rates(quality, cand_b, cand_p), slot_s)
+            if cand_r > best_r * (1.0 + 1e-12) + 1e-15:
+                best_b, best_p, best_r, improved = cand_b, cand_p, cand_r, True
+        if not improved:
+            break
+    return ScheduleAndPower(best_b, best_p, best_r, rounds)

@@ -1,0 +1,142 @@
+"""The whole flow behind ``mavplan plan``: scenario -> optimize -> check -> files -> (upload).
+
+Each stage is its own module; this one only strings them together in order and
+decides what is written.  The rule that matters: a plan the independent
+checker rejects is never written as ``solution.json`` (nor exported as
+missions); it goes to ``solution.infeasible.json`` for diagnosis and the
+command fails with exit status 1.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from rich.console import Console
+from rich.table import Table
+
+from mavplan.errors import JobError
+from mavplan.scenario import Scenario, load_scenario
+from mavplan.solution import Solution, write_solution
+
+
+@dataclass
+class PlanResult:
+    """What ``run_plan`` produced: the solution, the checker's verdict and the files written."""
+
+    scenario: Scenario
+    solution: Solution
+    check: object
+    out_dir: Path
+    files: list[Path] = field(default_factory=list)
+    uploads: list = field(default_factory=list)
+
+
+def prepare_scenario(path: Path, *, radius_scale: float = 1.0, no_angle: bool = False) -> Scenario:
+    """Load a scenario and apply the benchmark switches (radius scale, no angle limits)."""
+    scenario = load_scenario(path)
+    if radius_scale != 1.0:
+        scenario = scenario.with_radius_scale(radius_scale)
+    if no_angle:
+        scenario = scenario.without_angle_limits()
+    return scenario
+
+
+def run_plan(
+    scenario_file: Path,
+    *,
+    out_dir: Path | None = None,
+    scheme: str = "joint",
+    radius_scale: float = 1.0,
+    no_angle: bool = False,
+    firmware: str | None = None,
+    monte_carlo: int = 200,
+    figures: bool = True,
+    missions: bool = True,
+    upload_mock: bool = False,
+    console: Console | None = None,
+    on_iteration: Callable | None = None,
+) -> PlanResult:
+    """Plan ``scenario_file`` end to end; raises JobError when the plan is infeasible or a stage fails."""
+    from mavplan.check import check_solution
+    from mavplan.optimize import optimize
+
+    console = console or Console()
+    started = time.perf_counter()
+    scenario = prepare_scenario(scenario_file, radius_scale=radius_scale, no_angle=no_angle)
+    out_dir = Path(out_dir) if out_dir is not None else Path("out") / scenario.name
+    console.print(
+        f"[bold]{scenario.name}[/bold]: {scenario.n_uavs} UAVs, {scenario.n_gts} ground terminals, "
+        f"{scenario.n_jammers} jammers, N = {scenario.n_slots} slots of {scenario.slot_s:g} s; scheme {scheme}"
+    )
+    solution = optimize(scenario, scheme, on_iteration=on_iteration)
+    for note in solution.notes:
+        console.print(f"  note: {note}")
+
+    report = check_solution(solution, scenario, monte_carlo=monte_carlo)
+    solution.check = report.to_json()
+    result = PlanResult(scenario=scenario, solution=solution, check=report, out_dir=out_dir)
+    if not report.feasible:
+        bad = out_dir / "solution.infeasible.json"
+        write_solution(solution, bad)
+        console.print(report.render())
+        raise JobError(
+            f"the plan breaks {len(report.violations)} constraint(s); nothing was exported "
+            f"(diagnosis written to {bad})"
+        )
+
+    result.files.append(write_solution(solution, out_dir / "solution.json"))
+    built = None
+    if missions:
+        from mavplan.mission.export import export_solution
+
+        exported = export_solution(solution, scenario, firmware=firmware, out_dir=out_dir)
+        result.files.extend(exported.files)
+        built = exported.missions
+        for note in exported.notes:
+            console.print(f"  note: {note}")
+    else:
+        from mavplan.mission.schedule_csv import write_schedule_csv
+
+        result.files.append(write_schedule_csv(solution, scenario, out_dir / "schedule.csv"))
+    if figures:
+        from mavplan.report import write_figures
+
+        result.files.extend(write_figures(solution, scenario, out_dir / "figures", missions=built))
+
+    _print_summary(console, result, time.perf_counter() - started)
+
+    if upload_mock:
+        if built is None:
+            raise JobError("--upload-mock needs the missions (drop --no-missions)")
+        from mavplan.link.demo import upload_to_mock_fleet
+
+        result.uploads = upload_to_mock_fleet([m.plan for m in built], console=console)
+        if not all(r.verified for r in result.uploads):
+            raise JobError("not every vehicle verified its mission")
+    return result
+
+
+def _print_summary(console: Console, result: PlanResult, wall_s: float) -> None:
+    sol, report = result.solution, result.check
+    table = Table(title=f"{sol.scenario_name} ({sol.scheme})", show_header=False)
+    table.add_column("what")
+    table.add_column("value", justify="right")
+    table.add_row("worst-case throughput", f"{sol.throughput_bits_per_hz:.4f} bit/Hz")
+    if report.throughput_recomputed is not None:
+        table.add_row("recomputed by the checker", f"{report.throughput_recomputed:.4f} bit/Hz")
+    mc = report.monte_carlo
+    if mc is not None:
+        table.add_row(
+            "Monte Carlo realized min / mean",
+            f"{mc.min:.4f} / {mc.mean:.4f} bit/Hz ({mc.draws} draws, {mc.below_worst_case} below worst case)",
+        )
+    table.add_row("BCD iterations", str(max((h.iteration for h in sol.history), default=0)))
+    table.add_row("converged", str(sol.converged))
+    table.add_row("SCA solves", str(sol.solver.get("solves", "-")))
+    table.add_row("solver seconds / wall", f"{sol.solver.get('seconds', 0.0):.2f} / {wall_s:.2f} s")
+    table.add_row("feasible (independent check)", "yes" if report.feasible else "NO")
+    table.add_row("output", str(result.out_dir))
+    console.print(table)

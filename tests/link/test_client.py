@@ -1,0 +1,478 @@
+"""MissionClient against real MAVLink peers on loopback UDP.
+
+The peer here is a small scripted vehicle (pymavlink on a real socket) whose
+misbehaviour each test chooses: lost MISSION_COUNTs, duplicated requests,
+ArduPilot's spurious INVALID_SEQUENCE acks, error acks, silence, a lost final
+ack, ArduPilot's read-back normalisation, signing.  The full-featured vehicle
+(mavplan.link.mock_vehicle) and MAVSDK are exercised in the other test files.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import threading
+import time
+from dataclasses import dataclass, field, replace
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mavplan.link.client import (
+    Link,
+    MissionClient,
+    MissionCancelled,
+    MissionError,
+    Timing,
+    compare_plans,
+    readback_differences,
+)
+from mavplan.link.connection import mavlink, open_connection
+from mavplan.mission.items import Firmware, MissionItem, MissionType, VehiclePlan
+
+FAST = Timing(ack_timeout=0.15, item_timeout=0.05, retries=3, vehicle_timeout=0.6, heartbeat_timeout=2.0)
+KEY = bytes(range(32))
+
+
+# --------------------------------------------------------------------------- a scripted vehicle
+
+
+@dataclass
+class Script:
+    """How the scripted vehicle misbehaves."""
+
+    ignore_counts: int = 0  # MISSION_COUNTs dropped before one is answered
+    duplicate_requests: bool = False  # every request sent twice
+    spurious_invalid_sequence_at: int | None = None  # ack INVALID_SEQUENCE after this item, keep going
+    reject_at: int | None = None  # answer this item with an error ack
+    reject_code: int = mavlink.MAV_MISSION_ERROR
+    silent_after: int | None = None  # stop requesting after this item
+    drop_final_ack: bool = False
+    corrupt_readback_seq: int | None = None  # read back this item 1 m higher
+    ardupilot_storage: bool = False  # seq 0 -> home, frame 6->3, 2->0, z in cm, autocontinue 1
+
+
+@dataclass
+class ScriptedVehicle:
+    """A minimal vehicle side of the mission protocol on a real UDP socket."""
+
+    autopilot: int = mavlink.MAV_AUTOPILOT_PX4
+    sysid: int = 1
+    script: Script = field(default_factory=Script)
+    url: str = "udpin:127.0.0.1:0"
+    signing_key: bytes | None = None
+
+    def __post_init__(self):
+        self.conn = open_connection(self.url, source_system=self.sysid, source_component=1, signing_key=self.signing_key)
+        self.plans: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
+        self.received_types: set[str] = set()
+        self.cancelled = threading.Event()
+        self.count_messages = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    @property
+    def port(self) -> int:
+        return self.conn.port.getsockname()[1]
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2)
+        self.conn.close()
+
+    def _request(self, seq, mission_type):
+        if self.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            send = lambda: self.conn.mav.mission_request_send(255, 190, seq, mission_type)  # noqa: E731
+        else:
+            send = lambda: self.conn.mav.mission_request_int_send(255, 190, seq, mission_type)  # noqa: E731
+        send()
+        if self.script.duplicate_requests:
+            send()
+
+    def _stored(self, item: MissionItem) -> MissionItem:
+        if not self.script.ardupilot_storage:
+            return item
+        frame = {6: 3, 5: 0, 2: 0}.get(item.frame, item.frame)
+        z = math.trunc(item.z * 100) / 100
+        if item.seq == 0 and item.mission_type == 0:
+            return replace(item, frame=0, x=-353632610, y=1491652300, z=584.0, autocontinue=1)
+        return replace(item, frame=frame, z=z, autocontinue=1)
+
+    def _run(self):
+        s = self.script
+        last_hb = 0.0
+        upload = None  # [mission_type, count, expected, items, last_request_time]
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now - last_hb > 0.2:
+                self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_FIXED_WING, self.autopilot, 0, 0, mavlink.MAV_STATE_STANDBY)
+                last_hb = now
+            if upload and s.silent_after is None and now - upload[4] > 0.05:
+                self._request(upload[2], upload[0])
+                upload[4] = now
+            msg = self.conn.recv_match(blocking=True, timeout=0.02)
+            if msg is None or msg.get_type() == "BAD_DATA":
+                continue
+            if getattr(msg, "target_system", self.sysid) not in (0, self.sysid):
+                continue
+            kind = msg.get_type()
+            self.received_types.add(kind)
+            mt = getattr(msg, "mission_type", 0)
+            if kind == "MISSION_COUNT":
+                self.count_messages += 1
+                if s.ignore_counts > 0:
+                    s.ignore_counts -= 1
+                    continue
+                if msg.count == 0:
+                    self.plans[mt] = []
+                    self.conn.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ACCEPTED, mt)
+                    continue
+                upload = [mt, msg.count, 0, [], now]
+                self._request(0, mt)
+            elif kind == "MISSION_ITEM_INT" and upload and msg.seq == upload[2] and mt == upload[0]:
+                seq = msg.seq
+                if s.reject_at == seq:
+                    self.conn.mav.mission_ack_send(255, 190, s.reject_code, mt)
+                    upload = None
+                    continue
+                upload[3].append(replace(self._stored(_item(msg)), seq=seq))
+                upload[2] += 1
+                upload[4] = now
+                if s.spurious_invalid_sequence_at == seq:
+                    self.conn.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
+                if s.silent_after == seq:
+                    upload = None
+                    continue
+                if upload[2] == upload[1]:
+                    self.plans[mt] = upload[3]
+                    upload = None
+                    if not s.drop_final_ack:
+                        self.conn.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ACCEPTED, mt)
+                else:
+                    self._request(upload[2], mt)
+            elif kind == "MISSION_REQUEST_LIST":
+                self.conn.mav.mission_count_send(255, 190, len(self.plans[mt]), mt)
+            elif kind == "MISSION_REQUEST_INT" and msg.seq < len(self.plans[mt]):
+                it = self.plans[mt][msg.seq]
+                z = it.z + (1.0 if s.corrupt_readback_seq == it.seq else 0.0)
+                self.conn.mav.mission_item_int_send(
+                    255, 190, it.seq, it.frame, it.command, it.current, it.autocontinue,
+                    it.param1, it.param2, it.param3, it.param4, it.x, it.y, z, mt,
+                )
+            elif kind == "MISSION_CLEAR_ALL":
+                self.plans[mt] = []
+                self.conn.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ACCEPTED, mt)
+            elif kind == "MISSION_SET_CURRENT":
+                self.conn.mav.mission_current_send(msg.seq, len(self.plans[0]), 0, 0)
+            elif kind == "MISSION_ACK" and msg.type == mavlink.MAV_MISSION_OPERATION_CANCELLED:
+                upload = None
+                self.cancelled.set()
+
+
+def _item(msg) -> MissionItem:
+    return MissionItem(
+        seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current, autocontinue=msg.autocontinue,
+        param1=msg.param1, param2=msg.param2, param3=msg.param3, param4=msg.param4,
+        x=msg.x, y=msg.y, z=msg.z, mission_type=msg.mission_type,
+    )
+
+
+def waypoints(n: int, *, alt: float = 100.0, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) -> list[MissionItem]:
+    return [
+        MissionItem(
+            seq=i, frame=frame, command=mavlink.MAV_CMD_NAV_WAYPOINT, current=int(i == 0),
+            param2=30.0, x=-353600000 + 1000 * i, y=1491600000 + 700 * i, z=alt + 0.137 * i,
+        )
+        for i in range(n)
+    ]
+
+
+def fence_circle() -> list[MissionItem]:
+    return [MissionItem(seq=0, frame=mavlink.MAV_FRAME_GLOBAL, command=mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+                        param1=60.0, x=-353610000, y=1491610000, mission_type=MissionType.FENCE)]
+
+
+def rally_point() -> list[MissionItem]:
+    return [MissionItem(seq=0, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, command=mavlink.MAV_CMD_NAV_RALLY_POINT,
+                        x=-353620000, y=1491620000, z=80.0, mission_type=MissionType.RALLY)]
+
+
+@pytest.fixture
+def make_vehicle():
+    made: list[ScriptedVehicle] = []
+
+    def make(**kwargs) -> ScriptedVehicle:
+        vehicle = ScriptedVehicle(**kwargs)
+        made.append(vehicle)
+        return vehicle
+
+    yield make
+    for vehicle in made:
+        vehicle.close()
+
+
+@pytest.fixture
+def connect():
+    links: list[Link] = []
+
+    def make(vehicle: ScriptedVehicle, *, timing: Timing = FAST, target_system=None, signing_key=None) -> MissionClient:
+        link = Link(f"udpout:127.0.0.1:{vehicle.port}", signing_key=signing_key)
+        links.append(link)
+        return MissionClient(link, target_system=target_system, timing=timing)
+
+    yield make
+    for link in links:
+        link.close()
+
+
+# --------------------------------------------------------------------------- the protocol
+
+
+def test_heartbeat_names_system_component_and_autopilot(make_vehicle, connect):
+    vehicle = make_vehicle(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, sysid=7)
+    info = connect(vehicle).wait_heartbeat()
+    assert (info.system_id, info.component_id, info.autopilot) == (7, 1, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+
+
+def test_upload_plan_puts_mission_fence_and_rally_on_the_vehicle_and_verifies(make_vehicle, connect):
+    vehicle = make_vehicle()
+    plan = VehiclePlan("uav1", Firmware.PX4, waypoints(50), fence_circle(), rally_point())
+    result = connect(vehicle).upload_plan(plan)
+    assert result.verified, result.error
+    assert result.items == {MissionType.MISSION: 50, MissionType.FENCE: 1, MissionType.RALLY: 1}
+    assert [i.z for i in vehicle.plans[0]] == pytest.approx([i.z for i in plan.mission], abs=1e-4)
+    assert vehicle.plans[1][0].command == mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+    assert vehicle.plans[2][0].command == mavlink.MAV_CMD_NAV_RALLY_POINT
+
+
+def test_float_mission_request_is_answered_with_mission_item_int(make_vehicle, connect):
+    vehicle = make_vehicle(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    connect(vehicle).upload(waypoints(5))
+    assert len(vehicle.plans[0]) == 5
+    assert "MISSION_ITEM_INT" in vehicle.received_types and "MISSION_ITEM" not in vehicle.received_types
+
+
+def test_lost_mission_count_is_resent_until_item_0_is_requested(make_vehicle, connect):
+    vehicle = make_vehicle(script=Script(ignore_counts=2))
+    report = connect(vehicle).upload(waypoints(10))
+    assert report.acked and report.count_sends == 3
+    assert len(vehicle.plans[0]) == 10
+
+
+def test_vehicle_that_never_requests_item_0_fails_after_the_retries(make_vehicle, connect):
+    vehicle = make_vehicle(script=Script(ignore_counts=10**6))
+    with pytest.raises(MissionError, match=r"never requested mission item 0 \(4 MISSION_COUNT sent"):
+        connect(vehicle).upload(waypoints(3))
+    assert vehicle.count_messages == FAST.retries + 1
+
+
+def test_duplicated_requests_are_answered_and_the_upload_verifies(make_vehicle, connect):
+    vehicle = make_vehicle(script=Script(duplicate_requests=True))
+    client = connect(vehicle)
+    result = client.upload_plan(VehiclePlan("uav1", Firmware.PX4, waypoints(20)))
+    assert result.verified, result.error
+    assert client.reports[0].duplicate_requests >= 19
+
+
+def test_spurious_invalid_sequence_ack_mid_transfer_is_tolerated(make_vehicle, connect):
+    vehicle = make_vehicle(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                           script=Script(spurious_invalid_sequence_at=3, ardupilot_storage=True))
+    client = connect(vehicle)
+    result = client.upload_plan(VehiclePlan("uav1", Firmware.ARDUPILOT, waypoints(10)))
+    assert result.verified, result.error
+    assert client.reports[0].tolerated_acks == ["MAV_MISSION_INVALID_SEQUENCE"]
+    assert any("spurious" in note for note in result.notes)
+
+
+@pytest.mark.parametrize(
+    "code",
+    [mavlink.MAV_MISSION_ERROR, mavlink.MAV_MISSION_UNSUPPORTED_FRAME, mavlink.MAV_MISSION_NO_SPACE,
+     mavlink.MAV_MISSION_INVALID_PARAM2, mavlink.MAV_MISSION_DENIED, mavlink.MAV_MISSION_OPERATION_CANCELLED],
+)
+def test_error_ack_stops_the_upload_and_names_the_result(make_vehicle, connect, code):
+    vehicle = make_vehicle(script=Script(reject_at=4, reject_code=code))
+    client = connect(vehicle)
+    result = client.upload_plan(VehiclePlan("uav1", Firmware.PX4, waypoints(10)))
+    name = mavlink.enums["MAV_MISSION_RESULT"][code].name
+    assert not result.verified
+    assert name in result.error and "item 4 (MAV_CMD_NAV_WAYPOINT)" in result.error
+    assert client.reports[-1].requests == 5  # nothing after the rejected item
+
+
+def test_vehicle_that_falls_silent_mid_transfer_is_given_up_after_its_timeout(make_vehicle, connect):
+    vehicle = make_vehicle(script=Script(silent_after=6))
+    started = time.monotonic()
+    with pytest.raises(MissionError, match=r"stopped requesting mission items after seq 6 of 20"):
+        connect(vehicle).upload(waypoints(20))
+    assert FAST.vehicle_timeout <= time.monotonic() - started < FAST.vehicle_timeout + 1.0
+
+
+def test_lost_final_ack_leaves_the_verdict_to_the_read_back(make_vehicle, connect):
+    vehicle = make_vehicle(script=Script(drop_final_ack=True))
+    result = connect(vehicle).upload_plan(VehiclePlan("uav1", Firmware.PX4, waypoints(8)))
+    assert result.verified, result.error
+    assert "mission: no final MISSION_ACK; checked by read-back" in result.notes
+
+
+def test_ardupilot_storage_normalisation_still_verifies(make_vehicle, connect):
+    vehicle = make_vehicle(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, script=Script(ardupilot_storage=True))
+    mission = waypoints(6)
+    speed = MissionItem(seq=6, frame=mavlink.MAV_FRAME_MISSION, command=mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                        param1=0, param2=18.5, param3=-1, autocontinue=0)
+    result = connect(vehicle).upload_plan(VehiclePlan("uav1", Firmware.ARDUPILOT, mission + [speed]))
+    assert result.verified, result.error
+    stored = vehicle.plans[0]
+    assert stored[0].z == 584.0 and stored[1].frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    assert stored[6].frame == mavlink.MAV_FRAME_GLOBAL and stored[6].autocontinue == 1
+
+
+def test_read_back_that_differs_is_not_verified_and_says_where(make_vehicle, connect):
+    vehicle = make_vehicle(script=Script(corrupt_readback_seq=3))
+    result = connect(vehicle).upload_plan(VehiclePlan("uav1", Firmware.PX4, waypoints(8)))
+    assert not result.verified
+    assert "read-back differs" in result.error and "seq 3 (MAV_CMD_NAV_WAYPOINT): z" in result.error
+
+
+def test_plan_for_the_other_firmware_is_refused_before_anything_is_sent(make_vehicle, connect):
+    vehicle = make_vehicle(autopilot=mavlink.MAV_AUTOPILOT_PX4)
+    result = connect(vehicle).upload_plan(VehiclePlan("uav1", Firmware.ARDUPILOT, waypoints(3)))
+    assert not result.verified
+    assert "runs px4" in result.error and "built for ardupilot" in result.error
+    assert vehicle.count_messages == 0
+
+
+def test_clear_and_set_current(make_vehicle, connect):
+    vehicle = make_vehicle()
+    client = connect(vehicle)
+    client.upload(waypoints(5))
+    client.set_current(3)
+    client.clear(MissionType.MISSION)
+    assert vehicle.plans[0] == [] and client.download() == []
+
+
+def test_empty_fence_upload_clears_an_old_fence(make_vehicle, connect):
+    vehicle = make_vehicle()
+    client = connect(vehicle)
+    client.upload(fence_circle(), MissionType.FENCE)
+    assert len(vehicle.plans[1]) == 1
+    report = client.upload([], MissionType.FENCE)
+    assert report.acked and vehicle.plans[1] == []
+
+
+def test_cancel_tells_the_vehicle_operation_cancelled(make_vehicle, connect):
+    vehicle = make_vehicle(script=Script(silent_after=2))
+    client = connect(vehicle, timing=replace(FAST, vehicle_timeout=30.0))
+    client.wait_heartbeat()
+    timer = threading.Timer(0.3, client.cancel)
+    timer.start()
+    with pytest.raises(MissionCancelled):
+        client.upload(waypoints(10))
+    assert vehicle.cancelled.wait(2.0)
+
+
+# --------------------------------------------------------------------------- several systems, one link
+
+
+def test_wrong_system_id_on_the_link_is_not_taken_for_the_target(make_vehicle, connect):
+    vehicle = make_vehicle(sysid=2)
+    with pytest.raises(MissionError, match=r"no heartbeat from system 1 .*heard system 2 component 1 \(MAV_AUTOPILOT_PX4\)"):
+        connect(vehicle, target_system=1, timing=replace(FAST, heartbeat_timeout=0.6)).wait_heartbeat()
+    assert vehicle.count_messages == 0
+
+
+def test_two_vehicles_on_one_ground_port_each_get_their_own_mission(make_vehicle):
+    with Link("udpin:127.0.0.1:0") as link:
+        port = link.conn.port.getsockname()[1]
+        one = make_vehicle(sysid=1, url=f"udpout:127.0.0.1:{port}")
+        two = make_vehicle(sysid=2, url=f"udpout:127.0.0.1:{port}")
+        plans = {1: VehiclePlan("uav1", Firmware.PX4, waypoints(30, alt=100)),
+                 2: VehiclePlan("uav2", Firmware.PX4, waypoints(40, alt=150))}
+        results = {}
+        clients = {sysid: MissionClient(link, target_system=sysid, timing=FAST) for sysid in plans}
+        threads = [threading.Thread(target=lambda s=s: results.__setitem__(s, clients[s].upload_plan(plans[s])))
+                   for s in plans]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+    assert results[1].verified and results[2].verified, (results[1].error, results[2].error)
+    assert len(one.plans[0]) == 30 and one.plans[0][0].z == pytest.approx(100)
+    assert len(two.plans[0]) == 40 and two.plans[0][0].z == pytest.approx(150)
+
+
+# --------------------------------------------------------------------------- signing
+
+
+def test_signed_link_with_the_right_key_verifies(make_vehicle, connect):
+    vehicle = make_vehicle(signing_key=KEY)
+    result = connect(vehicle, signing_key=KEY).upload_plan(VehiclePlan("uav1", Firmware.PX4, waypoints(10)))
+    assert result.verified, result.error
+    assert vehicle.conn.mav.signing.goodsig_count > 10
+
+
+def test_unsigned_client_is_refused_by_a_signing_vehicle_with_a_hint(make_vehicle, connect):
+    vehicle = make_vehicle(signing_key=KEY)
+    result = connect(vehicle).upload_plan(VehiclePlan("uav1", Firmware.PX4, waypoints(3)))
+    assert not result.verified
+    assert "never requested" in result.error and "needs --signing-key" in result.error
+    assert vehicle.plans[0] == [] and vehicle.conn.mav.signing.reject_count > 0
+
+
+def test_wrong_key_drops_the_vehicle_and_says_so(make_vehicle, connect):
+    vehicle = make_vehicle(signing_key=KEY)
+    client = connect(vehicle, signing_key=bytes(32), timing=replace(FAST, heartbeat_timeout=0.6))
+    result = client.upload_plan(VehiclePlan("uav1", Firmware.PX4, waypoints(3)))
+    assert not result.verified
+    assert "missing or wrong signature" in result.error
+    assert vehicle.plans[0] == []
+
+
+# --------------------------------------------------------------------------- read-back tolerance
+
+
+def _f32(v: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", v))[0]
+
+
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(p=st.tuples(finite, finite, finite, finite), z=st.floats(min_value=-500, max_value=5000))
+def test_float32_transport_of_params_and_z_is_not_a_difference(p, z):
+    sent = MissionItem(seq=1, frame=6, command=16, param1=p[0], param2=p[1], param3=p[2], param4=p[3], z=z)
+    got = replace(sent, param1=_f32(p[0]), param2=_f32(p[1]), param3=_f32(p[2]), param4=_f32(p[3]), z=_f32(z))
+    for autopilot in (mavlink.MAV_AUTOPILOT_PX4, mavlink.MAV_AUTOPILOT_GENERIC, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA):
+        assert readback_differences(sent, got, autopilot) == []
+
+
+@settings(max_examples=200, deadline=None)
+@given(z=st.floats(min_value=0, max_value=5000), dz=st.floats(min_value=0.02, max_value=100))
+def test_a_real_altitude_change_is_a_difference_on_every_firmware(z, dz):
+    sent = MissionItem(seq=1, frame=6, command=16, z=z)
+    got = replace(sent, z=z + dz)
+    for autopilot in (mavlink.MAV_AUTOPILOT_PX4, mavlink.MAV_AUTOPILOT_GENERIC, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA):
+        assert any(d.startswith("z ") for d in readback_differences(sent, got, autopilot))
+
+
+def test_ardupilot_home_at_seq_0_is_compared_by_command_only():
+    sent = MissionItem(seq=0, frame=6, command=16, x=1, y=2, z=0)
+    home = MissionItem(seq=0, frame=0, command=16, x=-353632610, y=1491652300, z=584.0)
+    assert readback_differences(sent, home, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA) == []
+    assert readback_differences(sent, home, mavlink.MAV_AUTOPILOT_PX4) != []
+    assert readback_differences(sent, replace(home, command=22), mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA) != []
+
+
+def test_autocontinue_is_compared_except_on_ardupilot():
+    sent = MissionItem(seq=2, frame=2, command=178, autocontinue=0, param2=15)
+    got = replace(sent, autocontinue=1)
+    assert readback_differences(sent, got, mavlink.MAV_AUTOPILOT_PX4) == ["autocontinue 0 != 1"]
+    assert readback_differences(sent, replace(got, frame=0), mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA) == []
+    assert readback_differences(sent, replace(got, frame=0, autocontinue=0), mavlink.MAV_AUTOPILOT_PX4) != []
+
+
+def test_missing_items_are_reported_as_a_count_mismatch():
+    sent = waypoints(5)
+    assert compare_plans(sent, sent[:4], mavlink.MAV_AUTOPILOT_PX4) == ["4 items on the vehicle, 5 uploaded"]
