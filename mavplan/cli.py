@@ -83,9 +83,10 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
         if not port.isdigit() or not 0 < int(port) < 65536:
             raise InputError(Problem(given[0][0], given[0][1], "[HOST:]PORT with a port 1..65535"))
     key = parse_signing_key(signing_key) if signing_key is not None else None
-    plans = load_plans(path)
     directory = path if path.is_dir() else path.parent
-    targets = targets_for(plans, url=url, baud=baud, sysid=sysid, scenario=scenario_links(directory))
+    scenario = scenario_links(directory)
+    plans = load_plans(path, waypoints_firmware=scenario.firmware)
+    targets = targets_for(plans, url=url, baud=baud, sysid=sysid, scenario=scenario.targets)
     results = upload_plans(
         plans, targets, signing_key=key, timeout=timeout, retries=retries, progress=True, dry_run=dry_run, console=console
     )
@@ -216,9 +217,10 @@ def report_command(solution_path: Path, out_dir: Path | None, firmware: str | No
 @click.option("--limit", type=click.IntRange(min=0), default=None,
               help="Run at most this many of the missing points now (the rest on the next run).")
 @click.option("--retry-failed", is_flag=True, help="Run again the points whose CSV row records an error.")
+@click.option("--fresh", is_flag=True, help="Ignore the existing CSV and run every point again (e.g. after an optimizer change).")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 def sweep_command(sweep_file: Path, out_dir: Path | None, scheduler: str | None, workers: int | None,
-                  limit: int | None, retry_failed: bool, no_progress: bool) -> None:
+                  limit: int | None, retry_failed: bool, fresh: bool, no_progress: bool) -> None:
     """Solve a grid of scenario variants in parallel; write one CSV and a throughput figure.
 
     Points already in the CSV are not run again.  Exit status 1 when a point failed
@@ -237,7 +239,7 @@ def sweep_command(sweep_file: Path, out_dir: Path | None, scheduler: str | None,
         f"base {spec.base_path}"
     )
     outcome = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, limit=limit,
-                        retry_failed=retry_failed, progress=not no_progress)
+                        retry_failed=retry_failed, fresh=fresh, progress=not no_progress)
     missing = outcome.total - len([p for p in spec.points() if p.point_id in outcome.rows])
     console.print(
         f"{len(outcome.executed)} points run now, {outcome.already_done} already done, "

@@ -60,12 +60,13 @@ def run_plan(
     on_iteration: Callable | None = None,
 ) -> PlanResult:
     """Plan ``scenario_file`` end to end; raises JobError when the plan is infeasible or a stage fails."""
-    from mavplan.check import check_solution
-    from mavplan.optimize import optimize
-
     console = console or Console()
     started = time.perf_counter()
     scenario = prepare_scenario(scenario_file, radius_scale=radius_scale, no_angle=no_angle)
+
+    from mavplan.check import check_solution
+    from mavplan.optimize import optimize
+
     out_dir = Path(out_dir) if out_dir is not None else Path("out") / scenario.name
     console.print(
         f"[bold]{scenario.name}[/bold]: {scenario.n_uavs} UAVs, {scenario.n_gts} ground terminals, "

@@ -374,9 +374,9 @@ def convergence(solution: Solution) -> Figure:
     ax.grid(True, alpha=0.3)
     ax.set_xlabel("BCD iteration")
     ax.set_ylabel("worst-case throughput (bit/Hz)")
-    seconds = solution.history[-1].seconds if solution.history else None
-    extra = f", {seconds:.1f} s" if seconds is not None else ""
-    ax.set_title(f"Convergence of Algorithm 1 ({len(solution.history)} records{extra})\n{solution.scenario_name}")
+    iterations = max((h.iteration for h in solution.history), default=0)
+    seconds = f", {solution.history[-1].seconds:.1f} s" if solution.history else ""
+    ax.set_title(f"Convergence: {iterations} BCD iterations after the initial point (0){seconds}\n{solution.scenario_name}")
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     return fig
@@ -390,7 +390,7 @@ def kinematics(solution: Solution, scenario: Scenario) -> Figure:
     turn = model.turn_angles_deg(q)
     climb = model.climb_angles_deg(q)
     legs = np.arange(1, speed.shape[1] + 1)
-    fig = Figure(figsize=(8.0, 8.0))
+    fig = Figure(figsize=(9.5, 8.0))
     ax_speed, ax_turn, ax_climb = fig.subplots(3, 1, sharex=True)
     colours = uav_colours(len(solution.uav_names))
     for u, (name, colour) in enumerate(zip(solution.uav_names, colours)):
@@ -415,7 +415,7 @@ def kinematics(solution: Solution, scenario: Scenario) -> Figure:
     ax_climb.set_xlabel("leg n (from waypoint n-1 to n)")
     for ax in (ax_speed, ax_turn, ax_climb):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, loc="upper right")
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.suptitle("Speed, turn and climb per leg against the limits\n" + _subtitle(solution), fontsize=11)
     fig.tight_layout()
     return fig

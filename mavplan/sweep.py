@@ -63,7 +63,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 import yaml
 
-from mavplan.errors import InputError, Problem
+from mavplan.errors import InputError, JobError, Problem
 from mavplan.fileio import write_bytes, write_text
 
 SWEEP_VERSION = 1
@@ -292,9 +292,8 @@ def parse_sweep(document: Any, *, source: str, base_dir: Path) -> SweepSpec:
             base_document = load_scenario(base_path).document
         except InputError as exc:
             problems.extend(Problem(f"base ({base}): {p.path}", p.value, p.expected) for p in exc.problems)
-    if problems and base_document is None:
+    if base_document is None:  # nothing else can be checked without the base scenario
         raise InputError(problems, source)
-    assert base_document is not None
     n_uavs = len(base_document["uavs"])
 
     def settings_of(section: str, value: Any) -> dict[str, Any]:
@@ -575,7 +574,7 @@ class _Client:
             try:
                 self.client = Client(address, timeout="10s")
             except (OSError, TimeoutError) as exc:
-                raise InputError(Problem("--scheduler", address, f"the address of a reachable Dask scheduler ({exc})")) from None
+                raise JobError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
         else:
             n = workers or max(1, min(os.cpu_count() or 1, n_tasks))
             self.cluster = LocalCluster(
@@ -597,6 +596,7 @@ def run_sweep(
     workers: int | None = None,
     limit: int | None = None,
     retry_failed: bool = False,
+    fresh: bool = False,
     optimizer: Optimizer | None = None,
     checker: Checker | None = None,
     progress: bool = True,
@@ -606,11 +606,12 @@ def run_sweep(
 
     Every completed point rewrites the CSV atomically, so an interrupted sweep
     keeps what it finished and a restart runs only the rest.  ``limit`` caps how
-    many points this call runs.
+    many points this call runs; ``fresh`` ignores the existing CSV (after the
+    optimizer changed: point ids hash the inputs, not the code).
     """
     out = Path(out_dir)
     csv_path = out / f"{spec.name}.csv"
-    rows = read_results(csv_path)
+    rows = {} if fresh else read_results(csv_path)
     points = spec.points()
     by_id = {p.point_id: p for p in points}
 

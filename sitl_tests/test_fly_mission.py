@@ -447,3 +447,47 @@ def test_hand_built_square_is_accepted_and_read_back_by_the_mock_vehicle(firmwar
     corners = fp.timed_enu
     assert np.allclose(np.diff(fp.planned_s), 600.0 / (20.0 * 1.066))
     assert corners.shape == (4, 3)
+
+
+@pytest.mark.parametrize("firmware", [Firmware.ARDUPILOT, Firmware.PX4])
+def test_builder_mission_from_a_solution_file_is_picked_by_sysid_and_verifies_on_the_mock(firmware, tmp_path):
+    """``MAVPLAN_SITL_SOLUTION`` path: missions/plane_sitl.yaml with straight-line trajectories."""
+    from mavplan.check import worst_case_rates
+    from mavplan.link.client import connect
+    from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig
+    from mavplan.model import NO_GT
+    from mavplan.scenario import load_scenario
+    from mavplan.solution import Solution, write_solution
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "missions" / "plane_sitl.yaml")
+    n = scenario.n_slots
+    t = np.linspace(0.0, 1.0, n + 1)[None, :, None]
+    trajectories = scenario.starts[:, None, :] * (1 - t) + scenario.ends[:, None, :] * t
+    schedule = np.full((n, scenario.n_uavs), NO_GT, dtype=int)
+    power = np.full((scenario.n_gts, n), scenario.radio.p_mean_w)
+    rates = worst_case_rates(trajectories, schedule, power, scenario)
+    solution = Solution(
+        scenario_name=scenario.name, scheme="no-opt", slot_s=scenario.slot_s, uav_names=list(scenario.uav_names),
+        trajectories=trajectories, gt_names=list(scenario.gt_names), schedule=schedule, power_w=power,
+        throughput_bits_per_hz=float(scenario.slot_s * rates.sum()), scenario_document=scenario.document,
+    )
+    path = write_solution(solution, tmp_path / "solution.json")
+
+    fp = from_solution(path, firmware, sysid=2)
+    assert fp.source.endswith("UAV uav2")
+    assert fp.planned_s[0] == 0.0 and fp.planned_s[-1] == pytest.approx(scenario.horizon_s, rel=0.05)
+    assert np.allclose(fp.timed_enu[0], scenario.starts[1], atol=1.0)  # uav2 starts at (-1200, -600, 120)
+    with MockFleet([MockVehicleConfig(sysid=2, firmware=firmware, home=fp.plan.home_lat_lon_alt,
+                                      heartbeat_interval_s=0.2)]) as fleet:
+        link, client = connect(fleet.urls[0])
+        try:
+            client.wait_heartbeat(5.0)
+            result = client.upload_plan(fp.plan)
+            assert result.verified, result.error
+            client.set_current(fp.release_seq)
+        finally:
+            client.close()
+            link.close()
+        stored = fleet.vehicles[0].items()
+    assert [stored[s].command for s in fp.timed_seqs] == [C.MAV_CMD_NAV_WAYPOINT] * len(fp.timed_seqs)
+    assert stored[fp.hold_seq].command == C.MAV_CMD_NAV_LOITER_UNLIM

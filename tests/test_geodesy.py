@@ -65,7 +65,7 @@ def test_geodetic_to_enu_agrees_with_pymap3d_within_a_millimetre(origin):
     assert gap.max() < 1e-3
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(
     lat0=st.floats(-89.5, 89.5),
     lon0=st.floats(-180.0, 180.0),

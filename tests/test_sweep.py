@@ -6,7 +6,6 @@ import copy
 import csv
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
@@ -252,13 +251,22 @@ def test_interrupted_sweep_runs_only_the_missing_points_on_restart(tmp_path, das
 
 def test_failed_point_is_recorded_with_its_error_and_the_rest_complete(tmp_path, dask_cluster):
     path = _tiny_sweep(tmp_path, horizons=(-10, 10), schemes=("no-opt",))
-    result = CliRunner().invoke(cli, ["sweep", str(path), "-o", str(tmp_path), "--scheduler", dask_cluster.scheduler_address, "--no-progress"])
+    result = CliRunner().invoke(cli, ["sweep", str(path), "-o", str(tmp_path), "--scheduler", dask_cluster.scheduler_address])
     assert result.exit_code == 1, result.output
     assert "1 of 2 points failed" in result.output
     rows = {r["time.horizon"]: r for r in _results(tmp_path / "tiny.csv")}
     assert "time.horizon" in rows["-10"]["error"] and rows["-10"]["throughput_bits_per_hz"] == ""
     assert rows["10"]["error"] == "" and float(rows["10"]["throughput_bits_per_hz"]) > 0
     assert (tmp_path / "tiny.png").stat().st_size > 10_000
+
+    spec = load_sweep(path)
+    failed_id = rows["-10"]["point_id"]
+    again = run_sweep(spec, tmp_path, scheduler=dask_cluster.scheduler_address, progress=False)
+    assert again.executed == [] and again.failed == [failed_id]  # a failure counts as finished
+    retried = run_sweep(spec, tmp_path, scheduler=dask_cluster.scheduler_address, retry_failed=True, progress=False)
+    assert retried.executed == [failed_id]
+    fresh = run_sweep(spec, tmp_path, scheduler=dask_cluster.scheduler_address, fresh=True, progress=False)
+    assert sorted(fresh.executed) == sorted(r["point_id"] for r in rows.values())
 
 
 def test_sweep_figure_draws_one_curve_per_variant_over_the_swept_parameter(tmp_path):

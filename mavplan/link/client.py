@@ -13,18 +13,23 @@ What the client does on the wire, and why (sources in MAVLINK.md):
   requesting items, and every ``MISSION_REQUEST`` *and* ``MISSION_REQUEST_INT``
   is answered with ``MISSION_ITEM_INT`` (ArduPilot requests with the float
   message, 2.1).  ``MISSION_COUNT`` is re-sent when item 0 was never requested
-  (1.5 s, 5 retries, as QGC); duplicated requests are answered again;
-  ArduPilot's spurious ``INVALID_SEQUENCE`` acks while it keeps requesting are
-  tolerated; any other error ack ends the upload with its MAV_MISSION_RESULT
-  name; silence longer than the vehicle's own timeout (ArduPilot 8 s, PX4 5 s)
-  ends it too.
+  (1.5 s, 5 retries, as QGC); duplicated requests are answered again.  An
+  error ack is believed only when the vehicle stops making progress after it:
+  ArduPilot sends INVALID_SEQUENCE for a duplicated item, and DENIED for a
+  late request of an earlier download, while the upload goes on.  A believed
+  error ends the upload with its MAV_MISSION_RESULT name; silence longer than
+  the vehicle's own timeout (ArduPilot 8 s, PX4 5 s) ends it too; a "busy"
+  answer to MISSION_COUNT (PX4 ERROR, ArduPilot DENIED) is retried.
 * **Download** (1.3): ``MISSION_REQUEST_LIST`` -> ``MISSION_COUNT`` ->
   ``MISSION_REQUEST_INT`` per item (re-requested after 250 ms, 5 retries) ->
-  final ``MISSION_ACK``.
+  final ``MISSION_ACK``.  A download the vehicle aborts (PX4 does on a late
+  duplicate request) is started again, up to 5 times.
 * **Verification**: after an upload the client reads every plan type back and
   compares item by item, with the tolerances the firmware's storage implies
   (:func:`readback_differences`).  Only a verified upload counts: uploads to
   ArduPilot are not atomic, and a lost final ack proves nothing either way.
+* **Cancel** (1.4): :meth:`MissionClient.cancel` answers the vehicle with
+  ``MISSION_ACK(OPERATION_CANCELLED)``.
 
 All waits block on a queue fed by the link's reader thread, with the remaining
 time as timeout: no polling with sleeps.
@@ -32,6 +37,7 @@ time as timeout: no polling with sleeps.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import queue
 import struct
@@ -212,9 +218,11 @@ class Link:
 
     def _read_loop(self) -> None:
         conn = self.conn
+        # Parsing and packing share pymavlink state only through signing (timestamps): lock then.
+        lock = self._lock if self.signing_key is not None else contextlib.nullcontext()
         while not self._stop.is_set():
             try:
-                with self._lock:
+                with lock:
                     msg = conn.recv_msg()
             except (OSError, ValueError):
                 if self._stop.is_set():
@@ -416,6 +424,10 @@ def _stored_form(item: MissionItem, autopilot: int) -> MissionItem:
         if not item.is_global and item.frame != mavlink.MAV_FRAME_GLOBAL:
             x = y = 0
             z = 0.0
+        if item.mission_type == MissionType.FENCE:
+            z = 0.0  # fence points carry no altitude
+        elif item.mission_type == MissionType.RALLY:
+            z = _int(z)  # AP_Rally keeps whole metres
         if item.seq == 0 and item.mission_type == MissionType.MISSION:
             # seq 0 is home and reads back as the vehicle's real home: only the command counts.
             frame, x, y, z, params = mavlink.MAV_FRAME_GLOBAL, 0, 0, 0.0, [0.0] * 4
@@ -694,9 +706,10 @@ class MissionClient:
                         continue
                     if sent_last:
                         return report  # no final ack: the read-back decides
+                    last_ack = f"; its last ack was {report.tolerated_acks[-1]}" if report.tolerated_acks else ""
                     raise MissionError(
                         f"vehicle stopped requesting {kind} items after seq {max(requested)} of {count} "
-                        f"(silent for {silence:g} s)"
+                        f"(silent for {silence:g} s: rebooted, link lost or transfer abandoned{last_ack})"
                     )
                 if getattr(msg, "mission_type", 0) != int(mission_type):
                     continue  # a late message of another plan type's transfer
@@ -919,6 +932,7 @@ class MissionClient:
         the result carries the error.
         """
         started = time.monotonic()
+        uploading: MissionType | None = None  # the plan type being uploaded when an error struck
         items = {t: len(plan.items_of(t)) for t in MissionType}
         result = UploadResult(vehicle=plan.name, target=self.describe_target(), items=items)
         try:
@@ -928,7 +942,9 @@ class MissionClient:
             result.target = self.describe_target()
             self.check_firmware(plan.firmware)
             for mission_type in MissionType:
+                uploading = mission_type
                 report = self.upload(plan.items_of(mission_type), mission_type)
+                uploading = None
                 if report.tolerated_acks:
                     result.notes.append(
                         f"{mission_type_name(mission_type)}: ignored {len(report.tolerated_acks)} "
@@ -951,6 +967,12 @@ class MissionClient:
                     result.verified = True
         except MissionError as exc:
             result.error = str(exc)
+            ardupilot = self.vehicle is not None and self.vehicle.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+            if ardupilot and uploading in (MissionType.MISSION, MissionType.RALLY):  # its fence is written whole
+                result.error += (
+                    f"; ArduPilot uploads are not atomic: its {mission_type_name(uploading)} plan may now mix "
+                    "old and new items, upload again before flying"
+                )
         finally:
             result.seconds = time.monotonic() - started
         return result

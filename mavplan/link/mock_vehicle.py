@@ -82,7 +82,8 @@ PX4: requests with MISSION_REQUEST_INT (float MISSION_REQUEST after the GCS
 used the float messages); uploads are atomic (the new plan replaces the old one
 only after the last item); positional commands only in frames 0/3 (and 5/6 with
 MISSION_ITEM_INT), non-positional commands (DO_CHANGE_SPEED, DO_LAND_START,
-NAV_DELAY, DO_JUMP, RTL ...) only in frame 2, others UNSUPPORTED_FRAME; no
+NAV_DELAY, DO_JUMP, RTL ...) only in frame 2 (a command in the other kind of
+frame -> UNSUPPORTED; any other frame -> UNSUPPORTED_FRAME); no
 NAV_LOITER_TURNS (UNSUPPORTED); fence/rally commands inside mission_type 0 and
 fence polygons with fewer than 3 vertices -> ERROR; an out-of-order item is
 ignored; a re-sent last item after completion is re-ACKed ACCEPTED; a re-sent
@@ -94,8 +95,16 @@ a mission later); the mock reports it at upload as INVALID_PARAM5_X/6_Y so that
 the error is visible (``MockVehicleConfig.check_coordinates``).  Read-back: WP
 param3 lost, yaw (param4) wrapped to 0..360, frame 5/6 (or 0/3 in float mode).
 
+Code read for this: PX4-Autopilot ``src/modules/mavlink/mavlink_mission.cpp``
+(parse/format_mavlink_mission_item, handle_mission_*), ArduPilot
+``libraries/GCS_MAVLink/MissionItemProtocol.cpp`` and
+``libraries/AP_Mission/AP_Mission.cpp`` (sanity_check_params,
+mavlink_int_to_mission_cmd).
+
 Not modelled: MAVLink 1 framing of outgoing messages, opaque_id (pymavlink
-2.4.50 has no such field), partial lists, terrain frames on PX4, flight.
+2.4.50 has no such field), partial lists, terrain frames on PX4, ArduPilot's
+byte packing of commands other than those in ``ardupilot_mission_item`` (kept
+as sent), flight.
 """
 
 from __future__ import annotations

@@ -14,7 +14,6 @@ less into a :class:`~mavplan.errors.JobError` (exit status 1).
 
 from __future__ import annotations
 
-import importlib
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +26,7 @@ from rich.table import Table
 from mavplan.errors import InputError, JobError, Problem
 from mavplan.link.client import Link, MissionClient, Timing, UploadResult
 from mavplan.link.connection import normalize_url
-from mavplan.mission.items import MissionType, VehiclePlan
+from mavplan.mission.items import Firmware, MissionType, VehiclePlan
 
 
 @dataclass(frozen=True)
@@ -140,7 +139,7 @@ def upload_plans(
                 )
             )
         bars = Progress(
-            TextColumn("{task.description:<12}"),
+            TextColumn("{task.description}"),
             BarColumn(),
             MofNCompleteColumn(),
             TimeElapsedColumn(),
@@ -151,7 +150,7 @@ def upload_plans(
         with bars:
             for plan, client in zip(plans, clients):
                 total = 2 * sum(len(plan.items_of(t)) for t in MissionType)
-                task = bars.add_task(plan.name, total=max(total, 1))
+                task = bars.add_task(f"{plan.name} -> {client.describe_target()}", total=max(total, 1))
                 client.on_item = lambda task=task: bars.advance(task)
 
             def run(index: int) -> None:
@@ -193,15 +192,19 @@ def upload_plans(
 
 
 def results_table(results: Sequence[UploadResult]) -> Table:
-    """The final per-vehicle table: items per plan type, verified, seconds, what failed."""
-    table = Table(title="upload", show_lines=False)
-    table.add_column("vehicle")
-    table.add_column("target")
-    table.add_column("items", justify="right")
-    table.add_column("mission/fence/rally", justify="right")
-    table.add_column("verified")
-    table.add_column("seconds", justify="right")
-    table.add_column("error / notes", overflow="fold")
+    """The final per-vehicle table: items per plan type, verified, seconds, what failed.
+
+    ``seconds`` runs from the heartbeat wait to the end of the read-back.
+    The link of each vehicle is on its progress line; the table keeps the system id.
+    """
+    table = Table(title="upload")
+    table.add_column("vehicle", no_wrap=True)
+    table.add_column("sysid", justify="right", no_wrap=True)
+    table.add_column("items", justify="right", no_wrap=True)
+    table.add_column("mission/fence/rally", justify="right", no_wrap=True)
+    table.add_column("verified", no_wrap=True)
+    table.add_column("seconds", justify="right", no_wrap=True)
+    table.add_column("error / notes", overflow="fold", ratio=1)
     for r in results:
         counts = "/".join(str(r.items.get(t, 0)) for t in MissionType)
         if r.dry_run:
@@ -209,9 +212,8 @@ def results_table(results: Sequence[UploadResult]) -> Table:
         else:
             status = "[green]yes[/green]" if r.verified else "[red]NO[/red]"
         detail = r.error if r.error else "; ".join(r.notes)
-        table.add_row(
-            r.vehicle, r.target, str(sum(r.items.values())), counts, status, f"{r.seconds:.2f}", detail or ""
-        )
+        sysid = str(r.system_id) if r.system_id is not None else "-"
+        table.add_row(r.vehicle, sysid, str(sum(r.items.values())), counts, status, f"{r.seconds:.2f}", detail or "")
     return table
 
 
@@ -231,29 +233,35 @@ PLAN_SUFFIXES = (".plan", ".waypoints")
 
 
 def _reader(suffix: str):
-    """The reader for a mission file type (written in mavplan.mission by another stage)."""
-    module_name, function = {
-        ".plan": ("mavplan.mission.plan_file", "read_plan"),
-        ".waypoints": ("mavplan.mission.wpl", "read_waypoints"),
-    }[suffix]
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:  # pragma: no cover - only until the reader exists
-        raise InputError(Problem(suffix, module_name, f"the {suffix} reader ({exc})")) from exc
-    return getattr(module, function)
+    """The reader for a mission file type (mavplan.mission.plan_file / .wpl)."""
+    if suffix == ".plan":
+        from mavplan.mission.plan_file import read_plan
+
+        return read_plan
+    from mavplan.mission.wpl import read_waypoints
+
+    return read_waypoints
 
 
-def load_plans(path: str | Path) -> list[VehiclePlan]:
+def load_plans(path: str | Path, *, waypoints_firmware: Firmware | None = None) -> list[VehiclePlan]:
     """The plans in ``path``: one ``.plan`` or ``.waypoints`` file, or a directory of them.
 
     In a directory a UAV with both a ``.plan`` and a ``.waypoints`` file is
-    read from the ``.plan`` (it also carries fence and rally).
+    read from the ``.plan`` (it also carries fence and rally).  A
+    ``.waypoints`` file does not name its firmware: ``waypoints_firmware``
+    (the scenario's) or else ArduPilot, whose convention the format follows.
     """
     path = Path(path)
+
+    def read(file: Path) -> VehiclePlan:
+        if file.suffix == ".waypoints":
+            return _reader(".waypoints")(file, firmware=waypoints_firmware or Firmware.ARDUPILOT)
+        return _reader(file.suffix)(file)
+
     if path.is_file():
         if path.suffix not in PLAN_SUFFIXES:
-            raise InputError(Problem(str(path), path.suffix, "a .plan or .waypoints file, or a directory of them"))
-        return [_reader(path.suffix)(path)]
+            raise InputError(Problem("DIR|FILE", str(path), "a .plan or .waypoints file, or a directory of them"))
+        return [read(path)]
     if not path.is_dir():
         raise InputError(Problem("DIR|FILE", str(path), "an existing directory or mission file"))
     chosen: dict[str, Path] = {}
@@ -262,22 +270,30 @@ def load_plans(path: str | Path) -> list[VehiclePlan]:
             chosen.setdefault(file.stem, file)
     if not chosen:
         raise InputError(Problem("DIR", str(path), "a directory holding <uav>.plan or <uav>.waypoints files"))
-    return [_reader(file.suffix)(file) for _stem, file in sorted(chosen.items())]
+    return [read(file) for _stem, file in sorted(chosen.items())]
 
 
-def scenario_links(directory: Path) -> dict[str, Target]:
-    """Each UAV's link from the scenario embedded in ``directory/solution.json`` (empty if none)."""
-    solution_path = directory / "solution.json"
+@dataclass(frozen=True)
+class ScenarioLinks:
+    """What the scenario embedded in ``solution.json`` says about uploading: links and firmware."""
+
+    targets: dict[str, Target]
+    firmware: Firmware | None
+
+
+def scenario_links(directory: Path) -> ScenarioLinks:
+    """Each UAV's ``link`` (and the firmware) from ``directory/solution.json``; empty if there is none."""
+    solution_path = Path(directory) / "solution.json"
     if not solution_path.is_file():
-        return {}
+        return ScenarioLinks({}, None)
     from mavplan.solution import read_solution, scenario_of
 
     scenario = scenario_of(read_solution(solution_path), source=str(solution_path))
-    out: dict[str, Target] = {}
+    targets: dict[str, Target] = {}
     for name, link in zip(scenario.uav_names, scenario.uav_links):
         if link is not None:
-            out[name] = Target(url=link.url, system_id=link.sysid, component_id=link.compid)
-    return out
+            targets[name] = Target(url=link.url, system_id=link.sysid, component_id=link.compid)
+    return ScenarioLinks(targets, Firmware(scenario.vehicle.firmware))
 
 
 def targets_for(

@@ -22,7 +22,7 @@ API (stable; the exporters and ``mavplan export`` build on it)::
     b.notes              # everything a user should read (also in b.plan.notes)
     b.path_enu           # (P, 3) ENU m of the positional mission items, in mission order
 
-Keyword options of :func:`build_vehicle_plans` (all with defaults): ``min_spacing_m``,
+Keyword options of :func:`build_vehicle_plans` (all with defaults): ``time_tolerance_s``, ``min_spacing_m``,
 ``acceptance_radius_m``, ``groundspeed_ratio``, ``speed_step_m_s``, ``tau_s``,
 ``lead_s``, ``lead_in_min_m``, ``hold_radius_min_m``, ``takeoff_pitch_deg``,
 ``landing_alt_m``, ``landing_slope_deg``, ``max_items``, ``strict``.
@@ -68,10 +68,34 @@ heading, and overshot the first turn by 84 m):
 * the hold radius is at least ``hold_radius_min_m`` (80 m = WP_LOITER_RAD) and
   25 % above the turn radius at the lead-in speed and ``max_bank_deg``.
 
+Releasing a team so the schedule starts for all at wall-clock time T0: while
+each UAV loiters, send it ``MISSION_SET_CURRENT(release_seq)`` (or
+``MAV_CMD_DO_SET_MISSION_CURRENT``) at the first moment ``now +
+release.time_to_start_s(position) >= T0``, with T0 later than every UAV's
+``time_to_start_s`` from anywhere on its circle (``release_to_start_s`` +
+``2 pi r / v`` is a safe bound).  ``time_to_start_s`` assumes a straight
+flight to A at the lead-in speed: exact from the release point (heading along
+the course), short by up to about ``pi r / v`` from the far side of the circle,
+where the UAV first turns back toward A -- so release near the release point.
+
+Simplification (:mod:`mavplan.mission.simplify`): Douglas-Peucker in 3-D keeps
+every optimized point within ``tolerance_m`` of its flown leg, and, with the
+planned times, within ``time_tolerance_s`` (a quarter slot) of the clock when
+its leg is flown at one speed, so a speed change on a straight line keeps its
+waypoint.  ``max_deviation_m`` is the true largest distance of any optimized
+point or segment from its flown leg (an upper bound of the two-sided distance
+of the polylines).
+
 Waypoint spacing and acceptance: ArduPlane completes a waypoint inside
 param2 (set small, ``acceptance_radius_m`` = 3 m, so it does not turn tens of
 metres early) or on crossing the line through the waypoint perpendicular to
 the leg, so close waypoints are completed in order (SITL: all of 50 at 25 m).
+The trade-off: param2 > 0 replaces ArduPlane's own anticipation
+``min(WP_RADIUS, L1) x turn / 90 deg`` (11 m for a 20-degree turn), so with
+3 m it starts each turn at the waypoint and overshoots by about
+``R (1 - cos turn)`` on the outside (5 m for 20 degrees at R = 80 m) instead
+of cutting the corner by a similar amount; ``acceptance_radius_m=0`` gives the
+firmware default back.
 PX4 switches to the next waypoint at max(NAV_ACC_RAD, L1 ~ 70 m): waypoints
 closer than that are passed one after another as soon as they come within
 70 m, so the UAV tracks a leg that ends up to 70 m ahead and cuts curves.
@@ -83,7 +107,16 @@ the flown legs, so they change no geometry.
 Speed (see :mod:`mavplan.mission.timing`): DO_CHANGE_SPEED only where the
 leg speed changes by more than ``speed_step_m_s``, issued ``lead_s`` ahead,
 clamped to ``airspeed_min..airspeed_max`` (noted); ``timing`` says whether the
-arrivals stay within one slot of the schedule's clock.
+arrivals stay within one slot of the schedule's clock.  A DO item placed right
+after NAV item X starts when X completes, on both firmwares (ArduPilot's
+``AP_Mission::advance_current_nav_cmd`` starts the DO items it meets on the way
+to the next NAV item; PX4 runs items in sequence), so each speed command sits
+after the waypoint whose completion should trigger it.  Commands are airspeed;
+``groundspeed_ratio`` (ground speed / commanded airspeed, 1.066 in ArduPlane
+SITL) converts the plan's ground speeds.
+
+Yaw: NAV_WAYPOINT param4 is NaN on PX4 (keep the yaw mode, what QGC writes)
+and 0 on ArduPilot (which ignores it for planes and rejects NaN elsewhere).
 
 PX4 and the end behaviour: PX4 rejects a fixed-wing mission without a landing
 by default (MIS_TKO_LAND_REQ = 2), so for ``end: loiter`` and ``end: rtl`` a
@@ -121,14 +154,31 @@ from mavplan.mission.items import Firmware, MissionItem, VehiclePlan, deg_to_e7
 from mavplan.mission.simplify import Simplification, simplify_trajectory
 from mavplan.mission.timing import SpeedPlan, SpeedSettings, TimingCheck, plan_speeds, simulate_arrivals
 
-#: Most mission items a firmware stores (incl. ArduPilot's home item): MAVLINK.md 2.1.
-MAX_ITEMS = {Firmware.ARDUPILOT: 700, Firmware.PX4: 500}
-#: Legs shorter than this are merged (m): ArduPlane completes close waypoints in order;
-#: PX4 switches at its ~70 m L1 distance.
-MIN_SPACING_M = {Firmware.ARDUPILOT: 20.0, Firmware.PX4: 70.0}
-#: How far before a waypoint the firmware counts it as reached (m): ArduPlane at
-#: param2 (acceptance) or its finish line, PX4 at the L1 switch distance.
-PX4_SWITCH_DISTANCE_M = 70.0
+@dataclass(frozen=True)
+class FirmwareRules:
+    """What differs between the firmwares when building a fixed-wing mission (MAVLINK.md 2.1-2.3)."""
+
+    firmware: Firmware
+    max_items: int  # most mission items stored (incl. ArduPilot's home item)
+    min_spacing_m: float  # shorter legs are merged
+    switch_distance_m: float | None  # how far before a waypoint it counts as reached; None: param2
+    home_item: bool  # home as seq 0
+    takeoff_uses_position: bool  # NAV_TAKEOFF lat/lon give the takeoff course
+    waypoint_yaw: float  # NAV_WAYPOINT param4
+    landing_required: bool  # a fixed-wing mission without a landing is rejected
+
+
+RULES = {
+    # ArduPlane: ~700 items on Pixhawk-class boards; completes close waypoints in order
+    # (finish line); ignores takeoff lat/lon; NaN only in param4 of WP/LAND/TAKEOFF.
+    Firmware.ARDUPILOT: FirmwareRules(Firmware.ARDUPILOT, 700, 20.0, None, True, False, 0.0, False),
+    # PX4: 500 items on NuttX; switches at max(NAV_ACC_RAD, L1 ~ 70 m); NaN yaw = keep;
+    # MIS_TKO_LAND_REQ = 2 wants a landing in every fixed-wing mission.
+    Firmware.PX4: FirmwareRules(Firmware.PX4, 500, 70.0, 70.0, False, True, math.nan, True),
+}
+#: The item limit and minimum spacing per firmware (the defaults of ``max_items`` / ``min_spacing_m``).
+MAX_ITEMS = {fw: r.max_items for fw, r in RULES.items()}
+MIN_SPACING_M = {fw: r.min_spacing_m for fw, r in RULES.items()}
 
 _POSITIONAL_FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 _NONPOSITIONAL_FRAME = mavlink.MAV_FRAME_MISSION
@@ -316,6 +366,7 @@ class BuildOptions:
     """Everything tunable about mission building (m, m/s, s, deg); see the module docstring."""
 
     tolerance_m: float = 5.0
+    time_tolerance_s: float | None = None  # None: a quarter slot (a dropped point's clock error at one speed)
     min_spacing_m: float | None = None  # None: MIN_SPACING_M[firmware]
     acceptance_radius_m: float = 3.0  # NAV_WAYPOINT param2
     groundspeed_ratio: float = 1.0
@@ -332,13 +383,12 @@ class BuildOptions:
 
     def problems(self) -> list[Problem]:
         out = []
-        positive = ("tolerance_m", "acceptance_radius_m", "groundspeed_ratio", "speed_step_m_s", "tau_s",
-                    "hold_radius_min_m", "landing_alt_m")
+        positive = ("tolerance_m", "groundspeed_ratio", "speed_step_m_s", "tau_s", "hold_radius_min_m", "landing_alt_m")
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 out.append(Problem(name, v, "a finite number > 0"))
-        for name in ("lead_in_min_m", "min_spacing_m", "lead_s"):
+        for name in ("acceptance_radius_m", "lead_in_min_m", "min_spacing_m", "lead_s", "time_tolerance_s"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v >= 0):
                 out.append(Problem(name, v, "a finite number >= 0"))
@@ -373,8 +423,10 @@ class _Prepared:
 
 def _prepare(u: int, name: str, q: np.ndarray, slot_s: float, scenario, fw: Firmware, opt: BuildOptions) -> _Prepared:
     v = scenario.vehicle
+    rules = RULES[fw]
     min_spacing = MIN_SPACING_M[fw] if opt.min_spacing_m is None else opt.min_spacing_m
-    simp = simplify_trajectory(q, opt.tolerance_m, min_spacing, np.arange(len(q)) * slot_s, 0.25 * slot_s)
+    time_tol = 0.25 * slot_s if opt.time_tolerance_s is None else opt.time_tolerance_s
+    simp = simplify_trajectory(q, opt.tolerance_m, min_spacing, np.arange(len(q)) * slot_s, time_tol)
     notes: list[str] = []
     if simp.merged_indices:
         notes.append(
@@ -392,7 +444,7 @@ def _prepare(u: int, name: str, q: np.ndarray, slot_s: float, scenario, fw: Firm
         drift_budget_s=0.25 * slot_s,
         tau_s=opt.tau_s,
         lead_s=opt.tau_s if opt.lead_s is None else opt.lead_s,
-        reach_m=PX4_SWITCH_DISTANCE_M if fw is Firmware.PX4 else opt.acceptance_radius_m,
+        reach_m=opt.acceptance_radius_m if rules.switch_distance_m is None else rules.switch_distance_m,
         snap_m=3.0,
     )
     speed = plan_speeds(q[idx], idx * slot_s, [float(i) for i in idx], settings)
@@ -444,7 +496,6 @@ def _landing(items: _ItemList, fw: Firmware, end_enu: np.ndarray, home: np.ndarr
         geometry.circles.append(("landing loiter", approach, radius))
         geometry.add_polyline("landing", np.array([approach, touchdown]))
         approach_len = glide
-        descend = approach
     legs.append(make_leg("landing", "landing loiter", length_m=2 * math.pi * radius, ground_speed_m_s=cruise_ground,
                          commanded_airspeed_m_s=cruise_air, turn_deg=0.0, turn_radius_m=radius, dz_m=0.0,
                          horizontal_m=2 * math.pi * radius, limits=limits))
@@ -454,90 +505,36 @@ def _landing(items: _ItemList, fw: Firmware, end_enu: np.ndarray, home: np.ndarr
     return start
 
 
-def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: BuildOptions, lead_time_s: float) -> BuiltMission:
-    v = scenario.vehicle
-    origin = scenario.origin
-    home = np.asarray(scenario.uav_homes[p.u], dtype=float)
-    q = p.q
-    speed = p.speed
-    notes = list(p.notes)
-    limits = VehicleLimits(v.airspeed_min, v.airspeed_max, v.max_bank_deg, v.max_climb_rate, opt.groundspeed_ratio)
-    cruise_air = min(max(v.cruise_speed, v.airspeed_min), v.airspeed_max)
-
-    # Geometry of the hold and the lead-in.
-    d = _first_course(q, home)
-    left = np.array([-d[1], d[0], 0.0])
-    q0 = q[0].copy()
-    radius = p.hold_radius
-    lead_in = p.lead_ground_speed * lead_time_s
-    a_point = q0 - lead_in * d
-    hold = a_point - 3.0 * radius * d
-    release_point = hold + radius * left  # clockwise loiter heads along d here
-    release_to_start = (float(np.linalg.norm((a_point - release_point)[:2])) + lead_in) / p.lead_ground_speed
-
-    home_geo = enu_points_to_geodetic(home, origin)[0]
-    items = _ItemList(origin, home)
-    if fw is Firmware.ARDUPILOT:
-        items.home_item(home_geo[0], home_geo[1], home_geo[2])
-
-    # Takeoff: ArduPilot ignores lat/lon (put home there); PX4 takes them as the course.
-    to_hold = _unit_xy(hold - home)
-    course = to_hold if to_hold is not None else d
-    climb_out = v.takeoff_alt / v.max_climb_rate * v.cruise_speed
-    dist_hold = float(np.hypot(*(hold - home)[:2]))
-    takeoff_dist = min(max(climb_out, 100.0), max(dist_hold - radius, 100.0))
-    takeoff_point = home + takeoff_dist * course
-    takeoff_point[2] = home[2] + v.takeoff_alt
-    if fw is Firmware.ARDUPILOT:
-        items.nav(mavlink.MAV_CMD_NAV_TAKEOFF, home, p1=opt.takeoff_pitch_deg, z=v.takeoff_alt)
-        items.points[-1] = takeoff_point  # where it is expected to be when the takeoff completes
-    else:
-        items.nav(mavlink.MAV_CMD_NAV_TAKEOFF, takeoff_point, p1=opt.takeoff_pitch_deg, p4=math.nan, z=v.takeoff_alt)
-    items.change_speed(speed.commands[0].airspeed_m_s)
-    # Hold and lead-in at q0's height above home (level flight; the ENU up axis tilts away from
-    # the vertical by d/R, so equal ENU z would not be equal altitude).
-    z0 = float(relative_altitude(q0.reshape(1, 3), home, origin)[0])
-    hold_seq = items.nav(mavlink.MAV_CMD_NAV_LOITER_UNLIM, hold, p3=radius, z=z0)
-    release_seq = items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, a_point, p2=opt.acceptance_radius_m, z=z0)
-
-    # The timed part.
-    triggers: dict[int, list[float]] = {}
-    for c in speed.commands[1:]:
-        triggers.setdefault(c.trigger_index, []).append(c.airspeed_m_s)
-    timed_seqs: list[int] = []
-    for k, point in enumerate(speed.points):
-        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=opt.acceptance_radius_m))
-        for air in triggers.get(k, []):
-            items.change_speed(air)
-    if abs(speed.commands[-1].airspeed_m_s - cruise_air) > 0.05:
-        items.change_speed(cruise_air)
-
-    # Flown geometry (fence) and legs (flyability) so far.
-    geometry = FlownGeometry()
-    geometry.add_polyline("takeoff and transit", np.array([home, takeoff_point, hold]))
-    geometry.circles.append(("hold", hold, radius))
-    geometry.add_polyline("lead-in", np.array([release_point, a_point, q0]))
-    geometry.add_polyline("timed path", speed.points)
-    legs: list[Leg] = []
-    v_lead = p.lead_ground_speed
-    c0 = speed.commands[0].airspeed_m_s
-    legs.append(make_leg("hold", f"loiter seq {hold_seq}", length_m=2 * math.pi * radius, ground_speed_m_s=v_lead,
-                         commanded_airspeed_m_s=c0, turn_deg=0.0, turn_radius_m=radius, dz_m=0.0,
-                         horizontal_m=2 * math.pi * radius, limits=limits))
+def _lead_in_legs(v_lead: float, c0: float, hold_seq: int, radius: float, release_seq: int,
+                  release_point: np.ndarray, a_point: np.ndarray, q0: np.ndarray, q0_seq: int,
+                  limits: VehicleLimits) -> list[Leg]:
+    """The hold circle, release point -> A, and A -> q0, all at the lead-in speed ``v_lead``."""
     s_rel = float(np.linalg.norm((a_point - release_point)[:2]))
-    legs.append(make_leg("lead-in", f"release -> seq {release_seq}", length_m=s_rel, ground_speed_m_s=v_lead,
-                         commanded_airspeed_m_s=c0, turn_deg=0.0, turn_radius_m=math.inf, dz_m=0.0,
-                         horizontal_m=s_rel, limits=limits))
+    lead_in = float(np.linalg.norm((q0 - a_point)[:2]))
     turn_a = _turn_deg(a_point - release_point, q0 - a_point)
-    legs.append(make_leg("lead-in", f"seq {release_seq} -> {timed_seqs[0]}", length_m=lead_in, ground_speed_m_s=v_lead,
-                         commanded_airspeed_m_s=c0, turn_deg=turn_a, turn_radius_m=fillet_radius(turn_a, s_rel, lead_in),
-                         dz_m=0.0, horizontal_m=lead_in, limits=limits))
+    return [
+        make_leg("hold", f"loiter seq {hold_seq}", length_m=2 * math.pi * radius, ground_speed_m_s=v_lead,
+                 commanded_airspeed_m_s=c0, turn_deg=0.0, turn_radius_m=radius, dz_m=0.0,
+                 horizontal_m=2 * math.pi * radius, limits=limits),
+        make_leg("lead-in", f"release -> seq {release_seq}", length_m=s_rel, ground_speed_m_s=v_lead,
+                 commanded_airspeed_m_s=c0, turn_deg=0.0, turn_radius_m=math.inf, dz_m=0.0,
+                 horizontal_m=s_rel, limits=limits),
+        make_leg("lead-in", f"seq {release_seq} -> {q0_seq}", length_m=lead_in, ground_speed_m_s=v_lead,
+                 commanded_airspeed_m_s=c0, turn_deg=turn_a, turn_radius_m=fillet_radius(turn_a, s_rel, lead_in),
+                 dz_m=0.0, horizontal_m=lead_in, limits=limits),
+    ]
+
+
+def _timed_legs(speed: SpeedPlan, timed_seqs: list[int], a_point: np.ndarray, v_lead: float,
+                limits: VehicleLimits) -> list[Leg]:
+    """One leg per pair of timed waypoints; turns only at kept trajectory points (inserted
+    trigger waypoints lie on straight legs), the arc radius from the straight legs either side."""
     pts = speed.points
     lengths = speed.leg_lengths_m
     gspeeds = speed.leg_speeds_m_s
     commanded = speed.commanded_airspeed_of_leg()
-    # Turns happen at the optimized waypoints; inserted trigger waypoints lie on straight legs.
     vertices = [k for k in range(len(pts)) if not speed.inserted[k]]
+    legs: list[Leg] = []
     for k in range(len(pts) - 1):
         turn, r = 0.0, math.inf
         if not speed.inserted[k]:
@@ -554,6 +551,78 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
             horizontal_m=float(np.hypot(*(pts[k + 1] - pts[k])[:2])), limits=limits,
             turn_speed_m_s=float(gspeeds[k - 1]) if k > 0 else v_lead,
         ))
+    return legs
+
+
+def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: BuildOptions, lead_time_s: float) -> BuiltMission:
+    v = scenario.vehicle
+    origin = scenario.origin
+    home = np.asarray(scenario.uav_homes[p.u], dtype=float)
+    q = p.q
+    speed = p.speed
+    notes = list(p.notes)
+    rules = RULES[fw]
+    limits = VehicleLimits(v.airspeed_min, v.airspeed_max, v.max_bank_deg, v.max_climb_rate, opt.groundspeed_ratio)
+    cruise_air = min(max(v.cruise_speed, v.airspeed_min), v.airspeed_max)
+
+    # Geometry of the hold and the lead-in.
+    d = _first_course(q, home)
+    left = np.array([-d[1], d[0], 0.0])
+    q0 = q[0].copy()
+    radius = p.hold_radius
+    lead_in = p.lead_ground_speed * lead_time_s
+    a_point = q0 - lead_in * d
+    hold = a_point - 3.0 * radius * d
+    release_point = hold + radius * left  # clockwise loiter heads along d here
+    release_to_start = (float(np.linalg.norm((a_point - release_point)[:2])) + lead_in) / p.lead_ground_speed
+
+    home_geo = enu_points_to_geodetic(home, origin)[0]
+    items = _ItemList(origin, home)
+    if rules.home_item:
+        items.home_item(home_geo[0], home_geo[1], home_geo[2])
+
+    # Takeoff: ArduPilot ignores lat/lon (put home there); PX4 takes them as the course.
+    to_hold = _unit_xy(hold - home)
+    course = to_hold if to_hold is not None else d
+    climb_out = v.takeoff_alt / v.max_climb_rate * v.cruise_speed
+    dist_hold = float(np.hypot(*(hold - home)[:2]))
+    takeoff_dist = min(max(climb_out, 100.0), max(dist_hold - radius, 100.0))
+    takeoff_point = home + takeoff_dist * course
+    takeoff_point[2] = home[2] + v.takeoff_alt
+    if rules.takeoff_uses_position:
+        items.nav(mavlink.MAV_CMD_NAV_TAKEOFF, takeoff_point, p1=opt.takeoff_pitch_deg, p4=math.nan, z=v.takeoff_alt)
+    else:
+        items.nav(mavlink.MAV_CMD_NAV_TAKEOFF, home, p1=opt.takeoff_pitch_deg, z=v.takeoff_alt)
+        items.points[-1] = takeoff_point  # where it is expected to be when the takeoff completes
+    items.change_speed(speed.commands[0].airspeed_m_s)
+    # Hold and lead-in at q0's height above home (level flight; the ENU up axis tilts away from
+    # the vertical by d/R, so equal ENU z would not be equal altitude).
+    z0 = float(relative_altitude(q0.reshape(1, 3), home, origin)[0])
+    hold_seq = items.nav(mavlink.MAV_CMD_NAV_LOITER_UNLIM, hold, p3=radius, z=z0)
+    wp_yaw = rules.waypoint_yaw
+    release_seq = items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, a_point, p2=opt.acceptance_radius_m, p4=wp_yaw, z=z0)
+
+    # The timed part.
+    triggers: dict[int, list[float]] = {}
+    for c in speed.commands[1:]:
+        triggers.setdefault(c.trigger_index, []).append(c.airspeed_m_s)
+    timed_seqs: list[int] = []
+    for k, point in enumerate(speed.points):
+        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=opt.acceptance_radius_m, p4=wp_yaw))
+        for air in triggers.get(k, []):
+            items.change_speed(air)
+    if abs(speed.commands[-1].airspeed_m_s - cruise_air) > 0.05:
+        items.change_speed(cruise_air)
+
+    # Flown geometry (fence) and legs (flyability) so far.
+    geometry = FlownGeometry()
+    geometry.add_polyline("takeoff and transit", np.array([home, takeoff_point, hold]))
+    geometry.circles.append(("hold", hold, radius))
+    geometry.add_polyline("lead-in", np.array([release_point, a_point, q0]))
+    geometry.add_polyline("timed path", speed.points)
+    legs = _lead_in_legs(p.lead_ground_speed, speed.commands[0].airspeed_m_s, hold_seq, radius, release_seq,
+                         release_point, a_point, q0, timed_seqs[0], limits)
+    legs += _timed_legs(speed, timed_seqs, a_point, p.lead_ground_speed, limits)
 
     # The end.
     end = q[-1].copy()
@@ -566,20 +635,20 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
         legs.append(make_leg("end", f"loiter seq {s_end}", length_m=2 * math.pi * end_radius, ground_speed_m_s=cruise_ground,
                              commanded_airspeed_m_s=cruise_air, turn_deg=0.0, turn_radius_m=end_radius, dz_m=0.0,
                              horizontal_m=2 * math.pi * end_radius, limits=limits))
-        land_note_needed = fw is Firmware.PX4
+        land_note_needed = rules.landing_required
     elif v.end == "rtl":
         items.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
         geometry.add_polyline("return to launch", np.array([end, home]))
-        land_note_needed = fw is Firmware.PX4
+        land_note_needed = rules.landing_required
     if v.end == "land" or land_note_needed:
         start_land = _landing(items, fw, end, home, end_radius, opt, cruise_air, geometry, legs, limits)
         if land_note_needed:
             notes.append(
-                f"PX4 requires a landing in a fixed-wing mission (MIS_TKO_LAND_REQ=2): a landing sequence "
+                f"PX4 requires a landing in a fixed-wing mission by default (MIS_TKO_LAND_REQ=2): a landing sequence "
                 f"(DO_LAND_START seq {start_land}) follows the {v.end} item; it is flown only on "
                 f"MISSION_SET_CURRENT {start_land} or RTL with RTL_TYPE=1"
             )
-    if fw is Firmware.ARDUPILOT:
+    if not rules.takeoff_uses_position:
         notes.append("ArduPilot ignores NAV_TAKEOFF lat/lon: it climbs out on its heading at arming; "
                      "point it toward the hold before launch")
 
@@ -662,6 +731,8 @@ def build_vehicle_plans(
         problems.append(Problem("trajectories", f"shape {traj.shape}", "(U, N+1, 3) finite ENU metres, N >= 1"))
     if not (solution.slot_s > 0 and math.isfinite(solution.slot_s)):
         problems.append(Problem("slot_s", solution.slot_s, "a slot length > 0 s"))
+    elif abs(solution.slot_s - scenario.slot_s) > 1e-9 * max(1.0, scenario.slot_s):
+        problems.append(Problem("slot_s", solution.slot_s, f"the scenario's slot {scenario.slot_s:g} s"))
     if problems:
         raise InputError(problems)
 

@@ -21,7 +21,11 @@ from mavplan.optimize.trajectory import TrajectoryProblem
 from mavplan.scenario import Scenario
 from mavplan.solution import IterationRecord, Solution
 
-SCHEMES = ("joint", "no-opt", "only-traj")
+# In the joint scheme the trajectory step optimizes for the previous iteration's schedule and
+# powers; after a few SCA steps those weights are stale and further steps steer towards a worse
+# local optimum.  Measured on missions/paper.yaml (bit/Hz, joint / no angle): 1 step 53.3 / 53.7,
+# 2: 54.1 / 54.1, 3: 54.2 / 54.2, 5: 54.1 / 54.1, 10: 53.9 / 53.9.  scenario.solver.sca_steps stays the cap.
+JOINT_SCA_STEPS = 3
 
 
 def run_scheme(
@@ -51,19 +55,8 @@ def run_scheme(
             def objective(traj, schedule=schedule, power=power):
                 return true_throughput(s, traj, schedule, power)
 
-            yield_to = None
-            if scheme == "joint":
-
-                def yield_to(traj, traj_value, sca_gain, schedule=schedule, power=power):
-                    """Stop the SCA once re-scheduling would gain more than the last SCA step did."""
-                    update = schedule_and_power(
-                        link_quality(s, traj), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s
-                    )
-                    return update.throughput - traj_value > sca_gain
-
-            q, value, taken = problem.improve(
-                q, schedule, power, objective, s.solver.sca_steps, s.solver.tolerance, yield_to
-            )
+            steps_cap = s.solver.sca_steps if scheme != "joint" else min(s.solver.sca_steps, JOINT_SCA_STEPS)
+            q, value, taken = problem.improve(q, schedule, power, objective, steps_cap, s.solver.tolerance)
             if scheme == "joint":
                 update = schedule_and_power(
                     link_quality(s, q), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s
@@ -78,6 +71,10 @@ def run_scheme(
             if change < s.solver.tolerance:
                 converged = True
                 break
+        if not converged:
+            notes.append(f"stopped after {limit} BCD iterations; the last relative change was {change:.2e} (tolerance {s.solver.tolerance:g})")
+        if scheme == "only-traj":
+            notes.append("only-traj: trajectories optimized; the initial association and P = p_mean kept")
     else:
         notes.append("no-opt: the initial trajectories, association and P = p_mean, not optimized")
     wall = time.perf_counter() - t_start
@@ -90,6 +87,8 @@ def run_scheme(
         "call_seconds": stats.call_seconds if stats else 0.0,
         "setup_seconds": stats.setup_seconds if stats else 0.0,
         "statuses": dict(stats.statuses) if stats else {},
+        "first_solve_seconds": stats.call_times[0] if stats and stats.call_times else 0.0,
+        "first_solve_solver_seconds": stats.solver_times[0] if stats and stats.solver_times else 0.0,
     }
     final = true_throughput(s, q, schedule, power)
     return Solution(

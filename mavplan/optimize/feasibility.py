@@ -47,10 +47,22 @@ def constraint_violations(s: Scenario, trajectories: np.ndarray, dist_tol: float
         if between.min() < lim.d_min - dist_tol:
             out.append(f"C8: two UAVs {between.min():.4f} m apart < d_min = {lim.d_min:g} m")
     if s.n_jammers:
-        rho = model.hemisphere_distance(q, s.jammer_positions, s.jammer_radii)
+        rho = signed_jammer_distance(s, q)
         if rho.min() < lim.jammer_margin - dist_tol:
             out.append(f"C10: {rho.min():.4f} m from an uncertainty region < margin {lim.jammer_margin:g} m")
     return out
+
+
+def signed_jammer_distance(s: Scenario, trajectories: np.ndarray) -> np.ndarray:
+    """Distance (m) of each waypoint outside each uncertainty hemisphere, negative inside, (U, N+1, J).
+
+    Above the estimate's height it is ``||q - c_j|| - Q_j``; below it no point of the
+    region is closer than the hemisphere distance of mavplan.model, which is >= 0.
+    """
+    q = np.asarray(trajectories, dtype=float)
+    diff = q[..., None, :] - s.jammer_positions
+    above = np.linalg.norm(diff, axis=-1) - s.jammer_radii
+    return np.where(diff[..., 2] >= 0, above, model.hemisphere_distance(q, s.jammer_positions, s.jammer_radii))
 
 
 def true_throughput(s: Scenario, trajectories: np.ndarray, schedule: np.ndarray, power_w: np.ndarray) -> float:

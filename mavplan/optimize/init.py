@@ -28,7 +28,7 @@ import numpy as np
 from mavplan import model
 from mavplan.errors import JobError
 from mavplan.model import NO_GT
-from mavplan.optimize.feasibility import constraint_violations
+from mavplan.optimize.feasibility import constraint_violations, signed_jammer_distance
 from mavplan.scenario import Scenario
 
 SEPARATION_FACTOR = 1.25  # tents separate conflicting paths by this multiple of d_min
@@ -141,8 +141,7 @@ def _jammer_clearance(s: Scenario, path: np.ndarray) -> float:
     """Smallest distance (m) beyond ``jammer_margin`` from any uncertainty region (inf without jammers)."""
     if not s.n_jammers:
         return math.inf
-    rho = model.hemisphere_distance(path, s.jammer_positions, s.jammer_radii)
-    return float(rho.min() - s.limits.jammer_margin)
+    return float(signed_jammer_distance(s, path).min() - s.limits.jammer_margin)
 
 
 # --------------------------------------------------------------------------- separation

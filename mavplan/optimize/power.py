@@ -62,4 +62,6 @@ def potential_power(gains: np.ndarray, levels: np.ndarray, p_peak: float) -> np.
     with np.errstate(divide="ignore"):
         inv = np.where(gains > 0, 1.0 / np.where(gains > 0, gains, 1.0), np.inf)
     lv = np.asarray(levels, dtype=float)[:, None]
-    return np.where(np.isinf(lv), np.where(gains > 0, p_peak, 0.0), np.clip(lv - inv, 0.0, p_peak))
+    with np.errstate(invalid="ignore"):  # inf - inf where the level is infinite; replaced by p_peak below
+        below_level = np.clip(lv - inv, 0.0, p_peak)
+    return np.where(np.isinf(lv), np.where(gains > 0, p_peak, 0.0), below_level)

@@ -66,15 +66,6 @@ class RateLinearization:
     e: np.ndarray  # (M, J, 3) unit vectors c_j -> q_op
 
 
-def rate_true(q, gt, power_w, jam_c, jam_q, jam_p, beta0, noise_w) -> np.ndarray:
-    """Worst-case rate (nats/s/Hz) of M links: ``log(1 + P beta0 / d^2 / (sigma2 + I))`` (above the estimates)."""
-    q = np.atleast_2d(q)
-    d2 = np.sum((q - gt) ** 2, axis=-1)
-    rho = np.linalg.norm(q[:, None, :] - jam_c[None], axis=-1) - jam_q[None]
-    interference = np.sum(jam_p * beta0 / rho**2, axis=-1) if len(jam_q) else 0.0
-    return np.log1p(power_w * beta0 / d2 / (noise_w + interference))
-
-
 def rate_linearization(q_op, gt, power_w, jam_c, jam_q, jam_p, beta0, noise_w) -> RateLinearization:
     """Tangent of ``f1`` in ``(d, rho)`` at ``q_op`` (M, 3) and the jammers' tangent directions."""
     q_op = np.atleast_2d(np.asarray(q_op, dtype=float))
@@ -188,13 +179,6 @@ def turn_surrogate_margin(a: np.ndarray, b: np.ndarray, lin: TurnLinearization) 
     prod_lb = (2.0 * sig * (x + y) - sig**2 - (x - y) ** 2) / 4.0
     margin = dot_lb + (-lin.cos_alpha) * prod_lb
     return np.where((x >= 0) & (y >= 0), margin, -np.inf)
-
-
-def turn_true_margin(a: np.ndarray, b: np.ndarray, alpha_deg: float) -> np.ndarray:
-    """``a.b - cos(alpha) ||a|| ||b||`` (m^2); >= 0 iff the turn is within alpha (or a step is zero)."""
-    a = np.atleast_2d(a)
-    b = np.atleast_2d(b)
-    return np.sum(a * b, axis=-1) - np.cos(np.radians(alpha_deg)) * np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1)
 
 
 # --------------------------------------------------------------------------- climbing, speed, separation, jammers

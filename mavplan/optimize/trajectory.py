@@ -1,9 +1,13 @@
 """Trajectory step of Algorithm 1: successive convex approximation (SCA) with CVXPY + Clarabel.
 
 The convex subproblem (MODEL.md "The trajectory step") is built **once** per
-scenario with ``cp.Parameter``s (it is DPP, so CVXPY compiles it once and each
-SCA step only rewrites parameter values); the schedule and powers enter as
+scenario with ``cp.Parameter``s; it is DPP, so CVXPY compiles it once and each
+SCA step only rewrites parameter values (above ``DPP_MAX_PARAMETER_ENTRIES``
+the same problem is re-canonicalized per step instead, because CVXPY's DPP
+compilation grows about quadratically).  The schedule and powers enter as
 nonnegative per-(UAV, slot) weights, so a new schedule needs no rebuild either.
+Clarabel is called through :class:`~mavplan.optimize.clarabel_fast.FastClarabel`
+(CVXPY's interface with a linear-time restructuring of the compiled problem).
 
 Scaling: positions are in units of ``SCALE_M`` (100 m); the interference terms
 enter only through logarithms normalised by a reference interference, so the
@@ -26,15 +30,17 @@ Surrogates (coefficients from :mod:`mavplan.optimize.surrogates`):
 * a box trust region around the op, grown after accepted steps and shrunk
   after failed ones.
 
-A step is accepted only if the solve status is optimal (or optimal-inaccurate)
-and the *true* objective (mavplan.model) rises with every true constraint met;
-otherwise the previous iterate is kept.
+A step is accepted only if the solve status is optimal or optimal-inaccurate
+(a candidate is never trusted on its status alone) and the *true* objective
+(mavplan.model) rises with every true constraint met; otherwise the previous
+iterate is kept and the trust region shrinks.
 """
 
 from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable
@@ -54,7 +60,12 @@ _INWARD_M = 2e-6  # the surrogate constraints keep this far inside the true ones
 TRUST_INITIAL_M = 100.0
 TRUST_MAX_M = 400.0
 TRUST_MIN_M = 1e-2
-_DEBUG = bool(__import__("os").environ.get("MAVPLAN_DEBUG_SCA"))
+# CVXPY's DPP compilation grows about quadratically with the problem (measured for the generated
+# lanes of bench/plan_bench.py: N=160, U=8 took 24 s and 1.5 GiB to compile, and later solves spent
+# seconds applying the parameter tensor), while canonicalizing the same problem afresh with
+# ``ignore_dpp=True`` takes 0.2 s.  Below this many parameter entries the compile-once DPP path is
+# faster (paper.yaml: ~2400 entries, 0.07 s once, then ~0.01 s per step instead of ~0.05 s).
+DPP_MAX_PARAMETER_ENTRIES = 20_000
 
 
 @dataclass
@@ -66,6 +77,8 @@ class SolverStats:
     call_seconds: float = 0.0  # wall time inside problem.solve (incl. CVXPY's parameter mapping)
     setup_seconds: float = 0.0  # building the CVXPY problem
     statuses: Counter = field(default_factory=Counter)
+    call_times: list[float] = field(default_factory=list)  # per solve: wall time in problem.solve (the first compiles)
+    solver_times: list[float] = field(default_factory=list)  # per solve: time inside Clarabel
 
 
 @dataclass
@@ -89,14 +102,13 @@ class _Affine:
         return self.matrix @ x + self.const
 
 
-def _selector(n_rows: int, n_cols: int, cols: np.ndarray, signs: np.ndarray | None = None, rows: np.ndarray | None = None):
-    rows = np.arange(n_rows) if rows is None else rows
-    data = np.ones(len(cols)) if signs is None else signs
-    return sp.csr_matrix((data, (rows, cols)), shape=(n_rows, n_cols))
+def _selector(n_rows: int, n_cols: int, cols: np.ndarray) -> sp.csr_matrix:
+    """The 0/1 matrix picking row ``cols[i]`` of an ``n_cols``-row operand into row ``i``."""
+    return sp.csr_matrix((np.ones(len(cols)), (np.arange(n_rows), cols)), shape=(n_rows, n_cols))
 
 
 class TrajectoryProblem:
-    """The parametrised SCA subproblem of one scenario; :meth:`step` runs one SCA step."""
+    """The parametrised SCA subproblem of one scenario: :meth:`set_point`, :meth:`solve`, :meth:`improve`."""
 
     def __init__(self, s: Scenario):
         t0 = time.perf_counter()
@@ -110,18 +122,12 @@ class TrajectoryProblem:
 
         # X (interior waypoints, scaled) -> all waypoints, steps, served points
         all_rows = np.arange(n_all).reshape(U, N + 1)
-        int_idx = np.arange(n_int).reshape(U, N - 1)
         sel = _selector(n_int, n_all, all_rows[:, 1:N].ravel()).T.tocsr()
         fixed = np.zeros((n_all, 3))
         fixed[all_rows[:, 0]] = s.starts / L
         fixed[all_rows[:, N]] = s.ends / L
         waypoints = _Affine(sel, fixed)
-        del int_idx
-        diff = sp.vstack(
-            [
-                _selector(U * N, n_all, all_rows[:, 1:].ravel()),
-            ]
-        ) - _selector(U * N, n_all, all_rows[:, :-1].ravel())
+        diff = _selector(U * N, n_all, all_rows[:, 1:].ravel()) - _selector(U * N, n_all, all_rows[:, :-1].ravel())
         steps = waypoints.then(diff)  # row u*N + (n-1) = q_u[n] - q_u[n-1]
         served = waypoints.then(_selector(U * N, n_all, all_rows[:, 1:].ravel()))  # row u*N + (n-1) = q_u[n]
 
@@ -260,10 +266,8 @@ class TrajectoryProblem:
             n_idx = np.arange(N)
             seg0_u = (iu[:, None] * (N + 1) + n_idx[None]).ravel()
             seg0_v = (iv[:, None] * (N + 1) + n_idx[None]).ravel()
-            rows = np.arange(P * N)
             start_rel = _selector(P * N, n_all, seg0_u) - _selector(P * N, n_all, seg0_v)
             end_rel = _selector(P * N, n_all, seg0_u + 1) - _selector(P * N, n_all, seg0_v + 1)
-            del rows
             r0 = waypoints.then(start_rel).expr(x)
             r1 = waypoints.then(end_rel).expr(x)
             self.p_sep = cp.Parameter((P * N, 3), name="separation_dir")
@@ -274,6 +278,8 @@ class TrajectoryProblem:
         self._solver = FastClarabel()
         if not self.problem.is_dpp():
             raise AssertionError("the trajectory subproblem is not DPP; it would be recompiled at every step")
+        self.parameter_entries = sum(p.size for p in self.problem.parameters())
+        self.use_dpp = self.parameter_entries <= DPP_MAX_PARAMETER_ENTRIES
         self.stats.setup_seconds += time.perf_counter() - t0
 
     # ------------------------------------------------------------------ parameters
@@ -355,18 +361,21 @@ class TrajectoryProblem:
     def solve(self) -> StepResult:
         """Solve the subproblem at the current parameters; the candidate trajectories or a failure status."""
         t0 = time.perf_counter()
+        inside_before = self._solver.seconds
         try:
-            self.problem.solve(solver=self._solver)
+            with warnings.catch_warnings():  # "may be inaccurate": the status is checked below
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=self._solver, ignore_dpp=not self.use_dpp)
             status = self.problem.status
         except cp.error.SolverError as exc:  # Clarabel gave up
             status = f"solver_error: {str(exc)[:60]}"
-        self.stats.call_seconds += time.perf_counter() - t0
+        elapsed = time.perf_counter() - t0
+        self.stats.call_seconds += elapsed
+        self.stats.call_times.append(elapsed)
+        self.stats.solver_times.append(self._solver.seconds - inside_before)
         self.stats.solves += 1
         self.stats.solver_seconds = self._solver.seconds
-        stats = getattr(self.problem, "solver_stats", None)
         self.stats.statuses[status] += 1
-        if _DEBUG:
-            print(f"    solve {self.stats.solves}: {status} call {time.perf_counter() - t0:.3f}s solver {getattr(stats, 'solve_time', None)} it {getattr(stats, 'num_iters', None)} trust {self.trust_m:.1f} value {self.problem.value}")
         if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.x.value is None:
             return StepResult(status, None, None)
         s, N = self.s, self.N
@@ -385,15 +394,12 @@ class TrajectoryProblem:
         objective: Callable[[np.ndarray], float],
         max_steps: int,
         rel_tol: float,
-        yield_to: Callable[[np.ndarray, float, float], bool] | None = None,
     ) -> tuple[np.ndarray, float, int]:
         """Up to ``max_steps`` SCA steps from ``trajectories``; returns (trajectories, true objective, steps taken).
 
         ``objective(Q)`` is the true throughput (bit/Hz) for the fixed schedule and powers.
         Stops when an accepted step gains less than ``rel_tol`` (relative) or the
-        trust region collapses, or when ``yield_to(Q, value, gain)`` says another
-        block would now gain more (greedy block selection; ``gain`` in bit/Hz).
-        The returned objective is never below the input's.
+        trust region collapses.  The returned objective is never below the input's.
         """
         q = np.asarray(trajectories, dtype=float)
         value = objective(q)
@@ -412,8 +418,6 @@ class TrajectoryProblem:
                     q, value = result.trajectories, cand_value
                     self.trust_m = min(self.trust_m * 2.0, TRUST_MAX_M)
                     if gain < rel_tol * max(abs(value), 1e-12):
-                        break
-                    if yield_to is not None and yield_to(q, value, gain):
                         break
                     continue
             self.trust_m *= 0.25

@@ -1,10 +1,17 @@
 """MissionClient against real MAVLink peers on loopback UDP.
 
-The peer here is a small scripted vehicle (pymavlink on a real socket) whose
-misbehaviour each test chooses: lost MISSION_COUNTs, duplicated requests,
-ArduPilot's spurious INVALID_SEQUENCE acks, error acks, silence, a lost final
-ack, ArduPilot's read-back normalisation, signing.  The full-featured vehicle
-(mavplan.link.mock_vehicle) and MAVSDK are exercised in the other test files.
+Two kinds of peer, both on real loopback sockets:
+
+* a small scripted vehicle (pymavlink) whose one misbehaviour each test
+  chooses: lost MISSION_COUNTs, duplicated requests, ArduPilot's spurious
+  INVALID_SEQUENCE acks, error acks, silence, a lost final ack, ArduPilot's
+  read-back normalisation, signing;
+* the mock vehicle (mavplan.link.mock_vehicle), which emulates ArduPilot and
+  PX4 as a whole: per-firmware upload/verify/download/clear/set-current,
+  fence and rally, every rejection code, reboots, silence, signing, and a
+  lossy link (loss, duplication, reordering both ways).
+
+MAVSDK as a peer is in test_mavsdk_server.py.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from mavplan.link.client import (
     readback_differences,
 )
 from mavplan.link.connection import mavlink, open_connection
+from mavplan.link.mock_vehicle import LinkFaults, LinkMode, MockFleet, MockVehicleConfig, Rejection
 from mavplan.mission.items import Firmware, MissionItem, MissionType, VehiclePlan
 
 FAST = Timing(ack_timeout=0.15, item_timeout=0.05, retries=3, vehicle_timeout=0.6, heartbeat_timeout=2.0)
@@ -119,6 +127,8 @@ class ScriptedVehicle:
                 continue
             kind = msg.get_type()
             self.received_types.add(kind)
+            if kind == "HEARTBEAT":
+                last_hb = 0.0  # answer a ground station's heartbeat at once
             mt = getattr(msg, "mission_type", 0)
             if kind == "MISSION_COUNT":
                 self.count_messages += 1
@@ -476,3 +486,315 @@ def test_autocontinue_is_compared_except_on_ardupilot():
 def test_missing_items_are_reported_as_a_count_mismatch():
     sent = waypoints(5)
     assert compare_plans(sent, sent[:4], mavlink.MAV_AUTOPILOT_PX4) == ["4 items on the vehicle, 5 uploaded"]
+
+
+# =========================================================================== against the mock vehicle
+#
+# mavplan.link.mock_vehicle emulates ArduPilot's and PX4's conventions on a
+# real socket; the tests look at what the vehicle really stored.
+
+MOCK_TIMING = Timing(ack_timeout=0.1, item_timeout=0.03, retries=5, vehicle_timeout=0.5, heartbeat_timeout=2.0)
+FIRMWARES = [Firmware.ARDUPILOT, Firmware.PX4]
+HOME = (-353632610, 1491652300)
+
+
+def mock_config(firmware: Firmware, **overrides) -> MockVehicleConfig:
+    settings = dict(firmware=firmware, retry_s=0.02, timeout_s=0.4, heartbeat_interval_s=0.05)
+    settings.update(overrides)
+    return MockVehicleConfig(**settings)
+
+
+def flight_plan(firmware: Firmware, n_waypoints: int = 10, *, alt: float = 100.0, name: str = "uav1") -> VehiclePlan:
+    """A mission as the builder makes one: (home,) takeoff, waypoints, speed change, loiter; fence; rally."""
+    C = mavlink
+    items: list[MissionItem] = []
+    if firmware is Firmware.ARDUPILOT:
+        items.append(MissionItem(seq=0, frame=C.MAV_FRAME_GLOBAL, command=C.MAV_CMD_NAV_WAYPOINT,
+                                 x=HOME[0], y=HOME[1], z=584.0))
+    items.append(MissionItem(seq=len(items), frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_NAV_TAKEOFF,
+                             current=1, param1=15.0, param4=math.nan, x=HOME[0], y=HOME[1], z=60.0))
+    for i in range(n_waypoints):
+        items.append(MissionItem(seq=len(items), frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_NAV_WAYPOINT,
+                                 x=-353600000 + 1500 * i, y=1491600000 + 900 * i, z=alt + 0.37 * i))
+    items.append(MissionItem(seq=len(items), frame=C.MAV_FRAME_MISSION, command=C.MAV_CMD_DO_CHANGE_SPEED,
+                             param1=0, param2=18.0, param3=-1))
+    items.append(MissionItem(seq=len(items), frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_NAV_LOITER_UNLIM,
+                             param3=80.0, x=-353550000, y=1491550000, z=alt))
+    fence = [MissionItem(seq=0, frame=C.MAV_FRAME_GLOBAL, command=C.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+                         param1=60.0, x=-353610000, y=1491610000, mission_type=MissionType.FENCE)]
+    fence += [MissionItem(seq=1 + k, frame=C.MAV_FRAME_GLOBAL, command=C.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                          param1=4.0, x=x, y=y, mission_type=MissionType.FENCE)
+              for k, (x, y) in enumerate([(-353700000, 1491500000), (-353700000, 1491700000),
+                                          (-353500000, 1491700000), (-353500000, 1491500000)])]
+    rally = [MissionItem(seq=0, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT, command=C.MAV_CMD_NAV_RALLY_POINT,
+                         x=-353620000, y=1491620000, z=80.0, mission_type=MissionType.RALLY)]
+    return VehiclePlan(name, firmware, items, fence, rally)
+
+
+@pytest.fixture
+def mock():
+    """``mock(config, ...)`` -> (vehicle, client) on a running fleet; everything closed afterwards."""
+    opened: list = []
+
+    def make(*configs: MockVehicleConfig, timing: Timing = MOCK_TIMING, target_system=None, signing_key=None,
+             share_port: bool = False):
+        fleet = MockFleet(list(configs), share_port=share_port).start()
+        opened.append(fleet)
+        link = Link(fleet.urls[0], signing_key=signing_key)
+        opened.append(link)
+        return fleet, MissionClient(link, target_system=target_system, timing=timing)
+
+    yield make
+    for thing in reversed(opened):
+        thing.close() if isinstance(thing, Link) else thing.stop()
+
+
+@pytest.mark.parametrize("firmware", FIRMWARES, ids=lambda f: f.value)
+def test_mock_upload_verify_download_set_current_clear(mock, firmware):
+    fleet, client = mock(mock_config(firmware))
+    vehicle = fleet.vehicles[0]
+    plan = flight_plan(firmware)
+    result = client.upload_plan(plan)
+    assert result.verified, result.error
+    assert result.autopilot == mavlink.enums["MAV_AUTOPILOT"][firmware.mav_autopilot].name
+    stored = vehicle.items(MissionType.MISSION)
+    assert compare_plans(plan.mission, stored, firmware.mav_autopilot) == []
+    assert [i.command for i in stored] == [i.command for i in plan.mission]
+    assert [repr(i) for i in client.download(MissionType.MISSION)] == [repr(i) for i in stored]  # NaN-safe
+
+    client.set_current(3)
+    assert vehicle.current_seq == 3
+
+    client.clear(MissionType.MISSION)
+    home_only = 1 if firmware is Firmware.ARDUPILOT else 0
+    assert len(vehicle.items(MissionType.MISSION)) == home_only
+    assert len(client.download(MissionType.MISSION)) == home_only
+
+
+@pytest.mark.parametrize("firmware", FIRMWARES, ids=lambda f: f.value)
+def test_mock_fence_and_rally_are_stored_in_their_own_slots(mock, firmware):
+    fleet, client = mock(mock_config(firmware))
+    vehicle = fleet.vehicles[0]
+    plan = flight_plan(firmware)
+    assert client.upload_plan(plan).verified
+    fence = vehicle.items(MissionType.FENCE)
+    rally = vehicle.items(MissionType.RALLY)
+    assert [i.command for i in fence] == [i.command for i in plan.fence]
+    assert [(i.x, i.y) for i in fence] == [(i.x, i.y) for i in plan.fence]
+    assert [(i.command, i.x, i.y, i.z) for i in rally] == [(i.command, i.x, i.y, i.z) for i in plan.rally]
+    assert len(vehicle.items(MissionType.MISSION)) == len(plan.mission)
+    client.clear(MissionType.FENCE)
+    assert vehicle.items(MissionType.FENCE) == [] and len(vehicle.items(MissionType.RALLY)) == 1
+
+
+@pytest.mark.parametrize("firmware", FIRMWARES, ids=lambda f: f.value)
+def test_mock_200_items_upload_and_verify_on_loopback(mock, firmware):
+    fleet, client = mock(mock_config(firmware, retry_s=None, timeout_s=None))
+    plan = flight_plan(firmware, n_waypoints=200 - 4)
+    result = client.upload_plan(plan)
+    assert result.verified, result.error
+    assert len(fleet.vehicles[0].items(MissionType.MISSION)) == 200 - (firmware is Firmware.PX4)
+
+
+REJECTIONS = [code for code in mavlink.enums["MAV_MISSION_RESULT"] if 0 < code < mavlink.MAV_MISSION_RESULT_ENUM_END]
+
+
+@pytest.mark.parametrize("code", REJECTIONS, ids=lambda c: mavlink.enums["MAV_MISSION_RESULT"][c].name[12:])
+@pytest.mark.parametrize("firmware", FIRMWARES, ids=lambda f: f.value)
+def test_mock_rejection_of_an_item_is_reported_by_name_and_nothing_is_claimed(mock, firmware, code):
+    fleet, client = mock(mock_config(firmware, reject=Rejection(code, seq=4, mission_type=MissionType.MISSION)))
+    vehicle = fleet.vehicles[0]
+    before = vehicle.items(MissionType.MISSION)
+    result = client.upload_plan(flight_plan(firmware))
+    assert not result.verified
+    assert mavlink.enums["MAV_MISSION_RESULT"][code].name in result.error
+    if firmware is Firmware.PX4:
+        assert vehicle.items(MissionType.MISSION) == before  # atomic: the old plan stays
+
+
+@pytest.mark.parametrize("code", [mavlink.MAV_MISSION_NO_SPACE, mavlink.MAV_MISSION_UNSUPPORTED, mavlink.MAV_MISSION_DENIED])
+def test_mock_rejection_of_mission_count_is_reported_by_name(mock, code):
+    fleet, client = mock(mock_config(Firmware.ARDUPILOT, reject=Rejection(code, seq=None)))
+    result = client.upload_plan(flight_plan(Firmware.ARDUPILOT))
+    assert not result.verified
+    assert mavlink.enums["MAV_MISSION_RESULT"][code].name in result.error and "mission upload" in result.error
+
+
+def test_mock_too_many_items_is_no_space(mock):
+    fleet, client = mock(mock_config(Firmware.ARDUPILOT, max_items=20))
+    result = client.upload_plan(flight_plan(Firmware.ARDUPILOT, n_waypoints=30))
+    assert not result.verified and "MAV_MISSION_NO_SPACE" in result.error
+
+
+def test_mock_plan_for_px4_is_refused_by_an_ardupilot_vehicle(mock):
+    fleet, client = mock(mock_config(Firmware.ARDUPILOT))
+    result = client.upload_plan(flight_plan(Firmware.PX4))
+    assert not result.verified and "runs ardupilot" in result.error
+    assert fleet.vehicles[0].transfers() == []
+
+
+@pytest.mark.parametrize("firmware", FIRMWARES, ids=lambda f: f.value)
+def test_mock_vehicle_that_reboots_mid_upload_is_not_claimed(mock, firmware):
+    fleet, client = mock(mock_config(firmware, reboot_at=5, reboot_s=1.0))
+    result = client.upload_plan(flight_plan(firmware))
+    assert not result.verified
+    assert "stopped requesting mission items after seq 5 of" in result.error
+    assert fleet.vehicles[0].reboots == 1
+    if firmware is Firmware.ARDUPILOT:  # items 0..4 replaced the old ones: say so
+        assert "not atomic" in result.error and "upload again before flying" in result.error
+
+
+def test_mock_vehicle_that_never_answers_fails_with_a_clear_message(mock):
+    fleet, client = mock(mock_config(Firmware.PX4, silent=True))
+    result = client.upload_plan(flight_plan(Firmware.PX4))
+    assert not result.verified
+    assert "never requested mission item 0" in result.error
+    assert fleet.vehicles[0].items(MissionType.MISSION) == []
+
+
+def test_mock_wrong_system_id_on_the_link_is_not_the_target(mock):
+    fleet, client = mock(mock_config(Firmware.PX4, sysid=2), target_system=1,
+                         timing=replace(MOCK_TIMING, heartbeat_timeout=0.5))
+    result = client.upload_plan(flight_plan(Firmware.PX4))
+    assert not result.verified
+    assert "no heartbeat from system 1" in result.error and "heard system 2" in result.error
+    assert fleet.vehicles[0].transfers() == []
+
+
+def test_mock_two_vehicles_on_one_port_keep_their_own_missions(mock):
+    configs = [mock_config(Firmware.ARDUPILOT, sysid=1, mode=LinkMode.CONNECT),
+               mock_config(Firmware.ARDUPILOT, sysid=2, mode=LinkMode.CONNECT)]
+    fleet, first = mock(*configs, target_system=1, share_port=True)
+    second = MissionClient(first.link, target_system=2, timing=MOCK_TIMING)
+    plan1, plan2 = flight_plan(Firmware.ARDUPILOT, 8, alt=100), flight_plan(Firmware.ARDUPILOT, 12, alt=150)
+    results = {}
+    threads = [threading.Thread(target=lambda: results.__setitem__(1, first.upload_plan(plan1))),
+               threading.Thread(target=lambda: results.__setitem__(2, second.upload_plan(plan2)))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(10)
+    assert results[1].verified and results[2].verified, (results[1].error, results[2].error)
+    assert len(fleet.vehicle(1).items(MissionType.MISSION)) == len(plan1.mission)
+    assert len(fleet.vehicle(2).items(MissionType.MISSION)) == len(plan2.mission)
+    assert fleet.vehicle(2).items(MissionType.MISSION)[2].z == pytest.approx(150.0, abs=0.01)
+
+
+@pytest.mark.parametrize("firmware", FIRMWARES, ids=lambda f: f.value)
+def test_mock_signing_with_the_key_is_accepted(mock, firmware):
+    fleet, client = mock(mock_config(firmware, signing_key=KEY), signing_key=KEY)
+    result = client.upload_plan(flight_plan(firmware))
+    assert result.verified, result.error
+    assert fleet.vehicles[0].rejected_signatures == 0
+
+
+def test_mock_signing_vehicle_refuses_an_unsigned_client(mock):
+    fleet, client = mock(mock_config(Firmware.ARDUPILOT, signing_key=KEY))
+    result = client.upload_plan(flight_plan(Firmware.ARDUPILOT))
+    assert not result.verified and "needs --signing-key" in result.error
+    assert fleet.vehicles[0].rejected_signatures > 0 and fleet.vehicles[0].transfers() == []
+
+
+def test_mock_signing_with_a_wrong_key_is_refused_both_ways(mock):
+    fleet, client = mock(mock_config(Firmware.ARDUPILOT, signing_key=KEY), signing_key=bytes(32),
+                         timing=replace(MOCK_TIMING, heartbeat_timeout=0.5))
+    result = client.upload_plan(flight_plan(Firmware.ARDUPILOT))
+    assert not result.verified and "missing or wrong signature" in result.error
+    assert client.link.rejected_signatures > 0
+    assert fleet.vehicles[0].transfers() == []
+
+
+# --------------------------------------------------------------------------- a lossy link, 100 uploads
+#
+# The vehicles run in a child process so that the client and the vehicles do
+# not share one interpreter lock (2 cores); the test asks the child what each
+# vehicle really stored after every upload.
+
+
+def _fleet_worker(configs, pipe) -> None:
+    with MockFleet(configs) as fleet:
+        pipe.send(fleet.urls)
+        while (request := pipe.recv()) is not None:
+            sysid, mission_type = request
+            pipe.send(fleet.vehicle(sysid).items(mission_type))
+
+
+LOSSY = LinkFaults(loss=0.2, duplicate=0.1, reorder=0.1, reorder_hold_s=0.001)
+LOSSY_TIMING = Timing(ack_timeout=0.02, item_timeout=0.002, retries=30, vehicle_timeout=0.3, heartbeat_timeout=10.0)
+
+
+@pytest.mark.parametrize(
+    "firmware, n_vehicles, uploads_each",
+    [(Firmware.ARDUPILOT, 4, 25), (Firmware.PX4, 4, 3)],
+    ids=["ardupilot-100-uploads", "px4-12-uploads"],
+)
+def test_lossy_link_uploads_of_200_items_are_verified_or_fail_clearly_never_wrongly_verified(
+    firmware, n_vehicles, uploads_each
+):
+    """20 % loss, 10 % duplication, 10 % reordering in both directions.
+
+    ArduPilot (not atomic, spurious acks): four vehicles take 25 consecutive
+    uploads each, concurrently, 100 in all.  PX4 (download aborted by a late
+    duplicate request, busy after a lost final ack): 12, to keep the test short.  Every upload carries
+    different altitudes, so a stale read-back can never pass for the new
+    mission.  A verified upload must be what the vehicle stores; a failed one
+    must say what failed.
+    """
+    import multiprocessing
+
+    configs = [mock_config(firmware, sysid=i + 1, faults_in=LOSSY, faults_out=LOSSY, seed=17 * i,
+                           retry_s=0.002, timeout_s=0.3) for i in range(n_vehicles)]
+    ctx = multiprocessing.get_context("spawn")
+    parent, child = ctx.Pipe()
+    worker = ctx.Process(target=_fleet_worker, args=(configs, child), daemon=True)
+    worker.start()
+    pipe_lock = threading.Lock()
+    outcomes: list[tuple[bool, str | None, list[str]]] = []  # (verified, error, differences on the vehicle)
+    try:
+        assert parent.poll(30), "mock fleet did not start"
+        urls = parent.recv()
+
+        def stored(sysid: int) -> list[MissionItem]:
+            with pipe_lock:
+                parent.send((sysid, MissionType.MISSION))
+                return parent.recv()
+
+        def fly(index: int) -> None:
+            with Link(urls[index]) as link:
+                client = MissionClient(link, timing=LOSSY_TIMING)
+                for k in range(uploads_each):
+                    plan = flight_plan(firmware, n_waypoints=200 - 3 - (firmware is Firmware.ARDUPILOT),
+                                       alt=100.0 + 10 * index + 0.5 * k)
+                    assert len(plan.mission) == 200
+                    result = client.upload_plan(plan)
+                    on_vehicle = stored(index + 1)
+                    diffs = compare_plans(plan.mission, on_vehicle, firmware.mav_autopilot)
+                    outcomes.append((result.verified, result.error, diffs))
+
+        threads = [threading.Thread(target=fly, args=(i,)) for i in range(n_vehicles)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(120)
+    finally:
+        parent.send(None)
+        worker.join(10)
+        if worker.is_alive():
+            worker.terminate()
+    assert len(outcomes) == n_vehicles * uploads_each
+    wrongly_verified = [diffs for verified, _, diffs in outcomes if verified and diffs]
+    assert wrongly_verified == []
+    for verified, error, _ in outcomes:
+        if not verified:
+            assert error and ("mission" in error or "fence" in error or "rally" in error), error
+    n_verified = sum(verified for verified, _, _ in outcomes)
+    print(f"lossy link, {firmware.value}: {n_verified}/{len(outcomes)} uploads verified")
+    assert n_verified >= 0.9 * len(outcomes)  # a lossy link slows uploads, rarely defeats them
+
+
+def test_signing_client_drops_an_unsigned_vehicle(make_vehicle, connect):
+    vehicle = make_vehicle()  # sends unsigned
+    client = connect(vehicle, signing_key=KEY, timing=replace(FAST, heartbeat_timeout=0.6))
+    with pytest.raises(MissionError, match=r"no heartbeat from any autopilot .* dropped for a missing or wrong signature"):
+        client.wait_heartbeat()
+    assert vehicle.count_messages == 0

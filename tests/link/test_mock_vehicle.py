@@ -637,19 +637,22 @@ def test_inbound_loss_drops_the_same_messages_for_the_same_seed_on_a_live_link()
         with MockFleet([config]) as fleet:
             gcs = Gcs(fleet.urls[0])
             try:
-                answered = []
-                for i in range(16):
+                for _ in range(16):
                     gcs.mav.mission_request_list_send(1, 1, 0)
-                    answered.append(gcs.recv("MISSION_COUNT", src=1, timeout=0.15) is not None)
-                return answered, fleet.vehicles[0].fault_log()
+                answers = 0
+                while gcs.recv("MISSION_COUNT", src=1, timeout=0.5) is not None:
+                    answers += 1
+                return answers, fleet.vehicles[0].fault_log()
             finally:
                 gcs.close()
 
-    answered, log = run(3)
-    again, log_again = run(3)
-    assert answered == again and log == log_again
-    assert answered == [action != "drop" for _, action in log]
-    assert 0 < sum(answered) < 16
+    answers, log = run(3)
+    answers_again, log_again = run(3)
+    assert log == log_again and answers == answers_again
+    assert [name for name, _ in log] == ["MISSION_REQUEST_LIST"] * 16
+    assert answers == sum(action != "drop" for _, action in log)
+    assert 0 < answers < 16
+    assert run(4)[1] != log
 
 
 def test_inbound_delay_delays_every_answer():
@@ -793,6 +796,13 @@ def test_mavsdk_upload_rejected_by_the_vehicle_raises_with_its_reason():
 # --------------------------------------------------------------------------- command line
 
 
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _cli_env() -> dict:
+    return dict(os.environ, PYTHONPATH=os.pathsep.join([REPO, os.environ.get("PYTHONPATH", "")]))
+
+
 def _free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -803,8 +813,7 @@ def test_cli_runs_vehicles_prints_their_urls_and_logs_each_transfer():
     port = _free_port()
     cmd = [sys.executable, "-c", "from mavplan.cli import main; main()", "mock-vehicle",
            "--udp", f"127.0.0.1:{port}", "--firmware", "px4", "--count", "2", "--duration", "3"]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_cli_env())
     try:
         lines = [proc.stdout.readline() for _ in range(2)]
         assert all(f"udpout:127.0.0.1:{port}" in line for line in lines), lines
@@ -824,8 +833,7 @@ def test_cli_runs_vehicles_prints_their_urls_and_logs_each_transfer():
 
 def test_cli_rejects_a_bad_rejection_spec_with_exit_2():
     cmd = [sys.executable, "-c", "from mavplan.cli import main; main()", "mock-vehicle", "--reject", "BOGUS@1"]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")]))
-    done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=30)
+    done = subprocess.run(cmd, capture_output=True, text=True, env=_cli_env(), timeout=30)
     assert done.returncode == 2
     assert "--reject" in done.stderr and "Traceback" not in done.stderr
 

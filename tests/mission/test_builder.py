@@ -16,10 +16,9 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.errors import InputError, JobError
-from mavplan.geodesy import geodetic_to_enu
+from mavplan.geodesy import enu_to_geodetic, geodetic_to_enu
 from mavplan.mission.builder import BuiltMission, build_vehicle_plans
 from mavplan.mission.items import Firmware, MissionType, e7_to_deg
-from mavplan.mission.simplify import point_segment_distances
 from mavplan.model import NO_GT
 from mavplan.scenario import parse_scenario
 from mavplan.solution import Solution
@@ -65,18 +64,15 @@ def _commands(built: BuiltMission) -> list[tuple[str, str]]:
     return [(it.command_name().removeprefix("MAV_CMD_"), it.frame_name().removeprefix("MAV_FRAME_")) for it in built.plan.mission]
 
 
-def _enu_of(item, scenario, home_enu) -> np.ndarray:
-    """Decode an item's lat/lon and relative altitude back to ENU metres."""
-    origin = scenario.origin
-    _, _, h_home = (np.asarray(v) for v in _home_geodetic(scenario, home_enu))
-    e, n, u = geodetic_to_enu(e7_to_deg(item.x), e7_to_deg(item.y), float(h_home) + item.z, origin)
-    return np.array([float(e), float(n), float(u)])
-
-
 def _home_geodetic(scenario, home_enu):
-    from mavplan.geodesy import enu_to_geodetic
-
     return enu_to_geodetic(*home_enu, scenario.origin)
+
+
+def _enu_of(item, scenario, home_enu) -> np.ndarray:
+    """Decode an item's lat/lon and height above home back to ENU metres."""
+    h_home = float(_home_geodetic(scenario, home_enu)[2])
+    e, n, u = geodetic_to_enu(e7_to_deg(item.x), e7_to_deg(item.y), h_home + item.z, scenario.origin)
+    return np.array([float(e), float(n), float(u)])
 
 
 # --------------------------------------------------------------------------- the specification
@@ -344,6 +340,10 @@ def test_bad_options_and_mismatched_solutions_are_input_errors():
     other.uav_names = ["a", "b"]
     with pytest.raises(InputError, match="uavs"):
         build_vehicle_plans(other, scenario)
+    other = copy.copy(solution)
+    other.slot_s = 0.5
+    with pytest.raises(InputError, match="slot_s: got 0.5, expected the scenario's slot 2 s"):
+        build_vehicle_plans(other, scenario)
 
 
 def test_overlapping_hold_circles_are_noted():
@@ -392,7 +392,7 @@ def _hausdorff_by_sampling(optimized: np.ndarray, flown: np.ndarray, per_segment
     return max(one_way(sample(optimized), flown), one_way(sample(flown), optimized))
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data(), tolerance=st.sampled_from([2.0, 5.0, 10.0]))
 def test_simplified_path_stays_within_tolerance_and_on_the_schedules_clock(data, tolerance):
     scenario = _straight_scenario()
@@ -410,7 +410,7 @@ def test_simplified_path_stays_within_tolerance_and_on_the_schedules_clock(data,
     _check_firmware_rules(b)
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=20, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_px4_reports_the_deviation_its_70_m_spacing_adds(data):
     scenario = _straight_scenario()
@@ -423,6 +423,7 @@ def test_px4_reports_the_deviation_its_70_m_spacing_adds(data):
     assert len(kept) == 2 or legs.min() >= 70.0 - 1e-9
     assert _hausdorff_by_sampling(traj_a, b.speed.points) <= b.max_deviation_m + 1e-6
     assert b.simplification.tolerance_deviation_m <= 5.0 + 1e-9
+    assert b.timing.within_one_slot, b.timing.errors_s  # PX4 reaches waypoints 70 m early: triggers account for it
     if b.simplification.merged_indices:
         assert any(n.startswith("spacing:") for n in b.notes)
     _check_firmware_rules(b)
@@ -472,3 +473,77 @@ def test_paper_scenario_is_flagged_by_the_flyability_report(optimized):
             assert not b.timing.within_one_slot
         with pytest.raises(JobError):
             build_vehicle_plans(solution, scenario, firmware, strict=True)
+
+
+# --------------------------------------------------------------------------- the paper's mission, written out
+
+
+def _paper_straight():
+    """paper.yaml with each UAV flying straight from its start to its end (22.4 m/s, 0.5-s slots)."""
+    from mavplan.scenario import load_scenario
+
+    scenario = load_scenario(MISSIONS / "paper.yaml")
+    f = np.linspace(0.0, 1.0, scenario.n_slots + 1)[:, None]
+    traj = np.array([s + f * (e - s) for s, e in zip(scenario.starts, scenario.ends)])
+    return scenario, _solution(scenario, traj, scenario.slot_s)
+
+
+NAN = math.nan
+# uav1 of paper.yaml: start (50, 100, 200), end (450, -100, 200), home (0, 0, 0) at the SITL origin;
+# first segment course 116.6 deg, lead-in 300 m at 22.36 m/s, hold radius 80 m (> 22.36^2 / g tan 45 = 51 m).
+# (command, frame, current, param1..4, z); x/y are checked against pymap3d below.
+PAPER_ARDUPILOT = [
+    ("NAV_WAYPOINT", "GLOBAL_INT", 1, (0, 0, 0, 0), 584.0),  # home, AMSL
+    ("NAV_TAKEOFF", "GLOBAL_RELATIVE_ALT_INT", 0, (15, 0, 0, 0), 60.0),  # min pitch 15, takeoff_alt
+    ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.361, -1, 0), 0.0),  # airspeed 22.36, throttle unchanged
+    ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.001),  # hold, r 80 clockwise
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, 0), 200.001),  # A: release seq 4
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, 0), 200.001),  # q0 (t = 0)
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, 0), 200.017),  # qN (t = 20 s); +d^2/2R at 461 m
+    ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.0, -1, 0), 0.0),  # back to cruise_speed
+    ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.017),  # end: loiter
+]
+PAPER_PX4 = [
+    ("NAV_TAKEOFF", "GLOBAL_RELATIVE_ALT_INT", 1, (15, 0, 0, NAN), 60.0),  # lat/lon: course toward the hold
+    ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.361, -1, 0), 0.0),
+    ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.001),  # hold
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, NAN), 200.001),  # A: release seq 3
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, NAN), 200.001),  # q0
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, NAN), 200.017),  # qN
+    ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.0, -1, 0), 0.0),
+    ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.017),  # end: loiter
+    ("DO_LAND_START", "MISSION", 0, (0, 0, 0, 0), 0.0),  # PX4 wants a landing (MIS_TKO_LAND_REQ=2)
+    ("NAV_LOITER_TO_ALT", "GLOBAL_RELATIVE_ALT_INT", 0, (1, 80, 0, 0), 40.0),  # approach, heading required
+    ("NAV_LAND", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 0, NAN), 0.0),  # at home
+]
+
+
+@pytest.mark.parametrize("firmware, expected", [(Firmware.ARDUPILOT, PAPER_ARDUPILOT), (Firmware.PX4, PAPER_PX4)], ids=["ardupilot", "px4"])
+def test_paper_mission_item_by_item(firmware, expected):
+    import pymap3d
+
+    scenario, solution = _paper_straight()
+    b = build_vehicle_plans(solution, scenario, firmware)[0]
+    got = [
+        (it.command_name().removeprefix("MAV_CMD_"), it.frame_name().removeprefix("MAV_FRAME_"), it.current, it.params, it.z)
+        for it in b.plan.mission
+    ]
+    assert len(got) == len(expected)
+    for seq, (g, e) in enumerate(zip(got, expected)):
+        assert g[:3] == e[:3], f"seq {seq}"
+        np.testing.assert_allclose(g[3], e[3], atol=1e-3, err_msg=f"seq {seq} params")  # NaN == NaN here
+        assert g[4] == pytest.approx(e[4], abs=1e-3), f"seq {seq} z"
+    # positions, against an independent ENU -> geodetic conversion
+    o = scenario.origin
+    first = 1 if firmware is Firmware.ARDUPILOT else 0
+    expected_points = {
+        first + 4: (50.0, 100.0, 200.0),  # q0
+        first + 5: (450.0, -100.0, 200.0),  # qN
+        first + 3: tuple(np.array([50.0, 100.0, 200.0]) - 300.0 * np.array([2.0, -1.0, 0.0]) / math.sqrt(5.0)),  # A
+    }
+    for seq, enu in expected_points.items():
+        lat, lon, _ = pymap3d.enu2geodetic(*enu, o.lat_deg, o.lon_deg, o.height_m)
+        item = b.plan.mission[seq]
+        assert abs(item.x - lat * 1e7) <= 1.0 and abs(item.y - lon * 1e7) <= 1.0, f"seq {seq}"
+    assert b.release_seq == first + 3 and b.timed_seqs == (first + 4, first + 5)
+    assert b.flyability.ok and b.timing.max_abs_error_s < 1e-9

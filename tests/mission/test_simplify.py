@@ -11,7 +11,6 @@ from mavplan.mission.simplify import (
     douglas_peucker,
     max_deviation,
     merge_short_legs,
-    point_segment_distances,
     simplify_trajectory,
     span_deviations,
 )
@@ -82,7 +81,7 @@ def polylines(draw):
     return np.vstack([[0.0, 0.0, 100.0], 100.0 + np.cumsum(np.array(steps), axis=0) - [100.0, 100.0, 0.0]])
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(path=polylines(), tolerance=st.sampled_from([0.5, 2.0, 5.0, 20.0]))
 def test_douglas_peucker_keeps_the_flown_polyline_within_tolerance_of_every_point_and_segment(path, tolerance):
     kept = douglas_peucker(path, tolerance)
@@ -93,7 +92,7 @@ def test_douglas_peucker_keeps_the_flown_polyline_within_tolerance_of_every_poin
     assert _dense_hausdorff(path, path[kept]) <= reported + 1e-6
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(path=polylines(), spacing=st.sampled_from([20.0, 70.0]))
 def test_after_merging_the_reported_deviation_still_bounds_the_true_one(path, spacing):
     result = simplify_trajectory(path, 5.0, spacing)

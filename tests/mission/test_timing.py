@@ -43,9 +43,13 @@ def test_a_step_is_commanded_lead_seconds_early_and_a_clamped_one_says_so():
     points, times = _line([16.0] * 10 + [34.0] * 10)
     plan = plan_speeds(points, times, list(range(21)), SETTINGS)
     step = plan.commands[1]
-    assert step.needed_at_s == 20.0 and step.trigger_time_s == pytest.approx(16.0)
+    # wanted: effect at 20 - 4 s; row 8 lies within snap_m (3 m) of the trigger point, so it triggers, 3 m early
+    assert step.needed_at_s == 20.0 and step.trigger_time_s == pytest.approx(16.0 - 3.0 / 16.0)
     assert step.clamped and step.airspeed_m_s == 30.0 and step.wanted_airspeed_m_s == pytest.approx(34.0)
-    assert sum(plan.inserted) == 1  # a trigger waypoint on the straight leg
+    assert sum(plan.inserted) == 0
+    off_row = plan_speeds(points, times, list(range(21)), SpeedSettings(10.0, 30.0, lead_s=5.0))
+    assert sum(off_row.inserted) == 1  # effect at 15 s is mid-leg: a trigger waypoint is inserted on it
+    assert off_row.commands[1].trigger_time_s == pytest.approx(15.0)
     check = simulate_arrivals(plan, 300.0, 2.0)
     assert check.errors_s[-1] > 2.0  # 30 instead of 34 m/s for 20 s: late by more than a slot
     assert not check.within_one_slot

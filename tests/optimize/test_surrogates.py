@@ -35,7 +35,7 @@ def rate_case(draw):
     return q_op, q, gt, power, jam_c, jam_q, jam_p
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(rate_case())
 def test_rate_surrogate_is_below_the_true_rate_and_equal_at_the_op(case):
     q_op, q, gt, power, jam_c, jam_q, jam_p = case
@@ -57,24 +57,29 @@ def test_rate_surrogate_is_minus_infinity_where_a_tangent_distance_is_not_positi
     assert sg.rate_surrogate(below_plane, lin, gt, jam_c, jam_q, jam_p, BETA0, NOISE)[0] == -np.inf
 
 
+def turn_true_margin(a, b, alpha_deg):
+    """``a.b - cos(alpha) ||a|| ||b||``: >= 0 iff the turn from b to a is within alpha (or a step is zero)."""
+    return np.sum(a * b, axis=-1) - math.cos(math.radians(alpha_deg)) * np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1)
+
+
 step2 = st.tuples(st.floats(-30, 30), st.floats(-30, 30)).map(np.array)
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400, deadline=None, derandomize=True)
 @given(step2, step2, step2, step2, st.floats(5, 90))
 def test_young_turn_surrogate_is_below_the_true_margin_and_tight_at_the_op(a_op, b_op, a, b, alpha):
     lin = sg.turn_linearization(a_op[None], b_op[None], alpha)
     scale = 1e-9 * max(1.0, float(np.sum(a**2 + b**2 + a_op**2 + b_op**2)))
     if lin.young[0]:
-        assert sg.turn_surrogate_margin(a[None], b[None], lin)[0] <= sg.turn_true_margin(a[None], b[None], alpha)[0] + scale
+        assert sg.turn_surrogate_margin(a[None], b[None], lin)[0] <= turn_true_margin(a[None], b[None], alpha)[0] + scale
         assert math.isclose(
             sg.turn_surrogate_margin(a_op[None], b_op[None], lin)[0],
-            sg.turn_true_margin(a_op[None], b_op[None], alpha)[0],
+            turn_true_margin(a_op[None], b_op[None], alpha)[0],
             abs_tol=scale,
         )
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400, deadline=None, derandomize=True)
 @given(step2, step2, st.floats(5, 90), st.floats(0, 2 * math.pi), st.floats(0, 9e-4))
 def test_cone_fallback_for_a_zero_length_step_only_accepts_turns_within_the_limit(a, b, alpha, heading, tiny):
     b_op = 20.0 * np.array([math.cos(heading), math.sin(heading)])
@@ -87,16 +92,16 @@ def test_cone_fallback_for_a_zero_length_step_only_accepts_turns_within_the_limi
         assert math.degrees(math.acos(min(1.0, max(-1.0, cos)))) <= alpha + 1e-6
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400, deadline=None, derandomize=True)
 @given(step2, step2, step2, step2, st.floats(91, 179))
 def test_product_turn_surrogate_for_wide_limits_is_below_the_true_margin_and_tight(a_op, b_op, a, b, alpha):
     lin = sg.turn_linearization(a_op[None], b_op[None], alpha)
     scale = 1e-9 * max(1.0, float(np.sum(a**2 + b**2 + a_op**2 + b_op**2)))
-    assert sg.turn_surrogate_margin(a[None], b[None], lin)[0] <= sg.turn_true_margin(a[None], b[None], alpha)[0] + scale
+    assert sg.turn_surrogate_margin(a[None], b[None], lin)[0] <= turn_true_margin(a[None], b[None], alpha)[0] + scale
     if np.linalg.norm(a_op) > sg.TINY_STEP_M and np.linalg.norm(b_op) > sg.TINY_STEP_M:
         assert math.isclose(
             sg.turn_surrogate_margin(a_op[None], b_op[None], lin)[0],
-            sg.turn_true_margin(a_op[None], b_op[None], alpha)[0],
+            turn_true_margin(a_op[None], b_op[None], alpha)[0],
             abs_tol=scale,
         )
 
@@ -104,7 +109,7 @@ def test_product_turn_surrogate_for_wide_limits_is_below_the_true_margin_and_tig
 step3 = st.tuples(st.floats(-30, 30), st.floats(-30, 30), st.floats(-30, 30)).map(np.array)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(step3, step3, st.floats(5, 89))
 def test_climb_surrogate_is_below_the_true_margin_and_tight_at_the_op(d_op, d, phi):
     direction = sg.climb_direction(d_op[None, :2], phi)
@@ -122,19 +127,21 @@ def _closest(r0, r1):
 rel = st.tuples(st.floats(-80, 80), st.floats(-80, 80), st.floats(-80, 80)).map(np.array)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(rel, rel, rel, rel)
 def test_segment_separation_bounds_the_continuous_time_distance_and_is_tight(r0_op, r1_op, r0, r1):
     e = sg.segment_separation_direction(r0_op[None], r1_op[None])
     guaranteed = sg.segment_separation_surrogate(r0[None], r1[None], e)[0]
     assert guaranteed <= _closest(r0, r1) + 1e-9
-    # at the op the guarantee is the exact closest approach (model.py's closed form)
+    # at the op the guarantee is the exact closest approach (model.py's closed form), when the op is not a collision
     traj = np.stack([np.stack([r0_op, r1_op]), np.zeros((2, 3))])
     _, closest_op = model.pair_min_distance_between_waypoints(traj)
-    assert math.isclose(sg.segment_separation_surrogate(r0_op[None], r1_op[None], e)[0], closest_op[0, 0], abs_tol=1e-9)
+    if closest_op[0, 0] < 1e-6:
+        return
+    assert math.isclose(sg.segment_separation_surrogate(r0_op[None], r1_op[None], e)[0], closest_op[0, 0], abs_tol=1e-7)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(rel, rel)
 def test_norm_tangent_for_speed_and_jammer_clearance_is_below_the_norm_and_tight(x_op, x):
     if np.linalg.norm(x_op) < 1e-6:

@@ -1,0 +1,97 @@
+"""The CVXPY trajectory subproblem: DPP, built once, assembled from the tested surrogates, conservative."""
+
+from __future__ import annotations
+
+import math
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from mavplan.optimize import surrogates as sg
+from mavplan.optimize.clarabel_fast import FastClarabel
+from mavplan.optimize.feasibility import constraint_violations, true_throughput
+from mavplan.optimize.init import initial_point
+from mavplan.optimize.trajectory import TrajectoryProblem
+
+
+@pytest.fixture(scope="module")
+def paper_problem(paper):
+    start = initial_point(paper)
+    return TrajectoryProblem(paper), start
+
+
+def _numpy_surrogate_objective(s, q, q_op, schedule, power):
+    """Sum over scheduled links of dt * rate surrogate (bits), straight from mavplan.optimize.surrogates."""
+    n_idx, u_idx = np.nonzero(schedule >= 0)
+    k_idx = schedule[n_idx, u_idx]
+    p = power[k_idx, n_idx]
+    keep = p > 0
+    n_idx, u_idx, k_idx, p = n_idx[keep], u_idx[keep], k_idx[keep], p[keep]
+    args = (s.jammer_positions, s.jammer_radii, s.jammer_powers, s.radio.beta0, s.radio.noise_w)
+    gt = s.gt_positions[k_idx]
+    lin = sg.rate_linearization(q_op[u_idx, n_idx + 1], gt, p, *args)
+    return s.slot_s / math.log(2) * float(np.sum(sg.rate_surrogate(q[u_idx, n_idx + 1], lin, gt, *args)))
+
+
+def test_subproblem_is_dpp_and_is_compiled_once_for_all_sca_steps(paper_problem):
+    problem, start = paper_problem
+    assert problem.problem.is_dpp()
+    problem.set_point(start.trajectories, start.schedule, start.power_w)
+    first = problem.solve()
+    compiled = problem.problem._cache.param_prog
+    problem.set_point(first.trajectories, start.schedule, start.power_w)
+    problem.solve()
+    assert problem.problem._cache.param_prog is compiled  # parameters changed, no recompilation
+
+
+def test_one_step_is_feasible_and_raises_the_true_objective_at_least_as_predicted(paper, paper_problem):
+    problem, start = paper_problem
+    problem.trust_m = 50.0
+    problem.set_point(start.trajectories, start.schedule, start.power_w)
+    result = problem.solve()
+    assert result.status == cp.OPTIMAL
+    before = true_throughput(paper, start.trajectories, start.schedule, start.power_w)
+    after = true_throughput(paper, result.trajectories, start.schedule, start.power_w)
+    assert constraint_violations(paper, result.trajectories) == []
+    assert after >= result.predicted - 1e-6  # the surrogate is a minorant ...
+    assert result.predicted >= before - 1e-4  # ... tight at the op (which stays feasible)
+    assert after > before + 1.0  # and the step is a real improvement (9.17 -> ~9.8 bit/Hz)
+
+
+def test_solver_objective_is_the_numpy_surrogate_at_the_solution(paper, paper_problem):
+    problem, start = paper_problem
+    problem.trust_m = 30.0
+    problem.set_point(start.trajectories, start.schedule, start.power_w)
+    result = problem.solve()
+    expected = _numpy_surrogate_objective(paper, result.trajectories, start.trajectories, start.schedule, start.power_w)
+    assert result.predicted == pytest.approx(expected, rel=1e-5)
+
+
+def test_fast_clarabel_formats_exactly_the_problem_cvxpy_would(paper, paper_problem):
+    problem, start = paper_problem
+    problem.set_point(start.trajectories, start.schedule, start.power_w)
+    fast, _, _ = problem.problem.get_problem_data(FastClarabel())
+    fresh = TrajectoryProblem(paper)
+    fresh.trust_m = problem.trust_m
+    fresh.set_point(start.trajectories, start.schedule, start.power_w)
+    reference, _, _ = fresh.problem.get_problem_data(cp.CLARABEL)
+    assert abs(fast["A"] - reference["A"]).max() == 0
+    np.testing.assert_array_equal(fast["b"], reference["b"])
+    np.testing.assert_array_equal(fast["c"], reference["c"])
+    assert fast["dims"].soc == reference["dims"].soc and fast["dims"].exp == reference["dims"].exp
+
+
+def test_large_problems_recanonicalize_instead_of_dpp_and_take_the_same_step(paper, monkeypatch):
+    from mavplan.optimize import trajectory
+
+    start = initial_point(paper)
+    steps = {}
+    for limit in (10**9, 0):  # compile-once DPP, then the ignore_dpp path used above the size limit
+        monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", limit)
+        problem = TrajectoryProblem(paper)
+        assert problem.use_dpp == (limit > 0)
+        problem.set_point(start.trajectories, start.schedule, start.power_w)
+        steps[limit] = problem.solve()
+    assert steps[0].predicted == pytest.approx(steps[10**9].predicted, rel=1e-6)
+    np.testing.assert_allclose(steps[0].trajectories, steps[10**9].trajectories, atol=1e-3)
