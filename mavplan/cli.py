@@ -24,7 +24,10 @@ err_console = Console(stderr=True, highlight=False)
 
 
 class _Group(click.Group):
-    """Turns InputError into exit 2 and JobError into exit 1, with plain messages."""
+    """Turns InputError into exit 2 and JobError into exit 1, with plain messages; lists commands in flow order."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(self.commands)
 
     def invoke(self, ctx: click.Context):
         try:
@@ -42,88 +45,6 @@ class _Group(click.Group):
 @click.version_option(package_name="mavplan")
 def cli() -> None:
     """Plan robust anti-jamming UAV trajectories and fly them as MAVLink missions."""
-
-
-@cli.command("upload")
-@click.argument("path", metavar="DIR|FILE", type=click.Path(path_type=Path))
-@click.option("--udp", "udp", metavar="[HOST:]PORT", help="Listen for the vehicles on UDP (udpin), as a GCS does for SITL and radios; HOST defaults to 0.0.0.0.")
-@click.option("--udp-out", "udp_out", metavar="HOST:PORT", help="Send to a vehicle listening on UDP (udpout).")
-@click.option("--tcp", "tcp", metavar="HOST:PORT", help="Connect over TCP (ArduPilot SITL: 127.0.0.1:5760).")
-@click.option("--serial", "serial", metavar="DEV", help="Serial device of a telemetry radio or USB link.")
-@click.option("--baud", type=click.IntRange(min=1), default=57600, show_default=True, help="Serial baud rate.")
-@click.option("--sysid", type=click.IntRange(1, 255), help="MAVLink system id of the single target vehicle.")
-@click.option("--dry-run", is_flag=True, help="Read the plans and show what would be sent, without a link.")
-@click.option("--timeout", type=click.FloatRange(min=0.1), default=5.0, show_default=True, help="Seconds to wait for each vehicle's heartbeat.")
-@click.option("--retries", type=click.IntRange(min=0), default=5, show_default=True, help="Re-sends of a lost MISSION_COUNT or request (QGC: 5).")
-@click.option("--signing-key", "signing_key", metavar="HEX|PASSPHRASE", help="MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 as MAVProxy does.")
-def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeout, retries, signing_key) -> None:
-    """Upload each UAV's mission, fence and rally from DIR (or one FILE), read them back and compare.
-
-    Exit status 0 only when every vehicle's read-back matched what was sent.
-    """
-    from mavplan.errors import Problem
-    from mavplan.link.connection import parse_signing_key
-    from mavplan.link.upload import load_plans, require_verified, scenario_links, targets_for, upload_plans
-
-    given = [(name, value) for name, value in (("--udp", udp), ("--udp-out", udp_out), ("--tcp", tcp), ("--serial", serial)) if value]
-    if len(given) > 1:
-        raise InputError(Problem(" ".join(n for n, _ in given), " ".join(v for _, v in given), "at most one of --udp, --udp-out, --tcp, --serial"))
-    url = None
-    if udp:
-        host, _, port = udp.rpartition(":")
-        url = f"udpin:{host or '0.0.0.0'}:{port}"
-    elif udp_out:
-        url = f"udpout:{udp_out}"
-    elif tcp:
-        url = f"tcp:{tcp}"
-    elif serial:
-        url = serial
-    if url is not None and not serial:
-        _host, _, port = url.rpartition(":")
-        if not port.isdigit() or not 0 < int(port) < 65536:
-            raise InputError(Problem(given[0][0], given[0][1], "[HOST:]PORT with a port 1..65535"))
-    key = parse_signing_key(signing_key) if signing_key is not None else None
-    directory = path if path.is_dir() else path.parent
-    scenario = scenario_links(directory)
-    plans = load_plans(path, waypoints_firmware=scenario.firmware)
-    targets = targets_for(plans, url=url, baud=baud, sysid=sysid, scenario=scenario.targets)
-    results = upload_plans(
-        plans, targets, signing_key=key, timeout=timeout, retries=retries, progress=True, dry_run=dry_run, console=console
-    )
-    require_verified(results)
-
-
-@cli.command("check")
-@click.argument("solution_path", metavar="SOLUTION", type=click.Path(path_type=Path))
-@click.option("--monte-carlo", "monte_carlo", type=click.IntRange(min=0), default=1000, show_default=True,
-              help="Random actual jammer positions (uniform in each uncertainty half-ball) to realize the throughput for; 0 = none.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the Monte Carlo draws.")
-@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (the solution.json 'check' block) instead of a table.")
-def check_command(solution_path, monte_carlo, seed, as_json) -> None:
-    """Re-verify every constraint (C1-C10) and the worst-case throughput of SOLUTION exactly.
-
-    SOLUTION is a solution.json (or a directory holding one); its embedded
-    scenario is the one checked against.  Exit status 0 when feasible and
-    consistent, 1 when a violation is found, 2 for bad input.
-    """
-    import json as _json
-
-    from mavplan.check import check_solution
-    from mavplan.solution import read_solution, scenario_of
-
-    solution = read_solution(solution_path)
-    scenario = scenario_of(solution, source=f"{solution_path}:scenario_document")
-    report = check_solution(solution, scenario, monte_carlo=monte_carlo, seed=seed)
-    if as_json:
-        click.echo(_json.dumps(report.to_json(), indent=2))
-    else:
-        console.print(report.render())
-    if not report.feasible:
-        click.get_current_context().exit(1)
-
-
-def main() -> None:  # console-script entry point
-    cli(prog_name="mavplan")
 
 
 # --------------------------------------------------------------------------- plan
@@ -175,83 +96,140 @@ def plan(scenario_file: Path, out_dir: Path | None, scheme: str, radius_scale: f
     )
 
 
-# --------------------------------------------------------------------------- report and sweep
+# --------------------------------------------------------------------------- check
 
 
-@cli.command("report")
+@cli.command("check")
 @click.argument("solution_path", metavar="SOLUTION", type=click.Path(path_type=Path))
+@click.option("--monte-carlo", "monte_carlo", type=click.IntRange(min=0), default=1000, show_default=True,
+              help="Random actual jammer positions (uniform in each uncertainty half-ball) to realize the throughput for; 0 = none.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the Monte Carlo draws.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (the solution.json 'check' block) instead of a table.")
+def check_command(solution_path, monte_carlo, seed, as_json) -> None:
+    """Re-verify every constraint (C1-C10) and the worst-case throughput of SOLUTION exactly.
+
+    SOLUTION is a solution.json (or a directory holding one); its embedded
+    scenario is the one checked against.  Exit status 0 when feasible and
+    consistent, 1 when a violation is found, 2 for bad input.
+    """
+    import json as _json
+
+    from mavplan.check import check_solution
+    from mavplan.solution import read_solution, scenario_of
+
+    solution = read_solution(solution_path)
+    scenario = scenario_of(solution, source=f"{solution_path}:scenario_document")
+    report = check_solution(solution, scenario, monte_carlo=monte_carlo, seed=seed)
+    if as_json:
+        click.echo(_json.dumps(report.to_json(), indent=2))
+    else:
+        console.print(report.render())
+    if not report.feasible:
+        click.get_current_context().exit(1)
+
+
+# --------------------------------------------------------------------------- export
+
+
+@cli.command("export")
+@click.argument("solution_path", metavar="SOLUTION", type=click.Path(path_type=Path))
+@click.option("--format", "formats", type=click.Choice(["plan", "waypoints", "geojson", "csv"]), multiple=True,
+              help="File format to write; repeat for several [default: all]. plan = <uav>.plan (QGroundControl, "
+                   "MAVSDK), waypoints = <uav>.waypoints (Mission Planner, MAVProxy), geojson = mission.geojson, "
+                   "csv = schedule.csv + power.csv.")
+@click.option("--firmware", type=click.Choice(["px4", "ardupilot"]), default=None,
+              help="Firmware of the missions [default: the scenario's vehicle.firmware].")
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Directory of the PNG figures [default: the solution's directory / figures].")
-@click.option("--firmware", type=click.Choice(["ardupilot", "px4"]), default=None,
-              help="Firmware of the missions drawn over the path [default: the scenario's vehicle.firmware].")
-@click.option("--no-missions", is_flag=True, help="Skip the mission-waypoints figure (no mission building).")
-def report_command(solution_path: Path, out_dir: Path | None, firmware: str | None, no_missions: bool) -> None:
-    """Draw the paper's figures of SOLUTION (solution.json or its directory) as PNG files."""
-    from mavplan.report import write_figures
+              help="Output directory [default: the solution's directory].")
+@click.option("--tolerance", "tolerance_m", type=click.FloatRange(min=0.0, min_open=True), default=5.0, show_default=True,
+              metavar="M", help="Largest distance (m) of the simplified mission path from the optimized trajectory.")
+@click.option("--strict", is_flag=True, help="A leg over the airframe's limits (flyability report) is an error; nothing is written.")
+def export_command(solution_path: Path, formats: tuple[str, ...], firmware: str | None, out_dir: Path | None,
+                   tolerance_m: float, strict: bool) -> None:
+    """(Re)write the mission files of SOLUTION (solution.json or its directory) for a firmware.
+
+    Always writes flyability.txt and flyability.json beside the chosen formats.
+    Exit status 1 when a mission would exceed the firmware's item limit or,
+    with --strict, a leg exceeds the airframe's limits: then nothing is written.
+    """
+    from rich.table import Table
+
+    from mavplan.mission.export import FORMATS, export_solution
     from mavplan.solution import read_solution, scenario_of
 
     solution = read_solution(solution_path)
     scenario = scenario_of(solution, source=f"{solution_path}:scenario_document")
     home = solution_path if solution_path.is_dir() else solution_path.parent
-    out_dir = out_dir if out_dir is not None else home / "figures"
-    missions = None
-    if not no_missions:
-        from mavplan.mission.builder import build_vehicle_plans
-
-        missions = build_vehicle_plans(solution, scenario, firmware)
-    paths = write_figures(solution, scenario, out_dir, missions=missions)
-    for path in paths:
+    result = export_solution(
+        solution, scenario, formats=formats or FORMATS, firmware=firmware,
+        out_dir=out_dir if out_dir is not None else home, tolerance_m=tolerance_m, strict=strict,
+    )
+    table = Table(title=f"{solution.scenario_name}: {result.firmware.value} missions", title_justify="left")
+    for column in ("UAV", "items", "fence", "rally", "timed WPs", "max dev m", "flagged legs"):
+        table.add_column(column, justify="left" if column == "UAV" else "right")
+    for m in result.missions:
+        table.add_row(m.name, str(len(m.plan.mission)), str(len(m.plan.fence)), str(len(m.plan.rally)),
+                      str(len(m.timed_seqs)), f"{m.max_deviation_m:.2f}", str(len(m.flyability.flagged_legs)))
+    console.print(table)
+    for note in result.notes:
+        console.print(f"  note: {note}")
+    for path in result.files:
         console.print(f"  wrote {path}")
-    console.print(f"{len(paths)} figures in {out_dir}")
 
 
-@cli.command("sweep")
-@click.argument("sweep_file", metavar="SWEEP.yaml", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Directory of <name>.csv and <name>.png [default: out/sweeps/<name>/].")
-@click.option("--scheduler", metavar="ADDRESS", default=None,
-              help="Run on the Dask cluster whose scheduler is at ADDRESS (e.g. tcp://127.0.0.1:8786) "
-                   "[default: a local cluster of worker processes].")
-@click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Worker processes of the local cluster [default: min(cores, points)].")
-@click.option("--limit", type=click.IntRange(min=0), default=None,
-              help="Run at most this many of the missing points now (the rest on the next run).")
-@click.option("--retry-failed", is_flag=True, help="Run again the points whose CSV row records an error.")
-@click.option("--fresh", is_flag=True, help="Ignore the existing CSV and run every point again (e.g. after an optimizer change).")
-@click.option("--no-progress", is_flag=True, help="No progress bar.")
-def sweep_command(sweep_file: Path, out_dir: Path | None, scheduler: str | None, workers: int | None,
-                  limit: int | None, retry_failed: bool, fresh: bool, no_progress: bool) -> None:
-    """Solve a grid of scenario variants in parallel; write one CSV and a throughput figure.
+# --------------------------------------------------------------------------- upload
 
-    Points already in the CSV are not run again.  Exit status 1 when a point failed
-    (its error is in the CSV's error column), 2 for a bad sweep file.
+
+@cli.command("upload")
+@click.argument("path", metavar="DIR|FILE", type=click.Path(path_type=Path))
+@click.option("--udp", "udp", metavar="[HOST:]PORT", help="Listen for the vehicles on UDP (udpin), as a GCS does for SITL and radios; HOST defaults to 0.0.0.0.")
+@click.option("--udp-out", "udp_out", metavar="HOST:PORT", help="Send to a vehicle listening on UDP (udpout).")
+@click.option("--tcp", "tcp", metavar="HOST:PORT", help="Connect over TCP (ArduPilot SITL: 127.0.0.1:5760).")
+@click.option("--serial", "serial", metavar="DEV", help="Serial device of a telemetry radio or USB link.")
+@click.option("--baud", type=click.IntRange(min=1), default=57600, show_default=True, help="Serial baud rate.")
+@click.option("--sysid", type=click.IntRange(1, 255), help="MAVLink system id of the single target vehicle.")
+@click.option("--dry-run", is_flag=True, help="Read the plans and show what would be sent, without a link.")
+@click.option("--timeout", type=click.FloatRange(min=0.1), default=5.0, show_default=True, help="Seconds to wait for each vehicle's heartbeat.")
+@click.option("--retries", type=click.IntRange(min=0), default=5, show_default=True, help="Re-sends of a lost MISSION_COUNT or request (QGC: 5).")
+@click.option("--signing-key", "signing_key", metavar="HEX|PASSPHRASE", help="MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 as MAVProxy does.")
+@click.option("--firmware", "waypoints_firmware", type=click.Choice(["ardupilot", "px4"]), help="Firmware of .waypoints files, which do not name it (default: the scenario's, else ardupilot); .plan files carry their own.")
+def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeout, retries, signing_key, waypoints_firmware) -> None:
+    """Upload each UAV's mission, fence and rally from DIR (or one FILE), read them back and compare.
+
+    Exit status 0 only when every vehicle's read-back matched what was sent.
     """
     from mavplan.errors import Problem
-    from mavplan.sweep import load_sweep, run_sweep
+    from mavplan.link.connection import parse_signing_key
+    from mavplan.link.upload import load_plans, require_verified, scenario_links, targets_for, upload_plans
+    from mavplan.mission.items import Firmware
 
-    if scheduler is not None and workers is not None:
-        raise InputError(Problem("--workers", workers, "no --workers with --scheduler (the cluster has its own)"))
-    spec = load_sweep(sweep_file)
-    out_dir = out_dir if out_dir is not None else Path("out") / "sweeps" / spec.name
-    console.print(
-        f"[bold]sweep {spec.name}[/bold]: {len(spec.points())} points "
-        f"({len(spec.variants)} variants x {len(spec.points()) // len(spec.variants)} grid points), "
-        f"base {spec.base_path}"
+    given = [(name, value) for name, value in (("--udp", udp), ("--udp-out", udp_out), ("--tcp", tcp), ("--serial", serial)) if value]
+    if len(given) > 1:
+        raise InputError(Problem(" ".join(n for n, _ in given), " ".join(v for _, v in given), "at most one of --udp, --udp-out, --tcp, --serial"))
+    url = None
+    if udp:
+        host, _, port = udp.rpartition(":")
+        url = f"udpin:{host or '0.0.0.0'}:{port}"
+    elif udp_out:
+        url = f"udpout:{udp_out}"
+    elif tcp:
+        url = f"tcp:{tcp}"
+    elif serial:
+        url = serial
+    if url is not None and not serial:
+        _host, _, port = url.rpartition(":")
+        if not port.isdigit() or not 0 < int(port) < 65536:
+            raise InputError(Problem(given[0][0], given[0][1], "[HOST:]PORT with a port 1..65535"))
+    key = parse_signing_key(signing_key) if signing_key is not None else None
+    directory = path if path.is_dir() else path.parent
+    scenario = scenario_links(directory)
+    firmware = Firmware(waypoints_firmware) if waypoints_firmware else scenario.firmware
+    plans = load_plans(path, waypoints_firmware=firmware)
+    targets = targets_for(plans, url=url, baud=baud, sysid=sysid, scenario=scenario.targets)
+    results = upload_plans(
+        plans, targets, signing_key=key, timeout=timeout, retries=retries, progress=True, dry_run=dry_run, console=console
     )
-    outcome = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, limit=limit,
-                        retry_failed=retry_failed, fresh=fresh, progress=not no_progress)
-    missing = outcome.total - len([p for p in spec.points() if p.point_id in outcome.rows])
-    console.print(
-        f"{len(outcome.executed)} points run now, {outcome.already_done} already done, "
-        f"{len(outcome.failed)} failed, {missing} not run yet"
-    )
-    console.print(f"  results {outcome.csv_path}")
-    console.print(f"  figure  {outcome.figure_path}")
-    for point_id in outcome.failed:
-        row = outcome.rows[point_id]
-        err_console.print(f"  point {point_id} ({row['variant']}): {row['error']}", highlight=False, markup=False)
-    if outcome.failed:
-        raise JobError(f"{len(outcome.failed)} of {outcome.total} points failed (see the error column of {outcome.csv_path})")
+    require_verified(results)
 
 
 # --------------------------------------------------------------------------- mock-vehicle
@@ -353,50 +331,88 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
     serve(fleet, duration)
 
 
-# --------------------------------------------------------------------------- export
+# --------------------------------------------------------------------------- report
 
 
-@cli.command("export")
+@cli.command("report")
 @click.argument("solution_path", metavar="SOLUTION", type=click.Path(path_type=Path))
-@click.option("--format", "formats", type=click.Choice(["plan", "waypoints", "geojson", "csv"]), multiple=True,
-              help="File format to write; repeat for several [default: all]. plan = <uav>.plan (QGroundControl, "
-                   "MAVSDK), waypoints = <uav>.waypoints (Mission Planner, MAVProxy), geojson = mission.geojson, "
-                   "csv = schedule.csv + power.csv.")
-@click.option("--firmware", type=click.Choice(["px4", "ardupilot"]), default=None,
-              help="Firmware of the missions [default: the scenario's vehicle.firmware].")
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Output directory [default: the solution's directory].")
-@click.option("--tolerance", "tolerance_m", type=click.FloatRange(min=0.0, min_open=True), default=5.0, show_default=True,
-              metavar="M", help="Largest distance (m) of the simplified mission path from the optimized trajectory.")
-@click.option("--strict", is_flag=True, help="A leg over the airframe's limits (flyability report) is an error; nothing is written.")
-def export_command(solution_path: Path, formats: tuple[str, ...], firmware: str | None, out_dir: Path | None,
-                   tolerance_m: float, strict: bool) -> None:
-    """(Re)write the mission files of SOLUTION (solution.json or its directory) for a firmware.
-
-    Always writes flyability.txt and flyability.json beside the chosen formats.
-    Exit status 1 when a mission would exceed the firmware's item limit or,
-    with --strict, a leg exceeds the airframe's limits: then nothing is written.
-    """
-    from rich.table import Table
-
-    from mavplan.mission.export import FORMATS, export_solution
+              help="Directory of the PNG figures [default: the solution's directory / figures].")
+@click.option("--firmware", type=click.Choice(["ardupilot", "px4"]), default=None,
+              help="Firmware of the missions drawn over the path [default: the scenario's vehicle.firmware].")
+@click.option("--no-missions", is_flag=True, help="Skip the mission-waypoints figure (no mission building).")
+def report_command(solution_path: Path, out_dir: Path | None, firmware: str | None, no_missions: bool) -> None:
+    """Draw the paper's figures of SOLUTION (solution.json or its directory) as PNG files."""
+    from mavplan.report import write_figures
     from mavplan.solution import read_solution, scenario_of
 
     solution = read_solution(solution_path)
     scenario = scenario_of(solution, source=f"{solution_path}:scenario_document")
     home = solution_path if solution_path.is_dir() else solution_path.parent
-    result = export_solution(
-        solution, scenario, formats=formats or FORMATS, firmware=firmware,
-        out_dir=out_dir if out_dir is not None else home, tolerance_m=tolerance_m, strict=strict,
-    )
-    table = Table(title=f"{solution.scenario_name}: {result.firmware.value} missions", title_justify="left")
-    for column in ("UAV", "items", "fence", "rally", "timed WPs", "max dev m", "flagged legs"):
-        table.add_column(column, justify="left" if column == "UAV" else "right")
-    for m in result.missions:
-        table.add_row(m.name, str(len(m.plan.mission)), str(len(m.plan.fence)), str(len(m.plan.rally)),
-                      str(len(m.timed_seqs)), f"{m.max_deviation_m:.2f}", str(len(m.flyability.flagged_legs)))
-    console.print(table)
-    for note in result.notes:
-        console.print(f"  note: {note}")
-    for path in result.files:
+    out_dir = out_dir if out_dir is not None else home / "figures"
+    missions = None
+    if not no_missions:
+        from mavplan.mission.builder import build_vehicle_plans
+
+        missions = build_vehicle_plans(solution, scenario, firmware)
+    paths = write_figures(solution, scenario, out_dir, missions=missions)
+    for path in paths:
         console.print(f"  wrote {path}")
+    console.print(f"{len(paths)} figures in {out_dir}")
+
+
+# --------------------------------------------------------------------------- sweep
+
+
+@cli.command("sweep")
+@click.argument("sweep_file", metavar="SWEEP.yaml", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Directory of <name>.csv and <name>.png [default: out/sweeps/<name>/].")
+@click.option("--scheduler", metavar="ADDRESS", default=None,
+              help="Run on the Dask cluster whose scheduler is at ADDRESS (e.g. tcp://127.0.0.1:8786) "
+                   "[default: a local cluster of worker processes].")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Worker processes of the local cluster [default: min(cores, points)].")
+@click.option("--limit", type=click.IntRange(min=0), default=None,
+              help="Run at most this many of the missing points now (the rest on the next run).")
+@click.option("--retry-failed", is_flag=True, help="Run again the points whose CSV row records an error.")
+@click.option("--fresh", is_flag=True, help="Ignore the existing CSV and run every point again (e.g. after an optimizer change).")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+def sweep_command(sweep_file: Path, out_dir: Path | None, scheduler: str | None, workers: int | None,
+                  limit: int | None, retry_failed: bool, fresh: bool, no_progress: bool) -> None:
+    """Solve a grid of scenario variants in parallel; write one CSV and a throughput figure.
+
+    Points already in the CSV are not run again.  Exit status 1 when a point failed
+    (its error is in the CSV's error column), 2 for a bad sweep file.
+    """
+    from mavplan.errors import Problem
+    from mavplan.sweep import load_sweep, run_sweep
+
+    if scheduler is not None and workers is not None:
+        raise InputError(Problem("--workers", workers, "no --workers with --scheduler (the cluster has its own)"))
+    spec = load_sweep(sweep_file)
+    out_dir = out_dir if out_dir is not None else Path("out") / "sweeps" / spec.name
+    console.print(
+        f"[bold]sweep {spec.name}[/bold]: {len(spec.points())} points "
+        f"({len(spec.variants)} variants x {len(spec.points()) // len(spec.variants)} grid points), "
+        f"base {spec.base_path}"
+    )
+    outcome = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, limit=limit,
+                        retry_failed=retry_failed, fresh=fresh, progress=not no_progress)
+    missing = outcome.total - len([p for p in spec.points() if p.point_id in outcome.rows])
+    console.print(
+        f"{len(outcome.executed)} points run now, {outcome.already_done} already done, "
+        f"{len(outcome.failed)} failed, {missing} not run yet"
+    )
+    console.print(f"  results {outcome.csv_path}")
+    console.print(f"  figure  {outcome.figure_path}")
+    for point_id in outcome.failed:
+        row = outcome.rows[point_id]
+        err_console.print(f"  point {point_id} ({row['variant']}): {row['error']}", highlight=False, markup=False)
+    if outcome.failed:
+        raise JobError(f"{len(outcome.failed)} of {outcome.total} points failed (see the error column of {outcome.csv_path})")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    cli(prog_name="mavplan")

@@ -325,3 +325,15 @@ def test_cli_without_a_link_option_uses_each_uav_link_from_the_embedded_scenario
         stored = [len(fleet.vehicle(s).items(MissionType.MISSION)) for s in (3, 4)]
     assert result.exit_code == 0, result.output
     assert stored == [8, 10]  # uav1 reached sysid 3 at its URL, uav2 (from .waypoints) sysid 4 at its own
+
+
+def test_cli_waypoints_file_for_px4_needs_firmware_px4(tmp_path):
+    write_waypoints(plan("uav1", Firmware.PX4, 5), tmp_path / "uav1.waypoints")
+    with MockFleet([vehicle(Firmware.PX4)]) as fleet:
+        port = fleet.urls[0].rsplit(":", 1)[1]
+        as_ardupilot = run_cli(str(tmp_path / "uav1.waypoints"), "--udp-out", f"127.0.0.1:{port}")
+        as_px4 = run_cli(str(tmp_path / "uav1.waypoints"), "--udp-out", f"127.0.0.1:{port}", "--firmware", "px4")
+        stored = len(fleet.vehicles[0].items(MissionType.MISSION))
+    assert as_ardupilot.exit_code == 1 and "runs px4" in as_ardupilot.output
+    assert as_px4.exit_code == 0, as_px4.output
+    assert stored == len(plan("uav1", Firmware.PX4, 5).mission)
