@@ -52,3 +52,26 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     with atomic_open(path, "wb") as handle:
         handle.write(data)
     return Path(path)
+
+
+def read_yaml(path: str | os.PathLike, *, argument: str, what: str) -> Any:
+    """Parse a YAML input file; a missing file or bad YAML is an InputError naming where.
+
+    ``argument`` names the command-line argument (``SCENARIO``), ``what`` the
+    kind of file expected (``a scenario YAML file``).
+    """
+    import yaml
+
+    from mavplan.errors import InputError, Problem
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(Problem(argument, str(path), f"an existing {what}"))
+    try:
+        return yaml.safe_load(p.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
+        raise InputError(Problem(where, getattr(exc, "problem", str(exc)), "valid YAML"), str(p)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(Problem(argument, str(path), f"a UTF-8 text file ({exc.reason})"), str(p)) from None

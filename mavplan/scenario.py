@@ -22,10 +22,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from mavplan.errors import InputError, Problem
+from mavplan.fileio import read_yaml
 from mavplan.geodesy import GeodeticOrigin, geodetic_to_enu
 
 # --------------------------------------------------------------------------- schema
@@ -420,14 +420,7 @@ def parse_scenario(document: Any, source: str | None = None) -> Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario YAML file (raises InputError for every problem found)."""
     p = Path(path)
-    if not p.is_file():
-        raise InputError(Problem("SCENARIO", str(path), "an existing scenario YAML file"))
-    try:
-        document = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
-        raise InputError(Problem(where, getattr(exc, "problem", str(exc)), "valid YAML"), str(p)) from None
+    document = read_yaml(p, argument="SCENARIO", what="scenario YAML file")
     return parse_scenario(document, source=str(p))
 
 

@@ -61,10 +61,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-import yaml
 
 from mavplan.errors import InputError, JobError, Problem
-from mavplan.fileio import write_bytes, write_text
+from mavplan.fileio import read_yaml, write_bytes, write_text
 
 SWEEP_VERSION = 1
 SCHEMES = ("joint", "no-opt", "only-traj")
@@ -399,14 +398,7 @@ def parse_sweep(document: Any, *, source: str, base_dir: Path) -> SweepSpec:
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate ``SWEEP.yaml`` (raises InputError)."""
     p = Path(path)
-    if not p.is_file():
-        raise InputError(Problem("SWEEP", str(path), "an existing sweep YAML file"))
-    try:
-        document = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
-        raise InputError(Problem(where, getattr(exc, "problem", str(exc)), "valid YAML"), str(p)) from None
+    document = read_yaml(p, argument="SWEEP", what="sweep YAML file")
     return parse_sweep(document, source=str(p), base_dir=p.parent)
 
 
