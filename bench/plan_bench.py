@@ -40,7 +40,7 @@ REFERENCE = {"No opt.": 9.17, "Only Tra.": 31.3, "Joint": 49.8, "No angle": 54.1
 def _run_case(queue, kind, arg, scheme, options):
     t_import = time.perf_counter()
     from mavplan.optimize.bcd import run_scheme
-    from mavplan.optimize.feasibility import constraint_violations
+    from mavplan.check import check_solution
     from mavplan.scenario import load_scenario
 
     import_s = time.perf_counter() - t_import
@@ -71,7 +71,7 @@ def _run_case(queue, kind, arg, scheme, options):
             "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "import_s": import_s,
             "converged": solution.converged,
-            "feasible": not constraint_violations(scenario, solution.trajectories),
+            "feasible": check_solution(solution, scenario).feasible,  # the independent checker, all of C1-C10
             "statuses": solver["statuses"],
             "links": scenario.n_uavs * scenario.n_slots,
         }

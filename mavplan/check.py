@@ -299,7 +299,7 @@ def check_solution(
     _check_keep_out(q, scenario, solution, tol, f)
     recomputed = _check_throughput(q, solution, scenario, tol, f)
     mc = None
-    if monte_carlo > 0:
+    if monte_carlo > 0 and recomputed is not None:  # None: a SCHEDULE violation, no rate to realize
         mc = _monte_carlo(q, solution, scenario, monte_carlo, seed, tol, f)
     return CheckReport(f.violations, sorted(f.margins, key=_constraint_order), recomputed, solution.throughput_bits_per_hz, tol, mc, f.notes)
 

@@ -10,6 +10,7 @@ prints; the work itself lives in the modules.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 
@@ -50,6 +51,16 @@ def cli() -> None:
 # --------------------------------------------------------------------------- plan
 
 
+@contextlib.contextmanager
+def _output_errors_as_job_errors():
+    """An output that cannot be written (no such directory, no permission, disk full) fails the job in one line."""
+    try:
+        yield
+    except OSError as exc:
+        what = f"cannot write the outputs: {exc}" if exc.filename else f"{type(exc).__name__}: {exc}"
+        raise JobError(what) from None
+
+
 def _print_iteration(record) -> None:
     change = "" if record.relative_change is None else f"{record.relative_change:+.2e}"
     console.print(
@@ -80,20 +91,21 @@ def plan(scenario_file: Path, out_dir: Path | None, scheme: str, radius_scale: f
     """Optimize SCENARIO and write solution.json, schedule.csv, missions and figures."""
     from mavplan.pipeline import run_plan
 
-    run_plan(
-        scenario_file,
-        out_dir=out_dir,
-        scheme=scheme,
-        radius_scale=radius_scale,
-        no_angle=no_angle,
-        firmware=firmware,
-        monte_carlo=monte_carlo,
-        figures=not no_figures,
-        missions=not no_missions,
-        upload_mock=upload_mock,
-        console=console,
-        on_iteration=_print_iteration,
-    )
+    with _output_errors_as_job_errors():
+        run_plan(
+            scenario_file,
+            out_dir=out_dir,
+            scheme=scheme,
+            radius_scale=radius_scale,
+            no_angle=no_angle,
+            firmware=firmware,
+            monte_carlo=monte_carlo,
+            figures=not no_figures,
+            missions=not no_missions,
+            upload_mock=upload_mock,
+            console=console,
+            on_iteration=_print_iteration,
+        )
 
 
 # --------------------------------------------------------------------------- check
@@ -142,10 +154,17 @@ def check_command(solution_path, monte_carlo, seed, as_json) -> None:
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Output directory [default: the solution's directory].")
 @click.option("--tolerance", "tolerance_m", type=click.FloatRange(min=0.0, min_open=True), default=5.0, show_default=True,
-              metavar="M", help="Largest distance (m) of the simplified mission path from the optimized trajectory.")
+              metavar="M", help="Largest distance (m) of the simplified mission path from the optimized trajectory; "
+                                "merging legs shorter than the firmware's spacing (ArduPilot 20 m, PX4 70 m) can add "
+                                "to it: 'max dev m' in the table is what is flown.")
+@click.option("--groundspeed-ratio", "groundspeed_ratio", type=click.FloatRange(min=0.5, max=2.0), default=None,
+              metavar="R",
+              help="Ground speed / commanded airspeed with no wind (ArduPlane SITL 1.066, a real airframe ~1.03): "
+                   "DO_CHANGE_SPEED commands the planned ground speed / R [default: the scenario's "
+                   "vehicle.groundspeed_ratio, else 1.0].")
 @click.option("--strict", is_flag=True, help="A leg over the airframe's limits (flyability report) is an error; nothing is written.")
 def export_command(solution_path: Path, formats: tuple[str, ...], firmware: str | None, out_dir: Path | None,
-                   tolerance_m: float, strict: bool) -> None:
+                   tolerance_m: float, groundspeed_ratio: float, strict: bool) -> None:
     """(Re)write the mission files of SOLUTION (solution.json or its directory) for a firmware.
 
     Always writes flyability.txt and flyability.json beside the chosen formats.
@@ -162,7 +181,8 @@ def export_command(solution_path: Path, formats: tuple[str, ...], firmware: str 
     home = solution_path if solution_path.is_dir() else solution_path.parent
     result = export_solution(
         solution, scenario, formats=formats or FORMATS, firmware=firmware,
-        out_dir=out_dir if out_dir is not None else home, tolerance_m=tolerance_m, strict=strict,
+        out_dir=out_dir if out_dir is not None else home, tolerance_m=tolerance_m,
+        groundspeed_ratio=groundspeed_ratio, strict=strict,
     )
     table = Table(title=f"{solution.scenario_name}: {result.firmware.value} missions", title_justify="left")
     for column in ("UAV", "items", "fence", "rally", "timed WPs", "max dev m", "flagged legs"):
@@ -355,7 +375,8 @@ def report_command(solution_path: Path, out_dir: Path | None, firmware: str | No
         from mavplan.mission.builder import build_vehicle_plans
 
         missions = build_vehicle_plans(solution, scenario, firmware)
-    paths = write_figures(solution, scenario, out_dir, missions=missions)
+    with _output_errors_as_job_errors():
+        paths = write_figures(solution, scenario, out_dir, missions=missions)
     for path in paths:
         console.print(f"  wrote {path}")
     console.print(f"{len(paths)} figures in {out_dir}")
@@ -397,8 +418,9 @@ def sweep_command(sweep_file: Path, out_dir: Path | None, scheduler: str | None,
         f"({len(spec.variants)} variants x {len(spec.points()) // len(spec.variants)} grid points), "
         f"base {spec.base_path}"
     )
-    outcome = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, limit=limit,
-                        retry_failed=retry_failed, fresh=fresh, progress=not no_progress)
+    with _output_errors_as_job_errors():
+        outcome = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, limit=limit,
+                            retry_failed=retry_failed, fresh=fresh, progress=not no_progress)
     missing = outcome.total - len([p for p in spec.points() if p.point_id in outcome.rows])
     console.print(
         f"{len(outcome.executed)} points run now, {outcome.already_done} already done, "

@@ -50,6 +50,7 @@ from mavplan.solution import Solution
 DPI = 120
 NO_SCHEDULE_COLOUR = "#e8e8e8"
 GT_COLOUR = "tab:green"
+MAX_PAIRS_DRAWN = 3  # uav_distance draws each pair in its own colour up to this many pairs (3 UAVs)
 JAMMER_COLOUR = "tab:red"
 
 
@@ -277,12 +278,20 @@ def uav_distance(solution: Solution, scenario: Scenario) -> Figure:
     t = _time_of_waypoints(solution)
     colours = matplotlib.colormaps["tab10"].colors
     lowest = np.inf
-    for p, (u, v) in enumerate(pairs):
-        label = f"{solution.uav_names[u]}-{solution.uav_names[v]}"
-        colour = colours[p % len(colours)]
-        ax.plot(t, at_waypoints[p], "o", markersize=4, color=colour, label=f"{label} at waypoints")
-        ax.stairs(between[p], _slot_edges(solution), baseline=None, color=colour, linewidth=1.2, label=f"{label} minimum between waypoints")
-        lowest = min(lowest, float(between[p].min()), float(at_waypoints[p].min()))
+    if len(pairs) <= MAX_PAIRS_DRAWN:
+        for p, (u, v) in enumerate(pairs):
+            label = f"{solution.uav_names[u]}-{solution.uav_names[v]}"
+            colour = colours[p % len(colours)]
+            ax.plot(t, at_waypoints[p], "o", markersize=4, color=colour, label=f"{label} at waypoints")
+            ax.stairs(between[p], _slot_edges(solution), baseline=None, color=colour, linewidth=1.2, label=f"{label} minimum between waypoints")
+            lowest = min(lowest, float(between[p].min()), float(at_waypoints[p].min()))
+    else:  # a legend entry per pair would bury the axes: every pair in grey, the closest one per instant in colour
+        for p in range(len(pairs)):
+            ax.plot(t, at_waypoints[p], color="0.8", linewidth=0.8, label=f"each of the {len(pairs)} pairs" if p == 0 else "_nolegend_")
+        ax.plot(t, at_waypoints.min(axis=0), "o", markersize=4, color=colours[0], label="closest pair at waypoints")
+        ax.stairs(between.min(axis=0), _slot_edges(solution), baseline=None, color=colours[1], linewidth=1.2,
+                  label="closest pair, minimum between waypoints")
+        lowest = min(float(between.min()), float(at_waypoints.min()))
     ax.axhline(scenario.limits.d_min, color="red", linestyle="--", label=f"d_min = {scenario.limits.d_min:g} m")
     if not pairs:
         ax.text(0.5, 0.5, "one UAV: no pair distance", transform=ax.transAxes, ha="center")
@@ -290,7 +299,11 @@ def uav_distance(solution: Solution, scenario: Scenario) -> Figure:
     ax.grid(True, alpha=0.3)
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("UAV-to-UAV distance (m)")
-    shown = f"closest approach {lowest:.1f} m" if pairs else ""
+    shown = ""
+    if pairs:
+        p_low = int(np.argmin(np.minimum(between.min(axis=1), at_waypoints.min(axis=1))))
+        u, v = pairs[p_low]
+        shown = f"closest approach {lowest:.1f} m, {solution.uav_names[u]}-{solution.uav_names[v]}"
     ax.set_title(f"UAV-to-UAV distance ({shown})\n" + _subtitle(solution))
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()

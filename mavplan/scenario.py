@@ -121,6 +121,7 @@ class VehicleModel(_Strict):
     airspeed_max: Annotated[float, Field(gt=0)] = 30.0
     max_bank_deg: Annotated[float, Field(gt=0, lt=90)] = 45.0
     max_climb_rate: Annotated[float, Field(gt=0)] = 5.0
+    groundspeed_ratio: Annotated[float, Field(ge=0.5, le=2.0)] = 1.0
     takeoff_alt: Annotated[float, Field(gt=0)] = 60.0
     end: Literal["loiter", "rtl", "land"] = "loiter"
     home: Position = [0.0, 0.0, 0.0]
@@ -206,6 +207,7 @@ class Vehicle:
     airspeed_max: float
     max_bank_deg: float
     max_climb_rate: float
+    groundspeed_ratio: float  # ground speed / commanded airspeed, no wind (ArduPlane SITL 1.066)
     takeoff_alt: float
     end: str
     home_enu: np.ndarray  # (3,) m
@@ -262,13 +264,21 @@ class Scenario:
         return len(self.jammer_names)
 
     def with_radius_scale(self, scale: float) -> "Scenario":
-        """The same scenario with every jammer radius Q_j multiplied by ``scale`` (0 = no error)."""
+        """The same scenario with every jammer radius Q_j multiplied by ``scale`` (0 = no error).
+
+        Larger regions can swallow a start or end point, so the physics checks
+        run again: such a scale is bad input (InputError), rejected before any solve.
+        """
         if not (scale >= 0 and math.isfinite(scale)):
             raise InputError(Problem("--radius-scale", scale, "a finite number >= 0"))
         doc = copy.deepcopy(self.document)
         for j in doc.get("jammers", []):
             j["radius"] = j["radius"] * scale
-        return replace(self, jammer_radii=_ro(self.jammer_radii * scale), document=doc)
+        scaled = replace(self, jammer_radii=_ro(self.jammer_radii * scale), document=doc)
+        problems = physics_problems(scaled)
+        if problems:
+            raise InputError(problems, f"with --radius-scale {scale:g}")
+        return scaled
 
     def without_angle_limits(self) -> "Scenario":
         """The same scenario with no turning (180 deg) or climbing (90 deg) limit."""
@@ -405,6 +415,7 @@ def parse_scenario(document: Any, source: str | None = None) -> Scenario:
             airspeed_max=v.airspeed_max,
             max_bank_deg=v.max_bank_deg,
             max_climb_rate=v.max_climb_rate,
+            groundspeed_ratio=v.groundspeed_ratio,
             takeoff_alt=v.takeoff_alt,
             end=v.end,
             home_enu=_ro(vehicle_home),

@@ -53,6 +53,7 @@ import hashlib
 import io
 import itertools
 import json
+import logging
 import math
 import os
 import re
@@ -555,6 +556,27 @@ class SweepOutcome:
     rows: dict[str, dict[str, str]] = field(default_factory=dict)
 
 
+def check_scheduler_address(address: str) -> None:
+    """Raise InputError unless ``address`` is a Dask scheduler address (``tcp://HOST:PORT``, ``HOST:PORT``...).
+
+    Checked before any connection: a malformed address makes dask's Client fail
+    half-built (and print a traceback when it is collected).
+    """
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import get_backend
+
+    expected = "a Dask scheduler address such as tcp://127.0.0.1:8786 (scheme tcp, tls, ws, wss or inproc, and a port)"
+    try:
+        scheme, location = parse_address(address)
+        get_backend(scheme)
+        if scheme != "inproc":
+            _host, port = parse_host_port(location)
+            if not 0 < int(port) < 65536:
+                raise ValueError(f"port {port} out of range")
+    except (ValueError, TypeError):
+        raise InputError(Problem("--scheduler", address, expected)) from None
+
+
 class _Client:
     """A Dask client: on a new local cluster of processes, or on the cluster at ``address``."""
 
@@ -570,7 +592,8 @@ class _Client:
         else:
             n = workers or max(1, min(os.cpu_count() or 1, n_tasks))
             self.cluster = LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
+                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                silence_logs=logging.ERROR,  # a cancelled point (Ctrl-C) is not worth a worker WARNING on the terminal
             )
             self.client = Client(self.cluster)
 
@@ -601,6 +624,8 @@ def run_sweep(
     many points this call runs; ``fresh`` ignores the existing CSV (after the
     optimizer changed: point ids hash the inputs, not the code).
     """
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
     out = Path(out_dir)
     csv_path = out / f"{spec.name}.csv"
     rows = {} if fresh else read_results(csv_path)

@@ -58,6 +58,7 @@ vehicle:
   airspeed_max: 30.0
   max_bank_deg: 45.0
   max_climb_rate: 5.0
+  groundspeed_ratio: 1.066   # this ArduPlane SITL build flies 1.066 x the commanded airspeed (MAVLINK.md 9.1)
   takeoff_alt: 50.0
   end: loiter
   home: [0, 0, 0]

@@ -12,7 +12,8 @@ one.  It:
    read-back to verify;
 3. arms (retrying until the HEARTBEAT says armed: ArduPlane refuses for a few
    seconds after boot, MAVLINK.md 9), switches to AUTO, waits in the hold,
-   then releases the vehicle with MISSION_SET_CURRENT(release_seq);
+   then releases the vehicle by making ``release_seq`` current (MAV_CMD_DO_SET_MISSION_CURRENT,
+   falling back to MISSION_SET_CURRENT on firmware without the command);
 4. records GLOBAL_POSITION_INT, MISSION_ITEM_REACHED and MISSION_CURRENT until
    the last timed waypoint is completed;
 5. reports the distance of the track from the planned 3-D path (median, p95,
@@ -350,7 +351,7 @@ def test_generated_mission_flies_in_sitl(sitl, flight_timeout_s, report_dir):
         rec.wait(lambda r: bool(r.positions) and abs(r.positions[-1][3] - hold_alt) < 15.0,
                  min(180.0, flight_timeout_s), f"hold altitude {hold_alt:g} m")
         released_at = time.monotonic()
-        sitl.client.set_current(fp.release_seq)  # MISSION_SET_CURRENT, confirmed by MISSION_CURRENT
+        sitl.client.set_current(fp.release_seq)  # DO_SET_MISSION_CURRENT or MISSION_SET_CURRENT; MISSION_CURRENT confirms
         last = fp.timed_seqs[-1]
         remaining = flight_timeout_s - (time.monotonic() - started)
         rec.wait(lambda r: (r.current_seq or 0) > last or any(s == last for _, s in r.reached),
@@ -377,6 +378,7 @@ def test_generated_mission_flies_in_sitl(sitl, flight_timeout_s, report_dir):
         "sysid": sitl.sysid,
         "mission_items": len(fp.plan.mission),
         "upload_s": round(result.seconds, 3),
+        "set_current_via": sitl.client.set_current_via,
         "release_to_first_waypoint_s": round(t_first - released_at, 2),
         "cross_track": errors,
         "timing": timing,

@@ -222,10 +222,10 @@ def test_c4_a_ground_terminal_scheduled_with_two_uavs(paper, initial):
 def test_schedule_naming_no_ground_terminal(paper, initial):
     q, schedule, power = initial
     schedule[7, 0] = 9
-    report = check_solution(make_solution(paper, q, schedule, power, throughput=9.0), paper)
+    report = check_solution(make_solution(paper, q, schedule, power, throughput=9.0), paper, monte_carlo=10)
     assert ids(report) == {"SCHEDULE"}
     assert (report.violations[0].uav, report.violations[0].slot) == ("uav1", 8)
-    assert report.throughput_recomputed is None
+    assert report.throughput_recomputed is None and report.monte_carlo is None
 
 
 def test_c5_peak_power(paper, initial):
@@ -605,10 +605,8 @@ def test_check_command_prints_each_problem_on_one_intact_line(tmp_path, paper, i
 # --------------------------------------------------------------------------- the optimizer's own output
 
 
-def test_the_optimized_paper_joint_solution_passes_the_checker(paper):
-    from mavplan.optimize import optimize
-
-    solution = optimize(paper, "joint")
+def test_the_optimized_paper_joint_solution_passes_the_checker(paper, paper_joint):
+    solution = paper_joint[1]
     report = check_solution(solution, paper, monte_carlo=200, seed=0)
     assert report.feasible, [str(v) for v in report.violations[:10]]
     assert report.throughput_recomputed == pytest.approx(solution.throughput_bits_per_hz, rel=1e-6)

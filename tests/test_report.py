@@ -17,7 +17,6 @@ from mavplan.mission.builder import build_vehicle_plans
 from mavplan.mission.items import Firmware, MissionItem, VehiclePlan, deg_to_e7
 from mavplan.report import build_figures, figure_png, mission_points_enu, write_figures
 from mavplan.scenario import load_scenario
-from mavplan.optimize import optimize
 from mavplan.solution import write_solution
 
 PAPER = Path(__file__).resolve().parents[1] / "missions" / "paper.yaml"
@@ -34,9 +33,9 @@ def scenario():
 
 
 @pytest.fixture(scope="module")
-def solution(scenario):
-    """Algorithm 1 on the paper's scenario (a few seconds)."""
-    return optimize(scenario, "joint")
+def solution(paper_joint):
+    """Algorithm 1 on the paper's scenario (solved once per session in tests/conftest.py)."""
+    return paper_joint[1]
 
 
 @pytest.fixture(scope="module")
@@ -198,3 +197,24 @@ def test_report_command_on_a_missing_solution_exits_2(tmp_path):
     result = CliRunner().invoke(cli, ["report", str(tmp_path / "nope.json")])
     assert result.exit_code == 2
     assert "SOLUTION" in result.output and "Traceback" not in result.output
+
+
+def test_distance_figure_of_many_uavs_shows_the_closest_pair_not_a_legend_entry_per_pair():
+    from mavplan.report import uav_distance
+    from mavplan.solution import Solution
+
+    swarm = load_scenario(PAPER.parent / "swarm.yaml")
+    f = np.linspace(0.0, 1.0, swarm.n_slots + 1)[None, :, None]
+    q = swarm.starts[:, None, :] + f * (swarm.ends - swarm.starts)[:, None, :]
+    solution = Solution(
+        scenario_name=swarm.name, scheme="no-opt", slot_s=swarm.slot_s, uav_names=list(swarm.uav_names), trajectories=q,
+        gt_names=list(swarm.gt_names), schedule=np.full((swarm.n_slots, swarm.n_uavs), model.NO_GT),
+        power_w=np.zeros((swarm.n_gts, swarm.n_slots)), throughput_bits_per_hz=0.0,
+    )
+    ax = uav_distance(solution, swarm).axes[0]
+    labels = ax.get_legend_handles_labels()[1]
+    assert labels == ["each of the 15 pairs", "closest pair at waypoints", "closest pair, minimum between waypoints", "d_min = 30 m"]
+    _, at_waypoints = model.pair_distances(q)
+    dots = next(line for line in ax.get_lines() if line.get_label() == "closest pair at waypoints")
+    np.testing.assert_allclose(dots.get_ydata(), at_waypoints.min(axis=0))
+    assert "closest approach" in ax.get_title()

@@ -1,6 +1,7 @@
 """solution.json (version 1): what is written reads back the same, and bad files are named precisely."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,10 +11,12 @@ from mavplan.model import NO_GT
 from mavplan.scenario import load_scenario
 from mavplan.solution import IterationRecord, Solution, read_solution, scenario_of, write_solution
 
+PAPER = Path(__file__).resolve().parents[1] / "missions" / "paper.yaml"
+
 
 @pytest.fixture()
 def straight_solution():
-    s = load_scenario("missions/paper.yaml")
+    s = load_scenario(PAPER)
     n = s.n_slots
     t = np.linspace(0.0, 1.0, n + 1)[None, :, None]
     q = s.starts[:, None, :] + t * (s.ends - s.starts)[:, None, :]

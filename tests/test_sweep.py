@@ -287,3 +287,41 @@ def test_sweep_figure_draws_one_curve_per_variant_over_the_swept_parameter(tmp_p
     assert curves["no-opt"].get_xdata().tolist() == [10, 14]  # the failed point is left out
     assert ax.get_xlabel() == "time.horizon" and "throughput" in ax.get_ylabel()
     assert "1 failed" in ax.get_title()
+
+
+def test_a_sweep_stopped_by_ctrl_c_keeps_its_finished_points_and_a_restart_runs_only_the_rest(tmp_path, dask_cluster, monkeypatch):
+    from mavplan import sweep
+
+    spec = load_sweep(_tiny_sweep(tmp_path, horizons=(10, 12, 14)))
+    real_write = sweep.write_results
+    writes = {"n": 0}
+
+    def interrupted_after_two(path, spec, rows):
+        writes["n"] += 1
+        if writes["n"] == 3:
+            raise KeyboardInterrupt  # the user presses Ctrl-C while the third point comes in
+        real_write(path, spec, rows)
+
+    monkeypatch.setattr(sweep, "write_results", interrupted_after_two)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path, scheduler=dask_cluster.scheduler_address, progress=False)
+    monkeypatch.setattr(sweep, "write_results", real_write)
+    finished = {r["point_id"] for r in _results(tmp_path / "tiny.csv")}
+    assert len(finished) == 2
+
+    restart = run_sweep(spec, tmp_path, scheduler=dask_cluster.scheduler_address, progress=False)
+    assert restart.already_done == 2 and len(restart.executed) == 4
+    assert not finished & set(restart.executed)
+    assert len(_results(restart.csv_path)) == 6 and restart.failed == []
+
+
+@pytest.mark.parametrize("address", ["garbage", "tcp://127.0.0.1", "tcp://127.0.0.1:port", "udp://127.0.0.1:8786"])
+def test_a_malformed_scheduler_address_exits_2_with_one_line(tmp_path, address):
+    path = _tiny_sweep(tmp_path)
+    result = CliRunner().invoke(cli, ["sweep", str(path), "-o", str(tmp_path / "out"), "--scheduler", address], terminal_width=200)
+    assert result.exit_code == 2, result.output
+    assert isinstance(result.exception, SystemExit) and "Traceback" not in result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("error:")]
+    assert errors == [f"error: --scheduler: got {address!r}, expected a Dask scheduler address such as "
+                      "tcp://127.0.0.1:8786 (scheme tcp, tls, ws, wss or inproc, and a port)"]
+    assert not (tmp_path / "out" / "tiny.csv").exists()

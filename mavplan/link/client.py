@@ -518,6 +518,8 @@ class MissionClient:
         self._active_type: MissionType | None = None
         #: Called once per item first sent (upload) or received (download), for progress bars.
         self.on_item: Callable[[], None] | None = None
+        #: What the last set_current used: "MAV_CMD_DO_SET_MISSION_CURRENT" or "MISSION_SET_CURRENT".
+        self.set_current_via: str | None = None
 
     def close(self) -> None:
         self.link.unsubscribe(self._queue)
@@ -542,6 +544,7 @@ class MissionClient:
         timeout = self.timing.heartbeat_timeout if timeout is None else timeout
         deadline = time.monotonic() + timeout
         self.link.send_heartbeat()  # a udpin vehicle learns our address from it
+        self.request_heartbeat()
         while True:
             msg = self._receive(deadline, {"HEARTBEAT"}, filter_target=False)
             if msg is None:
@@ -564,6 +567,20 @@ class MissionClient:
                 self.target_system = self.vehicle.system_id
             self.target_component = self.vehicle.component_id
             return self.vehicle
+
+    def request_heartbeat(self) -> None:
+        """Ask the target for a HEARTBEAT now (MAV_CMD_REQUEST_MESSAGE) instead of waiting up to 1 s.
+
+        Autopilots send HEARTBEAT at 1 Hz; ArduPilot and PX4 also send one on
+        request.  Without a known target the request is broadcast (system 0).
+        A vehicle that ignores it is still found by its next regular heartbeat.
+        """
+        target = self.target_system if self.target_system is not None else 0
+        component = self.target_component if self.target_component is not None else 0
+        self.link.send(
+            "command_long", target, component, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0,
+        )
 
     def _no_heartbeat_message(self, timeout: float) -> str:
         who = f"system {self.target_system}" if self.target_system is not None else "any autopilot"
@@ -904,9 +921,19 @@ class MissionClient:
         )
 
     def set_current(self, seq: int) -> None:
-        """Make mission item ``seq`` the current one; done when MISSION_CURRENT reports it."""
+        """Make mission item ``seq`` the current one; done when MISSION_CURRENT reports it.
+
+        MAV_CMD_DO_SET_MISSION_CURRENT (COMMAND_LONG) first, as the protocol now
+        asks; a vehicle that answers it UNSUPPORTED, or does not answer it at
+        all, gets the older MISSION_SET_CURRENT message, which ArduPilot, PX4
+        and MAVSDK's server all still handle.  ``set_current_via`` then names
+        what worked.
+        """
         self._require_vehicle()
         self._drain()
+        if self.set_current_via != "MISSION_SET_CURRENT" and self._set_current_by_command(seq):
+            self.set_current_via = "MAV_CMD_DO_SET_MISSION_CURRENT"
+            return
         for _attempt in range(self.timing.retries + 1):
             self._send("mission_set_current", seq)
             deadline = time.monotonic() + self.timing.ack_timeout
@@ -919,8 +946,45 @@ class MissionClient:
                         raise MissionError(f"vehicle refused current item {seq}: {msg.text}")
                     continue
                 if msg.seq == seq:
+                    self.set_current_via = "MISSION_SET_CURRENT"
                     return
         raise MissionError(f"vehicle did not report current item {seq} ({self.timing.retries + 1} requests)")
+
+    def _set_current_by_command(self, seq: int) -> bool:
+        """DO_SET_MISSION_CURRENT; True once MISSION_CURRENT reports ``seq``, False to fall back.
+
+        Sent once: a vehicle that does not answer within ``ack_timeout`` may
+        not know the command (MAVSDK 4.1's MissionRawServer ignores it), and
+        the fallback message does the same job.  An ACCEPTED ack is confirmed
+        by MISSION_CURRENT, which vehicles send on the change and stream at >= 1 Hz.
+        """
+        command = mavlink.MAV_CMD_DO_SET_MISSION_CURRENT
+        self._send("command_long", command, 0, float(seq), 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + self.timing.ack_timeout
+        accepted = False
+        while True:
+            msg = self._receive(deadline, {"COMMAND_ACK", "MISSION_CURRENT"})
+            if msg is None:
+                if accepted:
+                    raise MissionError(f"vehicle accepted current item {seq} but its MISSION_CURRENT never reported it")
+                return False
+            if msg.get_type() == "MISSION_CURRENT":
+                if msg.seq == seq:
+                    return True
+                continue
+            if msg.command != command or msg.result in (mavlink.MAV_RESULT_IN_PROGRESS, mavlink.MAV_RESULT_TEMPORARILY_REJECTED):
+                continue
+            if msg.result == mavlink.MAV_RESULT_ACCEPTED:
+                # Wait for MISSION_CURRENT; an ACCEPTED may also be the late ack of an earlier
+                # set-current (which returned on its MISSION_CURRENT), so a refusal may still follow.
+                if not accepted:
+                    accepted = True
+                    deadline = time.monotonic() + self.timing.ack_timeout * (self.timing.retries + 1)
+                continue
+            if msg.result == mavlink.MAV_RESULT_UNSUPPORTED and not accepted:
+                return False
+            entry = mavlink.enums["MAV_RESULT"].get(msg.result)
+            raise MissionError(f"vehicle refused current item {seq}: {entry.name if entry else msg.result}")
 
     # -- the whole plan
 
@@ -968,7 +1032,10 @@ class MissionClient:
         except MissionError as exc:
             result.error = str(exc)
             ardupilot = self.vehicle is not None and self.vehicle.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-            if ardupilot and uploading in (MissionType.MISSION, MissionType.RALLY):  # its fence is written whole
+            # ArduPilot cuts its plan when it accepts MISSION_COUNT and then requests item 0 (again every
+            # second): without a single request the count was refused or never arrived, nothing changed.
+            touched = bool(self.reports) and self.reports[-1].mission_type == uploading and self.reports[-1].requests > 0
+            if ardupilot and touched and uploading in (MissionType.MISSION, MissionType.RALLY):  # fence: written whole
                 result.error += (
                     f"; ArduPilot uploads are not atomic: its {mission_type_name(uploading)} plan may now mix "
                     "old and new items, upload again before flying"

@@ -8,11 +8,12 @@ is asked what it really stored, as a second, independent confirmation.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Sequence
 
 from rich.console import Console
 
-from mavplan.link.client import UploadResult
+from mavplan.link.client import UploadResult, compare_plans
 from mavplan.link.mock_vehicle import SITL_HOME, MockFleet, MockVehicleConfig
 from mavplan.link.upload import Target, upload_plans
 from mavplan.mission.items import MissionType, VehiclePlan
@@ -38,9 +39,15 @@ def upload_to_mock_fleet(
         targets = [Target(url=url, system_id=cfg.sysid) for cfg, url in zip(configs, fleet.urls)]
         results = upload_plans(plans, targets, signing_key=signing_key, console=console, progress=True)
         for result, plan, vehicle in zip(results, plans, fleet.vehicles):
-            stored = {t: len(vehicle.items(t)) for t in MissionType}
-            wanted = {t: len(plan.items_of(t)) for t in MissionType}
-            if result.verified and stored != wanted:
+            # Compared with what the vehicle stores, not with what came back over the link.
+            problems = [
+                f"{t.name.lower()} {problem}"
+                for t in MissionType
+                for problem in compare_plans(
+                    [replace(i, mission_type=int(t)) for i in plan.items_of(t)], vehicle.items(t), plan.firmware.mav_autopilot
+                )
+            ]
+            if result.verified and problems:
                 result.verified = False
-                result.error = f"vehicle stores {stored}, the plan has {wanted}"
+                result.error = "the vehicle stores something else: " + "; ".join(problems[:3])
     return results

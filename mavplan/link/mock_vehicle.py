@@ -95,6 +95,11 @@ a mission later); the mock reports it at upload as INVALID_PARAM5_X/6_Y so that
 the error is visible (``MockVehicleConfig.check_coordinates``).  Read-back: WP
 param3 lost, yaw (param4) wrapped to 0..360, frame 5/6 (or 0/3 in float mode).
 
+Both firmwares: set-current by MISSION_SET_CURRENT or MAV_CMD_DO_SET_MISSION_CURRENT
+(COMMAND_LONG/INT, ACCEPTED or DENIED), answered by MISSION_CURRENT; MAV_CMD_REQUEST_MESSAGE
+for HEARTBEAT (sent at once, so a ground station need not wait for the 1 Hz beat),
+HOME_POSITION and AUTOPILOT_VERSION; other commands are acked UNSUPPORTED.
+
 Code read for this: PX4-Autopilot ``src/modules/mavlink/mavlink_mission.cpp``
 (parse/format_mavlink_mission_item, handle_mission_*), ArduPilot
 ``libraries/GCS_MAVLink/MissionItemProtocol.cpp`` and
@@ -1369,6 +1374,9 @@ class MockVehicle:
             cmd == C.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == C.MAVLINK_MSG_ID_AUTOPILOT_VERSION
         ):
             result, reply = C.MAV_RESULT_ACCEPTED, self._autopilot_version()
+        elif cmd == C.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == C.MAVLINK_MSG_ID_HEARTBEAT:
+            result = C.MAV_RESULT_ACCEPTED  # as ArduPilot and PX4: one heartbeat at once, off the 1 Hz beat
+            self._send_heartbeat()
         elif cmd == C.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == C.MAVLINK_MSG_ID_HOME_POSITION:
             lat, lon, alt = self._home
             result = C.MAV_RESULT_ACCEPTED

@@ -19,9 +19,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-from rich.console import Console
+from rich.console import Console, Group
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from rich.text import Text
 
 from mavplan.errors import InputError, JobError, Problem
 from mavplan.link.client import Link, MissionClient, Timing, UploadResult
@@ -108,7 +109,7 @@ def upload_plans(
                 items={t: len(plan.items_of(t)) for t in MissionType},
                 system_id=target.system_id,
                 dry_run=True,
-                notes=["dry run: nothing sent"],
+                notes=[f"dry run: nothing sent; would go to {target.describe()}"],
             )
             for plan, target in zip(plans, targets)
         ]
@@ -191,11 +192,13 @@ def upload_plans(
     return final
 
 
-def results_table(results: Sequence[UploadResult]) -> Table:
-    """The final per-vehicle table: items per plan type, verified, seconds, what failed.
+def results_table(results: Sequence[UploadResult]) -> Group:
+    """The final per-vehicle table (vehicle, sysid, items, mission/fence/rally, verified, seconds),
+    then one line per vehicle that failed (what failed) or has notes.
 
-    ``seconds`` runs from the heartbeat wait to the end of the read-back.
-    The link of each vehicle is on its progress line; the table keeps the system id.
+    ``seconds`` runs from the heartbeat wait to the end of the read-back.  The
+    messages go below the table, not in a column, so that they stay readable
+    on an 80-column terminal.
     """
     table = Table(title="upload")
     table.add_column("vehicle", no_wrap=True)
@@ -204,17 +207,20 @@ def results_table(results: Sequence[UploadResult]) -> Table:
     table.add_column("mission/fence/rally", justify="right", no_wrap=True)
     table.add_column("verified", no_wrap=True)
     table.add_column("seconds", justify="right", no_wrap=True)
-    table.add_column("error / notes", overflow="fold", ratio=1)
+    lines: list[Text] = []
     for r in results:
         counts = "/".join(str(r.items.get(t, 0)) for t in MissionType)
         if r.dry_run:
             status = "dry run"
         else:
             status = "[green]yes[/green]" if r.verified else "[red]NO[/red]"
-        detail = r.error if r.error else "; ".join(r.notes)
         sysid = str(r.system_id) if r.system_id is not None else "-"
-        table.add_row(r.vehicle, sysid, str(sum(r.items.values())), counts, status, f"{r.seconds:.2f}", detail or "")
-    return table
+        table.add_row(r.vehicle, sysid, str(sum(r.items.values())), counts, status, f"{r.seconds:.2f}")
+        if r.error:
+            lines.append(Text.assemble((f"{r.vehicle}: ", "bold"), ("not verified: ", "red"), r.error))
+        elif r.notes:
+            lines.append(Text.assemble((f"{r.vehicle}: ", "bold"), "; ".join(r.notes)))
+    return Group(table, *lines)
 
 
 def require_verified(results: Sequence[UploadResult]) -> None:

@@ -34,8 +34,9 @@ Mission layout (seq numbers for ArduPilot; PX4 has no home item, so subtract 1):
                             out on its heading at arming; PX4 uses lat/lon as the takeoff course,
                             here toward the hold, param4 = NaN "keep yaw")
     2  DO_CHANGE_SPEED      param1 0 (airspeed), param2 lead-in speed, param3 -1 (throttle unchanged)
-    3  NAV_LOITER_UNLIM     the hold: centre on the lead-in line extended backwards, param3 = radius
-                            (+ = clockwise), at the altitude of the first trajectory point
+    3  NAV_LOITER_UNLIM     the hold: a clockwise circle tangent to the lead-in line extended
+                            backwards (3 radii before A, centre one radius to its right),
+                            param3 = radius (+ = clockwise), at the altitude of the first trajectory point
     4  NAV_WAYPOINT         lead-in start A = q0 - L d (release_seq)
     5  NAV_WAYPOINT         q0, the first trajectory point (planned time 0)
     .. NAV_WAYPOINT ...     the simplified timed trajectory, DO_CHANGE_SPEED after the waypoint
@@ -59,7 +60,9 @@ heading, and overshot the first turn by 84 m):
   lead-in speed, so after the release the UAV needs no climb and no speed
   change; the lead-in leg ``A -> q0`` is aligned with the first optimized
   segment ``d`` and at least ``max(lead_in_min_m, 3 hold radii)`` long, so the
-  UAV arrives at q0 at altitude and on heading;
+  UAV arrives at q0 at altitude and on heading.  The release point (where the
+  clockwise loiter heads along ``d``) lies on that line, 3 radii before A, so
+  from the release on the UAV flies one straight line: release -> A -> q0;
 * all UAVs get the same lead-in *time* ``L_u / v_u``: released together, each
   from its release point (the circle point where its loiter heading equals
   ``d``), they reach their q0 together, at t = 0 of the schedule.
@@ -572,8 +575,8 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     radius = p.hold_radius
     lead_in = p.lead_ground_speed * lead_time_s
     a_point = q0 - lead_in * d
-    hold = a_point - 3.0 * radius * d
-    release_point = hold + radius * left  # clockwise loiter heads along d here
+    release_point = a_point - 3.0 * radius * d  # on the lead-in line, extended backwards
+    hold = release_point - radius * left  # clockwise loiter tangent to that line, heading d there
     release_to_start = (float(np.linalg.norm((a_point - release_point)[:2])) + lead_in) / p.lead_ground_speed
 
     home_geo = enu_points_to_geodetic(home, origin)[0]
@@ -631,7 +634,7 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     land_note_needed = False
     if v.end == "loiter":
         s_end = items.nav(mavlink.MAV_CMD_NAV_LOITER_UNLIM, end, p3=end_radius)
-        geometry.circles.append(("end loiter", end, end_radius))
+        geometry.disks.append(("end loiter", end, end_radius))  # entered at its centre: spirals out
         legs.append(make_leg("end", f"loiter seq {s_end}", length_m=2 * math.pi * end_radius, ground_speed_m_s=cruise_ground,
                              commanded_airspeed_m_s=cruise_air, turn_deg=0.0, turn_radius_m=end_radius, dz_m=0.0,
                              horizontal_m=2 * math.pi * end_radius, limits=limits))
@@ -653,7 +656,7 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
                      "point it toward the hold before launch")
 
     mission = items.finished()
-    report = check_flyability(FlyabilityReport(p.name, limits, legs), strict=opt.strict)
+    report = FlyabilityReport(p.name, limits, legs)  # strict is applied once every UAV is built
 
     fence_items, decisions = jammer_fence(
         geometry, scenario.jammer_names, scenario.jammer_positions, scenario.jammer_radii,
@@ -714,6 +717,7 @@ def build_vehicle_plans(
     limit (or, with ``strict=True``, a leg exceeds the airframe's limits).
     Writes nothing.
     """
+    options.setdefault("groundspeed_ratio", scenario.vehicle.groundspeed_ratio)
     try:
         opt = BuildOptions(tolerance_m=tolerance_m, **options)
     except TypeError as exc:
@@ -748,9 +752,23 @@ def build_vehicle_plans(
         detail = ", ".join(f"{b.name}: {len(b.plan.mission)} items" for b in over)
         raise JobError(
             f"mission too long for {fw.value} (at most {limit} items): {detail}; "
-            f"raise --tolerance (now {opt.tolerance_m:g} m) or the minimum spacing"
+            f"raise the tolerance (--tolerance, now {opt.tolerance_m:g} m) to keep fewer waypoints"
         )
+    if opt.strict:
+        _raise_if_unflyable(built)
     return built
+
+
+def _raise_if_unflyable(built: list[BuiltMission]) -> None:
+    """JobError naming every UAV with a leg over the airframe's limits (``strict``), each as check_flyability words it."""
+    failures = []
+    for b in built:
+        try:
+            check_flyability(b.flyability, strict=True)
+        except JobError as exc:
+            failures.append(str(exc))
+    if failures:
+        raise JobError(" | ".join(failures))
 
 
 def _note_hold_conflicts(built: list[BuiltMission], d_min: float) -> None:

@@ -3,7 +3,7 @@
 API
 ---
 ``export_solution(solution, scenario, *, formats=FORMATS, firmware=None, out_dir,
-tolerance_m=5.0, strict=False) -> ExportResult``
+tolerance_m=5.0, groundspeed_ratio=1.0, strict=False) -> ExportResult``
 
 builds one mission per UAV (:func:`mavplan.mission.builder.build_vehicle_plans`)
 and writes into ``out_dir``:
@@ -106,15 +106,23 @@ def export_solution(
     firmware: Firmware | str | None = None,
     out_dir: str | Path,
     tolerance_m: float = 5.0,
+    groundspeed_ratio: float | None = None,
     strict: bool = False,
 ) -> ExportResult:
-    """Build the missions of ``solution`` for ``firmware`` and write the chosen ``formats`` into ``out_dir``."""
+    """Build the missions of ``solution`` for ``firmware`` and write the chosen ``formats`` into ``out_dir``.
+
+    ``groundspeed_ratio`` is the vehicle's ground speed over its commanded airspeed with no wind
+    (1.066 in ArduPlane SITL, about 1.03 for a real airframe: MAVLINK.md 9.1); DO_CHANGE_SPEED
+    commands ``planned ground speed / ratio``, so the schedule's clock is kept.  ``None`` takes the
+    scenario's ``vehicle.groundspeed_ratio``.
+    """
     from mavplan.mission.builder import build_vehicle_plans
 
     chosen = _formats(formats)
     fw = _firmware(firmware, scenario)
     out = Path(out_dir)
-    missions = build_vehicle_plans(solution, scenario, fw, tolerance_m=tolerance_m, strict=strict)
+    ratio = {} if groundspeed_ratio is None else {"groundspeed_ratio": groundspeed_ratio}
+    missions = build_vehicle_plans(solution, scenario, fw, tolerance_m=tolerance_m, strict=strict, **ratio)
     plans = [m.plan for m in missions]
 
     pending: list[tuple[Path, str]] = []  # every file's text, rendered before anything is written

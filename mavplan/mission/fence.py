@@ -34,10 +34,17 @@ from mavplan.mission.simplify import point_segment_distances
 
 @dataclass
 class FlownGeometry:
-    """What a UAV flies, for clearance checks: straight segments and circles (ENU m)."""
+    """What a UAV flies, for clearance checks: straight segments, circles and disks (ENU m).
+
+    A loiter entered from outside is flown on its circle; a loiter that starts
+    at its own centre (the end loiter at the last trajectory point) spirals out
+    to the circle in a direction the builder does not know, so it counts as the
+    whole disk.
+    """
 
     segments: list[tuple[str, np.ndarray, np.ndarray]] = field(default_factory=list)  # (part, a, b)
     circles: list[tuple[str, np.ndarray, float]] = field(default_factory=list)  # (part, centre, radius)
+    disks: list[tuple[str, np.ndarray, float]] = field(default_factory=list)  # (part, centre, radius)
 
     def add_polyline(self, part: str, points: np.ndarray) -> None:
         pts = np.asarray(points, dtype=float)
@@ -54,6 +61,10 @@ class FlownGeometry:
                 best, where = d, part
         for part, centre_k, radius in self.circles:
             d = abs(float(np.linalg.norm(c - centre_k[:2])) - radius)
+            if d < best:
+                best, where = d, part
+        for part, centre_k, radius in self.disks:
+            d = max(0.0, float(np.linalg.norm(c - centre_k[:2])) - radius)
             if d < best:
                 best, where = d, part
         return best, where

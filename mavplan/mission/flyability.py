@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, field
 from mavplan.errors import JobError
 
 G = 9.80665  # m/s^2
+STRAIGHT_DEG = 1e-3  # a smaller turn is a straight leg (its arc would be > 1000 km for 10 m legs)
 
 
 @dataclass(frozen=True)
@@ -77,8 +78,11 @@ def turn_radius_for_bank(speed_m_s: float, bank_deg: float) -> float:
 
 
 def fillet_radius(turn_deg: float, s_in_m: float, s_out_m: float) -> float:
-    """Radius (m) of the arc that turns ``turn_deg`` within half of the shorter adjacent leg."""
-    if turn_deg <= 1e-9:
+    """Radius (m) of the arc that turns ``turn_deg`` within half of the shorter adjacent leg.
+
+    Turns under ``STRAIGHT_DEG`` (floating-point noise of collinear legs) are straight: inf.
+    """
+    if turn_deg < STRAIGHT_DEG:
         return math.inf
     return (min(s_in_m, s_out_m) / 2.0) / math.tan(math.radians(turn_deg) / 2.0)
 

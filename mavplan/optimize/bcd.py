@@ -48,9 +48,11 @@ def run_scheme(
     if scheme != "no-opt":
         problem = TrajectoryProblem(s)
         converged = False
+        stalled = None
         limit = s.solver.max_iterations if max_iterations is None else max_iterations
         for it in range(1, limit + 1):
             previous = value
+            failed_before = problem.stats.failed_solves
 
             def objective(traj, schedule=schedule, power=power):
                 return true_throughput(s, traj, schedule, power)
@@ -69,10 +71,19 @@ def run_scheme(
             if on_iteration:
                 on_iteration(record)
             if change < s.solver.tolerance:
-                converged = True
+                if taken and problem.stats.failed_solves - failed_before == taken and value == previous:
+                    stalled = it  # no progress because the solver failed, not because the plan converged
+                else:
+                    converged = True
                 break
-        if not converged:
+        if stalled is not None:
+            notes.append(f"stopped at BCD iteration {stalled}: every SCA solve of it failed; the last feasible iterate is kept")
+        elif not converged:
             notes.append(f"stopped after {limit} BCD iterations; the last relative change was {change:.2e} (tolerance {s.solver.tolerance:g})")
+        failed = problem.stats.failed_solves
+        if failed:
+            statuses = ", ".join(f"{k} x{n}" for k, n in sorted(problem.stats.statuses.items()))
+            notes.append(f"{failed} of {problem.stats.solves} SCA solves failed ({statuses}); each kept the previous feasible iterate")
         if scheme == "only-traj":
             notes.append("only-traj: trajectories optimized; the initial association and P = p_mean kept")
     else:

@@ -80,6 +80,11 @@ class SolverStats:
     call_times: list[float] = field(default_factory=list)  # per solve: wall time in problem.solve (the first compiles)
     solver_times: list[float] = field(default_factory=list)  # per solve: time inside Clarabel
 
+    @property
+    def failed_solves(self) -> int:
+        """Solves that returned no usable candidate (status neither optimal nor optimal_inaccurate)."""
+        return sum(n for status, n in self.statuses.items() if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE))
+
 
 @dataclass
 class StepResult:
@@ -363,8 +368,8 @@ class TrajectoryProblem:
         t0 = time.perf_counter()
         inside_before = self._solver.seconds
         try:
-            with warnings.catch_warnings():  # "may be inaccurate": the status is checked below
-                warnings.simplefilter("ignore", UserWarning)
+            with warnings.catch_warnings():  # counted as status optimal_inaccurate; the candidate is checked below
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
                 self.problem.solve(solver=self._solver, ignore_dpp=not self.use_dpp)
             status = self.problem.status
         except cp.error.SolverError as exc:  # Clarabel gave up

@@ -59,6 +59,7 @@ class Script:
     drop_final_ack: bool = False
     corrupt_readback_seq: int | None = None  # read back this item 1 m higher
     ardupilot_storage: bool = False  # seq 0 -> home, frame 6->3, 2->0, z in cm, autocontinue 1
+    command_result: int | None = None  # answer every COMMAND_LONG with this MAV_RESULT (None: ignore commands)
 
 
 @dataclass
@@ -176,6 +177,8 @@ class ScriptedVehicle:
                 self.conn.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ACCEPTED, mt)
             elif kind == "MISSION_SET_CURRENT":
                 self.conn.mav.mission_current_send(msg.seq, len(self.plans[0]), 0, 0)
+            elif kind == "COMMAND_LONG" and s.command_result is not None:
+                self.conn.mav.command_ack_send(msg.command, s.command_result, 0, 0, 255, 190)
             elif kind == "MISSION_ACK" and msg.type == mavlink.MAV_MISSION_OPERATION_CANCELLED:
                 upload = None
                 self.cancelled.set()
@@ -362,6 +365,25 @@ def test_clear_and_set_current(make_vehicle, connect):
     assert vehicle.plans[0] == [] and client.download() == []
 
 
+@pytest.mark.parametrize("command_result", [mavlink.MAV_RESULT_UNSUPPORTED, None], ids=["unsupported", "ignored"])
+def test_set_current_falls_back_to_mission_set_current_without_the_command(make_vehicle, connect, command_result):
+    vehicle = make_vehicle(script=Script(command_result=command_result))
+    client = connect(vehicle)
+    client.upload(waypoints(5))
+    client.set_current(2)
+    assert client.set_current_via == "MISSION_SET_CURRENT"
+    assert {"COMMAND_LONG", "MISSION_SET_CURRENT"} <= vehicle.received_types
+
+
+def test_set_current_refused_by_the_command_is_an_error_naming_the_result(make_vehicle, connect):
+    vehicle = make_vehicle(script=Script(command_result=mavlink.MAV_RESULT_DENIED))
+    client = connect(vehicle)
+    client.upload(waypoints(5))
+    with pytest.raises(MissionError, match=r"refused current item 2: MAV_RESULT_DENIED"):
+        client.set_current(2)
+    assert "MISSION_SET_CURRENT" not in vehicle.received_types
+
+
 def test_empty_fence_upload_clears_an_old_fence(make_vehicle, connect):
     vehicle = make_vehicle()
     client = connect(vehicle)
@@ -375,11 +397,17 @@ def test_cancel_tells_the_vehicle_operation_cancelled(make_vehicle, connect):
     vehicle = make_vehicle(script=Script(silent_after=2))
     client = connect(vehicle, timing=replace(FAST, vehicle_timeout=30.0))
     client.wait_heartbeat()
-    timer = threading.Timer(0.3, client.cancel)
-    timer.start()
+    sent: list[None] = []
+    third_item_sent = threading.Event()
+    client.on_item = lambda: (sent.append(None), len(sent) == 3 and third_item_sent.set())
+    operator = threading.Thread(target=lambda: third_item_sent.wait(10) and client.cancel())  # Ctrl-C mid-transfer
+    operator.start()
+    started = time.monotonic()
     with pytest.raises(MissionCancelled):
         client.upload(waypoints(10))
-    assert vehicle.cancelled.wait(2.0)
+    operator.join()
+    assert time.monotonic() - started < 10  # not the 30 s vehicle timeout
+    assert len(sent) == 3 and vehicle.cancelled.wait(2.0)
 
 
 # --------------------------------------------------------------------------- several systems, one link
@@ -563,12 +591,28 @@ def test_mock_upload_verify_download_set_current_clear(mock, firmware):
     assert [repr(i) for i in client.download(MissionType.MISSION)] == [repr(i) for i in stored]  # NaN-safe
 
     client.set_current(3)
+    assert vehicle.current_seq == 3 and client.set_current_via == "MAV_CMD_DO_SET_MISSION_CURRENT"
+    with pytest.raises(MissionError, match="MAV_RESULT_DENIED"):
+        client.set_current(len(plan.mission) + 5)
     assert vehicle.current_seq == 3
 
     client.clear(MissionType.MISSION)
     home_only = 1 if firmware is Firmware.ARDUPILOT else 0
     assert len(vehicle.items(MissionType.MISSION)) == home_only
     assert len(client.download(MissionType.MISSION)) == home_only
+
+
+@pytest.mark.parametrize("firmware", FIRMWARES, ids=lambda f: f.value)
+def test_heartbeat_is_requested_rather_than_waited_for(mock, firmware):
+    """The client asks for a HEARTBEAT (REQUEST_MESSAGE): no wait for the vehicle's next 1 Hz beat."""
+    fleet, client = mock(mock_config(firmware, heartbeat_interval_s=3600.0))
+    replies = client.link.subscribe(1)
+    client.wait_heartbeat(2.0)  # the first: the regular beat or the requested one
+    while (reply := replies.get(timeout=2.0)).get_type() != "COMMAND_ACK":
+        pass  # the requested heartbeat goes out before this ack: none is left in flight for the next client
+    assert (reply.command, reply.result) == (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_RESULT_ACCEPTED)
+    again = MissionClient(client.link, target_system=1, timing=MOCK_TIMING)
+    assert again.wait_heartbeat(2.0).system_id == 1  # the next regular beat is an hour away
 
 
 @pytest.mark.parametrize("firmware", FIRMWARES, ids=lambda f: f.value)
@@ -615,9 +659,12 @@ def test_mock_rejection_of_an_item_is_reported_by_name_and_nothing_is_claimed(mo
 @pytest.mark.parametrize("code", [mavlink.MAV_MISSION_NO_SPACE, mavlink.MAV_MISSION_UNSUPPORTED, mavlink.MAV_MISSION_DENIED])
 def test_mock_rejection_of_mission_count_is_reported_by_name(mock, code):
     fleet, client = mock(mock_config(Firmware.ARDUPILOT, reject=Rejection(code, seq=None)))
+    before = fleet.vehicles[0].items(MissionType.MISSION)
     result = client.upload_plan(flight_plan(Firmware.ARDUPILOT))
     assert not result.verified
     assert mavlink.enums["MAV_MISSION_RESULT"][code].name in result.error and "mission upload" in result.error
+    assert "not atomic" not in result.error  # refused at MISSION_COUNT: ArduPilot changed nothing
+    assert fleet.vehicles[0].items(MissionType.MISSION) == before
 
 
 def test_mock_too_many_items_is_no_space(mock):
@@ -714,9 +761,40 @@ def test_mock_signing_with_a_wrong_key_is_refused_both_ways(mock):
 def _fleet_worker(configs, pipe) -> None:
     with MockFleet(configs) as fleet:
         pipe.send(fleet.urls)
-        while (request := pipe.recv()) is not None:
-            sysid, mission_type = request
-            pipe.send(fleet.vehicle(sysid).items(mission_type))
+        while (sysid := pipe.recv()) is not None:
+            pipe.send({t: fleet.vehicle(sysid).items(t) for t in MissionType})
+
+
+def expected_storage(plan: VehiclePlan, home: tuple[float, float, float]) -> dict[MissionType, list[str]]:
+    """What the firmware model stores for ``plan``, per plan type, as exact reprs (NaN-safe).
+
+    Built from the mock's firmware item models, not from the client's
+    read-back tolerances, so a verdict of the client is checked against an
+    independent expectation.  ``current`` is left out (PX4 marks its current item).
+    """
+    from mavplan.link.mock_vehicle import ardupilot_fence_item, ardupilot_mission_item, ardupilot_rally_item, px4_item
+    from mavplan.mission.items import deg_to_e7
+
+    def stored(item: MissionItem, mission_type: MissionType) -> MissionItem:
+        item = replace(item, mission_type=int(mission_type))
+        if plan.firmware is Firmware.PX4:
+            result, kept = px4_item(item, int(mission_type), True)
+        elif mission_type is MissionType.MISSION and item.seq == 0:  # reads back as the vehicle's home
+            result, kept = mavlink.MAV_MISSION_ACCEPTED, MissionItem(
+                seq=0, frame=mavlink.MAV_FRAME_GLOBAL, command=mavlink.MAV_CMD_NAV_WAYPOINT, autocontinue=1,
+                x=deg_to_e7(home[0]), y=deg_to_e7(home[1]), z=_f32(home[2]))
+        else:
+            model = {MissionType.MISSION: ardupilot_mission_item, MissionType.FENCE: ardupilot_fence_item,
+                     MissionType.RALLY: ardupilot_rally_item}[mission_type]
+            result, kept = model(item)
+        assert result == mavlink.MAV_MISSION_ACCEPTED and kept is not None
+        return replace(kept, seq=item.seq, current=0, mission_type=int(mission_type))
+
+    return {t: [repr(stored(i, t)) for i in plan.items_of(t)] for t in MissionType}
+
+
+def as_stored(items: dict[MissionType, list[MissionItem]]) -> dict[MissionType, list[str]]:
+    return {t: [repr(replace(i, current=0)) for i in items[t]] for t in MissionType}
 
 
 LOSSY = LinkFaults(loss=0.2, duplicate=0.1, reorder=0.1, reorder_hold_s=0.001)
@@ -749,27 +827,32 @@ def test_lossy_link_uploads_of_200_items_are_verified_or_fail_clearly_never_wron
     worker = ctx.Process(target=_fleet_worker, args=(configs, child), daemon=True)
     worker.start()
     pipe_lock = threading.Lock()
-    outcomes: list[tuple[bool, str | None, list[str]]] = []  # (verified, error, differences on the vehicle)
+    #: (verified, error, stored == expected) per upload, the vehicle's storage read right after the upload returned
+    outcomes: list[tuple[bool, str | None, bool]] = []
+    crashed: list[BaseException] = []
     try:
         assert parent.poll(30), "mock fleet did not start"
         urls = parent.recv()
 
-        def stored(sysid: int) -> list[MissionItem]:
+        def stored(sysid: int) -> dict[MissionType, list[MissionItem]]:
             with pipe_lock:
-                parent.send((sysid, MissionType.MISSION))
+                parent.send(sysid)
                 return parent.recv()
 
         def fly(index: int) -> None:
-            with Link(urls[index]) as link:
-                client = MissionClient(link, timing=LOSSY_TIMING)
-                for k in range(uploads_each):
-                    plan = flight_plan(firmware, n_waypoints=200 - 3 - (firmware is Firmware.ARDUPILOT),
-                                       alt=100.0 + 10 * index + 0.5 * k)
-                    assert len(plan.mission) == 200
-                    result = client.upload_plan(plan)
-                    on_vehicle = stored(index + 1)
-                    diffs = compare_plans(plan.mission, on_vehicle, firmware.mav_autopilot)
-                    outcomes.append((result.verified, result.error, diffs))
+            try:
+                with Link(urls[index]) as link:
+                    client = MissionClient(link, timing=LOSSY_TIMING)
+                    for k in range(uploads_each):
+                        plan = flight_plan(firmware, n_waypoints=200 - 3 - (firmware is Firmware.ARDUPILOT),
+                                           alt=100.0 + 10 * index + 0.5 * k)
+                        assert len(plan.mission) == 200
+                        result = client.upload_plan(plan)
+                        on_vehicle = as_stored(stored(index + 1))
+                        outcomes.append((result.verified, result.error,
+                                         on_vehicle == expected_storage(plan, configs[index].home)))
+            except BaseException as exc:  # an exception in a thread would otherwise vanish
+                crashed.append(exc)
 
         threads = [threading.Thread(target=fly, args=(i,)) for i in range(n_vehicles)]
         for t in threads:
@@ -781,14 +864,17 @@ def test_lossy_link_uploads_of_200_items_are_verified_or_fail_clearly_never_wron
         worker.join(10)
         if worker.is_alive():
             worker.terminate()
+    assert crashed == []
     assert len(outcomes) == n_vehicles * uploads_each
-    wrongly_verified = [diffs for verified, _, diffs in outcomes if verified and diffs]
+    wrongly_verified = [k for k, (verified, _, exact) in enumerate(outcomes) if verified and not exact]
     assert wrongly_verified == []
     for verified, error, _ in outcomes:
         if not verified:
             assert error and ("mission" in error or "fence" in error or "rally" in error), error
     n_verified = sum(verified for verified, _, _ in outcomes)
-    print(f"lossy link, {firmware.value}: {n_verified}/{len(outcomes)} uploads verified")
+    n_exact = sum(exact for _, _, exact in outcomes)
+    print(f"lossy link, {firmware.value}: {n_verified}/{len(outcomes)} uploads verified, "
+          f"{n_exact} left the exact plan on the vehicle")
     assert n_verified >= 0.9 * len(outcomes)  # a lossy link slows uploads, rarely defeats them
 
 

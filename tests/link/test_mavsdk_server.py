@@ -147,6 +147,7 @@ def test_our_client_downloads_what_a_mavsdk_ground_station_uploaded(client, mavs
 
 def test_clear_and_set_current_on_the_mavsdk_server(client):
     client.upload(mission(5, alt=100.0))
-    client.set_current(2)
+    client.set_current(2)  # confirmed by MISSION_CURRENT(2), else it raises
+    assert client.set_current_via == "MISSION_SET_CURRENT"  # MAVSDK 4.1's server ignores DO_SET_MISSION_CURRENT
     client.clear(MissionType.MISSION)
     assert client.download(MissionType.MISSION) == []

@@ -121,7 +121,7 @@ def test_dry_run_sends_nothing_and_counts_the_items():
     results = upload_plans([plan("uav1", Firmware.PX4, 3)], [Target(f"udpin:127.0.0.1:{port}", 1)], dry_run=True, console=console)
     assert results[0].dry_run and not results[0].verified and results[0].ok
     assert results[0].items[MissionType.MISSION] == 6
-    assert "dry run" in out.getvalue()
+    assert "dry run" in out.getvalue() and f"would go to udpin:127.0.0.1:{port} sysid 1" in out.getvalue()
     require_verified(results)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # the port was never opened
         s.bind(("127.0.0.1", port))
@@ -156,11 +156,18 @@ def test_targets_come_from_the_scenario_or_one_link_in_order():
     assert single == [Target("tcp:127.0.0.1:5760", 4, None, 57600)]
 
 
-def test_results_table_marks_unverified_uploads():
-    results = [UploadResult("uav1", "x", {t: 1 for t in MissionType}, verified=False, error="boom", seconds=1.25)]
-    console, out = quiet_console()
-    console.print(results_table(results))
-    assert "NO" in out.getvalue() and "boom" in out.getvalue() and "1.25" in out.getvalue()
+def test_results_table_marks_unverified_uploads_and_says_what_failed_below_it():
+    error = "vehicle rejected the mission upload at item 3 (MAV_CMD_NAV_WAYPOINT): MAV_MISSION_INVALID_PARAM7"
+    results = [UploadResult("uav1", "x", {t: 1 for t in MissionType}, verified=False, error=error, seconds=1.25),
+               UploadResult("uav2", "y", {t: 2 for t in MissionType}, verified=True, seconds=0.5, notes=["a note"])]
+    buffer = io.StringIO()
+    Console(file=buffer, width=80, highlight=False, color_system=None).print(results_table(results))
+    lines = buffer.getvalue().splitlines()
+    row1 = next(line for line in lines if line.startswith("│ uav1"))
+    assert "NO" in row1 and "1.25" in row1 and "1/1/1" in row1
+    assert " ".join(buffer.getvalue().split()).count(f"uav1: not verified: {error}") == 1  # whole, below the table
+    assert "uav2: a note" in buffer.getvalue()
+    assert max(len(line) for line in lines) <= 80
 
 
 # --------------------------------------------------------------------------- files

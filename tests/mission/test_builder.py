@@ -41,6 +41,7 @@ def _straight_scenario(end: str = "loiter", firmware: str = "ardupilot"):
     doc["uavs"][1].update(start=[-400, -600, 120], end=[400, -600, 120])
     doc["vehicle"]["end"] = end
     doc["vehicle"]["firmware"] = firmware
+    doc["vehicle"]["groundspeed_ratio"] = 1.0  # the specifications below are for airspeed = ground speed
     return parse_scenario(doc)
 
 
@@ -250,12 +251,20 @@ def test_lead_in_arrives_at_the_first_point_at_altitude_and_on_the_first_segment
     assert np.linalg.norm(lead[:2]) >= 300.0 - 0.05
     assert m[b.release.hold_seq].command == CMD.MAV_CMD_NAV_LOITER_UNLIM
     assert m[b.release_seq - 1].seq == b.release.hold_seq  # release = the item after the hold
-    # hold centre on the lead-in line, extended backwards
-    back = a - hold
-    assert abs(back[0] * lead[1] - back[1] * lead[0]) / np.linalg.norm(lead[:2]) < 0.05
+    # the release point is on the lead-in line extended backwards, 3 radii before A, and the
+    # clockwise loiter (centre one radius to the right of the line) heads along the line there
+    radius = m[b.release.hold_seq].param3
+    course = lead[:2] / np.linalg.norm(lead[:2])
+    release = b.release.release_point_enu[:2]
+    np.testing.assert_allclose(release, a[:2] - 3.0 * radius * course, atol=0.05)
+    right = np.array([course[1], -course[0]])
+    np.testing.assert_allclose(hold[:2], release + radius * right, atol=0.05)
+    # so release -> A -> q0 is one straight line: no turn on the lead-in
+    lead_in_legs = [leg for leg in b.flyability.legs if leg.kind == "lead-in"]
+    assert len(lead_in_legs) == 2 and all(leg.turn_deg < 0.01 for leg in lead_in_legs)
     # radius >= the turn radius at the lead-in speed and max bank
     v = b.release.ground_speed_m_s
-    assert m[b.release.hold_seq].param3 >= v**2 / (9.80665 * math.tan(math.radians(45.0)))
+    assert radius >= v**2 / (9.80665 * math.tan(math.radians(45.0)))
 
 
 def test_uavs_released_together_from_their_release_points_reach_their_first_points_together():
@@ -434,7 +443,7 @@ def test_px4_reports_the_deviation_its_70_m_spacing_adds(data):
 
 @pytest.fixture(scope="module")
 def optimized():
-    """The optimizer's plans for paper.yaml and plane_sitl.yaml (about 15 s on 2 cores, once per module)."""
+    """The optimizer's plans for paper.yaml and plane_sitl.yaml (about 4 s on 2 cores, once per module)."""
     from mavplan.optimize import optimize
     from mavplan.scenario import load_scenario
 
@@ -471,8 +480,8 @@ def test_paper_scenario_is_flagged_by_the_flyability_report(optimized):
             flags = [f for leg in b.flyability.flagged_legs for f in leg.flags]
             assert any("> airspeed_max 30" in f for f in flags)
             assert not b.timing.within_one_slot
-        with pytest.raises(JobError):
-            build_vehicle_plans(solution, scenario, firmware, strict=True)
+        with pytest.raises(JobError, match=r"uav1: \d+ legs over the airframe's limits.*\| uav2: \d+ legs over"):
+            build_vehicle_plans(solution, scenario, firmware, strict=True)  # every flagged UAV is named
 
 
 # --------------------------------------------------------------------------- the paper's mission, written out
@@ -536,10 +545,16 @@ def test_paper_mission_item_by_item(firmware, expected):
     # positions, against an independent ENU -> geodetic conversion
     o = scenario.origin
     first = 1 if firmware is Firmware.ARDUPILOT else 0
+    course = np.array([2.0, -1.0, 0.0]) / math.sqrt(5.0)  # first segment (400, -200) m
+    right = np.array([course[1], -course[0], 0.0])
+    a_point = np.array([50.0, 100.0, 200.0]) - 300.0 * course
     expected_points = {
         first + 4: (50.0, 100.0, 200.0),  # q0
         first + 5: (450.0, -100.0, 200.0),  # qN
-        first + 3: tuple(np.array([50.0, 100.0, 200.0]) - 300.0 * np.array([2.0, -1.0, 0.0]) / math.sqrt(5.0)),  # A
+        first + 3: tuple(a_point),  # A
+        # hold: clockwise, tangent to the lead-in line 3 radii (240 m) before A, centre 80 m to its right
+        first + 2: tuple(a_point - 3 * 80.0 * course + 80.0 * right),
+        first + 7: (450.0, -100.0, 200.0),  # end loiter around qN
     }
     for seq, enu in expected_points.items():
         lat, lon, _ = pymap3d.enu2geodetic(*enu, o.lat_deg, o.lon_deg, o.height_m)
@@ -547,3 +562,17 @@ def test_paper_mission_item_by_item(firmware, expected):
         assert abs(item.x - lat * 1e7) <= 1.0 and abs(item.y - lon * 1e7) <= 1.0, f"seq {seq}"
     assert b.release_seq == first + 3 and b.timed_seqs == (first + 4, first + 5)
     assert b.flyability.ok and b.timing.max_abs_error_s < 1e-9
+
+
+def test_the_scenarios_groundspeed_ratio_sets_the_commanded_airspeed_unless_overridden():
+    doc = _doc("plane_sitl")
+    doc["time"] = {"horizon": 40.0, "slot": 2.0}
+    doc["uavs"][0].update(start=[-400, 600, 120], end=[400, 600, 120])
+    doc["uavs"][1].update(start=[-400, -600, 120], end=[400, -600, 120])
+    assert doc["vehicle"]["groundspeed_ratio"] == 1.066  # plane_sitl.yaml: ArduPlane SITL flies 1.066 x airspeed
+    scenario = parse_scenario(doc)
+    solution = _straight_solution(scenario)
+    from_scenario = build_vehicle_plans(solution, scenario)[0].speed.commands[0].airspeed_m_s
+    overridden = build_vehicle_plans(solution, scenario, groundspeed_ratio=1.0)[0].speed.commands[0].airspeed_m_s
+    assert overridden == pytest.approx(20.0)  # 800 m in 40 s
+    assert from_scenario == pytest.approx(20.0 / 1.066)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -18,7 +20,9 @@ from mavplan.mission.items import Firmware
 from mavplan.mission.plan_file import plan_differences, read_plan
 from mavplan.mission.schedule_csv import read_schedule_csv
 from mavplan.mission.wpl import read_waypoints
-from mavplan.solution import write_solution
+from mavplan.model import NO_GT
+from mavplan.scenario import load_scenario, parse_scenario
+from mavplan.solution import Solution, write_solution
 from pymavlink.dialects.v20 import common as mavlink
 
 ALL_FILES = {"uav1.plan", "uav2.plan", "uav1.waypoints", "uav2.waypoints", "mission.geojson",
@@ -142,3 +146,50 @@ def test_cli_strict_flagged_leg_exits_1(weaving_paper_solution, tmp_path):
     assert result.exit_code == 1, result.output
     assert {p.name for p in path.parent.iterdir()} == {"solution.json"}
     assert "over the airframe's limits" in result.output
+
+
+def test_cli_groundspeed_ratio_divides_every_commanded_speed(solution_file, tmp_path):
+    plain, sitl = tmp_path / "ratio-1", tmp_path / "ratio-1.066"
+    for out, ratio in ((plain, "1"), (sitl, "1.066")):
+        result = CliRunner().invoke(cli, ["export", str(solution_file), "--format", "plan", "-o", str(out),
+                                          "--groundspeed-ratio", ratio])
+        assert result.exit_code == 0, result.output
+
+    def speeds(out):
+        return [i.param2 for i in read_plan(out / "uav1.plan").mission if i.command == mavlink.MAV_CMD_DO_CHANGE_SPEED]
+
+    # the timed part's speed (planned ground speed 22.36 m/s) is commanded as airspeed = ground / ratio;
+    # the last command is cruise_speed, an airspeed already
+    assert speeds(plain)[:-1] == pytest.approx([22.3607], abs=1e-3)
+    assert speeds(sitl)[:-1] == pytest.approx([22.3607 / 1.066], abs=1e-3)
+    assert speeds(plain)[-1] == speeds(sitl)[-1] == 22.0
+
+
+def _long_weave(scenario, n_slots: int):
+    """plane_sitl's airframe, n_slots of 2 s flown east at 20 m/s weaving +-60 m every 40 s: many waypoints."""
+    doc = json.loads(json.dumps(scenario.document))
+    doc["time"] = {"horizon": 2.0 * n_slots, "slot": 2.0}
+    long = parse_scenario(doc)
+    t = np.arange(n_slots + 1) * 2.0
+    traj = np.array([np.column_stack([-1200.0 + 20.0 * t, y0 + 60.0 * np.sin(2 * np.pi * t / 40.0), np.full_like(t, 120.0)])
+                     for y0 in (600.0, -600.0)])
+    return Solution(scenario_name=long.name, scheme="joint", slot_s=2.0, uav_names=list(long.uav_names),
+                    trajectories=traj, gt_names=list(long.gt_names), schedule=np.full((n_slots, 2), NO_GT),
+                    power_w=np.zeros((long.n_gts, n_slots)), throughput_bits_per_hz=0.0,
+                    scenario_document=long.document)
+
+
+def test_cli_mission_over_the_firmwares_item_limit_exits_1_before_writing_anything(tmp_path):
+    scenario = load_scenario(Path(__file__).resolve().parents[2] / "missions" / "plane_sitl.yaml")
+    path = write_solution(_long_weave(scenario, 2000), tmp_path / "long" / "solution.json")  # ~640 / ~800 items
+    out = tmp_path / "out"
+    for firmware, limit in (("px4", 500), ("ardupilot", 700)):
+        result = CliRunner().invoke(cli, ["export", str(path), "--firmware", firmware, "-o", str(out)])
+        assert result.exit_code == 1, result.output
+        assert f"mission too long for {firmware} (at most {limit} items): uav1: " in result.output
+        assert "--tolerance" in result.output and "Traceback" not in result.output
+        assert not out.exists()
+    # the same solution fits once the tolerance lets fewer waypoints through
+    loose = CliRunner().invoke(cli, ["export", str(path), "--firmware", "px4", "-o", str(out), "--tolerance", "30"])
+    assert loose.exit_code == 0, loose.output
+    assert 100 < len(read_plan(out / "uav1.plan").mission) <= 500

@@ -56,3 +56,17 @@ def test_rally_point_sits_at_the_hold_relative_to_home():
     (item,) = rally_at(np.array([100.0, 200.0, 150.0]), np.array([0.0, 0.0, 0.0]), ORIGIN, z=150.0)
     assert item.command == mavlink.MAV_CMD_NAV_RALLY_POINT and item.mission_type == MissionType.RALLY
     assert item.frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT and item.z == 150.0 and item.seq == 0
+
+
+def test_a_loiter_entered_at_its_centre_counts_as_its_whole_disk():
+    # the end loiter starts at the last trajectory point, its centre, and spirals out to its circle:
+    # j1 (30 m) sits 45 m from the centre of an 80 m loiter, 35 m inside the circle -- the ring alone
+    # would clear it, the way out to the ring may not
+    ring, disk = _geometry([[-500, 500, 150], [-400, 500, 150]]), _geometry([[-500, 500, 150], [-400, 500, 150]])
+    centre = np.array([45.0, 0.0, 150.0])
+    ring.circles.append(("end loiter", centre, 80.0))
+    disk.disks.append(("end loiter", centre, 80.0))
+    _, by_ring = jammer_fence(ring, *JAMMERS, margin_m=0.0, origin=ORIGIN, firmware=Firmware.PX4)
+    _, by_disk = jammer_fence(disk, *JAMMERS, margin_m=0.0, origin=ORIGIN, firmware=Firmware.PX4)
+    assert by_ring[0].included and by_ring[0].clearance_m == pytest.approx(35.0)
+    assert not by_disk[0].included and by_disk[0].clearance_m == 0.0 and by_disk[0].closest_part == "end loiter"

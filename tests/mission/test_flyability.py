@@ -39,6 +39,7 @@ def test_fillet_radius_turns_within_half_the_shorter_leg():
     assert fillet_radius(90.0, 100.0, 300.0) == pytest.approx(50.0)
     assert fillet_radius(20.0, 80.0, 80.0) == pytest.approx(40.0 / math.tan(math.radians(10.0)))
     assert fillet_radius(0.0, 10.0, 10.0) == math.inf
+    assert fillet_radius(1e-6, 300.0, 300.0) == math.inf  # collinear legs up to rounding: straight
 
 
 def test_a_leg_within_every_limit_has_no_flags():

@@ -42,6 +42,7 @@ from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
 
 MAVSDK_FENCE_FRAME = mavlink.MAV_FRAME_GLOBAL
 MAVSDK_RALLY_FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+FLOAT32_EPS = 2.0**-23  # twice float32's unit roundoff: relative error of one rounding to float32 is <= 2**-24
 
 
 def _free_udp_port() -> int:
@@ -159,7 +160,7 @@ def differences(ours: list[MissionItem], theirs: list, label: str) -> list[str]:
             if math.isnan(x) or math.isnan(y):
                 if not (math.isnan(x) and math.isnan(y)):
                     out.append(f"{where} {name} {x} != {y}")
-            elif abs(x - y) > 1e-6 * max(1.0, abs(x)):
+            elif abs(x - y) > FLOAT32_EPS * max(1.0, abs(x)):  # one float32 rounding of ours
                 out.append(f"{where} {name} {x} != {y}")
         if abs(a.x - b.x) > 1 or abs(a.y - b.y) > 1:
             out.append(f"{where} lat/lon {a.x},{a.y} != {b.x},{b.y}")

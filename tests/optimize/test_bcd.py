@@ -19,17 +19,17 @@ from mavplan.optimize.init import initial_point
 
 
 @pytest.fixture(scope="module")
-def plans(paper, variant):
+def plans(paper, variant, paper_joint):
     q90 = variant(paper, jammers=[dict(j, radius=r) for j, r in zip(paper.document["jammers"], (30.0, 90.0))])
     cases = {
         "no-opt": (paper, "no-opt"),
         "only-traj": (paper, "only-traj"),
-        "joint": (paper, "joint"),
         "no-angle": (paper.without_angle_limits(), "joint"),
         "no-error": (paper.with_radius_scale(0.0), "joint"),
         "q30-90": (q90, "joint"),
     }
-    return {name: (scenario, optimize(scenario, scheme)) for name, (scenario, scheme) in cases.items()}
+    solved = {name: (scenario, optimize(scenario, scheme)) for name, (scenario, scheme) in cases.items()}
+    return {"joint": paper_joint, **solved}
 
 
 def value(plans, name):
@@ -133,3 +133,46 @@ def test_fixed_wing_plan_with_v_min_stays_feasible_and_improves(fixed_wing, vari
 def test_an_unknown_scheme_is_an_input_error(paper):
     with pytest.raises(InputError, match="scheme"):
         optimize(paper, "everything")
+
+
+def _clarabel_failing_after(monkeypatch, good_solves: int) -> None:
+    """Make Clarabel raise CVXPY's SolverError on every call after the first ``good_solves``."""
+    import cvxpy as cp
+
+    from mavplan.optimize.clarabel_fast import FastClarabel
+
+    real = FastClarabel.solve_via_data
+    calls = {"n": 0}
+
+    def solve_via_data(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > good_solves:
+            raise cp.error.SolverError("Solver 'CLARABEL' failed. Try another solver.")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(FastClarabel, "solve_via_data", solve_via_data)
+
+
+def test_when_every_solve_fails_the_plan_keeps_the_feasible_start_and_does_not_claim_convergence(paper, monkeypatch):
+    _clarabel_failing_after(monkeypatch, 0)
+    solution = optimize(paper, "only-traj")
+    start = initial_point(paper)
+    np.testing.assert_array_equal(solution.trajectories, start.trajectories)
+    assert constraint_violations(paper, solution.trajectories) == []
+    assert solution.throughput_bits_per_hz == pytest.approx(solution.history[0].throughput_bits_per_hz)
+    assert not solution.converged
+    assert any("every SCA solve of it failed" in note for note in solution.notes)
+    failed = sum(n for status, n in solution.solver["statuses"].items() if status.startswith("solver_error"))
+    assert failed == solution.solver["solves"] >= 1
+
+
+def test_a_solver_failure_midway_keeps_the_last_accepted_iterate(paper, monkeypatch):
+    _clarabel_failing_after(monkeypatch, 4)
+    solution = optimize(paper, "joint")
+    values = [h.throughput_bits_per_hz for h in solution.history]
+    assert all(b >= a for a, b in zip(values, values[1:]))
+    assert constraint_violations(paper, solution.trajectories) == []
+    assert solution.throughput_bits_per_hz == pytest.approx(values[-1])
+    assert solution.throughput_bits_per_hz > values[0] + 10  # the progress of the 4 good solves is kept
+    assert not solution.converged
+    assert any("SCA solves failed" in note and "solver_error" in note for note in solution.notes)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import cvxpy as cp
 import numpy as np
@@ -56,7 +57,7 @@ def test_one_step_is_feasible_and_raises_the_true_objective_at_least_as_predicte
     assert constraint_violations(paper, result.trajectories) == []
     assert after >= result.predicted - 1e-6  # the surrogate is a minorant ...
     assert result.predicted >= before - 1e-4  # ... tight at the op (which stays feasible)
-    assert after > before + 1.0  # and the step is a real improvement (9.17 -> ~9.8 bit/Hz)
+    assert after > before + 1.0  # and the step is a real improvement (9.17 -> 10.42 bit/Hz in a 50 m box)
 
 
 def test_solver_objective_is_the_numpy_surrogate_at_the_solution(paper, paper_problem):
@@ -95,3 +96,48 @@ def test_large_problems_recanonicalize_instead_of_dpp_and_take_the_same_step(pap
         steps[limit] = problem.solve()
     assert steps[0].predicted == pytest.approx(steps[10**9].predicted, rel=1e-6)
     np.testing.assert_allclose(steps[0].trajectories, steps[10**9].trajectories, atol=1e-3)
+
+
+def test_a_failed_solve_keeps_the_current_iterate_and_shrinks_the_trust_region(paper, paper_problem, monkeypatch):
+    problem, start = paper_problem
+    saved_trust = problem.trust_m
+    problem.trust_m = 100.0
+
+    def failing_solve(*args, **kwargs):
+        raise cp.error.SolverError("Solver 'CLARABEL' failed. Try another solver.")
+
+    monkeypatch.setattr(problem.problem, "solve", failing_solve)
+    failures_before = problem.stats.failed_solves
+    try:
+        objective = lambda q: true_throughput(paper, q, start.schedule, start.power_w)  # noqa: E731
+        q, value, taken = problem.improve(start.trajectories, start.schedule, start.power_w, objective, 2, 1e-3)
+        shrunk = problem.trust_m
+    finally:
+        problem.trust_m = saved_trust
+    np.testing.assert_array_equal(q, start.trajectories)  # the feasible input comes back untouched
+    assert value == objective(start.trajectories) and taken == 2
+    assert shrunk == pytest.approx(100.0 * 0.25**2)
+    assert problem.stats.failed_solves - failures_before == 2
+    assert any(status.startswith("solver_error") for status in problem.stats.statuses)
+
+
+def test_an_inaccurate_solve_is_counted_in_the_statuses_and_its_warning_not_printed(paper, paper_problem, monkeypatch):
+    problem, start = paper_problem
+    real_solve = problem.problem.solve
+
+    def inaccurate_solve(*args, **kwargs):  # what CVXPY does when Clarabel stops at reduced accuracy
+        value = real_solve(*args, **kwargs)
+        problem.problem._status = cp.OPTIMAL_INACCURATE
+        warnings.warn("Solution may be inaccurate. Try another solver, adjusting the solver settings, "
+                      "or solve with verbose=True for more information.", UserWarning)
+        return value
+
+    monkeypatch.setattr(problem.problem, "solve", inaccurate_solve)
+    before = problem.stats.statuses[cp.OPTIMAL_INACCURATE]
+    problem.set_point(start.trajectories, start.schedule, start.power_w)
+    with warnings.catch_warnings(record=True) as shown:
+        warnings.simplefilter("always")
+        result = problem.solve()
+    assert [str(w.message) for w in shown] == []
+    assert result.status == cp.OPTIMAL_INACCURATE and result.trajectories is not None  # still a candidate, checked by improve
+    assert problem.stats.statuses[cp.OPTIMAL_INACCURATE] == before + 1
