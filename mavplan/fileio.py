@@ -75,3 +75,17 @@ def read_yaml(path: str | os.PathLike, *, argument: str, what: str) -> Any:
         raise InputError(Problem(where, getattr(exc, "problem", str(exc)), "valid YAML"), str(p)) from None
     except UnicodeDecodeError as exc:
         raise InputError(Problem(argument, str(path), f"a UTF-8 text file ({exc.reason})"), str(p)) from None
+
+
+def ensure_writable_dir(path: str | os.PathLike, *, option: str = "--out") -> Path:
+    """Create ``path`` if needed and prove a file can be written there, before any long job starts."""
+    from mavplan.errors import InputError, Problem
+
+    target = Path(path)
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=target, prefix=".mavplan-probe-"):
+            pass
+    except OSError as exc:
+        raise InputError(Problem(option, str(path), f"a directory that can be created and written ({exc.strerror})")) from None
+    return target

@@ -18,8 +18,12 @@ from rich.console import Console
 from rich.table import Table
 
 from mavplan.errors import JobError
+from mavplan.fileio import ensure_writable_dir, write_text
 from mavplan.scenario import Scenario, load_scenario
 from mavplan.solution import Solution, write_solution
+
+
+MISSION_NOTES_SHOWN = 6  # the rest go to mission_notes.txt
 
 
 @dataclass
@@ -67,7 +71,7 @@ def run_plan(
     from mavplan.check import check_solution
     from mavplan.optimize import optimize
 
-    out_dir = Path(out_dir) if out_dir is not None else Path("out") / scenario.name
+    out_dir = ensure_writable_dir(Path(out_dir) if out_dir is not None else Path("out") / scenario.name)
     console.print(
         f"[bold]{scenario.name}[/bold]: {scenario.n_uavs} UAVs, {scenario.n_gts} ground terminals, "
         f"{scenario.n_jammers} jammers, N = {scenario.n_slots} slots of {scenario.slot_s:g} s; scheme {scheme}"
@@ -83,9 +87,11 @@ def run_plan(
         bad = out_dir / "solution.infeasible.json"
         write_solution(solution, bad)
         console.print(report.render())
+        stale = " (the solution.json already there is from an earlier run, left as it was)" if (
+            out_dir / "solution.json").exists() else ""
         raise JobError(
             f"the plan breaks {len(report.violations)} constraint(s); nothing was exported "
-            f"(diagnosis written to {bad})"
+            f"(diagnosis written to {bad}){stale}"
         )
 
     result.files.append(write_solution(solution, out_dir / "solution.json"))
@@ -96,8 +102,12 @@ def run_plan(
         exported = export_solution(solution, scenario, firmware=firmware, out_dir=out_dir)
         result.files.extend(exported.files)
         built = exported.missions
-        for note in exported.notes:
-            console.print(f"  note: {note}")
+        if exported.notes:
+            result.files.append(write_text(out_dir / "mission_notes.txt", "\n".join(exported.notes) + "\n"))
+            for note in exported.notes[:MISSION_NOTES_SHOWN]:
+                console.print(f"  mission note: {note}")
+            if len(exported.notes) > MISSION_NOTES_SHOWN:
+                console.print(f"  ... {len(exported.notes) - MISSION_NOTES_SHOWN} more mission notes in {out_dir / 'mission_notes.txt'}")
     else:
         from mavplan.mission.schedule_csv import write_schedule_csv
 

@@ -99,6 +99,18 @@ def test_an_infeasible_plan_exits_1_and_is_written_only_as_a_diagnosis(tmp_path,
     assert diagnosis["check"]["violation_counts"] == {"C8": 1}
 
 
+def test_an_infeasible_rerun_keeps_the_earlier_good_plan_and_says_so(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "solution.json").write_text('{"earlier": true}')
+    monkeypatch.setattr(mavplan.optimize, "optimize", lambda scenario, scheme, **kw: _crossing_plan(scenario))
+    result = CliRunner().invoke(cli, ["plan", str(PAPER), "-o", str(out), "--no-figures", "--monte-carlo", "0"],
+                                terminal_width=300)
+    assert result.exit_code == 1, result.output
+    assert (out / "solution.json").read_text() == '{"earlier": true}'
+    assert "the solution.json already there is from an earlier run, left as it was" in result.output
+
+
 def _must_not_solve(*args, **kwargs):
     raise AssertionError("the optimizer ran on a scenario that should have been rejected")
 
@@ -127,12 +139,16 @@ def test_data_that_break_a_constraint_exit_2_before_any_solve(tmp_path, monkeypa
 
 
 
-def test_an_output_directory_that_cannot_be_created_fails_in_one_line(tmp_path, monkeypatch):
-    monkeypatch.setattr(mavplan.optimize, "optimize", lambda scenario, scheme, **kw: real_optimize(scenario, "no-opt"))
+def test_an_output_directory_that_cannot_be_created_is_bad_input_before_any_solve(tmp_path, monkeypatch):
+    def must_not_solve(*args, **kwargs):
+        raise AssertionError("the optimizer ran although the output directory is unusable")
+
+    monkeypatch.setattr(mavplan.optimize, "optimize", must_not_solve)
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
     result = CliRunner().invoke(cli, ["plan", str(PAPER), "-o", str(blocker / "out"), "--no-figures", "--monte-carlo", "0"],
                                 terminal_width=200)
-    assert result.exit_code == 1, result.output
+    assert result.exit_code == 2, result.output
     assert isinstance(result.exception, SystemExit) and "Traceback" not in result.output
-    assert any(line.startswith("failed: cannot write the outputs:") for line in result.output.splitlines())
+    lines = [line for line in result.output.splitlines() if line.startswith("error:")]
+    assert lines == [f"error: --out: got '{blocker / 'out'}', expected a directory that can be created and written (Not a directory)"]
