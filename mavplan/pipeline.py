@@ -125,8 +125,9 @@ def run_plan(
         from mavplan.link.demo import upload_to_mock_fleet
 
         result.uploads = upload_to_mock_fleet([m.plan for m in built], console=console)
-        if not all(r.verified for r in result.uploads):
-            raise JobError("not every vehicle verified its mission")
+        failed = [f"{r.vehicle}: {r.error or 'not verified'}" for r in result.uploads if not r.verified]
+        if failed:
+            raise JobError("upload not verified for " + "; ".join(failed))
     return result
 
 

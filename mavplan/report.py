@@ -313,7 +313,7 @@ def uav_distance(solution: Solution, scenario: Scenario) -> Figure:
 def gt_power(solution: Solution, scenario: Scenario) -> Figure:
     """Each GT's power per slot (step plot), with the peak and mean-power limits."""
     n_gts = len(solution.gt_names)
-    fig = Figure(figsize=(8.0, 1.8 + 1.6 * n_gts))
+    fig = Figure(figsize=(8.0, 1.8 + 1.6 * n_gts), layout="constrained")  # keeps title and legend clear of the panels
     axes = fig.subplots(n_gts, 1, sharex=True, squeeze=False)[:, 0]
     edges = _slot_edges(solution)
     p_peak, p_mean = scenario.radio.p_peak_w, scenario.radio.p_mean_w
@@ -334,9 +334,8 @@ def gt_power(solution: Solution, scenario: Scenario) -> Figure:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time t (s)")
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=len(labels))
+    fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=min(len(labels), 5))  # 5: wider rows run off the figure
     fig.suptitle("Ground terminal transmit power\n" + _subtitle(solution), fontsize=11)
-    fig.tight_layout(rect=(0.0, 0.04, 1.0, 1.0))
     return fig
 
 

@@ -199,18 +199,49 @@ def test_report_command_on_a_missing_solution_exits_2(tmp_path):
     assert "SOLUTION" in result.output and "Traceback" not in result.output
 
 
-def test_distance_figure_of_many_uavs_shows_the_closest_pair_not_a_legend_entry_per_pair():
-    from mavplan.report import uav_distance
+@pytest.fixture(scope="module")
+def swarm_straight():
+    """missions/swarm.yaml (6 UAVs, 24 GTs) flown on straight lines; every 5 slots each UAV hears the next GT in turn."""
     from mavplan.solution import Solution
 
     swarm = load_scenario(PAPER.parent / "swarm.yaml")
     f = np.linspace(0.0, 1.0, swarm.n_slots + 1)[None, :, None]
     q = swarm.starts[:, None, :] + f * (swarm.ends - swarm.starts)[:, None, :]
+    schedule = np.full((swarm.n_slots, swarm.n_uavs), model.NO_GT)
+    for n in range(swarm.n_slots):
+        schedule[n] = [(n // 5 * swarm.n_uavs + u) % swarm.n_gts for u in range(swarm.n_uavs)]
     solution = Solution(
         scenario_name=swarm.name, scheme="no-opt", slot_s=swarm.slot_s, uav_names=list(swarm.uav_names), trajectories=q,
-        gt_names=list(swarm.gt_names), schedule=np.full((swarm.n_slots, swarm.n_uavs), model.NO_GT),
-        power_w=np.zeros((swarm.n_gts, swarm.n_slots)), throughput_bits_per_hz=0.0,
+        gt_names=list(swarm.gt_names), schedule=schedule,
+        power_w=np.full((swarm.n_gts, swarm.n_slots), swarm.radio.p_mean_w), throughput_bits_per_hz=0.0,
     )
+    return swarm, solution
+
+
+def _inside(inner, outer) -> bool:
+    return inner.x0 >= outer.x0 - 1 and inner.x1 <= outer.x1 + 1 and inner.y0 >= outer.y0 - 1 and inner.y1 <= outer.y1 + 1
+
+
+def test_power_figure_of_many_gts_keeps_its_legend_and_title_inside_and_clear_of_the_panels(swarm_straight):
+    from mavplan.report import gt_power
+
+    swarm, solution = swarm_straight
+    fig = gt_power(solution, swarm)
+    figure_png(fig)  # lays the figure out
+    renderer = fig.canvas.get_renderer()
+    legend = fig.legends[0].get_window_extent(renderer)
+    title = fig._suptitle.get_window_extent(renderer)
+    assert len(fig.axes) == 24
+    assert _inside(legend, fig.bbox) and _inside(title, fig.bbox)
+    assert legend.y1 <= min(ax.get_tightbbox(renderer).y0 for ax in fig.axes)  # below every panel
+    assert title.y0 >= max(ax.get_tightbbox(renderer).y1 for ax in fig.axes)  # above every panel and its title
+
+
+def test_distance_figure_of_many_uavs_shows_the_closest_pair_not_a_legend_entry_per_pair(swarm_straight):
+    from mavplan.report import uav_distance
+
+    swarm, solution = swarm_straight
+    q = solution.trajectories
     ax = uav_distance(solution, swarm).axes[0]
     labels = ax.get_legend_handles_labels()[1]
     assert labels == ["each of the 15 pairs", "closest pair at waypoints", "closest pair, minimum between waypoints", "d_min = 30 m"]

@@ -218,8 +218,11 @@ class Link:
 
     def _read_loop(self) -> None:
         conn = self.conn
-        # Parsing and packing share pymavlink state only through signing (timestamps): lock then.
-        lock = self._lock if self.signing_key is not None else contextlib.nullcontext()
+        # Receiving and sending share pymavlink state through signing (timestamps) and, on a udpin
+        # link, its set of peer addresses (recv adds to it while write iterates over it): lock then.
+        # The socket is non-blocking, so the lock is held only while a packet is parsed.
+        shared = self.signing_key is not None or getattr(conn, "udp_server", False)
+        lock = self._lock if shared else contextlib.nullcontext()
         while not self._stop.is_set():
             try:
                 with lock:
@@ -571,9 +574,11 @@ class MissionClient:
     def request_heartbeat(self) -> None:
         """Ask the target for a HEARTBEAT now (MAV_CMD_REQUEST_MESSAGE) instead of waiting up to 1 s.
 
-        Autopilots send HEARTBEAT at 1 Hz; ArduPilot and PX4 also send one on
-        request.  Without a known target the request is broadcast (system 0).
-        A vehicle that ignores it is still found by its next regular heartbeat.
+        Autopilots send HEARTBEAT at 1 Hz; REQUEST_MESSAGE is the protocol's way
+        to get a message at once (the mock vehicle answers it; that ArduPilot and
+        PX4 do is expected, not yet seen here in SITL).  Without a known target
+        the request is broadcast (system 0).  A vehicle that ignores it is still
+        found by its next regular heartbeat, as before.
         """
         target = self.target_system if self.target_system is not None else 0
         component = self.target_component if self.target_component is not None else 0

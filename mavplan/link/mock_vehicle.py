@@ -1375,7 +1375,7 @@ class MockVehicle:
         ):
             result, reply = C.MAV_RESULT_ACCEPTED, self._autopilot_version()
         elif cmd == C.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == C.MAVLINK_MSG_ID_HEARTBEAT:
-            result = C.MAV_RESULT_ACCEPTED  # as ArduPilot and PX4: one heartbeat at once, off the 1 Hz beat
+            result = C.MAV_RESULT_ACCEPTED  # one heartbeat at once, off the 1 Hz beat
             self._send_heartbeat()
         elif cmd == C.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == C.MAVLINK_MSG_ID_HOME_POSITION:
             lat, lon, alt = self._home

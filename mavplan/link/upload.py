@@ -155,7 +155,15 @@ def upload_plans(
                 client.on_item = lambda task=task: bars.advance(task)
 
             def run(index: int) -> None:
-                results[index] = clients[index].upload_plan(plans[index])
+                try:
+                    results[index] = clients[index].upload_plan(plans[index])
+                except Exception as exc:  # a socket or library failure: report it, claim nothing
+                    results[index] = UploadResult(
+                        vehicle=plans[index].name,
+                        target=targets[index].describe(),
+                        items={t: len(plans[index].items_of(t)) for t in MissionType},
+                        error=f"upload stopped by an unexpected error: {exc!r}",
+                    )
 
             threads = [
                 threading.Thread(target=run, args=(i,), name=f"upload {plans[i].name}", daemon=True)

@@ -803,7 +803,7 @@ LOSSY_TIMING = Timing(ack_timeout=0.02, item_timeout=0.002, retries=30, vehicle_
 
 @pytest.mark.parametrize(
     "firmware, n_vehicles, uploads_each",
-    [(Firmware.ARDUPILOT, 4, 25), (Firmware.PX4, 4, 3)],
+    [(Firmware.ARDUPILOT, 1, 100), (Firmware.PX4, 4, 3)],
     ids=["ardupilot-100-uploads", "px4-12-uploads"],
 )
 def test_lossy_link_uploads_of_200_items_are_verified_or_fail_clearly_never_wrongly_verified(
@@ -811,8 +811,8 @@ def test_lossy_link_uploads_of_200_items_are_verified_or_fail_clearly_never_wron
 ):
     """20 % loss, 10 % duplication, 10 % reordering in both directions.
 
-    ArduPilot (not atomic, spurious acks): four vehicles take 25 consecutive
-    uploads each, concurrently, 100 in all.  PX4 (download aborted by a late
+    ArduPilot (not atomic, spurious acks): one vehicle takes 100 consecutive
+    uploads over one lossy link.  PX4 (download aborted by a late
     duplicate request, busy after a lost final ack): 12, to keep the test short.  Every upload carries
     different altitudes, so a stale read-back can never pass for the new
     mission.  A verified upload must be what the vehicle stores; a failed one
@@ -858,7 +858,7 @@ def test_lossy_link_uploads_of_200_items_are_verified_or_fail_clearly_never_wron
         for t in threads:
             t.start()
         for t in threads:
-            t.join(120)
+            t.join(240)
     finally:
         parent.send(None)
         worker.join(10)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -812,7 +813,7 @@ def _free_port() -> int:
 def test_cli_runs_vehicles_prints_their_urls_and_logs_each_transfer():
     port = _free_port()
     cmd = [sys.executable, "-c", "from mavplan.cli import main; main()", "mock-vehicle",
-           "--udp", f"127.0.0.1:{port}", "--firmware", "px4", "--count", "2", "--duration", "3"]
+           "--udp", f"127.0.0.1:{port}", "--firmware", "px4", "--count", "2", "--duration", "60"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_cli_env())
     try:
         lines = [proc.stdout.readline() for _ in range(2)]
@@ -823,6 +824,7 @@ def test_cli_runs_vehicles_prints_their_urls_and_logs_each_transfer():
             assert gcs.upload(2, mission(PX4, 3)).result == R.MAV_MISSION_ACCEPTED
         finally:
             gcs.close()
+        proc.send_signal(signal.SIGINT)  # Ctrl-C: the vehicles stop, the command exits 0
         out, err = proc.communicate(timeout=15)
     finally:
         if proc.poll() is None:

@@ -344,3 +344,54 @@ def test_cli_waypoints_file_for_px4_needs_firmware_px4(tmp_path):
     assert as_ardupilot.exit_code == 1 and "runs px4" in as_ardupilot.output
     assert as_px4.exit_code == 0, as_px4.output
     assert stored == len(plan("uav1", Firmware.PX4, 5).mission)
+
+
+def test_an_unexpected_error_in_one_upload_is_reported_for_that_vehicle_and_nothing_is_claimed(monkeypatch):
+    from mavplan.link.client import MissionClient
+
+    def broken(self, plan):
+        raise RuntimeError("socket went away")
+
+    monkeypatch.setattr(MissionClient, "upload_plan", broken)
+    with MockFleet([vehicle(Firmware.PX4)]) as fleet:
+        results = upload_plans([plan("uav1", Firmware.PX4)], [Target(fleet.urls[0], 1)], timing=FAST, progress=False)
+    assert not results[0].verified and "unexpected error: RuntimeError('socket went away')" in results[0].error
+    with pytest.raises(JobError, match="uav1: upload stopped by an unexpected error"):
+        require_verified(results)
+
+
+def test_cli_upload_over_a_serial_device(tmp_path):
+    """--serial/--baud: pyserial opens a pseudo-terminal; a relay carries its bytes to the mock vehicle's UDP port."""
+    import os
+    import select
+    import threading
+
+    write_plan(plan("uav1", Firmware.PX4, 5), tmp_path / "uav1.plan")
+    master, slave = os.openpty()
+    stop = threading.Event()
+    with MockFleet([vehicle(Firmware.PX4)]) as fleet, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+        udp.connect(("127.0.0.1", int(fleet.urls[0].rsplit(":", 1)[1])))
+
+        def relay() -> None:  # serial byte stream <-> datagrams; pymavlink reassembles packets on both sides
+            while not stop.is_set():
+                readable, _, _ = select.select([master, udp], [], [], 0.05)
+                try:
+                    if master in readable:
+                        udp.send(os.read(master, 4096))
+                    if udp in readable:
+                        os.write(master, udp.recv(4096))
+                except OSError:
+                    return
+
+        thread = threading.Thread(target=relay, daemon=True)
+        thread.start()
+        try:
+            result = run_cli(str(tmp_path / "uav1.plan"), "--serial", os.ttyname(slave), "--baud", "115200")
+            stored = len(fleet.vehicles[0].items(MissionType.MISSION))
+        finally:
+            stop.set()
+            thread.join(2)
+            os.close(master)
+            os.close(slave)
+    assert result.exit_code == 0, result.output
+    assert stored == len(plan("uav1", Firmware.PX4, 5).mission)
