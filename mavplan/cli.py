@@ -11,7 +11,6 @@ prints; the work itself lives in the modules.
 from __future__ import annotations
 
 import contextlib
-import sys
 from pathlib import Path
 
 import click

@@ -1030,15 +1030,26 @@ class MockVehicle:
         self._rejections_used += 1
         return rej.result
 
+    def _refuse_mission_type(self, mission_type: int, partner, mavlink2: bool) -> bool:
+        """Answer a transfer of a plan type this firmware cannot take now; True when refused.
+
+        An unknown type is UNSUPPORTED (ArduPilot) or INVALID (PX4); ArduPilot
+        moves fence and rally only over MAVLink 2 (AP-MIP ``mavlink2_requirement_met``).
+        """
+        ap = self.firmware is Firmware.ARDUPILOT
+        if mission_type not in _MISSION_TYPES:
+            self._ack(partner, _R.MAV_MISSION_UNSUPPORTED if ap else _R.MAV_MISSION_INVALID, mission_type)
+            return True
+        if ap and mission_type != mavlink.MAV_MISSION_TYPE_MISSION and not mavlink2:
+            self._statustext("Need mavlink2 for item transfer")
+            self._ack(partner, _R.MAV_MISSION_UNSUPPORTED, mission_type)
+            return True
+        return False
+
     def _on_count(self, msg, partner, now, mavlink2) -> None:
         mt = msg.mission_type
         ap = self.firmware is Firmware.ARDUPILOT
-        if mt not in _MISSION_TYPES:
-            self._ack(partner, _R.MAV_MISSION_UNSUPPORTED if ap else _R.MAV_MISSION_INVALID, mt)
-            return
-        if ap and mt != mavlink.MAV_MISSION_TYPE_MISSION and not mavlink2:
-            self._statustext("Need mavlink2 for item transfer")
-            self._ack(partner, _R.MAV_MISSION_UNSUPPORTED, mt)
+        if self._refuse_mission_type(mt, partner, mavlink2):
             return
         up = self._upload
         if up is not None:
@@ -1229,12 +1240,7 @@ class MockVehicle:
     def _on_request_list(self, msg, partner, now, mavlink2) -> None:
         mt = msg.mission_type
         ap = self.firmware is Firmware.ARDUPILOT
-        if mt not in _MISSION_TYPES:
-            self._ack(partner, _R.MAV_MISSION_UNSUPPORTED if ap else _R.MAV_MISSION_INVALID, mt)
-            return
-        if ap and mt != mavlink.MAV_MISSION_TYPE_MISSION and not mavlink2:
-            self._statustext("Need mavlink2 for item transfer")
-            self._ack(partner, _R.MAV_MISSION_UNSUPPORTED, mt)
+        if self._refuse_mission_type(mt, partner, mavlink2):
             return
         if self._upload is not None:
             if ap:
