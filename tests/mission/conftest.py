@@ -246,3 +246,27 @@ def paper_solution(paper_scenario) -> Solution:
 def weaving_paper_solution(paper_scenario) -> Solution:
     """Weaving flights (many waypoints, several speed commands)."""
     return weaving_solution(paper_scenario)
+
+
+def dense_hausdorff_distance(a: np.ndarray, b: np.ndarray, per_segment: int = 16) -> float:
+    """Two-sided distance (m) of two 3-D polylines by dense sampling: a brute-force oracle,
+    independent of mavplan.mission.simplify, for the deviation the builder reports."""
+    def sample(poly):
+        f = np.linspace(0.0, 1.0, per_segment)[:, None]
+        return np.vstack([p + f * (q - p) for p, q in zip(poly[:-1], poly[1:])])
+
+    def one_way(points, poly):
+        start, ab = poly[:-1], np.diff(poly, axis=0)  # (S, 3)
+        rel = points[:, None, :] - start[None]  # (P, S, 3)
+        denom = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+        t = np.clip(np.sum(rel * ab[None], axis=2) / denom, 0.0, 1.0)
+        return float(np.linalg.norm(rel - t[..., None] * ab[None], axis=2).min(axis=1).max())
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return max(one_way(sample(a), b), one_way(sample(b), a))
+
+
+@pytest.fixture(scope="session")
+def dense_hausdorff():
+    """The polyline-distance oracle above, for tests (session-scoped, so hypothesis tests may use it)."""
+    return dense_hausdorff_distance

@@ -385,25 +385,9 @@ def gentle_trajectory(draw, start):
     return np.array(points)
 
 
-def _hausdorff_by_sampling(optimized: np.ndarray, flown: np.ndarray, per_segment: int = 12) -> float:
-    """Two-sided distance between the polylines, by dense sampling of each (independent of the builder)."""
-    def sample(poly):
-        f = np.linspace(0.0, 1.0, per_segment)[:, None]
-        return np.vstack([a + f * (b - a) for a, b in zip(poly[:-1], poly[1:])])
-
-    def one_way(points, poly):
-        a, ab = poly[:-1], np.diff(poly, axis=0)  # (S, 3)
-        rel = points[:, None, :] - a[None]  # (P, S, 3)
-        denom = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
-        t = np.clip(np.sum(rel * ab[None], axis=2) / denom, 0.0, 1.0)
-        return float(np.linalg.norm(rel - t[..., None] * ab[None], axis=2).min(axis=1).max())
-
-    return max(one_way(sample(optimized), flown), one_way(sample(flown), optimized))
-
-
 @settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data(), tolerance=st.sampled_from([2.0, 5.0, 10.0]))
-def test_simplified_path_stays_within_tolerance_and_on_the_schedules_clock(data, tolerance):
+def test_simplified_path_stays_within_tolerance_and_on_the_schedules_clock(data, tolerance, dense_hausdorff):
     scenario = _straight_scenario()
     traj_a = data.draw(gentle_trajectory(scenario.starts[0]))
     n = len(traj_a) - 1
@@ -412,7 +396,7 @@ def test_simplified_path_stays_within_tolerance_and_on_the_schedules_clock(data,
     b = build_vehicle_plans(solution, scenario, Firmware.ARDUPILOT, tolerance_m=tolerance)[0]
     flown = b.speed.points
     assert b.max_deviation_m <= tolerance + 1e-9  # legs >= 28 m, above ArduPilot's 20 m spacing: no merging
-    assert _hausdorff_by_sampling(traj_a, flown) <= b.max_deviation_m + 1e-6
+    assert dense_hausdorff(traj_a, flown, per_segment=12) <= b.max_deviation_m + 1e-6
     assert b.timing.within_one_slot, b.timing.errors_s
     assert np.all(np.abs(b.timing.errors_s) <= solution.slot_s)
     assert b.flyability.ok, b.flyability.render(only_flagged=True)
@@ -421,7 +405,7 @@ def test_simplified_path_stays_within_tolerance_and_on_the_schedules_clock(data,
 
 @settings(max_examples=20, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
-def test_px4_reports_the_deviation_its_70_m_spacing_adds(data):
+def test_px4_reports_the_deviation_its_70_m_spacing_adds(data, dense_hausdorff):
     scenario = _straight_scenario()
     traj_a = data.draw(gentle_trajectory(scenario.starts[0]))
     n = len(traj_a) - 1
@@ -430,7 +414,7 @@ def test_px4_reports_the_deviation_its_70_m_spacing_adds(data):
     kept = b.speed.points[[not x for x in b.speed.inserted]]
     legs = np.linalg.norm(np.diff(kept, axis=0), axis=1)
     assert len(kept) == 2 or legs.min() >= 70.0 - 1e-9
-    assert _hausdorff_by_sampling(traj_a, b.speed.points) <= b.max_deviation_m + 1e-6
+    assert dense_hausdorff(traj_a, b.speed.points, per_segment=12) <= b.max_deviation_m + 1e-6
     assert b.simplification.tolerance_deviation_m <= 5.0 + 1e-9
     assert b.timing.within_one_slot, b.timing.errors_s  # PX4 reaches waypoints 70 m early: triggers account for it
     if b.simplification.merged_indices:

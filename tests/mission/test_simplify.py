@@ -16,22 +16,6 @@ from mavplan.mission.simplify import (
 )
 
 
-def _dense_hausdorff(a: np.ndarray, b: np.ndarray, per_segment: int = 16) -> float:
-    """Two-sided distance of two polylines by dense sampling (brute force, independent of the module)."""
-    def sample(poly):
-        f = np.linspace(0.0, 1.0, per_segment)[:, None]
-        return np.vstack([a + f * (b - a) for a, b in zip(poly[:-1], poly[1:])])
-
-    def one_way(points, poly):
-        a, ab = poly[:-1], np.diff(poly, axis=0)  # (S, 3)
-        rel = points[:, None, :] - a[None]  # (P, S, 3)
-        denom = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
-        t = np.clip(np.sum(rel * ab[None], axis=2) / denom, 0.0, 1.0)
-        return float(np.linalg.norm(rel - t[..., None] * ab[None], axis=2).min(axis=1).max())
-
-    return max(one_way(sample(a), b), one_way(sample(b), a))
-
-
 def test_a_straight_line_reduces_to_its_two_ends():
     line = np.linspace([0, 0, 100], [800, 0, 120], 41)
     assert douglas_peucker(line, 1.0) == [0, 40]
@@ -83,17 +67,17 @@ def polylines(draw):
 
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(path=polylines(), tolerance=st.sampled_from([0.5, 2.0, 5.0, 20.0]))
-def test_douglas_peucker_keeps_the_flown_polyline_within_tolerance_of_every_point_and_segment(path, tolerance):
+def test_douglas_peucker_keeps_the_flown_polyline_within_tolerance_of_every_point_and_segment(path, tolerance, dense_hausdorff):
     kept = douglas_peucker(path, tolerance)
     assert kept[0] == 0 and kept[-1] == len(path) - 1
     reported = max_deviation(path, kept)
     assert reported <= tolerance + 1e-9
     # the reported span deviation bounds the true two-sided distance, segments included
-    assert _dense_hausdorff(path, path[kept]) <= reported + 1e-6
+    assert dense_hausdorff(path, path[kept]) <= reported + 1e-6
 
 
 @settings(max_examples=30, deadline=None, derandomize=True)
 @given(path=polylines(), spacing=st.sampled_from([20.0, 70.0]))
-def test_after_merging_the_reported_deviation_still_bounds_the_true_one(path, spacing):
+def test_after_merging_the_reported_deviation_still_bounds_the_true_one(path, spacing, dense_hausdorff):
     result = simplify_trajectory(path, 5.0, spacing)
-    assert _dense_hausdorff(path, path[list(result.indices)]) <= result.max_deviation_m + 1e-6
+    assert dense_hausdorff(path, path[list(result.indices)]) <= result.max_deviation_m + 1e-6
