@@ -669,7 +669,10 @@ def _execute(
 
     client = _Client(scheduler, workers, len(todo))
     try:
-        base = client.client.scatter(spec.base_document, broadcast=True)
+        # hash=False: a key of this run's own.  A content-hashed key is shared with an earlier
+        # sweep of the same base on the same cluster, whose clean-up can release it mid-run
+        # ("cancelled for reason: lost dependencies").
+        base = client.client.scatter(spec.base_document, broadcast=True, hash=False)
         futures = {
             client.client.submit(run_point, p.point_id, base, p.settings, optimizer, checker, pure=False): p
             for p in todo
