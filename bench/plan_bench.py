@@ -39,8 +39,8 @@ REFERENCE = {"No opt.": 9.17, "Only Tra.": 31.3, "Joint": 49.8, "No angle": 54.1
 
 def _run_case(queue, kind, arg, scheme, options):
     t_import = time.perf_counter()
-    from mavplan.optimize.bcd import run_scheme
     from mavplan.check import check_solution
+    from mavplan.optimize.bcd import run_scheme
     from mavplan.scenario import load_scenario
 
     import_s = time.perf_counter() - t_import

@@ -219,7 +219,13 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
     """
     from mavplan.errors import Problem
     from mavplan.link.connection import parse_signing_key
-    from mavplan.link.upload import load_plans, require_verified, scenario_links, targets_for, upload_plans
+    from mavplan.link.upload import (
+        load_plans,
+        require_verified,
+        scenario_links,
+        targets_for,
+        upload_plans,
+    )
     from mavplan.mission.items import Firmware
 
     given = [(name, value) for name, value in (("--udp", udp), ("--udp-out", udp_out), ("--tcp", tcp), ("--serial", serial)) if value]
@@ -292,7 +298,14 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
     from mavplan.errors import Problem
     from mavplan.link.connection import parse_signing_key
     from mavplan.link.mock_vehicle import (
-        LinkFaults, LinkMode, MockFleet, MockVehicleConfig, Rejection, Transport, parse_mission_result, serve,
+        LinkFaults,
+        LinkMode,
+        MockFleet,
+        MockVehicleConfig,
+        Rejection,
+        Transport,
+        parse_mission_result,
+        serve,
     )
     from mavplan.mission.items import Firmware
 

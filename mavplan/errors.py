@@ -11,8 +11,9 @@ solver that failed, a link that timed out, an upload that did not verify.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any
 
 
 @dataclass(frozen=True)

@@ -10,9 +10,9 @@ command fails with exit status 1.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from rich.console import Console
 from rich.table import Table
@@ -21,7 +21,6 @@ from mavplan.errors import JobError
 from mavplan.fileio import ensure_writable_dir, write_text
 from mavplan.scenario import Scenario, load_scenario
 from mavplan.solution import Solution, write_solution
-
 
 MISSION_NOTES_SHOWN = 6  # the rest go to mission_notes.txt
 

@@ -26,8 +26,9 @@ timed part, power in W, throughput in bit/Hz.
 from __future__ import annotations
 
 import io
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import matplotlib
 
@@ -438,7 +439,7 @@ def kinematics(solution: Solution, scenario: Scenario) -> Figure:
 
 def _vehicle_plan(mission: Any):
     """The VehiclePlan of a BuiltMission (or the VehiclePlan itself)."""
-    if hasattr(mission, "mission") and isinstance(getattr(mission, "mission"), list):
+    if hasattr(mission, "mission") and isinstance(mission.mission, list):
         return mission
     for attr in ("plan", "vehicle_plan"):
         plan = getattr(mission, attr, None)

@@ -263,7 +263,7 @@ class Scenario:
     def n_jammers(self) -> int:
         return len(self.jammer_names)
 
-    def with_radius_scale(self, scale: float) -> "Scenario":
+    def with_radius_scale(self, scale: float) -> Scenario:
         """The same scenario with every jammer radius Q_j multiplied by ``scale`` (0 = no error).
 
         Larger regions can swallow a start or end point, so the physics checks
@@ -280,7 +280,7 @@ class Scenario:
             raise InputError(problems, f"with --radius-scale {scale:g}")
         return scaled
 
-    def without_angle_limits(self) -> "Scenario":
+    def without_angle_limits(self) -> Scenario:
         """The same scenario with no turning (180 deg) or climbing (90 deg) limit."""
         doc = copy.deepcopy(self.document)
         doc["limits"]["turn_max_deg"] = 180.0

@@ -58,10 +58,10 @@ import math
 import os
 import re
 import time
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
-
+from typing import Any
 
 from mavplan.errors import InputError, JobError, Problem
 from mavplan.fileio import read_yaml, write_bytes, write_text
@@ -94,7 +94,7 @@ class KeyPath:
     steps: tuple
 
     @classmethod
-    def parse(cls, text: str) -> "KeyPath":
+    def parse(cls, text: str) -> KeyPath:
         """Parse ``jammers[*].power`` etc.; raises ValueError with what is wrong."""
         if not isinstance(text, str) or not text:
             raise ValueError("a key path such as time.horizon or jammers[1].radius")
@@ -665,7 +665,14 @@ def _execute(
 ) -> Iterator[PointResult]:
     """Yield each point's result as it completes on the Dask cluster."""
     from dask.distributed import as_completed
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     client = _Client(scheduler, workers, len(todo))
     try:

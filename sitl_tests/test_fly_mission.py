@@ -207,7 +207,7 @@ class Recorder:
     changed: threading.Condition = field(default_factory=threading.Condition)
     _stop: threading.Event = field(default_factory=threading.Event)
 
-    def start(self) -> "Recorder":
+    def start(self) -> Recorder:
         threading.Thread(target=self._run, daemon=True, name="sitl-recorder").start()
         return self
 

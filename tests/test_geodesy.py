@@ -10,7 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mavplan.geodesy import GeodeticOrigin, enu_to_geodetic, geodetic_to_enu, enu_points_to_geodetic, relative_altitude
+from mavplan.geodesy import (
+    GeodeticOrigin,
+    enu_points_to_geodetic,
+    enu_to_geodetic,
+    geodetic_to_enu,
+    relative_altitude,
+)
 
 SITL = GeodeticOrigin(-35.363261, 149.165230, 584.0)
 ORIGINS = [

@@ -43,8 +43,8 @@ import queue
 import struct
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Callable
 
 from mavplan.link.connection import GCS_COMPONENT_ID, GCS_SYSTEM_ID, mavlink, open_connection
 from mavplan.mission.items import Firmware, MissionItem, MissionType, VehiclePlan
@@ -170,7 +170,7 @@ class Link:
         except OSError:  # pragma: no cover - closing a dead socket
             pass
 
-    def __enter__(self) -> "Link":
+    def __enter__(self) -> Link:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -69,7 +69,7 @@ def open_connection(
     baud: int = 57600,
     signing_key: bytes | None = None,
     allow_unsigned: bool = False,
-) -> "mavutil.mavfile":
+) -> mavutil.mavfile:
     """Open ``url`` speaking MAVLink 2; with ``signing_key``, sign everything sent and drop unsigned input.
 
     ``allow_unsigned`` keeps unsigned input (RADIO_STATUS is always let through,

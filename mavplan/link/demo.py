@@ -8,8 +8,8 @@ is asked what it really stored, as a second, independent confirmation.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
-from typing import Sequence
 
 from rich.console import Console
 

@@ -123,9 +123,9 @@ import struct
 import threading
 import time
 import zlib
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from enum import Enum
-from typing import Callable, Iterable
 
 from mavplan.link.connection import mavlink, open_connection  # first: forces MAVLink 2
 from mavplan.mission.items import GLOBAL_FRAMES, Firmware, MissionItem, MissionType, deg_to_e7
@@ -863,7 +863,7 @@ class MockVehicle:
                     raise TimeoutError(f"no {direction} transfer recorded on sysid {self.sysid} within {timeout} s")
                 self._changed.wait(remaining)
 
-    def wait_for(self, predicate: Callable[["MockVehicle"], bool], timeout: float = 5.0) -> None:
+    def wait_for(self, predicate: Callable[[MockVehicle], bool], timeout: float = 5.0) -> None:
         """Block until ``predicate(self)`` holds (checked on every state change); raises TimeoutError."""
         deadline = time.monotonic() + timeout
         with self._changed:
@@ -1625,7 +1625,7 @@ class MockFleet:
     def url(self, sysid: int) -> str:
         return self.vehicle(sysid).url
 
-    def start(self) -> "MockFleet":
+    def start(self) -> MockFleet:
         if not self._started:
             for ep in self._endpoints:
                 ep.start()
@@ -1637,7 +1637,7 @@ class MockFleet:
             ep.stop()
         self._started = False
 
-    def __enter__(self) -> "MockFleet":
+    def __enter__(self) -> MockFleet:
         return self.start()
 
     def __exit__(self, *exc) -> None:

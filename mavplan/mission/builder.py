@@ -155,7 +155,14 @@ from mavplan.mission.flyability import (
 )
 from mavplan.mission.items import Firmware, MissionItem, VehiclePlan, deg_to_e7
 from mavplan.mission.simplify import Simplification, simplify_trajectory
-from mavplan.mission.timing import SpeedPlan, SpeedSettings, TimingCheck, plan_speeds, simulate_arrivals
+from mavplan.mission.timing import (
+    SpeedPlan,
+    SpeedSettings,
+    TimingCheck,
+    plan_speeds,
+    simulate_arrivals,
+)
+
 
 @dataclass(frozen=True)
 class FirmwareRules:

@@ -31,9 +31,9 @@ or firmware are ``InputError`` (exit 2).  Each file is written atomically
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
 from mavplan.errors import InputError, JobError, Problem
 from mavplan.fileio import write_text

@@ -35,8 +35,9 @@ split.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink

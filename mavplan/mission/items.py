@@ -107,7 +107,7 @@ class MissionItem:
     def params(self) -> tuple[float, float, float, float]:
         return (self.param1, self.param2, self.param3, self.param4)
 
-    def with_seq(self, seq: int) -> "MissionItem":
+    def with_seq(self, seq: int) -> MissionItem:
         return replace(self, seq=seq)
 
     def command_name(self) -> str:
@@ -119,12 +119,12 @@ class MissionItem:
         entry = mavlink.enums["MAV_FRAME"].get(self.frame)
         return entry.name if entry else f"MAV_FRAME({self.frame})"
 
-    def same_as(self, other: "MissionItem", *, param_rel: float = 1e-6, z_abs: float = 0.01) -> bool:
+    def same_as(self, other: MissionItem, *, param_rel: float = 1e-6, z_abs: float = 0.01) -> bool:
         """Whether ``other`` is this item up to storage rounding (NaN equals NaN)."""
         return not self.differences(other, param_rel=param_rel, z_abs=z_abs)
 
     def differences(
-        self, other: "MissionItem", *, param_rel: float = 1e-6, z_abs: float = 0.01
+        self, other: MissionItem, *, param_rel: float = 1e-6, z_abs: float = 0.01
     ) -> list[str]:
         """Field-by-field differences beyond tolerance, as readable strings."""
         out: list[str] = []

@@ -72,7 +72,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.errors import InputError, Problem
 from mavplan.fileio import write_json
-from mavplan.mission.items import Firmware, MissionItem, MissionType, VehiclePlan, deg_to_e7, e7_to_deg
+from mavplan.mission.items import (
+    Firmware,
+    MissionItem,
+    MissionType,
+    VehiclePlan,
+    deg_to_e7,
+    e7_to_deg,
+)
 
 GROUND_STATION = "mavplan"
 PLAN_FILE_VERSION = 1

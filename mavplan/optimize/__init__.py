@@ -8,7 +8,7 @@ scaling ("No error exists") and "No angle" are applied by the caller with
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from mavplan.errors import InputError, Problem
 from mavplan.scenario import Scenario

@@ -10,7 +10,7 @@ falls below ``scenario.solver.tolerance``.
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -42,8 +42,8 @@ import math
 import time
 import warnings
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import cvxpy as cp
 import numpy as np
@@ -100,7 +100,7 @@ class _Affine:
         self.matrix = matrix.tocsr()
         self.const = const
 
-    def then(self, rows: sp.spmatrix) -> "_Affine":
+    def then(self, rows: sp.spmatrix) -> _Affine:
         return _Affine(rows @ self.matrix, rows @ self.const)
 
     def expr(self, x: cp.Variable) -> cp.Expression:

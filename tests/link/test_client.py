@@ -28,8 +28,8 @@ from hypothesis import strategies as st
 
 from mavplan.link.client import (
     Link,
-    MissionClient,
     MissionCancelled,
+    MissionClient,
     MissionError,
     Timing,
     compare_plans,
@@ -772,7 +772,12 @@ def expected_storage(plan: VehiclePlan, home: tuple[float, float, float]) -> dic
     read-back tolerances, so a verdict of the client is checked against an
     independent expectation.  ``current`` is left out (PX4 marks its current item).
     """
-    from mavplan.link.mock_vehicle import ardupilot_fence_item, ardupilot_mission_item, ardupilot_rally_item, px4_item
+    from mavplan.link.mock_vehicle import (
+        ardupilot_fence_item,
+        ardupilot_mission_item,
+        ardupilot_rally_item,
+        px4_item,
+    )
     from mavplan.mission.items import deg_to_e7
 
     def stored(item: MissionItem, mission_type: MissionType) -> MissionItem:

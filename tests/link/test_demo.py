@@ -5,12 +5,11 @@ from __future__ import annotations
 import io
 
 from rich.console import Console
+from test_upload import plan  # noqa: E402  (tests/link is on sys.path under pytest's rootdir-less import mode)
 
 from mavplan.link.demo import upload_to_mock_fleet
 from mavplan.link.upload import require_verified
 from mavplan.mission.items import Firmware
-
-from test_upload import plan  # noqa: E402  (tests/link is on sys.path under pytest's rootdir-less import mode)
 
 
 def test_each_plan_gets_its_own_mock_vehicle_of_its_firmware_and_is_verified():

@@ -14,14 +14,14 @@ import socket
 
 import pytest
 
-from mavplan.link.client import Link, MissionClient, Timing
-from mavplan.link.connection import mavlink
-from mavplan.mission.items import Firmware, MissionItem, MissionType, VehiclePlan
-
 # A dependency (pyproject.toml), imported plainly: a broken install must fail here, not skip the peer tests.
 from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.plugins.mission_raw.mission_raw import MissionRaw  # noqa: E402
 from mavsdk.plugins.mission_raw_server.mission_raw_server import MissionRawServer  # noqa: E402
+
+from mavplan.link.client import Link, MissionClient, Timing
+from mavplan.link.connection import mavlink
+from mavplan.mission.items import Firmware, MissionItem, MissionType, VehiclePlan
 
 TIMING = Timing(ack_timeout=0.5, item_timeout=0.1, retries=5, heartbeat_timeout=5.0)
 

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.link import connection  # noqa: F401  (MAVLink 2 before anything imports mavutil)
 from mavplan.mission.items import Firmware, MissionItem, VehiclePlan, deg_to_e7
-from mavplan.model import NO_GT
 from mavplan.mission.plan_file import (
     fence_circle_item,
     fence_vertex_item,
@@ -29,9 +29,9 @@ from mavplan.mission.plan_file import (
     home_item,
     rally_item,
 )
+from mavplan.model import NO_GT
 from mavplan.scenario import load_scenario
 from mavplan.solution import Solution
-from pymavlink.dialects.v20 import common as mavlink
 
 HOME = (-35.363261, 149.16523, 584.0)  # ArduPlane SITL's home, AMSL
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.cli import cli
 from mavplan.errors import InputError, JobError
@@ -23,7 +24,6 @@ from mavplan.mission.wpl import read_waypoints
 from mavplan.model import NO_GT
 from mavplan.scenario import load_scenario, parse_scenario
 from mavplan.solution import Solution, write_solution
-from pymavlink.dialects.v20 import common as mavlink
 
 ALL_FILES = {"uav1.plan", "uav2.plan", "uav1.waypoints", "uav2.waypoints", "mission.geojson",
              "schedule.csv", "power.csv", "flyability.txt", "flyability.json"}

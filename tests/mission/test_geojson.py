@@ -6,12 +6,17 @@ import json
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 from pyproj import Geod
 
 from mavplan.geodesy import enu_points_to_geodetic
-from mavplan.mission.geojson import geodesic_circle, geojson_document, read_trajectories, write_geojson
+from mavplan.mission.geojson import (
+    geodesic_circle,
+    geojson_document,
+    read_trajectories,
+    write_geojson,
+)
 from mavplan.mission.items import Firmware, MissionItem, VehiclePlan, deg_to_e7
-from pymavlink.dialects.v20 import common as mavlink
 
 
 def _kind(doc, kind):

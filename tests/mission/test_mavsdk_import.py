@@ -29,16 +29,15 @@ from dataclasses import dataclass, replace
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from mavplan.link.connection import mavlink, open_connection
-from mavplan.mission.items import Firmware, MissionItem, VehiclePlan
-from mavplan.mission.plan_file import home_item, to_file_frame, write_plan
-from mavplan.mission.export import export_solution
-from mavplan.mission.wpl import write_waypoints
-
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.connection_result import ConnectionResult
 from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+
+from mavplan.link.connection import mavlink, open_connection
+from mavplan.mission.export import export_solution
+from mavplan.mission.items import Firmware, MissionItem, VehiclePlan
+from mavplan.mission.plan_file import home_item, to_file_frame, write_plan
+from mavplan.mission.wpl import write_waypoints
 
 MAVSDK_FENCE_FRAME = mavlink.MAV_FRAME_GLOBAL
 MAVSDK_RALLY_FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
@@ -62,7 +61,7 @@ class MavsdkImporter:
     heartbeats: threading.Thread
 
     @classmethod
-    def start(cls, firmware: Firmware) -> "MavsdkImporter":
+    def start(cls, firmware: Firmware) -> MavsdkImporter:
         port = _free_udp_port()
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         connected = sdk.add_any_connection(f"udpin://127.0.0.1:{port}")

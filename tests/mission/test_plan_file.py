@@ -9,6 +9,7 @@ from dataclasses import replace
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.errors import InputError
 from mavplan.mission.items import Firmware, MissionItem, MissionType, VehiclePlan
@@ -20,7 +21,6 @@ from mavplan.mission.plan_file import (
     read_plan,
     write_plan,
 )
-from pymavlink.dialects.v20 import common as mavlink
 
 
 def test_document_has_the_keys_qgc_and_mavsdk_require(plan, home):

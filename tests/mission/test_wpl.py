@@ -8,12 +8,12 @@ from dataclasses import replace
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.errors import InputError
 from mavplan.mission.items import Firmware
 from mavplan.mission.plan_file import plan_differences
 from mavplan.mission.wpl import plan_from_waypoints, read_waypoints, waypoints_text, write_waypoints
-from pymavlink.dialects.v20 import common as mavlink
 
 
 def _nan_to_zero(plan):
