@@ -154,16 +154,21 @@ def check_command(solution_path, monte_carlo, seed, as_json) -> None:
               help="Output directory [default: the solution's directory].")
 @click.option("--tolerance", "tolerance_m", type=click.FloatRange(min=0.0, min_open=True), default=5.0, show_default=True,
               metavar="M", help="Largest distance (m) of the simplified mission path from the optimized trajectory; "
-                                "merging legs shorter than the firmware's spacing (ArduPilot 20 m, PX4 70 m) can add "
+                                "merging legs shorter than the firmware's spacing (ArduPilot 20 m; PX4 merges none) can add "
                                 "to it: 'max dev m' in the table is what is flown.")
 @click.option("--groundspeed-ratio", "groundspeed_ratio", type=click.FloatRange(min=0.5, max=2.0), default=None,
               metavar="R",
               help="Ground speed / commanded airspeed with no wind (ArduPlane SITL 1.066, a real airframe ~1.03): "
                    "DO_CHANGE_SPEED commands the planned ground speed / R [default: the scenario's "
                    "vehicle.groundspeed_ratio, else 1.0].")
+@click.option("--acceptance-radius", "acceptance_radius_m", type=click.FloatRange(min=0.0, max=255.0), default=None,
+              metavar="M",
+              help="How far (m) before a waypoint the vehicle counts it reached. PX4: its waypoint switch "
+                   "distance NAV_ACC_RAD [default 40 m; give the vehicle's value, `mavplan fly` reads it]; "
+                   "ArduPilot: NAV_WAYPOINT param2 [default 3 m].")
 @click.option("--strict", is_flag=True, help="A leg over the airframe's limits (flyability report) is an error; nothing is written.")
 def export_command(solution_path: Path, formats: tuple[str, ...], firmware: str | None, out_dir: Path | None,
-                   tolerance_m: float, groundspeed_ratio: float, strict: bool) -> None:
+                   tolerance_m: float, groundspeed_ratio: float, acceptance_radius_m: float | None, strict: bool) -> None:
     """(Re)write the mission files of SOLUTION (solution.json or its directory) for a firmware.
 
     Always writes flyability.txt and flyability.json beside the chosen formats.
@@ -181,7 +186,7 @@ def export_command(solution_path: Path, formats: tuple[str, ...], firmware: str 
     result = export_solution(
         solution, scenario, formats=formats or FORMATS, firmware=firmware,
         out_dir=out_dir if out_dir is not None else home, tolerance_m=tolerance_m,
-        groundspeed_ratio=groundspeed_ratio, strict=strict,
+        groundspeed_ratio=groundspeed_ratio, strict=strict, acceptance_radius_m=acceptance_radius_m,
     )
     table = Table(title=f"{solution.scenario_name}: {result.firmware.value} missions", title_justify="left")
     for column in ("UAV", "items", "fence", "rally", "timed WPs", "max dev m", "flagged legs"):

@@ -23,7 +23,7 @@ API (stable; the exporters and ``mavplan export`` build on it)::
     b.path_enu           # (P, 3) ENU m of the positional mission items, in mission order
 
 Keyword options of :func:`build_vehicle_plans` (all with defaults): ``time_tolerance_s``, ``min_spacing_m``,
-``acceptance_radius_m``, ``groundspeed_ratio``, ``speed_step_m_s``, ``tau_s``,
+``acceptance_radius_m``, ``switch_distance_m``, ``groundspeed_ratio``, ``speed_step_m_s``, ``tau_s``,
 ``lead_s``, ``lead_in_min_m``, ``hold_radius_min_m``, ``takeoff_pitch_deg``,
 ``landing_alt_m``, ``landing_slope_deg``, ``max_items``, ``strict``.
 
@@ -99,12 +99,23 @@ The trade-off: param2 > 0 replaces ArduPlane's own anticipation
 ``R (1 - cos turn)`` on the outside (5 m for 20 degrees at R = 80 m) instead
 of cutting the corner by a similar amount; ``acceptance_radius_m=0`` gives the
 firmware default back.
-PX4 switches to the next waypoint at max(NAV_ACC_RAD, L1 ~ 70 m): waypoints
-closer than that are passed one after another as soon as they come within
-70 m, so the UAV tracks a leg that ends up to 70 m ahead and cuts curves.
-Legs shorter than ``min_spacing_m`` (ArduPilot 20 m, PX4 70 m) are merged
-(``mavplan.mission.simplify.merge_short_legs``) and the extra deviation is
-reported in the notes.  Trigger waypoints inserted for speed commands lie on
+PX4 switches to the next waypoint when it comes within its *switch distance*
+of the current one: NAV_ACC_RAD in PX4 v1.15-v1.17 (the NPFG switch distance
+is computed but not used for fixed wings there, upstream PR #27571), whatever
+the item's param2 says (measured in PX4 SIH: 39.5 m with NAV_ACC_RAD 40 and
+param2 0, 1, 5, 15 or 40).  It then tracks the line from the waypoint just
+switched from to the new one, so it starts each turn one switch distance
+early and rejoins the next leg close to its start (SIH, 30-degree turns, 150 m
+legs, NAV_ACC_RAD 40: cross-track 0.7 / 2.0 / 8.4 m median / p95 / max).  A
+waypoint closer than that when it becomes current is passed at once; its
+line is still flown, so nothing is merged (``min_spacing_m`` 0 for PX4).  The
+builder takes the switch distance as ``switch_distance_m`` (default
+:data:`PX4_SWITCH_DISTANCE_M`; ``mavplan fly`` reads NAV_ACC_RAD from the
+vehicle), writes it into every NAV_WAYPOINT's param2 (the item's acceptance
+radius, honoured by PX4 builds that use it, and a record of what the mission
+was built for: :mod:`mavplan.mission.preflight` compares it with the
+vehicle's NAV_ACC_RAD), and triggers speed commands that far early.
+Trigger waypoints inserted for speed commands lie on
 the flown legs, so they change no geometry.
 
 Speed (see :mod:`mavplan.mission.timing`): DO_CHANGE_SPEED only where the
@@ -182,10 +193,15 @@ RULES = {
     # ArduPlane: ~700 items on Pixhawk-class boards; completes close waypoints in order
     # (finish line); ignores takeoff lat/lon; NaN only in param4 of WP/LAND/TAKEOFF.
     Firmware.ARDUPILOT: FirmwareRules(Firmware.ARDUPILOT, 700, 20.0, None, True, False, 0.0, False),
-    # PX4: 500 items on NuttX; switches at max(NAV_ACC_RAD, L1 ~ 70 m); NaN yaw = keep;
+    # PX4: 500 items on NuttX; switches at NAV_ACC_RAD (switch_distance_m) and passes closer
+    # waypoints at once, flying their lines (no merging); NaN yaw = keep;
     # MIS_TKO_LAND_REQ = 2 wants a landing in every fixed-wing mission.
-    Firmware.PX4: FirmwareRules(Firmware.PX4, 500, 70.0, 70.0, False, True, math.nan, True),
+    Firmware.PX4: FirmwareRules(Firmware.PX4, 500, 0.0, None, False, True, math.nan, True),
 }
+#: PX4's waypoint switch distance (m) when none is given: NAV_ACC_RAD of a fixed wing tuned to fly
+#: missions at 15-18 m/s (about NPFG's own switch distance there; the stock default is 10 m, which
+#: overshoots 90-degree corners by ~30 m).  ``mavplan fly`` reads the vehicle's NAV_ACC_RAD instead.
+PX4_SWITCH_DISTANCE_M = 40.0
 #: The item limit and minimum spacing per firmware (the defaults of ``max_items`` / ``min_spacing_m``).
 MAX_ITEMS = {fw: r.max_items for fw, r in RULES.items()}
 MIN_SPACING_M = {fw: r.min_spacing_m for fw, r in RULES.items()}
@@ -378,7 +394,8 @@ class BuildOptions:
     tolerance_m: float = 5.0
     time_tolerance_s: float | None = None  # None: a quarter slot (a dropped point's clock error at one speed)
     min_spacing_m: float | None = None  # None: MIN_SPACING_M[firmware]
-    acceptance_radius_m: float = 3.0  # NAV_WAYPOINT param2
+    acceptance_radius_m: float = 3.0  # NAV_WAYPOINT param2 (ArduPilot)
+    switch_distance_m: float | None = None  # PX4: NAV_ACC_RAD (m); None: PX4_SWITCH_DISTANCE_M
     groundspeed_ratio: float = 1.0
     speed_step_m_s: float = 2.0
     tau_s: float = 4.0
@@ -398,7 +415,7 @@ class BuildOptions:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 out.append(Problem(name, v, "a finite number > 0"))
-        for name in ("acceptance_radius_m", "lead_in_min_m", "min_spacing_m", "lead_s", "time_tolerance_s"):
+        for name in ("acceptance_radius_m", "switch_distance_m", "lead_in_min_m", "min_spacing_m", "lead_s", "time_tolerance_s"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v >= 0):
                 out.append(Problem(name, v, "a finite number >= 0"))
@@ -408,12 +425,25 @@ class BuildOptions:
             out.append(Problem("takeoff_pitch_deg", self.takeoff_pitch_deg, "a pitch in [0, 45] deg"))
         if self.acceptance_radius_m > 255:
             out.append(Problem("acceptance_radius_m", self.acceptance_radius_m, "<= 255 m (ArduPilot stores one byte)"))
+        if self.switch_distance_m is not None and self.switch_distance_m > 1000:
+            out.append(Problem("switch_distance_m", self.switch_distance_m, "a switch distance <= 1000 m (PX4 NAV_ACC_RAD)"))
         if self.max_items is not None and self.max_items < 1:
             out.append(Problem("max_items", self.max_items, "an integer >= 1"))
         return out
 
 
 # --------------------------------------------------------------------------- per UAV
+
+
+def _waypoint_param2(fw: Firmware, opt: BuildOptions) -> float:
+    """NAV_WAYPOINT param2 (m), also how far before a waypoint the firmware counts it reached.
+
+    ArduPilot: the acceptance radius (``acceptance_radius_m``, its finish line
+    does the rest); PX4: its switch distance NAV_ACC_RAD (``switch_distance_m``).
+    """
+    if fw is Firmware.PX4:
+        return PX4_SWITCH_DISTANCE_M if opt.switch_distance_m is None else float(opt.switch_distance_m)
+    return opt.acceptance_radius_m
 
 
 @dataclass
@@ -454,7 +484,7 @@ def _prepare(u: int, name: str, q: np.ndarray, slot_s: float, scenario, fw: Firm
         drift_budget_s=0.25 * slot_s,
         tau_s=opt.tau_s,
         lead_s=opt.tau_s if opt.lead_s is None else opt.lead_s,
-        reach_m=opt.acceptance_radius_m if rules.switch_distance_m is None else rules.switch_distance_m,
+        reach_m=_waypoint_param2(fw, opt),
         snap_m=3.0,
     )
     speed = plan_speeds(q[idx], idx * slot_s, [float(i) for i in idx], settings)
@@ -610,7 +640,8 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     z0 = float(relative_altitude(q0.reshape(1, 3), home, origin)[0])
     hold_seq = items.nav(mavlink.MAV_CMD_NAV_LOITER_UNLIM, hold, p3=radius, z=z0)
     wp_yaw = rules.waypoint_yaw
-    release_seq = items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, a_point, p2=opt.acceptance_radius_m, p4=wp_yaw, z=z0)
+    wp_p2 = _waypoint_param2(fw, opt)
+    release_seq = items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, a_point, p2=wp_p2, p4=wp_yaw, z=z0)
 
     # The timed part.
     triggers: dict[int, list[float]] = {}
@@ -618,7 +649,7 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
         triggers.setdefault(c.trigger_index, []).append(c.airspeed_m_s)
     timed_seqs: list[int] = []
     for k, point in enumerate(speed.points):
-        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=opt.acceptance_radius_m, p4=wp_yaw))
+        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=wp_p2, p4=wp_yaw))
         for air in triggers.get(k, []):
             items.change_speed(air)
     if abs(speed.commands[-1].airspeed_m_s - cruise_air) > 0.05:

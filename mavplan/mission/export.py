@@ -108,6 +108,7 @@ def export_solution(
     tolerance_m: float = 5.0,
     groundspeed_ratio: float | None = None,
     strict: bool = False,
+    acceptance_radius_m: float | None = None,
 ) -> ExportResult:
     """Build the missions of ``solution`` for ``firmware`` and write the chosen ``formats`` into ``out_dir``.
 
@@ -115,14 +116,20 @@ def export_solution(
     (1.066 in ArduPlane SITL, about 1.03 for a real airframe: MAVLINK.md 9.1); DO_CHANGE_SPEED
     commands ``planned ground speed / ratio``, so the schedule's clock is kept.  ``None`` takes the
     scenario's ``vehicle.groundspeed_ratio``.
+
+    ``acceptance_radius_m`` (m) is how far before a waypoint the vehicle counts it reached:
+    ArduPilot's NAV_WAYPOINT param2 (default 3 m), PX4's switch distance NAV_ACC_RAD (default
+    :data:`mavplan.mission.builder.PX4_SWITCH_DISTANCE_M`, 40 m; give the vehicle's value).
     """
     from mavplan.mission.builder import build_vehicle_plans
 
     chosen = _formats(formats)
     fw = _firmware(firmware, scenario)
     out = Path(out_dir)
-    ratio = {} if groundspeed_ratio is None else {"groundspeed_ratio": groundspeed_ratio}
-    missions = build_vehicle_plans(solution, scenario, fw, tolerance_m=tolerance_m, strict=strict, **ratio)
+    extra: dict = {} if groundspeed_ratio is None else {"groundspeed_ratio": groundspeed_ratio}
+    if acceptance_radius_m is not None:
+        extra["switch_distance_m" if fw is Firmware.PX4 else "acceptance_radius_m"] = acceptance_radius_m
+    missions = build_vehicle_plans(solution, scenario, fw, tolerance_m=tolerance_m, strict=strict, **extra)
     plans = [m.plan for m in missions]
 
     pending: list[tuple[Path, str]] = []  # every file's text, rendered before anything is written

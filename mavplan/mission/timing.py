@@ -20,8 +20,8 @@ to settle after a DO_CHANGE_SPEED (MAVLINK.md 9.1), so:
   (``AP_Mission::advance_current_nav_cmd`` starts the DO items found before the
   next NAV item) and on PX4 (items run in sequence).  ArduPlane completes a
   waypoint at its small acceptance radius or on crossing its finish line
-  (``reach_m`` ~ the acceptance radius); PX4 switches at
-  max(NAV_ACC_RAD, L1) ~ 70 m before it (``reach_m`` = 70).  Where no
+  (``reach_m`` ~ the acceptance radius); PX4 switches at its
+  NAV_ACC_RAD before it (``reach_m`` = the switch distance, 40 m by default).  Where no
   waypoint sits at the right place, a *trigger waypoint* is inserted on the
   leg: it lies on the flown polyline, so it changes no geometry;
 * commands are airspeeds, ``planned ground speed / groundspeed_ratio``

@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.errors import InputError, JobError
 from mavplan.geodesy import enu_to_geodetic, geodetic_to_enu
-from mavplan.mission.builder import BuiltMission, build_vehicle_plans
+from mavplan.mission.builder import PX4_SWITCH_DISTANCE_M, BuiltMission, build_vehicle_plans
 from mavplan.mission.items import Firmware, MissionType, e7_to_deg
 from mavplan.model import NO_GT
 from mavplan.scenario import parse_scenario
@@ -303,15 +303,16 @@ def test_speed_change_is_commanded_ahead_of_where_the_plan_needs_it():
     steps = np.array([16.0] * 10 + [24.0] * 10) * 2.0  # metres per 2-s slot
     line = s + np.concatenate([[0.0], np.cumsum(steps)])[:, None] * np.array([1.0, 0.0, 0.0])
     traj = np.array([line, _straight_solution(scenario).trajectories[1]])
-    for firmware, reach in ((Firmware.ARDUPILOT, 3.0), (Firmware.PX4, 70.0)):
-        b = build_vehicle_plans(_solution(scenario, traj, 2.0), scenario, firmware)[0]
+    for firmware, reach, options in ((Firmware.ARDUPILOT, 3.0, {}), (Firmware.PX4, PX4_SWITCH_DISTANCE_M, {}),
+                                     (Firmware.PX4, 25.0, {"switch_distance_m": 25.0})):
+        b = build_vehicle_plans(_solution(scenario, traj, 2.0), scenario, firmware, **options)[0]
         speeds = [it for it in b.plan.mission if it.command == CMD.MAV_CMD_DO_CHANGE_SPEED]
         assert [it.param2 for it in speeds] == [pytest.approx(16.0), pytest.approx(24.0), pytest.approx(20.0)]
         trigger_seq = b.plan.mission.index(speeds[1]) - 1
         trigger = _enu_of(b.plan.mission[trigger_seq], scenario, scenario.uav_homes[0])
         change_x = line[10, 0]
         # takes effect 4 s (lead) at 16 m/s = 64 m before the change; the firmware reaches the
-        # trigger waypoint `reach` before it (ArduPlane ~ acceptance 3 m, PX4 ~ L1 70 m)
+        # trigger waypoint `reach` before it (ArduPlane ~ acceptance 3 m, PX4 its NAV_ACC_RAD)
         assert trigger[0] == pytest.approx(change_x - 64.0 + reach, abs=0.1)
         # first-order lag commanded tau early: the worst clock error is ~ e^-1 dv tau / v = 0.74 s
         assert b.timing.within_one_slot and b.timing.max_abs_error_s < math.exp(-1) * 8.0 * 4.0 / 16.0
@@ -405,20 +406,22 @@ def test_simplified_path_stays_within_tolerance_and_on_the_schedules_clock(data,
 
 @settings(max_examples=20, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
-def test_px4_reports_the_deviation_its_70_m_spacing_adds(data, dense_hausdorff):
+def test_px4_keeps_every_simplified_waypoint_and_writes_its_switch_distance(data, dense_hausdorff):
     scenario = _straight_scenario()
     traj_a = data.draw(gentle_trajectory(scenario.starts[0]))
     n = len(traj_a) - 1
     traj_b = scenario.starts[1] + np.linspace(0, 1, n + 1)[:, None] * np.array([40.0 * n, 0.0, 0.0])
-    b = build_vehicle_plans(_solution(scenario, np.array([traj_a, traj_b]), 2.0), scenario, Firmware.PX4)[0]
-    kept = b.speed.points[[not x for x in b.speed.inserted]]
-    legs = np.linalg.norm(np.diff(kept, axis=0), axis=1)
-    assert len(kept) == 2 or legs.min() >= 70.0 - 1e-9
+    switch = data.draw(st.sampled_from([10.0, 40.0, 70.0]))
+    b = build_vehicle_plans(_solution(scenario, np.array([traj_a, traj_b]), 2.0), scenario, Firmware.PX4,
+                            switch_distance_m=switch)[0]
+    # PX4 passes a waypoint closer than its switch distance at once and still flies its line: nothing merged
+    assert not b.simplification.merged_indices and not any(n.startswith("spacing:") for n in b.notes)
+    assert b.max_deviation_m <= 5.0 + 1e-9  # the tolerance pass is what is flown
     assert dense_hausdorff(traj_a, b.speed.points, per_segment=12) <= b.max_deviation_m + 1e-6
-    assert b.simplification.tolerance_deviation_m <= 5.0 + 1e-9
-    assert b.timing.within_one_slot, b.timing.errors_s  # PX4 reaches waypoints 70 m early: triggers account for it
-    if b.simplification.merged_indices:
-        assert any(n.startswith("spacing:") for n in b.notes)
+    wps = [it for it in b.plan.mission if it.command == CMD.MAV_CMD_NAV_WAYPOINT]
+    assert wps and all(it.param2 == switch for it in wps)  # the switch distance the mission was built for
+    assert b.speed.settings.reach_m == switch
+    assert b.timing.within_one_slot, b.timing.errors_s  # PX4 reaches waypoints `switch` early: triggers account for it
     _check_firmware_rules(b)
 
 
@@ -500,9 +503,9 @@ PAPER_PX4 = [
     ("NAV_TAKEOFF", "GLOBAL_RELATIVE_ALT_INT", 1, (15, 0, 0, NAN), 60.0),  # lat/lon: course toward the hold
     ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.361, -1, 0), 0.0),
     ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.001),  # hold
-    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, NAN), 200.001),  # A: release seq 3
-    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, NAN), 200.001),  # q0
-    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, NAN), 200.017),  # qN
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 40, 0, NAN), 200.001),  # A: release seq 3; p2 NAV_ACC_RAD
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 40, 0, NAN), 200.001),  # q0
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 40, 0, NAN), 200.017),  # qN
     ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.0, -1, 0), 0.0),
     ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.017),  # end: loiter
     ("DO_LAND_START", "MISSION", 0, (0, 0, 0, 0), 0.0),  # PX4 wants a landing (MIS_TKO_LAND_REQ=2)
