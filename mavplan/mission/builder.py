@@ -463,7 +463,6 @@ class _Prepared:
 
 def _prepare(u: int, name: str, q: np.ndarray, slot_s: float, scenario, fw: Firmware, opt: BuildOptions) -> _Prepared:
     v = scenario.vehicle
-    rules = RULES[fw]
     min_spacing = MIN_SPACING_M[fw] if opt.min_spacing_m is None else opt.min_spacing_m
     time_tol = 0.25 * slot_s if opt.time_tolerance_s is None else opt.time_tolerance_s
     simp = simplify_trajectory(q, opt.tolerance_m, min_spacing, np.arange(len(q)) * slot_s, time_tol)

@@ -35,9 +35,10 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from mavplan.errors import JobError
 from mavplan.geodesy import GeodeticOrigin, geodetic_to_enu
-from pymavlink.dialects.v20 import common as mavlink
 
 #: The PX4 parameters the judgement reads (``mavplan fly`` requests each with PARAM_REQUEST_READ).
 PX4_PARAMETERS = (

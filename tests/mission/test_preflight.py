@@ -11,7 +11,12 @@ import yaml
 from mavplan.errors import JobError
 from mavplan.mission.builder import build_vehicle_plans
 from mavplan.mission.items import Firmware
-from mavplan.mission.preflight import PX4_PARAMETERS, px4_mission_problems, require_flyable, switch_distance_of
+from mavplan.mission.preflight import (
+    PX4_PARAMETERS,
+    px4_mission_problems,
+    require_flyable,
+    switch_distance_of,
+)
 from mavplan.model import NO_GT
 from mavplan.scenario import parse_scenario
 from mavplan.solution import Solution
