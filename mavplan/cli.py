@@ -257,6 +257,89 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
     require_verified(results)
 
 
+# --------------------------------------------------------------------------- fly
+
+
+@cli.command("fly")
+@click.argument("path", metavar="DIR", type=click.Path(path_type=Path))
+@click.option("--link", "links", metavar="NAME=URL", multiple=True,
+              help="The link of UAV NAME (pymavlink URL: tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, serial device); repeat per UAV. Default: the scenario's uavs[i].link.")
+@click.option("--on-abort", type=click.Choice(["loiter", "rtl"]), default="loiter", show_default=True,
+              help="What every vehicle is told on an alarm or Ctrl-C: loiter where it is, or return to launch.")
+@click.option("--signing-key", "signing_key", metavar="HEX|PASSPHRASE", help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as MAVProxy).")
+@click.option("--no-clock-keeping", is_flag=True, help="After the synchronized start fly the missions' own speed items only (a bench comparison).")
+@click.option("--home-tolerance", "home_tolerance_m", type=click.FloatRange(min=0.0), default=50.0, show_default=True,
+              help="Largest distance (m) of a vehicle's home from the plan's home.")
+@click.option("--link-timeout", "link_timeout_s", type=click.FloatRange(min=0.5), default=5.0, show_default=True,
+              help="Seconds a vehicle may stay silent before the flight is aborted.")
+@click.option("--heartbeat-timeout", "heartbeat_timeout_s", type=click.FloatRange(min=0.5), default=60.0, show_default=True,
+              help="Seconds to wait for each vehicle's first heartbeat.")
+@click.option("--sim-wind", "sim_wind", metavar="SPEED,FROM_DEG,TURB", default=None,
+              help="Simulators only: set SIM_WIND_SPD/DIR/TURB on each vehicle before take-off (m/s, deg, m/s).")
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Where the tlogs, flight.json and figures go (default: DIR/flight).")
+@click.option("--no-live", is_flag=True, help="No live table (log lines only).")
+@click.option("--no-figures", is_flag=True, help="Skip the figures.")
+def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
+                heartbeat_timeout_s, sim_wind, out_dir, no_live, no_figures) -> None:
+    """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
+
+    Preflight, launch, synchronized start from the holds, clock keeping by
+    airspeed, separation and link watch.  Exit 0 flown, 1 aborted or failed
+    (each vehicle's state printed), 2 bad input.
+    """
+    from mavplan.errors import Problem
+    from mavplan.fileio import ensure_writable_dir
+    from mavplan.fly.flight import Flight, FlyOptions
+    from mavplan.fly.plan import load_fleet_plan
+    from mavplan.link.connection import parse_signing_key
+
+    link_map: dict[str, str] = {}
+    for text in links:
+        name, sep, url = text.partition("=")
+        if not sep or not name or not url:
+            raise InputError(Problem("--link", text, "NAME=URL, e.g. uav1=tcp:127.0.0.1:5760"))
+        link_map[name] = url
+    wind = None
+    if sim_wind is not None:
+        try:
+            parts = [float(x) for x in sim_wind.split(",")]
+            if len(parts) != 3 or parts[0] < 0 or parts[2] < 0:
+                raise ValueError
+            wind = (parts[0], parts[1] % 360.0, parts[2])
+        except ValueError:
+            raise InputError(Problem("--sim-wind", sim_wind, "SPEED,FROM_DEG,TURB with SPEED, TURB >= 0 (m/s)")) from None
+    key = parse_signing_key(signing_key) if signing_key is not None else None
+    fleet = load_fleet_plan(path, links=link_map)
+    out = out_dir if out_dir is not None else fleet.source.parent / "flight"
+    ensure_writable_dir(out, option="--out")
+    options = FlyOptions(out_dir=out, on_abort=on_abort, signing_key=key, clock_keeping=not no_clock_keeping,
+                         home_tolerance_m=home_tolerance_m, link_timeout_s=link_timeout_s,
+                         heartbeat_timeout_s=heartbeat_timeout_s, live=not no_live, figures=not no_figures, wind=wind)
+    flight = Flight(fleet, options, console=console)
+    result = flight.fly()
+    ev = result.summary.get("evaluation", {})
+    for name, r in ev.get("uavs", {}).items():
+        xt, ce = r["cross_track_m"], r["clock_error_m"]
+        arr = r["arrival_error_s"]
+        console.print(f"{name}: cross-track p95 {_num(xt['p95'])} m, clock error p95 {_num(ce['p95'])} m, "
+                      f"arrival {_num(arr, '+.1f')} s", highlight=False)
+    if ev:
+        console.print(f"start spread {_num(ev.get('start_spread_s'), '.2f')} s, min separation "
+                      f"{_num(ev.get('min_separation_m'))} m (d_min {ev.get('d_min_m'):g}), worst-case throughput "
+                      f"{_num(ev.get('throughput_realized_bits_per_hz'), '.3f')} flown vs "
+                      f"{_num(ev.get('throughput_planned_bits_per_hz'), '.3f')} planned bit/Hz", highlight=False)
+    console.print(f"outputs: {out}", highlight=False)
+    for name, state in result.states.items():
+        console.print(f"  {name}: {state}", highlight=False)
+    if not result.ok:
+        raise JobError(f"flight aborted: {result.reason}; " + ", ".join(f"{n}: {s}" for n, s in result.states.items()))
+
+
+def _num(x, fmt: str = ".1f") -> str:
+    return "-" if x is None else format(x, fmt)
+
+
 # --------------------------------------------------------------------------- mock-vehicle
 
 

@@ -1,0 +1,132 @@
+"""Clock keeping: airspeed commands that keep a UAV where the plan is *when* the plan is there.
+
+At every position report (>= 2 Hz of the vehicle's time) the keeper compares
+the UAV's progress with the plan on the plan's clock ``t`` (vehicle seconds
+since its own t0):
+
+* along-track error ``e = s_plan(t) - s_uav`` (m, positive: behind), with
+  ``s`` the arc length along the planned trajectory (:meth:`UavPlan.locate`).
+  Before t0 (the lead-in) the plan is extended backwards along the lead-in
+  line at the first slot's speed, so the same law brings the UAV to q0 at t0;
+* wanted ground speed ``v = v_plan(t + lead_s) + e / tau_s``: the plan's speed
+  a little ahead (DO_CHANGE_SPEED takes seconds to settle) plus a
+  proportional correction with time constant ``tau_s``, clipped to the plan's
+  ``v_min..v_max``;
+* airspeed ``v / r`` with ``r`` the ground/air speed ratio *measured in
+  flight*: an exponential average (time constant ``ratio_tau_s``) of
+  ground speed / airspeed over the last seconds, so wind along the track and
+  the airframe's (or simulator's) airspeed calibration are both in it.  It
+  starts from what was measured on the hold circle, never from an assumption;
+* clipped to the vehicle's AIRSPEED_MIN..MAX (and the scenario's airspeed
+  limits), rounded to 0.1 m/s, and sent when it changes by ``min_change`` or
+  every ``refresh_s`` (a mission DO_CHANGE_SPEED item may have overridden it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavplan.fly.plan import UavPlan
+
+
+@dataclass
+class ClockState:
+    """The keeper's latest view (for the live table and the record)."""
+
+    t_plan: float = math.nan
+    along_error_m: float = math.nan  # + behind
+    clock_error_m: float = math.nan  # distance to the plan's position at t
+    clock_error_s: float = math.nan
+    cross_track_m: float = math.nan
+    ratio: float = math.nan
+    wanted_ground: float = math.nan
+    airspeed_cmd: float | None = None
+
+
+class RatioEstimator:
+    """Exponential average of ground speed / airspeed over vehicle time (time constant ``tau_s``)."""
+
+    def __init__(self, tau_s: float = 6.0):
+        self.tau_s = tau_s
+        self.value: float | None = None
+        self._t: float | None = None
+
+    def add(self, boot_s: float, ground: float, air: float) -> None:
+        if not (air > 3.0 and math.isfinite(ground)):
+            return
+        r = ground / air
+        if self.value is None or self._t is None:
+            self.value, self._t = r, boot_s
+            return
+        dt = max(0.0, boot_s - self._t)
+        self._t = boot_s
+        a = 1.0 - math.exp(-dt / self.tau_s)
+        self.value += a * (r - self.value)
+
+
+class ClockKeeper:
+    """The law of the module docstring for one UAV."""
+
+    def __init__(self, plan: UavPlan, *, airspeed_min: float, airspeed_max: float, v_min: float, v_max: float,
+                 tau_s: float = 8.0, lead_s: float = 3.0, min_change: float = 0.3, refresh_s: float = 2.0,
+                 ratio: RatioEstimator | None = None):
+        self.plan = plan
+        self.airspeed_min, self.airspeed_max = airspeed_min, airspeed_max
+        self.v_min, self.v_max = v_min, v_max
+        self.tau_s, self.lead_s = tau_s, lead_s
+        self.min_change, self.refresh_s = min_change, refresh_s
+        self.ratio = ratio or RatioEstimator()
+        self.state = ClockState()
+        self._last_sent: tuple[float, float] | None = None  # boot s, airspeed
+        rel = plan.mission.release
+        self._a = np.asarray(rel.lead_in_start_enu, dtype=float)
+        self._q0 = np.asarray(plan.trajectory[0], dtype=float)
+        self._lead_in_m = float(np.linalg.norm(self._q0 - self._a))
+
+    def remaining_lead_in_m(self, p, past_a: bool) -> float:
+        """Distance (m) still to fly to q0: via A while A is ahead, else along A -> q0."""
+        p = np.asarray(p, dtype=float)
+        if not past_a:
+            return float(np.linalg.norm(self._a - p)) + self._lead_in_m
+        d = (self._q0 - self._a) / max(self._lead_in_m, 1e-9)
+        return float(np.dot(self._q0 - p, d))
+
+    def measure(self, t: float, p, *, past_a: bool = True) -> ClockState:
+        """Update :attr:`state` for plan time ``t`` (s) and position ``p`` (ENU m), without commanding."""
+        st = self.state
+        st.t_plan = t
+        if t < 0:
+            s_uav = -self.remaining_lead_in_m(p, past_a)
+            v0 = self.plan.speed_at(0.0)
+            s_plan = v0 * t
+            st.cross_track_m = math.nan
+            st.clock_error_m = abs(s_plan - s_uav)
+        else:
+            s_uav, st.cross_track_m = self.plan.locate(p, t)
+            s_plan = self.plan.arc_at(t)
+            st.clock_error_m = float(np.linalg.norm(np.asarray(p, dtype=float) - self.plan.position_at(t)))
+        st.along_error_m = s_plan - s_uav
+        v = self.plan.speed_at(max(t, 0.0))
+        st.clock_error_s = st.along_error_m / max(v, 1e-3)
+        return st
+
+    def update(self, boot_s: float, t: float, p, ground_speed: float, airspeed: float, *, past_a: bool = True) -> float | None:
+        """Measure, then return the airspeed to command now (None: nothing to send)."""
+        self.ratio.add(boot_s, ground_speed, airspeed)
+        st = self.measure(t, p, past_a=past_a)
+        r = self.ratio.value or 1.0
+        st.ratio = r
+        v_ff = self.plan.speed_at(max(t + self.lead_s, 0.0))
+        wanted = float(np.clip(v_ff + st.along_error_m / self.tau_s, self.v_min, self.v_max))
+        st.wanted_ground = wanted
+        cmd = round(float(np.clip(wanted / r, self.airspeed_min, self.airspeed_max)), 1)
+        if self._last_sent is not None:
+            last_t, last_v = self._last_sent
+            if abs(cmd - last_v) < self.min_change and boot_s - last_t < self.refresh_s:
+                return None
+        self._last_sent = (boot_s, cmd)
+        st.airspeed_cmd = cmd
+        return cmd

@@ -1,0 +1,116 @@
+"""What ``mavplan fly`` needs to know about an autopilot firmware: one :class:`Autopilot` per firmware.
+
+The flight logic (preflight, launch, synchronized start, clock keeping,
+safety) is written once against this interface; ``mavplan.fly.ardupilot``
+implements it for ArduPlane, and a PX4 adapter slots in beside it.  An
+adapter never blocks on the link itself: it says *what* to send
+(:class:`Command`) and how to read what the vehicle reports; the
+:class:`~mavplan.fly.vehicle.Vehicle` sends and waits.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+from mavplan.mission.items import Firmware
+
+
+@dataclass(frozen=True)
+class Command:
+    """One MAV_CMD as COMMAND_LONG: the command id and its seven params."""
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float] = (0, 0, 0, 0, 0, 0, 0)
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The vehicle's own limits that bound what the controller may command (m/s, m, deg)."""
+
+    airspeed_min: float
+    airspeed_max: float
+    switch_distance_m: float  # how far before a waypoint the firmware moves to the next one
+    loiter_radius_m: float | None = None
+    roll_limit_deg: float | None = None
+
+
+@dataclass
+class ParameterVerdict:
+    """The parameters read from one vehicle and what is wrong with them for this mission."""
+
+    values: dict[str, float]
+    problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    limits: Limits | None = None
+
+
+class Autopilot(ABC):
+    """A firmware's modes, commands and parameters, as far as flying a mavplan mission needs them."""
+
+    firmware: Firmware
+
+    # -- modes
+
+    @abstractmethod
+    def mode_name(self, custom_mode: int, base_mode: int) -> str:
+        """The firmware's name of a HEARTBEAT mode ("AUTO", "LOITER", "RTL", ...)."""
+
+    @abstractmethod
+    def set_mode(self, mode: str) -> Command:
+        """The command that switches to ``mode`` ("AUTO", "LOITER", "RTL")."""
+
+    def is_mode(self, mode: str, custom_mode: int, base_mode: int) -> bool:
+        return self.mode_name(custom_mode, base_mode) == mode
+
+    # -- commands
+
+    def arm(self) -> Command:
+        from mavplan.link.connection import mavlink
+
+        return Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0), "arm")
+
+    @abstractmethod
+    def change_airspeed(self, airspeed_m_s: float) -> Command:
+        """MAV_CMD_DO_CHANGE_SPEED as the firmware takes it for an airspeed target."""
+
+    @property
+    def release_by_command(self) -> bool:
+        """True: DO_SET_MISSION_CURRENT first (ArduPilot); False: the MISSION_SET_CURRENT message (PX4)."""
+        return True
+
+    # -- telemetry
+
+    @abstractmethod
+    def stream_rates_hz(self) -> dict[int, float]:
+        """MAVLink message id -> rate (Hz, in the vehicle's time) to request with SET_MESSAGE_INTERVAL."""
+
+    # -- parameters
+
+    @abstractmethod
+    def parameter_names(self) -> list[str]:
+        """The parameters that decide whether a mission is flyable (read before flight)."""
+
+    @abstractmethod
+    def judge_parameters(self, values: dict[str, float], mission, vehicle_settings) -> ParameterVerdict:
+        """Compare the parameters with what ``mission`` (a BuiltMission) commands; problems stop the flight."""
+
+    def booting(self, status_text: str) -> bool:
+        """True when a refusal text means "not ready yet" (retry), not "refused" (stop)."""
+        return False
+
+
+def autopilot_for(firmware: Firmware) -> Autopilot:
+    """The adapter of ``firmware``."""
+    if firmware is Firmware.ARDUPILOT:
+        from mavplan.fly.ardupilot import ArduPilot
+
+        return ArduPilot()
+    try:  # the PX4 adapter lives in mavplan.fly.px4 once written
+        from mavplan.fly import px4  # type: ignore[attr-defined]
+    except ImportError:
+        from mavplan.errors import InputError, Problem
+
+        raise InputError(Problem("vehicle.firmware", firmware.value, "ardupilot (PX4 flight is not built yet)")) from None
+    return px4.Px4()  # type: ignore[no-any-return]

@@ -1,0 +1,585 @@
+"""``mavplan fly``: fly the whole fleet on the plan's clock.
+
+Phases (each vehicle's state in brackets; see docs/fly.md):
+
+1. connect: one :class:`~mavplan.link.client.Link` per URL, each vehicle found
+   by its heartbeat [connected];
+2. preflight, all vehicles at once (:mod:`mavplan.fly.preflight`); any
+   failure stops here, nothing armed, exit 1 [preflight ok];
+3. launch, staggered: a vehicle is armed (retrying while refused, the refusal
+   text shown) and switched to AUTO once the one before it is past its
+   take-off and ``2 d_min`` from this one's home [arming, takeoff, to hold,
+   holding];
+4. synchronized start (:mod:`mavplan.fly.sync`) once every vehicle holds
+   [waiting release, lead-in];
+5. the timed part with clock keeping (:mod:`mavplan.fly.clock`) [timed] up to
+   T, then the mission's own end [done];
+6. throughout: the safety watch (:mod:`mavplan.fly.safety`); on an alarm or
+   Ctrl-C every vehicle is sent LOITER (or RTL) [aborted: MODE].
+
+Outputs in the output directory: ``<uav>.tlog`` per vehicle, ``flight.json``
+and the figures (:mod:`mavplan.fly.figures`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mavplan.errors import JobError
+from mavplan.fly.analysis import evaluate_fleet
+from mavplan.fly.clock import ClockKeeper, RatioEstimator
+from mavplan.fly.firmware import Limits, autopilot_for
+from mavplan.fly.plan import FleetPlan
+from mavplan.fly.preflight import PreflightResult, run_preflight
+from mavplan.fly.record import TlogWriter, record_sent
+from mavplan.fly.safety import ACTIONS, Alarm, link_alarm, separation_alarm
+from mavplan.fly.sync import Candidate, HoldTracker, angle_of, choose_start
+from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
+from mavplan.link.client import Link, MissionClient, MissionError
+from mavplan.link.connection import mavlink
+
+#: States after which a vehicle is past its take-off (the separation watch covers it).
+AIRBORNE = {"to hold", "holding", "waiting release", "lead-in", "timed", "done"}
+
+
+@dataclass
+class FlyOptions:
+    """Options of ``mavplan fly`` (times in wall seconds unless named *_boot)."""
+
+    out_dir: Path
+    on_abort: str = "loiter"
+    signing_key: bytes | None = None
+    clock_keeping: bool = True
+    home_tolerance_m: float = 50.0
+    link_timeout_s: float = 5.0
+    heartbeat_timeout_s: float = 60.0
+    boot_wait_s: float = 60.0
+    arm_timeout_s: float = 180.0
+    separation_horizon_s: float = 5.0
+    hold_settle_boot_s: float = 25.0
+    live: bool = True
+    figures: bool = True
+    wind: tuple[float, float, float] | None = None  # SITL only: speed m/s, from deg, turbulence m/s
+    max_wall_s: float = 3600.0
+
+
+@dataclass
+class FlightResult:
+    ok: bool
+    reason: str
+    states: dict[str, str]
+    summary: dict = field(default_factory=dict)
+
+
+class Flight:
+    """One run of ``mavplan fly`` (see the module docstring)."""
+
+    def __init__(self, fleet: FleetPlan, options: FlyOptions, console=None):
+        self.fleet = fleet
+        self.opt = options
+        self.console = console
+        self.autopilot = autopilot_for(fleet.firmware)
+        self.links: dict[str, Link] = {}
+        self.vehicles: list[Vehicle] = []
+        self.clients: dict[str, MissionClient] = {}
+        self.tlogs: dict[str, TlogWriter] = {}
+        self.keepers: dict[str, ClockKeeper] = {}
+        self.trackers: dict[str, HoldTracker] = {}
+        self.ratios: dict[str, RatioEstimator] = {}
+        self.preflight: dict[str, PreflightResult] = {}
+        self.limits: dict[str, Limits] = {}
+        self.clock = FleetClock()
+        self.release_boot: dict[str, float] = {}
+        self.start_choice = None
+        self.nearest: dict[str, float] = {}
+        self.min_separation: tuple[float, float] = (math.inf, math.nan)
+        self.phase = "connecting"
+        self.abort = threading.Event()
+        self.alarm: Alarm | None = None
+        self.launch_go: dict[str, threading.Event] = {}
+        self.start_set = threading.Event()
+        self.errors: dict[str, str] = {}
+        self.events: list[dict] = []
+        self._threads: list[threading.Thread] = []
+
+    # ------------------------------------------------------------------ helpers
+
+    def say(self, text: str) -> None:
+        self.events.append({"wall": time.time(), "text": text})
+        if self.console is not None:
+            self.console.print(text, markup=False, highlight=False)
+
+    def _vehicle(self, name: str) -> Vehicle:
+        return next(v for v in self.vehicles if v.name == name)
+
+    # ------------------------------------------------------------------ connect + preflight
+
+    def connect(self) -> None:
+        self.opt.out_dir.mkdir(parents=True, exist_ok=True)
+        for u in self.fleet.uavs:
+            assert u.link is not None
+            if u.link.url not in self.links:
+                try:
+                    self.links[u.link.url] = Link(u.link.url, signing_key=self.opt.signing_key)
+                except OSError as exc:
+                    raise JobError(f"{u.name}: cannot open {u.link.url}: {exc}") from None
+        for u in self.fleet.uavs:
+            assert u.link is not None
+            link = self.links[u.link.url]
+            client = MissionClient(link, target_system=u.link.sysid, target_component=u.link.compid)
+            try:
+                info = client.wait_heartbeat(self.opt.heartbeat_timeout_s)
+            except MissionError as exc:
+                raise JobError(f"{u.name}: {exc}") from None
+            tlog = TlogWriter(self.opt.out_dir / f"{u.name}.tlog")
+            self.tlogs[u.name] = tlog
+            v = Vehicle(u, link, self.autopilot, self.fleet.origin, sysid=info.system_id, compid=info.component_id, tlog=tlog)
+            v.telemetry.autopilot, v.telemetry.vehicle_type = info.autopilot, info.vehicle_type
+            self.vehicles.append(v)
+            self.clients[u.name] = client
+            self.say(f"{u.name}: {info.autopilot_name} system {info.system_id} on {u.link.url}")
+        for url, link in self.links.items():
+            record_sent(link, {v.sysid: self.tlogs[v.name] for v in self.vehicles if v.plan.link and v.plan.link.url == url})
+
+    def run_preflight(self) -> None:
+        self.phase = "preflight"
+        vs = self.fleet.scenario.vehicle  # type: ignore[attr-defined]
+
+        def one(v: Vehicle) -> None:
+            try:
+                self.preflight[v.name] = run_preflight(v, self.clients[v.name], v.plan.mission, vs,
+                                                       home_tolerance_m=self.opt.home_tolerance_m,
+                                                       boot_wait_s=self.opt.boot_wait_s)
+            except Exception as exc:  # a vehicle's failure is reported, never a traceback
+                self.preflight[v.name] = PreflightResult(v.name, problems=[f"{type(exc).__name__}: {exc}"])
+
+        threads = [threading.Thread(target=one, args=(v,), daemon=True) for v in self.vehicles]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        failed = []
+        for v in self.vehicles:
+            res = self.preflight[v.name]
+            for note in res.notes:
+                self.say(f"{v.name}: note: {note}")
+            if res.ok:
+                assert res.limits is not None
+                self.limits[v.name] = res.limits
+                v.set_state("preflight ok")
+                self.say(f"{v.name}: preflight ok (home {res.home_offset_m:.1f} m from the plan's, "
+                         f"upload verified after {res.upload_attempts} attempt(s))")
+            else:
+                v.set_state("preflight failed")
+                failed += [f"{v.name}: {p}" for p in res.problems]
+        if failed:
+            raise JobError("preflight failed, nothing armed: " + "; ".join(failed))
+
+    # ------------------------------------------------------------------ per-vehicle pilot
+
+    def _wait(self, predicate, timeout_s: float, what: str, v: Vehicle) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if self.abort.is_set():
+                raise _Aborted()
+            if time.monotonic() > deadline:
+                raise CommandFailed(f"{v.name}: {what} not reached within {timeout_s:g} s")
+            time.sleep(0.05)
+
+    def _arm(self, v: Vehicle) -> None:
+        v.set_state("arming")
+        deadline = time.monotonic() + self.opt.arm_timeout_s
+        shown = ""
+        while not v.telemetry.armed:
+            if self.abort.is_set():
+                raise _Aborted()
+            if time.monotonic() > deadline:
+                raise CommandFailed(f"{v.name}: arming refused for {self.opt.arm_timeout_s:g} s: {shown or 'no reason given'}")
+            result = v.command(self.autopilot.arm(), timeout_s=2.0, retries=1)
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                self._wait(lambda: v.telemetry.armed, 5.0, "armed heartbeat", v)
+                break
+            texts = [t for t in list(v.status_texts) if "arm" in t.lower()]
+            if texts and texts[-1] != shown:
+                shown = texts[-1]
+                self.say(f"{v.name}: arming refused: {shown} (retrying)")
+            time.sleep(1.0)
+        self.say(f"{v.name}: armed")
+
+    def _mode(self, v: Vehicle, mode: str) -> None:
+        for _ in range(5):
+            v.command(self.autopilot.set_mode(mode), timeout_s=2.0, retries=2)
+            t_end = time.monotonic() + 3.0
+            while time.monotonic() < t_end:
+                if v.telemetry.mode == mode:
+                    return
+                time.sleep(0.05)
+        raise CommandFailed(f"{v.name}: mode {mode} not reported after 5 requests (mode {v.telemetry.mode})")
+
+    def _pilot(self, v: Vehicle) -> None:
+        try:
+            self._fly(v)
+        except _Aborted:
+            pass
+        except (CommandFailed, MissionError) as exc:
+            self.errors[v.name] = str(exc)
+            self.trigger(Alarm(str(exc), (v.name,)))
+        except Exception as exc:  # pragma: no cover - reported, and the fleet is made safe
+            self.errors[v.name] = f"{type(exc).__name__}: {exc}"
+            self.trigger(Alarm(f"{v.name}: internal error {type(exc).__name__}: {exc}", (v.name,)))
+
+    def _fly(self, v: Vehicle) -> None:
+        m = v.plan.mission
+        rel = m.release
+        self._wait(lambda: self.launch_go[v.name].is_set(), self.opt.max_wall_s, "launch turn", v)
+        if self.opt.wind is not None:
+            spd, frm, turb = self.opt.wind
+            for name, value in (("SIM_WIND_SPD", spd), ("SIM_WIND_DIR", frm), ("SIM_WIND_TURB", turb)):
+                if not v.set_parameter(name, value):
+                    raise CommandFailed(f"{v.name}: {name} could not be set (not a simulator?)")
+        self._arm(v)
+        self._mode(v, "AUTO")
+        v.set_state("takeoff")
+        self.say(f"{v.name}: AUTO, taking off")
+        self._wait(lambda: (v.telemetry.seq or 0) >= rel.hold_seq, self.opt.max_wall_s, "hold item", v)
+        v.set_state("to hold")
+        tracker = HoldTracker(rel.hold_centre_enu)
+        self.trackers[v.name] = tracker
+        ratio = RatioEstimator(tau_s=10.0)
+        self.ratios[v.name] = ratio
+        n_seen = len(v.samples)
+        settled_since: float | None = None
+        alt = float(rel.hold_centre_enu[2])
+        while True:
+            if self.abort.is_set():
+                raise _Aborted()
+            if len(v.samples) == n_seen:
+                time.sleep(0.02)
+                continue
+            for s in v.samples[n_seen:]:
+                r = float(np.linalg.norm((s.enu - rel.hold_centre_enu)[:2]))
+                near = abs(r - rel.hold_radius_m) < 0.35 * rel.hold_radius_m and abs(s.enu[2] - alt) < 10.0
+                if near:
+                    tracker.add(s.boot_s, s.enu)
+                    ratio.add(s.boot_s, float(np.linalg.norm(s.vel_enu)), s.airspeed)
+                    settled_since = s.boot_s if settled_since is None else settled_since
+                else:
+                    settled_since = None
+                    tracker = HoldTracker(rel.hold_centre_enu)
+                    self.trackers[v.name] = tracker
+            n_seen = len(v.samples)
+            if settled_since is not None and v.samples[-1].boot_s - settled_since >= self.opt.hold_settle_boot_s:
+                break
+        v.set_state("holding")
+        self.say(f"{v.name}: holding (radius {tracker.radius:.0f} m, {2 * math.pi / abs(tracker.omega):.1f} s per circle, "
+                 f"ground/air speed ratio {ratio.value:.3f})")
+        while not self.start_set.is_set():
+            if self.abort.is_set():
+                raise _Aborted()
+            for s in v.samples[n_seen:]:
+                tracker.add(s.boot_s, s.enu)
+                ratio.add(s.boot_s, float(np.linalg.norm(s.vel_enu)), s.airspeed)
+            n_seen = len(v.samples)
+            time.sleep(0.02)
+        v.set_state("waiting release")
+        release_at = self.release_boot[v.name]
+        # send the release a little early: the command's trip and the firmware's reaction (vehicle seconds)
+        latency_boot = 0.15 * v.clock.rate
+        self._wait(lambda: v.now_boot_s() >= release_at - latency_boot, self.opt.max_wall_s, "release time", v)
+        client = self.clients[v.name]
+        client.set_current(rel.release_seq)
+        v.log("command", f"release: current item {rel.release_seq} via {client.set_current_via}")
+        v.set_state("lead-in")
+        self._keep_clock(v)
+
+    def _keep_clock(self, v: Vehicle) -> None:
+        m = v.plan.mission
+        rel = m.release
+        lim = self.limits[v.name]
+        sc = self.fleet.scenario.limits  # type: ignore[attr-defined]
+        keeper = ClockKeeper(v.plan, airspeed_min=lim.airspeed_min, airspeed_max=lim.airspeed_max,
+                             v_min=sc.v_min, v_max=sc.v_max, ratio=self.ratios[v.name])
+        self.keepers[v.name] = keeper
+        t0 = self.clock.t0_boot[v.name]
+        last_timed = m.timed_seqs[-1]
+        n_seen = len(v.samples)
+        handed_over = False
+        T = v.plan.horizon_s
+        while True:
+            if self.abort.is_set():
+                raise _Aborted()
+            if len(v.samples) == n_seen:
+                time.sleep(0.02)
+                continue
+            s = v.samples[-1]
+            n_seen = len(v.samples)
+            t = s.boot_s - t0
+            past_a = (s.seq if s.seq is not None else 0) > rel.release_seq
+            ground = float(np.linalg.norm(s.vel_enu))
+            if t >= 0 and v.state == "lead-in":
+                v.set_state("timed")
+            if self.opt.clock_keeping or t < 0:
+                cmd = keeper.update(s.boot_s, t, s.enu, ground, s.airspeed, past_a=past_a)
+                if cmd is not None:
+                    v.change_airspeed(cmd)
+            else:
+                keeper.ratio.add(s.boot_s, ground, s.airspeed)
+                keeper.measure(t, s.enu, past_a=past_a)
+                if not handed_over:  # missions alone: back to the mission's speed of the first block
+                    v.change_airspeed(float(m.speed.commands[0].airspeed_m_s))
+                    handed_over = True
+            if t >= T and ((s.seq or 0) > last_timed or t >= T + 30.0):
+                v.set_state("done")
+                if self.opt.clock_keeping:
+                    end_speed = [it.param2 for it in m.plan.mission if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED][-1]
+                    v.change_airspeed(float(end_speed))
+                return
+
+    # ------------------------------------------------------------------ fleet level
+
+    def trigger(self, alarm: Alarm) -> None:
+        if self.abort.is_set():
+            return
+        self.alarm = alarm
+        self.abort.set()
+        self.say(f"ABORT: {alarm.reason}; every vehicle: {ACTIONS[self.opt.on_abort]}")
+
+    def _make_safe(self) -> None:
+        mode = ACTIONS[self.opt.on_abort]
+        for v in self.vehicles:
+            if not v.telemetry.armed and v.state in ("preflight ok", "arming", "connected"):
+                v.set_state("not launched (disarmed)")
+                continue
+            try:
+                self._mode(v, mode)
+                v.set_state(f"aborted: {mode}")
+            except (CommandFailed, MissionError) as exc:
+                v.set_state(f"abort failed: {v.telemetry.mode}")
+                self.say(f"{v.name}: could not switch to {mode}: {exc}")
+
+    def _safety(self) -> None:
+        for v in self.vehicles:
+            a = link_alarm(v.name, v.silent_for_s(), self.opt.link_timeout_s)
+            if a:
+                self.trigger(a)
+                return
+        now = time.monotonic()
+        pos = {}
+        for v in self.vehicles:
+            s = v.samples[-1] if v.samples else None
+            if s is None:
+                continue
+            dt = (now - s.wall) * v.clock.rate
+            pos[v.name] = (s.enu + s.vel_enu * dt, s.vel_enu, v.state in AIRBORNE)
+        names = list(pos)
+        self.nearest = {}
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                pa, va, aa = pos[a]
+                pb, vb, ab = pos[b]
+                d = float(np.linalg.norm(pa - pb))
+                self.nearest[a] = min(self.nearest.get(a, math.inf), d)
+                self.nearest[b] = min(self.nearest.get(b, math.inf), d)
+                if not (aa and ab):
+                    continue
+                if d < self.min_separation[0]:
+                    self.min_separation = (d, now)
+                alarm = separation_alarm(a, pa, va, b, pb, vb, self.fleet.d_min, self.opt.separation_horizon_s)
+                if alarm:
+                    self.trigger(alarm)
+                    return
+
+    def _launch_turns(self) -> None:
+        """Let the next vehicle launch once the one before is past take-off and 2 d_min from its home."""
+        for i, v in enumerate(self.vehicles):
+            go = self.launch_go[v.name]
+            if go.is_set():
+                continue
+            if i == 0:
+                go.set()
+                continue
+            prev = self.vehicles[i - 1]
+            if prev.state in AIRBORNE and prev.telemetry.enu is not None:
+                d = float(np.linalg.norm((prev.telemetry.enu - v.plan.home_enu)[:2]))
+                if d > 2 * self.fleet.d_min:
+                    go.set()
+            return
+
+    def _try_start(self) -> None:
+        if self.start_set.is_set() or not all(v.state == "holding" for v in self.vehicles):
+            return
+        if not all(self.trackers[v.name].span_s > 0.8 * 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
+                   for v in self.vehicles):
+            return
+        sc = self.fleet.scenario.limits  # type: ignore[attr-defined]
+        cands = []
+        for v in self.vehicles:
+            rel = v.plan.mission.release
+            tr = self.trackers[v.name]
+            lim = self.limits[v.name]
+            ratio = self.ratios[v.name].value or 1.0
+            theta = angle_of(rel.release_point_enu, rel.hold_centre_enu)
+            on_circle = rel.hold_centre_enu[:2] + tr.radius * np.array([math.cos(theta), math.sin(theta)])
+            p_rel = np.array([on_circle[0], on_circle[1], rel.hold_centre_enu[2]])
+            lead = float(np.linalg.norm(rel.lead_in_start_enu - p_rel)) + rel.lead_in_m
+            v_hi = min(sc.v_max, lim.airspeed_max * ratio)
+            v_lo = max(sc.v_min, lim.airspeed_min * ratio) + 1.0
+            cands.append(Candidate(v.name, tr.passes(theta), lead, rel.ground_speed_m_s, v_lo, v_hi,
+                                   v.clock.boot_at, v.clock.rate))
+        choice = choose_start(cands, time.monotonic(), margin_s=3.0)
+        if choice is None:
+            return
+        self.start_choice = choice
+        self.clock.t0_boot.update(choice.t0_boot)
+        self.release_boot.update(choice.release_boot)
+        self.start_set.set()
+        speeds = ", ".join(f"{n} {s:.1f} m/s" for n, s in choice.lead_in_speed.items())
+        self.say(f"start chosen: t0 in {(choice.wall - time.monotonic()) * self.vehicles[0].clock.rate:.1f} s "
+                 f"(vehicle time); lead-in ground speeds {speeds}")
+        self.phase = "synchronized start"
+
+    def fly(self) -> FlightResult:
+        """Connect, preflight, launch, start together, keep the clock, record; never leaves a vehicle unnamed."""
+        try:
+            self.connect()
+            self.run_preflight()
+        except JobError:
+            self._close()
+            raise
+        self.phase = "launch"
+        for v in self.vehicles:
+            self.launch_go[v.name] = threading.Event()
+            th = threading.Thread(target=self._pilot, args=(v,), name=f"pilot {v.name}", daemon=True)
+            self._threads.append(th)
+            th.start()
+        live = None
+        if self.opt.live and self.console is not None:
+            from rich.live import Live
+
+            from mavplan.fly.live import fleet_table
+
+            live = Live(fleet_table(self), console=self.console, refresh_per_second=2, transient=False)
+            live.start()
+        started = time.monotonic()
+        interrupted = False
+        try:
+            while not self.abort.is_set():
+                try:
+                    self._launch_turns()
+                    self._safety()
+                    self._try_start()
+                    if all(v.state == "done" for v in self.vehicles):
+                        self.phase = "done"
+                        break
+                    if time.monotonic() - started > self.opt.max_wall_s:
+                        self.trigger(Alarm(f"the flight took longer than {self.opt.max_wall_s:g} s", ()))
+                    if self.start_set.is_set() and self.phase != "timed" and any(v.state == "timed" for v in self.vehicles):
+                        self.phase = "timed"
+                    if live is not None:
+                        from mavplan.fly.live import fleet_table
+
+                        live.update(fleet_table(self))
+                    time.sleep(0.1)
+                except KeyboardInterrupt:
+                    interrupted = True
+                    self.trigger(Alarm("Ctrl-C from the operator", ()))
+        finally:
+            if live is not None:
+                live.stop()
+            if self.abort.is_set():
+                try:
+                    self._make_safe()
+                except KeyboardInterrupt:  # a second Ctrl-C: still report the states
+                    pass
+            for th in self._threads:
+                th.join(timeout=3.0)
+        summary = self.summarize()
+        self._close()
+        states = {v.name: v.state for v in self.vehicles}
+        if self.abort.is_set():
+            reason = self.alarm.reason if self.alarm else ("interrupted" if interrupted else "aborted")
+            return FlightResult(False, reason, states, summary)
+        return FlightResult(True, "flown", states, summary)
+
+    # ------------------------------------------------------------------ outputs
+
+    def tracks(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Each started vehicle's reports on the plan's clock (its own seconds since its t0)."""
+        out = {}
+        for v in self.vehicles:
+            if v.name not in self.clock.t0_boot or not v.samples:
+                continue
+            t = np.array([s.boot_s for s in v.samples]) - self.clock.t0_boot[v.name]
+            out[v.name] = (t, np.array([s.enu for s in v.samples]))
+        return out
+
+    def summarize(self) -> dict:
+        from mavplan.fileio import write_json
+
+        tracks = self.tracks()
+        evaluation = evaluate_fleet(self.fleet, tracks) if tracks else {}
+        flown = evaluation.pop("flown", None)
+        vehicles = {}
+        for v in self.vehicles:
+            samples = v.samples
+            t0 = self.clock.t0_boot.get(v.name)
+            vehicles[v.name] = {
+                "state": v.state,
+                "mode": v.telemetry.mode,
+                "armed": v.telemetry.armed,
+                "sysid": v.sysid,
+                "t0_boot_s": t0,
+                "release_boot_s": self.release_boot.get(v.name),
+                "speedup": v.clock.rate,
+                "parameters": self.preflight[v.name].parameters if v.name in self.preflight else {},
+                "error": self.errors.get(v.name),
+                "track": {
+                    "boot_s": [round(s.boot_s, 3) for s in samples],
+                    "enu_m": [[round(float(x), 2) for x in s.enu] for s in samples],
+                    "airspeed_m_s": [None if not math.isfinite(s.airspeed) else round(s.airspeed, 2) for s in samples],
+                    "ground_speed_m_s": [round(float(np.linalg.norm(s.vel_enu)), 2) for s in samples],
+                    "airspeed_cmd_m_s": [s.commanded_airspeed for s in samples],
+                    "seq": [s.seq for s in samples],
+                },
+                "events": [{"boot_s": e.boot_s, "kind": e.kind, "text": e.text} for e in v.events],
+                "tlog": f"{v.name}.tlog",
+            }
+        summary = {
+            "plan": str(self.fleet.source),
+            "ok": not self.abort.is_set(),
+            "alarm": self.alarm.reason if self.alarm else None,
+            "on_abort": self.opt.on_abort,
+            "clock_keeping": self.opt.clock_keeping,
+            "evaluation": evaluation,
+            "vehicles": vehicles,
+            "events": self.events,
+        }
+        write_json(self.opt.out_dir / "flight.json", summary)
+        if self.opt.figures and tracks:
+            try:
+                from mavplan.fly.figures import write_figures
+
+                write_figures(self, tracks, flown, self.opt.out_dir)
+            except Exception as exc:  # figures never fail a flight
+                self.say(f"figures not written: {type(exc).__name__}: {exc}")
+        return summary
+
+    def _close(self) -> None:
+        for v in self.vehicles:
+            v.close()
+        for c in self.clients.values():
+            c.close()
+        for link in self.links.values():
+            link.close()
+        for t in self.tlogs.values():
+            t.close()
+
+
+class _Aborted(Exception):
+    """The fleet is being made safe; a pilot thread stops."""

@@ -1,0 +1,36 @@
+"""The live view of a flight: one row per UAV, refreshed at least once a second (rich)."""
+
+from __future__ import annotations
+
+import math
+
+from rich.table import Table
+
+
+def _f(x, fmt: str) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def fleet_table(flight) -> Table:
+    """Per UAV: state, mode, item, clock error (m, s), cross-track, airspeed cmd/actual, nearest UAV, link, progress."""
+    table = Table(title=f"mavplan fly {flight.fleet.source.parent.name}: {flight.phase}", expand=False)
+    for col in ("UAV", "state", "mode", "item", "clock err m", "clock err s", "x-track m", "airspeed cmd/act",
+                "nearest m", "link", "progress"):
+        table.add_column(col, justify="right" if col not in ("UAV", "state", "mode") else "left")
+    for v in flight.vehicles:
+        st = flight.keepers[v.name].state if v.name in flight.keepers else None
+        t = v.telemetry
+        nearest = flight.nearest.get(v.name)
+        silent = v.silent_for_s()
+        link = "ok" if silent < 1.5 else ("never" if math.isinf(silent) else f"silent {silent:.1f}s")
+        tp = flight.clock.plan_time(v) if v.name in flight.clock.t0_boot else None
+        T = v.plan.horizon_s
+        progress = "-" if tp is None else f"{min(max(tp, -999.0), T):.0f}/{T:.0f} s"
+        cmd = _f(v.commanded_airspeed, ".1f")
+        table.add_row(
+            v.name, v.state, t.mode, _f(t.seq, "d"),
+            _f(st.clock_error_m if st else None, ".0f"), _f(st.clock_error_s if st else None, "+.1f"),
+            _f(st.cross_track_m if st else None, ".0f"), f"{cmd}/{_f(t.airspeed, '.1f')}",
+            _f(nearest, ".0f"), link, progress,
+        )
+    return table

@@ -1,0 +1,124 @@
+"""Preflight of one vehicle: everything that must hold before anything moves.
+
+In order, each failure a sentence naming the vehicle (and the flight stops
+with exit 1 before any vehicle is armed):
+
+1. autopilot and type: the plan's firmware, MAV_TYPE_FIXED_WING;
+2. GPS: a 3-D fix (GPS_RAW_INT fix_type >= 3) within ``gps_wait_s``;
+3. home: HOME_POSITION within ``home_tolerance_m`` (horizontal) of the plan's
+   home, since every mission item's relative altitude and the hold are laid
+   out around it;
+4. parameters: the adapter reads those that decide whether the mission is
+   flyable and judges them against what the mission commands
+   (:meth:`~mavplan.fly.firmware.Autopilot.judge_parameters`);
+5. mission, fence and rally uploaded and verified by read-back
+   (:meth:`MissionClient.upload_plan`).  A vehicle that is still booting
+   (ArduPlane SITL answers MAV_MISSION_NO_SPACE for its first seconds, before
+   its storage is up) is retried every ``boot_retry_s`` for up to
+   ``boot_wait_s`` wall seconds; any other failure is final.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavplan.fly.firmware import Limits
+from mavplan.fly.vehicle import Vehicle
+from mavplan.link.client import MissionClient, Timing
+from mavplan.link.connection import mavlink
+
+
+@dataclass
+class PreflightResult:
+    """What preflight found on one vehicle; ``ok`` only without problems."""
+
+    name: str
+    problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    parameters: dict[str, float] = field(default_factory=dict)
+    limits: Limits | None = None
+    home_offset_m: float | None = None
+    upload_attempts: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+_BOOT_STATES = {mavlink.MAV_STATE_UNINIT, mavlink.MAV_STATE_BOOT}
+
+
+def looks_booting(error: str, system_status: int | None, boot_s: float | None) -> bool:
+    """True when an upload failure means "not ready yet": the vehicle says it is booting, or it is
+    in its first minute and answers NO_SPACE / nothing (ArduPlane's storage is not up yet)."""
+    if system_status in _BOOT_STATES:
+        return True
+    early = boot_s is not None and boot_s < 60.0
+    return early and any(w in error for w in ("MAV_MISSION_NO_SPACE", "never requested", "no MISSION_ACK", "silent"))
+
+
+def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_settings, *, home_tolerance_m: float,
+                  gps_wait_s: float = 60.0, boot_wait_s: float = 60.0, boot_retry_s: float = 3.0) -> PreflightResult:
+    """Run the checks of the module docstring on ``vehicle``; never raises for a vehicle's failure."""
+    res = PreflightResult(vehicle.name)
+    t = vehicle.telemetry
+    ap = vehicle.autopilot
+    if t.autopilot is not None and t.autopilot != ap.firmware.mav_autopilot:
+        entry = mavlink.enums["MAV_AUTOPILOT"].get(t.autopilot)
+        res.problems.append(f"autopilot is {entry.name if entry else t.autopilot}, the plan is for {ap.firmware.value}")
+        return res
+    if t.vehicle_type is not None and t.vehicle_type != mavlink.MAV_TYPE_FIXED_WING:
+        entry = mavlink.enums["MAV_TYPE"].get(t.vehicle_type)
+        res.problems.append(f"vehicle type is {entry.name if entry else t.vehicle_type}, not MAV_TYPE_FIXED_WING")
+        return res
+    vehicle.request_streams()
+
+    deadline = time.monotonic() + gps_wait_s
+    while (t.gps_fix or 0) < 3 or t.home_enu is None:
+        if time.monotonic() > deadline:
+            what = "no 3-D GPS fix" if (t.gps_fix or 0) < 3 else "no HOME_POSITION"
+            res.problems.append(f"{what} within {gps_wait_s:g} s (GPS fix type {t.gps_fix}, {t.satellites} satellites)")
+            return res
+        if t.home_enu is None:
+            vehicle.request_streams()
+        time.sleep(0.5)
+    offset = float(np.linalg.norm((t.home_enu - vehicle.plan.home_enu)[:2]))
+    res.home_offset_m = offset
+    if offset > home_tolerance_m:
+        res.problems.append(
+            f"home is {offset:.0f} m from the plan's home (tolerance {home_tolerance_m:g} m, --home-tolerance): "
+            "the mission's relative altitudes and hold are laid out around the plan's home"
+        )
+        return res
+
+    verdict = ap.judge_parameters(vehicle.read_parameters(ap.parameter_names()), mission, vehicle_settings)
+    res.parameters, res.limits = verdict.values, verdict.limits
+    res.notes += verdict.notes
+    if verdict.problems:
+        res.problems += verdict.problems
+        return res
+
+    deadline = time.monotonic() + boot_wait_s
+    while True:
+        res.upload_attempts += 1
+        result = client.upload_plan(mission.plan)
+        if result.verified:
+            res.notes += result.notes
+            vehicle.log("upload", f"mission, fence, rally verified ({result.seconds:.1f} s, attempt {res.upload_attempts})")
+            return res
+        error = result.error or "not verified"
+        if looks_booting(error, t.system_status, t.boot_s) and time.monotonic() + boot_retry_s < deadline:
+            vehicle.log("upload", f"vehicle still booting ({error}); retrying in {boot_retry_s:g} s")
+            time.sleep(boot_retry_s)
+            continue
+        res.problems.append(f"upload failed: {error}")
+        return res
+
+
+def mission_client(vehicle: Vehicle) -> MissionClient:
+    """A mission client for ``vehicle`` on its link (the vehicle's ids already known)."""
+    client = MissionClient(vehicle.link, target_system=vehicle.sysid, target_component=vehicle.compid, timing=Timing())
+    return client

@@ -1,0 +1,381 @@
+"""One vehicle in flight: its link, what it reports (on its own clock) and the commands sent to it.
+
+Time: every position carries the vehicle's ``time_boot_ms`` (GLOBAL_POSITION_INT),
+the clock its autopilot flies by.  A SITL at speed-up S runs S times faster than
+the wall clock, and every instance boots at its own moment, so the fleet is put
+on one timeline by :class:`BootClock`: a fit of each vehicle's boot time against
+the local monotonic clock (rate and offset), from which a common instant can be
+expressed in every vehicle's own boot time.  Speeds and the plan's clock are
+always measured in the vehicle's seconds, never in wall seconds.
+
+A reader thread consumes the vehicle's messages (from the shared
+:class:`~mavplan.link.client.Link`), updates :class:`Telemetry`, hands
+COMMAND_ACK / PARAM_VALUE to waiting callers, and writes everything to the
+vehicle's ``.tlog`` (with the commands we send, through the link's send hook).
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavplan.fly.firmware import Autopilot, Command
+from mavplan.fly.plan import UavPlan
+from mavplan.geodesy import GeodeticOrigin, geodetic_to_enu
+from mavplan.link.connection import mavlink
+
+
+class BootClock:
+    """Vehicle boot time (s) against the local monotonic clock: ``boot = rate * wall + offset``.
+
+    The rate is fitted by least squares over the samples of the last
+    ``window_s`` wall seconds; the offset takes the *largest* residual (the
+    sample that travelled fastest), since link latency only ever makes a
+    message look older.  ``rate`` is the vehicle's speed-up against the wall
+    (1 for a real vehicle, about S for a SITL at speed-up S).
+    """
+
+    def __init__(self, window_s: float = 20.0):
+        self.window_s = window_s
+        self._samples: deque[tuple[float, float]] = deque()
+        self.rate = 1.0
+        self.offset = 0.0
+        self._last_fit = -math.inf
+
+    def add(self, wall: float, boot_s: float) -> None:
+        if self._samples and boot_s < self._samples[-1][1] - 1.0:
+            self._samples.clear()  # the vehicle rebooted
+        self._samples.append((wall, boot_s))
+        while self._samples and self._samples[0][0] < wall - self.window_s:
+            self._samples.popleft()
+        if wall - self._last_fit >= 0.5:
+            self._fit()
+            self._last_fit = wall
+
+    def _fit(self) -> None:
+        if len(self._samples) < 2:
+            if self._samples:
+                w, b = self._samples[-1]
+                self.offset = b - self.rate * w
+            return
+        a = np.array(self._samples)
+        span = a[-1, 0] - a[0, 0]
+        if span > 2.0:
+            rate = float(np.polyfit(a[:, 0], a[:, 1], 1)[0])
+            if 0.05 < rate < 100:
+                self.rate = rate
+        self.offset = float(np.max(a[:, 1] - self.rate * a[:, 0]))
+
+    @property
+    def ready(self) -> bool:
+        return len(self._samples) >= 10 and self._samples[-1][0] - self._samples[0][0] > 3.0
+
+    def boot_at(self, wall: float) -> float:
+        """The vehicle's boot time (s) at local monotonic time ``wall``."""
+        return self.rate * wall + self.offset
+
+    def wall_at(self, boot_s: float) -> float:
+        return (boot_s - self.offset) / self.rate
+
+
+@dataclass
+class Sample:
+    """One position report, in the vehicle's time (s since its boot) and ENU metres."""
+
+    boot_s: float
+    wall: float
+    enu: np.ndarray
+    vel_enu: np.ndarray
+    airspeed: float
+    seq: int
+    commanded_airspeed: float | None
+
+
+@dataclass
+class Telemetry:
+    """The latest of what the vehicle said (None: not heard yet)."""
+
+    boot_s: float | None = None
+    enu: np.ndarray | None = None
+    vel_enu: np.ndarray | None = None
+    alt_rel_m: float | None = None
+    airspeed: float | None = None
+    groundspeed: float | None = None
+    heading_deg: float | None = None
+    armed: bool = False
+    mode: str = "?"
+    system_status: int | None = None
+    vehicle_type: int | None = None
+    autopilot: int | None = None
+    seq: int | None = None
+    gps_fix: int | None = None
+    satellites: int | None = None
+    home_enu: np.ndarray | None = None
+    home_lla: tuple[float, float, float] | None = None
+    xtrack_m: float | None = None
+    last_heard_wall: float | None = None
+    last_position_wall: float | None = None
+    messages: int = 0
+
+
+@dataclass
+class Event:
+    """Something worth a line in flight.json: a command sent, a refusal, a state change, a status text."""
+
+    wall: float
+    boot_s: float | None
+    kind: str
+    text: str
+
+
+class CommandFailed(Exception):
+    """A command was refused (its MAV_RESULT name in the message) or never acknowledged."""
+
+
+class Vehicle:
+    """One UAV of the fleet on its link (see the module docstring)."""
+
+    def __init__(self, plan: UavPlan, link, autopilot: Autopilot, origin: GeodeticOrigin, *, sysid: int, compid: int,
+                 tlog=None):
+        self.plan = plan
+        self.name = plan.name
+        self.link = link
+        self.autopilot = autopilot
+        self.origin = origin
+        self.sysid = sysid
+        self.compid = compid
+        self.tlog = tlog
+        self.telemetry = Telemetry()
+        self.clock = BootClock()
+        self.samples: list[Sample] = []
+        self.events: list[Event] = []
+        self.status_texts: deque[str] = deque(maxlen=20)
+        self.state = "connected"
+        self.commanded_airspeed: float | None = None
+        self._acks: queue.Queue = queue.Queue()
+        self._params: queue.Queue = queue.Queue()
+        self._queue = link.subscribe(sysid)
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, name=f"vehicle {self.name}", daemon=True)
+        self._thread.start()
+
+    # -- lifecycle
+
+    def close(self) -> None:
+        self._stop.set()
+        self._queue.put(None)
+        self._thread.join(timeout=2.0)
+        self.link.unsubscribe(self._queue)
+
+    def log(self, kind: str, text: str) -> None:
+        self.events.append(Event(time.monotonic(), self.telemetry.boot_s, kind, text))
+
+    def set_state(self, state: str) -> None:
+        if state != self.state:
+            self.log("state", f"{self.state} -> {state}")
+            self.state = state
+
+    # -- time
+
+    def now_boot_s(self) -> float:
+        """The vehicle's boot time now (s), from the fitted clock; the last report's if the fit is not ready."""
+        if self.clock.ready:
+            return self.clock.boot_at(time.monotonic())
+        return self.telemetry.boot_s or 0.0
+
+    def wait_boot(self, seconds: float, stop: threading.Event | None = None) -> None:
+        """Sleep ``seconds`` of the vehicle's time (wall seconds / speed-up)."""
+        wall = seconds / max(self.clock.rate, 1e-3)
+        (stop or self._stop).wait(wall)
+
+    # -- reading
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self._queue.get()
+            if msg is None:
+                continue
+            if self.tlog is not None:
+                self.tlog.write(msg)
+            try:
+                self._handle(msg)
+            except Exception as exc:  # pragma: no cover - a malformed message must not stop the reader
+                self.log("error", f"reading {msg.get_type()}: {exc}")
+
+    def _handle(self, msg) -> None:
+        t = self.telemetry
+        wall = time.monotonic()
+        kind = msg.get_type()
+        if msg.get_srcComponent() != self.compid and kind not in ("STATUSTEXT",):
+            return
+        t.last_heard_wall = wall
+        t.messages += 1
+        if kind == "GLOBAL_POSITION_INT":
+            boot = msg.time_boot_ms / 1000.0
+            self.clock.add(wall, boot)
+            e, n, u = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.origin)
+            enu = np.array([float(e), float(n), float(u)])
+            vel = np.array([msg.vy, msg.vx, -msg.vz]) / 100.0
+            t.boot_s, t.enu, t.vel_enu, t.alt_rel_m = boot, enu, vel, msg.relative_alt * 1e-3
+            t.last_position_wall = wall
+            self.samples.append(Sample(boot, wall, enu, vel, t.airspeed if t.airspeed is not None else math.nan,
+                                       t.seq if t.seq is not None else -1, self.commanded_airspeed))
+        elif kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_GCS:
+                return
+            t.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            t.mode = self.autopilot.mode_name(msg.custom_mode, msg.base_mode)
+            t.system_status = msg.system_status
+            t.vehicle_type = msg.type
+            t.autopilot = msg.autopilot
+        elif kind == "VFR_HUD":
+            t.airspeed, t.groundspeed, t.heading_deg = float(msg.airspeed), float(msg.groundspeed), float(msg.heading)
+        elif kind == "MISSION_CURRENT":
+            t.seq = int(msg.seq)
+        elif kind == "NAV_CONTROLLER_OUTPUT":
+            t.xtrack_m = float(msg.xtrack_error)
+        elif kind == "GPS_RAW_INT":
+            t.gps_fix, t.satellites = int(msg.fix_type), int(msg.satellites_visible)
+        elif kind == "HOME_POSITION":
+            lat, lon, alt = msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
+            e, n, u = geodetic_to_enu(lat, lon, alt, self.origin)
+            t.home_enu = np.array([float(e), float(n), float(u)])
+            t.home_lla = (lat, lon, alt)
+        elif kind == "STATUSTEXT":
+            text = msg.text.rstrip("\x00")
+            self.status_texts.append(text)
+            self.log("statustext", text)
+        elif kind == "COMMAND_ACK":
+            self._acks.put(msg)
+        elif kind == "PARAM_VALUE":
+            self._params.put(msg)
+
+    # -- commands
+
+    def send_command(self, cmd: Command) -> None:
+        """Send ``cmd`` as COMMAND_LONG without waiting for its ack."""
+        self.link.send("command_long", self.sysid, self.compid, cmd.command, 0, *cmd.params)
+        self.log("command", cmd.name or str(cmd.command))
+
+    def command(self, cmd: Command, *, timeout_s: float = 3.0, retries: int = 3) -> int:
+        """Send ``cmd`` and wait for its COMMAND_ACK (wall seconds per try); returns the MAV_RESULT.
+
+        Raises :class:`CommandFailed` when no ack comes after ``retries`` re-sends.
+        """
+        for attempt in range(retries + 1):
+            while not self._acks.empty():
+                self._acks.get_nowait()
+            self.link.send("command_long", self.sysid, self.compid, cmd.command, attempt, *cmd.params)
+            self.log("command", cmd.name or str(cmd.command))
+            deadline = time.monotonic() + timeout_s
+            while True:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                try:
+                    ack = self._acks.get(timeout=remaining)
+                except queue.Empty:
+                    break
+                if ack.command != cmd.command or ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                    continue
+                if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                    self.log("refused", f"{cmd.name}: {result_name(ack.result)}")
+                return int(ack.result)
+        raise CommandFailed(f"{self.name}: no COMMAND_ACK to {cmd.name or cmd.command} ({retries + 1} tries)")
+
+    def request_streams(self) -> None:
+        """SET_MESSAGE_INTERVAL for every stream the adapter names (rates in the vehicle's time)."""
+        for msg_id, hz in self.autopilot.stream_rates_hz().items():
+            self.link.send("command_long", self.sysid, self.compid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                           float(msg_id), 1e6 / hz, 0, 0, 0, 0, 0)
+        self.link.send("command_long", self.sysid, self.compid, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                       float(mavlink.MAVLINK_MSG_ID_HOME_POSITION), 0, 0, 0, 0, 0, 0)
+
+    def read_parameters(self, names: list[str], *, timeout_s: float = 2.0, retries: int = 3) -> dict[str, float]:
+        """PARAM_REQUEST_READ each name; the values the vehicle sent back (missing names left out)."""
+        wanted = set(names)
+        got: dict[str, float] = {}
+        for _attempt in range(retries + 1):
+            for name in sorted(wanted - set(got)):
+                self.link.send("param_request_read", self.sysid, self.compid, name.encode(), -1)
+            deadline = time.monotonic() + timeout_s
+            while wanted - set(got):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                try:
+                    msg = self._params.get(timeout=remaining)
+                except queue.Empty:
+                    break
+                pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode().rstrip("\x00")
+                if pid in wanted:
+                    got[pid] = float(msg.param_value)
+            if not wanted - set(got):
+                break
+        return got
+
+    def set_parameter(self, name: str, value: float, *, timeout_s: float = 2.0, retries: int = 3) -> bool:
+        """PARAM_SET and wait for the PARAM_VALUE echo."""
+        for _attempt in range(retries + 1):
+            self.link.send("param_set", self.sysid, self.compid, name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32)
+            deadline = time.monotonic() + timeout_s
+            while True:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                try:
+                    msg = self._params.get(timeout=remaining)
+                except queue.Empty:
+                    break
+                pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode().rstrip("\x00")
+                if pid == name and abs(msg.param_value - value) <= 1e-3 * max(1.0, abs(value)):
+                    self.log("command", f"param {name} = {value:g}")
+                    return True
+        return False
+
+    def change_airspeed(self, airspeed: float) -> None:
+        """DO_CHANGE_SPEED (airspeed) without waiting: the clock keeper sends it again if it does not take."""
+        self.commanded_airspeed = airspeed
+        self.send_command(self.autopilot.change_airspeed(airspeed))
+
+    # -- views
+
+    def silent_for_s(self) -> float:
+        """Wall seconds since the last message from the vehicle (inf if never heard)."""
+        last = self.telemetry.last_heard_wall
+        return math.inf if last is None else time.monotonic() - last
+
+    def describe(self) -> str:
+        t = self.telemetry
+        armed = "armed" if t.armed else "disarmed"
+        seq = f", item {t.seq}" if t.seq is not None else ""
+        return f"{self.name}: {self.state} ({t.mode}, {armed}{seq})"
+
+
+def result_name(code: int) -> str:
+    entry = mavlink.enums["MAV_RESULT"].get(code)
+    return entry.name if entry else f"MAV_RESULT({code})"
+
+
+@dataclass
+class FleetClock:
+    """The fleet's common timeline in the vehicles' seconds: ``t_u = boot_u - t0_boot[u]``.
+
+    ``t0_boot[name]`` is the boot time of vehicle ``name`` at the plan's t = 0
+    (the synchronized start), each on its own clock.
+    """
+
+    t0_boot: dict[str, float] = field(default_factory=dict)
+
+    def plan_time(self, vehicle: Vehicle, boot_s: float | None = None) -> float | None:
+        if vehicle.name not in self.t0_boot:
+            return None
+        b = vehicle.now_boot_s() if boot_s is None else boot_s
+        return b - self.t0_boot[vehicle.name]
