@@ -204,6 +204,7 @@ class Recorder:
     acks: list[tuple[float, int, int]] = field(default_factory=list)  # t, command, result
     texts: list[str] = field(default_factory=list)
     heartbeat: object | None = None
+    boot_s: float = 0.0  # latest vehicle time (s since its boot)
     changed: threading.Condition = field(default_factory=threading.Condition)
     _stop: threading.Event = field(default_factory=threading.Event)
 
@@ -222,7 +223,13 @@ class Recorder:
                 continue
             if not hasattr(msg, "get_type"):
                 continue
-            t, name = time.monotonic(), msg.get_type()
+            # Time by the vehicle's clock (time_boot_ms), never the wall: a SITL at speed-up S runs S times
+            # faster than the wall clock.  Messages without a time get the latest vehicle time seen.
+            name = msg.get_type()
+            boot_ms = getattr(msg, "time_boot_ms", None)
+            if boot_ms is not None and name != "HEARTBEAT":
+                self.boot_s = boot_ms / 1000.0
+            t = self.boot_s
             with self.changed:
                 if name == "GLOBAL_POSITION_INT":
                     self.positions.append((t, msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0))
@@ -350,7 +357,7 @@ def test_generated_mission_flies_in_sitl(sitl, flight_timeout_s, report_dir):
         hold_alt = float(fp.timed_enu[0, 2])
         rec.wait(lambda r: bool(r.positions) and abs(r.positions[-1][3] - hold_alt) < 15.0,
                  min(180.0, flight_timeout_s), f"hold altitude {hold_alt:g} m")
-        released_at = time.monotonic()
+        released_at = rec.boot_s
         sitl.client.set_current(fp.release_seq)  # DO_SET_MISSION_CURRENT or MISSION_SET_CURRENT; MISSION_CURRENT confirms
         last = fp.timed_seqs[-1]
         remaining = flight_timeout_s - (time.monotonic() - started)

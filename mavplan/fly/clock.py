@@ -71,7 +71,7 @@ class ClockKeeper:
     """The law of the module docstring for one UAV."""
 
     def __init__(self, plan: UavPlan, *, airspeed_min: float, airspeed_max: float, v_min: float, v_max: float,
-                 tau_s: float = 8.0, lead_s: float = 3.0, min_change: float = 0.3, refresh_s: float = 2.0,
+                 tau_s: float = 6.0, lead_s: float = 6.0, min_change: float = 0.3, refresh_s: float = 2.0,
                  ratio: RatioEstimator | None = None):
         self.plan = plan
         self.airspeed_min, self.airspeed_max = airspeed_min, airspeed_max

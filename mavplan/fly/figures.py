@@ -59,10 +59,12 @@ def write_figures(flight, tracks: dict, flown, out_dir: Path) -> list[Path]:
         ax_clock.plot(t[sel], ce, lw=1, label=v.name)
         ax_xt.plot(t[sel], xt, lw=1, label=v.name)
         series[v.name] = (t, p)
-        air = np.array([s.airspeed for s in v.samples])
-        cmd = np.array([np.nan if s.commanded_airspeed is None else s.commanded_airspeed for s in v.samples])
-        ax_air.plot(t, air, lw=1, label=f"{v.name} flown")
-        ax_air.plot(t, cmd, lw=1, ls="--", label=f"{v.name} commanded")
+        samples = list(v.samples)
+        t_s = np.array([s.boot_s for s in samples]) - flight.clock.t0_boot[v.name]
+        air = np.array([s.airspeed for s in samples])
+        cmd = np.array([np.nan if s.commanded_airspeed is None else s.commanded_airspeed for s in samples])
+        ax_air.plot(t_s, air, lw=1, label=f"{v.name} flown")
+        ax_air.plot(t_s, cmd, lw=1, ls="--", label=f"{v.name} commanded")
     names = list(series)
     grid = np.arange(0.0, fleet.horizon_s, 0.5)
     for i in range(len(names)):
@@ -79,9 +81,6 @@ def write_figures(flight, tracks: dict, flown, out_dir: Path) -> list[Path]:
         ax.set_ylabel(ylabel)
         ax.legend(fontsize=7)
     ax_air.set_xlim(-40, fleet.horizon_s + 10)
-    ev = flight.summary_evaluation if hasattr(flight, "summary_evaluation") else None
-    if ev:
-        fig.suptitle(str(ev))
     fig.tight_layout()
     path = Path(out_dir) / "flight_clock.png"
     fig.savefig(path, dpi=110)

@@ -1,0 +1,99 @@
+"""Bench: how well ``mavplan fly`` keeps the plan's clock in real ArduPlane SITL, with and without clock keeping.
+
+Plans missions/plane_sitl.yaml (two UAVs), then flies it four times, each in
+fresh simulators (sitl_tests/harness.py: one ArduPlane per UAV, --wipe, the
+plan's home, free instance numbers): {still air, 6 m/s wind across the legs
+with 1 m/s turbulence} x {clock keeping, missions alone (--no-clock-keeping;
+the synchronized start is kept)}.  Every figure is measured from the
+bench's own recording on each simulator's second port, on one timeline
+(see sitl_tests/harness.py ``judge``), from the start passes to the end.
+
+    MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py [--speedup 5] [--cases still,wind] [--json out.json]
+
+Targets (the issue's): cross-track p95 <= 15 m, clock error p95 <= 30 m,
+arrival within 2 s of t0 + T, start passes within 1 s, separation never
+below d_min, realized worst-case throughput within 5 % of the plan's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rich.console import Console  # noqa: E402
+from rich.table import Table  # noqa: E402
+
+from sitl_tests.harness import arduplane_paths, fly_and_judge  # noqa: E402
+
+CASES = {"still": [], "wind": ["--sim-wind", "6,0,1"]}
+MODES = {"clock keeping": [], "missions alone": ["--no-clock-keeping"]}
+
+
+def _f(x, fmt=".1f") -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--speedup", type=int, default=5)
+    ap.add_argument("--cases", default="still,wind")
+    ap.add_argument("--modes", default="clock keeping,missions alone")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    paths = arduplane_paths()
+    if paths is None:
+        print("MAVPLAN_ARDUPLANE is not set: nothing to fly", file=sys.stderr)
+        return 2
+    console = Console()
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="fly_bench_") as tmp:
+        planned = Path(tmp) / "plan"
+        subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/plane_sitl.yaml"), "-o", str(planned),
+                        "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
+        for case in args.cases.split(","):
+            for mode in args.modes.split(","):
+                work = Path(tmp) / f"{case}_{mode.replace(' ', '_')}"
+                started = time.monotonic()
+                try:
+                    ev, report, _ = fly_and_judge(paths, planned, work, CASES[case] + MODES[mode], speedup=args.speedup)
+                except AssertionError as exc:
+                    console.print(f"{case} / {mode}: flight failed: {str(exc)[:2000]}")
+                    continue
+                wall = time.monotonic() - started
+                for name, r in ev["uavs"].items():
+                    rows.append({"case": case, "mode": mode, "uav": name, "wall_s": wall,
+                                 "cross_track_m": r["cross_track_m"], "clock_error_m": r["clock_error_m"],
+                                 "arrival_error_s": r["arrival_error_s"], "start_spread_s": ev["start_spread_s"],
+                                 "min_separation_m": ev["min_separation_m"], "d_min_m": ev["d_min_m"],
+                                 "throughput_planned": ev["throughput_planned_bits_per_hz"],
+                                 "throughput_realized": ev["throughput_realized_bits_per_hz"]})
+                console.print(f"{case} / {mode}: flown in {wall:.0f} s wall")
+    table = Table(title="mavplan fly in ArduPlane SITL (missions/plane_sitl.yaml; bench's own recording)")
+    for col in ("wind", "mode", "UAV", "x-track med/p95/max m", "clock err med/p95 m", "arrival s",
+                "start spread s", "min sep m", "throughput flown/planned"):
+        table.add_column(col)
+    for r in rows:
+        xt, ce = r["cross_track_m"], r["clock_error_m"]
+        tp = r["throughput_realized"]
+        ratio = "-" if tp is None else f"{tp:.1f}/{r['throughput_planned']:.1f} ({100 * (tp / r['throughput_planned'] - 1):+.1f} %)"
+        table.add_row(r["case"], r["mode"], r["uav"], f"{_f(xt['median'])}/{_f(xt['p95'])}/{_f(xt['max'])}",
+                      f"{_f(ce['median'])}/{_f(ce['p95'])}", _f(r["arrival_error_s"], "+.1f"), _f(r["start_spread_s"], ".2f"),
+                      f"{r['min_separation_m']:.0f} (d_min {r['d_min_m']:g})", ratio)
+    console.print(table)
+    console.print("targets: x-track p95 <= 15 m, clock error p95 <= 30 m, |arrival| <= 2 s, start spread <= 1 s, "
+                  "separation >= d_min, throughput within 5 %")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""``mavplan fly`` on missions/plane_sitl.yaml's two UAVs in real ArduPlane SITL, still air and wind.
+
+Needs ``MAVPLAN_ARDUPLANE`` (the arduplane binary; skipped with the reason
+without it).  Each test plans the scenario, starts one simulator per UAV
+(:mod:`sitl_tests.harness`: own directory, --wipe, the plan's home, speed-up
+5, free instance numbers), runs ``mavplan fly`` as a user would (a
+subprocess), and judges the flight from *its own* recording on each
+simulator's second port, not from the controller's estimates:
+
+* every instance is put on one timeline by fitting its boot clock against
+  the local clock (speed-up and boot offset), the start passes are the
+  crossings of each q_u[0], t = 0 their mean;
+* the bounds are the issue's targets with room for one run of a simulator
+  under a loaded CI machine (the bench, bench/fly_bench.py, reports the
+  figures against the targets themselves): start spread 2 s, cross-track p95
+  40 m, clock error p95 90 m, arrival within 5 s, separation never below
+  d_min, realized worst-case throughput within 15 % of the plan's.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mavplan.fly.plan import load_fleet_plan
+from sitl_tests.harness import arduplane_paths, fly_and_judge
+
+ROOT = Path(__file__).resolve().parents[1]
+BOUNDS = {"start_spread_s": 2.0, "cross_track_p95_m": 40.0, "clock_error_p95_m": 90.0, "arrival_s": 5.0,
+          "throughput_rel": 0.15}
+
+
+@pytest.fixture(scope="module")
+def arduplane():
+    paths = arduplane_paths()
+    if paths is None:
+        pytest.skip("MAVPLAN_ARDUPLANE is not set (path of an ArduPlane SITL binary); see sitl_tests/README.md")
+    binary, defaults = paths
+    if not binary.is_file() or not defaults.is_file():
+        pytest.fail(f"MAVPLAN_ARDUPLANE={binary}: binary or defaults {defaults} missing")
+    return paths
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("plane_sitl")
+    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/plane_sitl.yaml"), "-o", str(out),
+                    "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
+    return out
+
+
+def check(ev: dict, fleet, label: str) -> None:
+    lines = [f"{label}: start spread {ev['start_spread_s']:.2f} s, min separation {ev['min_separation_m']:.0f} m, "
+             f"throughput {ev['throughput_realized_bits_per_hz']:.2f} flown vs {ev['throughput_planned_bits_per_hz']:.2f} planned"]
+    for n, r in ev["uavs"].items():
+        lines.append(f"  {n}: cross-track p95 {r['cross_track_m']['p95']:.1f} m, clock error p95 {r['clock_error_m']['p95']:.1f} m, "
+                     f"arrival {r['arrival_error_s']:+.1f} s")
+    print("\n" + "\n".join(lines))
+    assert ev["start_spread_s"] <= BOUNDS["start_spread_s"], lines
+    assert ev["min_separation_m"] >= fleet.d_min, lines
+    for r in ev["uavs"].values():
+        assert r["cross_track_m"]["p95"] <= BOUNDS["cross_track_p95_m"], lines
+        assert r["clock_error_m"]["p95"] <= BOUNDS["clock_error_p95_m"], lines
+        assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= BOUNDS["arrival_s"], lines
+    planned, realized = ev["throughput_planned_bits_per_hz"], ev["throughput_realized_bits_per_hz"]
+    assert realized is not None and abs(realized - planned) <= BOUNDS["throughput_rel"] * planned, lines
+
+
+@pytest.mark.timeout(900)
+def test_fleet_flies_the_plan_on_its_clock_in_still_air(arduplane, planned, tmp_path):
+    ev, report, _ = fly_and_judge(arduplane, planned, tmp_path, [])
+    assert report["ok"] and all(v["state"] == "done" for v in report["vehicles"].values())
+    check(ev, load_fleet_plan(planned), "still air")
+
+
+@pytest.mark.timeout(900)
+def test_fleet_flies_the_plan_on_its_clock_in_a_crosswind(arduplane, planned, tmp_path):
+    # 6 m/s from the north, across the west-east legs, 1 m/s turbulence
+    ev, report, _ = fly_and_judge(arduplane, planned, tmp_path, ["--sim-wind", "6,0,1"])
+    assert report["ok"]
+    check(ev, load_fleet_plan(planned), "wind 6 m/s from 0 deg, turbulence 1 m/s")
