@@ -47,14 +47,16 @@ def main() -> int:
     ap.add_argument("--cases", default="still,wind")
     ap.add_argument("--modes", default="clock keeping,missions alone")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--work", type=Path, default=None, help="keep plans, flights and simulator logs here")
     args = ap.parse_args()
     paths = arduplane_paths()
     if paths is None:
         print("MAVPLAN_ARDUPLANE is not set: nothing to fly", file=sys.stderr)
         return 2
-    console = Console()
+    console = Console(width=200)
     rows = []
-    with tempfile.TemporaryDirectory(prefix="fly_bench_") as tmp:
+    with tempfile.TemporaryDirectory(prefix="fly_bench_") as scratch:
+        tmp = str(args.work.resolve()) if args.work else scratch
         planned = Path(tmp) / "plan"
         subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/plane_sitl.yaml"), "-o", str(planned),
                         "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)

@@ -51,11 +51,22 @@ class Sitl:
 
 
 @pytest.fixture(scope="module")
-def sitl_url() -> str:
+def sitl_url(tmp_path_factory):
+    """``MAVPLAN_SITL_URL``; else an ArduPlane started from ``MAVPLAN_ARDUPLANE`` (stopped after the module)."""
     url = os.environ.get("MAVPLAN_SITL_URL", "").strip()
-    if not url:
-        pytest.skip("MAVPLAN_SITL_URL is not set (e.g. tcp:127.0.0.1:5760); see sitl_tests/README.md")
-    return url
+    if url:
+        yield url
+        return
+    from sitl_tests.harness import arduplane_paths, start_instances, stop_instances
+
+    paths = arduplane_paths()
+    if paths is None:
+        pytest.skip("neither MAVPLAN_SITL_URL (e.g. tcp:127.0.0.1:5760) nor MAVPLAN_ARDUPLANE is set; see sitl_tests/README.md")
+    instances = start_instances(*paths, tmp_path_factory.mktemp("sitl_single"), [(-35.363261, 149.165230, 584.0)], speedup=5)
+    try:
+        yield instances[0].url
+    finally:
+        stop_instances(instances)
 
 
 @pytest.fixture(scope="module")

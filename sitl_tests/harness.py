@@ -161,8 +161,8 @@ class Observer:
                 continue
             wall = time.monotonic()
             b = msg.time_boot_ms / 1000.0
-            if self.boot_s and b <= self.boot_s[-1]:
-                continue
+            if (self.boot_s and b <= self.boot_s[-1]) or (msg.lat == 0 and msg.lon == 0):
+                continue  # a repeat, or no position yet
             e, n, u = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.origin)
             self.boot_s.append(b)
             self.enu.append(np.array([float(e), float(n), float(u)]))

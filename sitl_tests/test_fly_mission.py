@@ -332,6 +332,7 @@ def _home_of(sitl, rec: Recorder, timeout: float = 60.0) -> tuple[float, float, 
 # --------------------------------------------------------------------------- the flight
 
 
+@pytest.mark.timeout(900)
 def test_generated_mission_flies_in_sitl(sitl, flight_timeout_s, report_dir):
     started = time.monotonic()
     rec = Recorder(sitl.link.subscribe(sitl.sysid)).start()

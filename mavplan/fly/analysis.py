@@ -116,8 +116,8 @@ def throughputs(fleet: FleetPlan, flown: np.ndarray) -> tuple[float, float | Non
     """(planned, realized) worst-case throughput (bit/Hz); realized None when a flown point is missing."""
     sol, s = fleet.solution, fleet.scenario
     sched = np.asarray(sol.schedule)  # type: ignore[attr-defined]
-    power = np.asarray(sol.power_w, dtype=float)  # type: ignore[attr-defined]
-    planned_q = np.asarray(sol.trajectories, dtype=float)  # type: ignore[attr-defined]
+    power: np.ndarray = np.asarray(sol.power_w, dtype=np.float64)  # type: ignore[attr-defined]
+    planned_q: np.ndarray = np.asarray(sol.trajectories, dtype=np.float64)  # type: ignore[attr-defined]
     planned = model.throughput(worst_case_rates(planned_q, sched, power, s), s.slot_s)  # type: ignore[arg-type, attr-defined]
     if not np.all(np.isfinite(flown)):
         return float(planned), None

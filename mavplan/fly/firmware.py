@@ -108,9 +108,9 @@ def autopilot_for(firmware: Firmware) -> Autopilot:
 
         return ArduPilot()
     try:  # the PX4 adapter lives in mavplan.fly.px4 once written
-        from mavplan.fly import px4  # type: ignore[attr-defined]
+        from mavplan.fly import px4  # type: ignore[attr-defined,unused-ignore]
     except ImportError:
         from mavplan.errors import InputError, Problem
 
         raise InputError(Problem("vehicle.firmware", firmware.value, "ardupilot (PX4 flight is not built yet)")) from None
-    return px4.Px4()  # type: ignore[no-any-return]
+    return px4.Px4()  # type: ignore[no-any-return,unused-ignore]

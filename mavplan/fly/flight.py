@@ -39,7 +39,7 @@ from mavplan.fly.plan import FleetPlan
 from mavplan.fly.preflight import PreflightResult, run_preflight
 from mavplan.fly.record import TlogWriter, record_sent
 from mavplan.fly.safety import ACTIONS, Alarm, link_alarm, separation_alarm
-from mavplan.fly.sync import Candidate, HoldTracker, angle_of, choose_start
+from mavplan.fly.sync import Candidate, HoldTracker, StartChoice, angle_of, choose_start
 from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
 from mavplan.link.client import Link, MissionClient, MissionError
 from mavplan.link.connection import mavlink
@@ -96,7 +96,7 @@ class Flight:
         self.limits: dict[str, Limits] = {}
         self.clock = FleetClock()
         self.release_boot: dict[str, float] = {}
-        self.start_choice = None
+        self.start_choice: StartChoice | None = None
         self.nearest: dict[str, float] = {}
         self.min_separation: tuple[float, float] = (math.inf, math.nan)
         self.phase = "connecting"
@@ -379,18 +379,18 @@ class Flight:
             pos[v.name] = (s.enu + s.vel_enu * dt, s.vel_enu, v.state in AIRBORNE)
         names = list(pos)
         self.nearest = {}
-        for i, a in enumerate(names):
-            for b in names[i + 1 :]:
-                pa, va, aa = pos[a]
-                pb, vb, ab = pos[b]
+        for i, na in enumerate(names):
+            for nb in names[i + 1 :]:
+                pa, va, aa = pos[na]
+                pb, vb, ab = pos[nb]
                 d = float(np.linalg.norm(pa - pb))
-                self.nearest[a] = min(self.nearest.get(a, math.inf), d)
-                self.nearest[b] = min(self.nearest.get(b, math.inf), d)
+                self.nearest[na] = min(self.nearest.get(na, math.inf), d)
+                self.nearest[nb] = min(self.nearest.get(nb, math.inf), d)
                 if not (aa and ab):
                     continue
                 if d < self.min_separation[0]:
                     self.min_separation = (d, now)
-                alarm = separation_alarm(a, pa, va, b, pb, vb, self.fleet.d_min, self.opt.separation_horizon_s)
+                alarm = separation_alarm(na, pa, va, nb, pb, vb, self.fleet.d_min, self.opt.separation_horizon_s)
                 if alarm:
                     self.trigger(alarm)
                     return
@@ -414,7 +414,7 @@ class Flight:
     def _try_start(self) -> None:
         if self.start_set.is_set() or not all(v.state == "holding" for v in self.vehicles):
             return
-        if not all(self.trackers[v.name].span_s > 0.8 * 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
+        if not all(self.trackers[v.name].span_s > 1.1 * 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
                    for v in self.vehicles):
             return
         sc = self.fleet.scenario.limits  # type: ignore[attr-defined]
@@ -428,8 +428,9 @@ class Flight:
             on_circle = rel.hold_centre_enu[:2] + tr.radius * np.array([math.cos(theta), math.sin(theta)])
             p_rel = np.array([on_circle[0], on_circle[1], rel.hold_centre_enu[2]])
             lead = float(np.linalg.norm(rel.lead_in_start_enu - p_rel)) + rel.lead_in_m
-            v_hi = min(sc.v_max, lim.airspeed_max * ratio)
-            v_lo = max(sc.v_min, lim.airspeed_min * ratio) + 1.0
+            # keep 1.5 m/s of authority at both ends for the lead-in trim (wind, release timing)
+            v_hi = min(sc.v_max, lim.airspeed_max * ratio) - 1.5
+            v_lo = max(sc.v_min, lim.airspeed_min * ratio) + 1.5
             cands.append(Candidate(v.name, tr.passes(theta), lead, rel.ground_speed_m_s, v_lo, v_hi,
                                    v.clock.boot_at, v.clock.rate))
         choice = choose_start(cands, time.monotonic(), margin_s=3.0)

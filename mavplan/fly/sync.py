@@ -76,17 +76,40 @@ class HoldTracker:
     def radius(self) -> float:
         return float(np.mean([s[2] for s in self._samples])) if self._samples else math.nan
 
+    def _time_of(self, unwrapped: float) -> float | None:
+        """When the vehicle was at ``unwrapped`` angle (interpolated), None if outside the history."""
+        t = np.array([s[0] for s in self._samples])
+        a = np.array([s[1] for s in self._samples])
+        if self.omega < 0:
+            a, t = -a, t
+            unwrapped = -unwrapped
+        if not a[0] <= unwrapped <= a[-1]:
+            return None
+        return float(np.interp(unwrapped, a, t))
+
     def passes(self, release_angle: float, count: int = 6) -> list[float]:
-        """Boot times (s) of the next ``count`` passes of ``release_angle``, from the last sample."""
+        """Boot times (s) of the next ``count`` passes of ``release_angle``, from the last sample.
+
+        With a whole circle of history, the next pass is one measured circle
+        period after the vehicle was last at that angle: exact in a steady
+        wind, where the angular rate varies around the circle.  Otherwise the
+        mean angular rate extrapolates.
+        """
         if not self._samples or self.omega == 0:
             return []
         t, a = self._samples[-1][0], self._samples[-1][1]
         w = self.omega
+        sign = 1.0 if w > 0 else -1.0
         # angle still to turn (in the direction of flight) to reach the release angle
-        delta = (release_angle - a) if w > 0 else (a - release_angle)
-        delta %= 2 * math.pi
+        delta = ((release_angle - a) * sign) % (2 * math.pi)
         period = 2 * math.pi / abs(w)
-        return [t + delta / abs(w) + k * period for k in range(count)]
+        first = t + delta / abs(w)
+        t_circle = self._time_of(a - sign * 2 * math.pi)
+        t_before = self._time_of(a + sign * delta - sign * 2 * math.pi)
+        if t_circle is not None and t_before is not None:
+            period = t - t_circle
+            first = t_before + period
+        return [first + k * period for k in range(count)]
 
 
 @dataclass(frozen=True)

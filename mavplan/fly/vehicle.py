@@ -219,6 +219,8 @@ class Vehicle:
         t.messages += 1
         if kind == "GLOBAL_POSITION_INT":
             boot = msg.time_boot_ms / 1000.0
+            if msg.lat == 0 and msg.lon == 0:  # no position yet (before the first fix)
+                return
             self.clock.add(wall, boot)
             e, n, u = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.origin)
             enu = np.array([float(e), float(n), float(u)])
