@@ -1,0 +1,137 @@
+"""What one mock vehicle is (``MockVehicleConfig``), its link modes, and its transfer records."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+from mavplan.link.connection import mavlink  # first: forces MAVLink 2
+from mavplan.link.mock_vehicle.faults import LinkFaults, Rejection
+from mavplan.mission.items import Firmware
+
+#: ArduPlane SITL's default home (CMAC, Canberra): lat, lon in degrees, altitude in m AMSL.
+SITL_HOME: tuple[float, float, float] = (-35.363261, 149.165230, 584.0)
+
+#: Component id the mock speaks from (MAV_COMP_ID_AUTOPILOT1).
+AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
+
+
+class LinkMode(StrEnum):
+    """Who sends first: the vehicle listens (``listen``) or sends to a listening GCS (``connect``)."""
+
+    LISTEN = "listen"
+    CONNECT = "connect"
+
+
+class Transport(StrEnum):
+    UDP = "udp"
+    TCP = "tcp"
+
+
+
+@dataclass(frozen=True)
+class MockVehicleConfig:
+    """One mock vehicle.  Defaults: ArduPilot, sysid 1, listening on a free UDP port of 127.0.0.1."""
+
+    sysid: int = 1
+    firmware: Firmware = Firmware.ARDUPILOT
+    port: int = 0
+    host: str = "127.0.0.1"
+    mode: LinkMode = LinkMode.LISTEN
+    transport: Transport = Transport.UDP
+    home: tuple[float, float, float] = SITL_HOME
+    max_items: int | None = None  # None: 700 (ArduPilot), 65534 (PX4 SITL)
+    signing_key: bytes | None = None
+    faults_in: LinkFaults = LinkFaults()  # GCS -> vehicle
+    faults_out: LinkFaults = LinkFaults()  # vehicle -> GCS
+    seed: int = 0
+    reject: Rejection | None = None
+    reboot_at: int | None = None  # reboot when this upload item seq arrives (once)
+    reboot_s: float = 2.0  # silence after a reboot, seconds
+    silent: bool = False  # heartbeats only, never answers
+    heartbeat_interval_s: float = 1.0
+    mission_current_interval_s: float = 1.0
+    retry_s: float | None = None  # item re-request interval; None: 1.0 (AP), 0.25 (PX4)
+    timeout_s: float | None = None  # upload abandoned after this silence; None: 8.0 (AP), 5.0 (PX4)
+    check_coordinates: bool = True  # PX4: report lat/lon out of range at upload (see module doc)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.sysid <= 255:
+            raise ValueError(f"sysid = {self.sysid!r}, expected 1..255")
+        object.__setattr__(self, "firmware", Firmware(self.firmware))
+        object.__setattr__(self, "mode", LinkMode(self.mode))
+        object.__setattr__(self, "transport", Transport(self.transport))
+        if self.mode is LinkMode.CONNECT and self.transport is Transport.TCP:
+            raise ValueError("connect mode is UDP only (the vehicle sends to a GCS listening with udpin)")
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ValueError("signing_key must be 32 bytes")
+
+    @property
+    def item_limit(self) -> int:
+        if self.max_items is not None:
+            return self.max_items
+        return 700 if self.firmware is Firmware.ARDUPILOT else 65534
+
+    @property
+    def retry_interval_s(self) -> float:
+        if self.retry_s is not None:
+            return self.retry_s
+        return 1.0 if self.firmware is Firmware.ARDUPILOT else 0.25
+
+    @property
+    def transfer_timeout_s(self) -> float:
+        if self.timeout_s is not None:
+            return self.timeout_s
+        return 8.0 if self.firmware is Firmware.ARDUPILOT else 5.0
+
+
+@dataclass(frozen=True)
+class TransferRecord:
+    """One finished mission-protocol operation, as the vehicle saw it.
+
+    ``direction`` is ``upload``, ``download`` or ``clear``; ``result`` a
+    MAV_MISSION_RESULT (for a download: the GCS's final ACK); ``partner`` the
+    GCS (sysid, compid); times are ``time.monotonic()`` seconds.
+    """
+
+    sysid: int
+    direction: str
+    mission_type: int
+    result: int
+    count: int
+    partner: tuple[int, int]
+    started: float
+    finished: float
+    detail: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.result == mavlink.MAV_MISSION_ACCEPTED
+
+    def __str__(self) -> str:
+        kind = {0: "mission", 1: "fence", 2: "rally", 255: "all"}.get(self.mission_type, str(self.mission_type))
+        text = (
+            f"sysid {self.sysid}: {self.direction} {kind} {self.count} items "
+            f"from {self.partner[0]}/{self.partner[1]}: {mission_result_name(self.result)} "
+            f"in {self.finished - self.started:.3f} s"
+        )
+        return text + (f" ({self.detail})" if self.detail else "")
+
+
+def mission_result_name(result: int) -> str:
+    """``ACCEPTED``, ``NO_SPACE`` ... for a MAV_MISSION_RESULT value."""
+    entry = mavlink.enums["MAV_MISSION_RESULT"].get(result)
+    return entry.name.replace("MAV_MISSION_", "") if entry else str(result)
+
+
+def parse_mission_result(text: str) -> int:
+    """``NO_SPACE``, ``MAV_MISSION_NO_SPACE`` or ``4`` -> 4.  Raises ValueError otherwise."""
+    text = text.strip().upper()
+    results = {v: e.name for v, e in mavlink.enums["MAV_MISSION_RESULT"].items() if not e.name.endswith("ENUM_END")}
+    if text.isdigit() and int(text) in results:
+        return int(text)
+    name = text if text.startswith("MAV_MISSION_") else "MAV_MISSION_" + text
+    for value, known in results.items():
+        if known == name:
+            return value
+    raise ValueError(text)
