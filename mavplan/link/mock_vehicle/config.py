@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 from mavplan.link.connection import mavlink  # first: forces MAVLink 2
 from mavplan.link.mock_vehicle.faults import LinkFaults, Rejection
+from mavplan.link.mock_vehicle.flight import Wind
 from mavplan.mission.items import Firmware
 
 #: ArduPlane SITL's default home (CMAC, Canberra): lat, lon in degrees, altitude in m AMSL.
@@ -54,6 +56,15 @@ class MockVehicleConfig:
     retry_s: float | None = None  # item re-request interval; None: 1.0 (AP), 0.25 (PX4)
     timeout_s: float | None = None  # upload abandoned after this silence; None: 8.0 (AP), 5.0 (PX4)
     check_coordinates: bool = True  # PX4: report lat/lon out of range at upload (see module doc)
+    # Flight (autopilot.py, flight.py): off by default, so a mock without it is only a mission store.
+    fly: bool = False  # fly the mission with the kinematic model; telemetry, modes, arming, params
+    speedup: float = 1.0  # sim seconds per wall second, from this vehicle's boot
+    wind: Wind | None = None  # steady wind + turbulence (ArduPilot: also SIM_WIND_* parameters)
+    heading_deg: float = 353.0  # heading on the ground at boot (ArduPlane SITL's default runway)
+    arm_delay_s: float | None = None  # sim s before arming is accepted; None: 23 (ArduPilot SITL), 4.6 (PX4)
+    boot_offset_s: float = 0.0  # sim s already on the boot clock at start (vehicles booted at other times)
+    params: Mapping[str, float] = field(default_factory=dict)  # parameter overrides (names in params.py)
+    max_stream_hz_wall: float = 50.0  # cap of each stream's rate in wall Hz (high speedups), 0: none
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 255:
@@ -65,6 +76,8 @@ class MockVehicleConfig:
             raise ValueError("connect mode is UDP only (the vehicle sends to a GCS listening with udpin)")
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise ValueError("signing_key must be 32 bytes")
+        if not self.speedup > 0:
+            raise ValueError(f"speedup = {self.speedup!r}, expected > 0")
 
     @property
     def item_limit(self) -> int:

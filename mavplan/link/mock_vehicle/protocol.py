@@ -9,6 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 from mavplan.link.connection import mavlink  # first: forces MAVLink 2
+from mavplan.link.mock_vehicle.autopilot import Autopilot, FlightSnapshot
 from mavplan.link.mock_vehicle.config import MockVehicleConfig, TransferRecord
 from mavplan.link.mock_vehicle.firmware import (
     _R,
@@ -107,6 +108,13 @@ class MockVehicle:
         self.url = ""  # set by the fleet
         self.rejected_signatures = 0  # set by the endpoint
         self._fault_logs: list[list[tuple[str, str]]] = []  # set by the endpoint
+        #: The flying side (``config.fly``): modes, arming, telemetry, mission execution.
+        self.autopilot: Autopilot | None = None
+        if config.fly:
+            self.autopilot = Autopilot(
+                config, self._send, items=lambda: self._plans[mavlink.MAV_MISSION_TYPE_MISSION],
+                get_current=lambda: self._current_seq, set_current=self._autopilot_set_current,
+                statustext_log=self._statustexts)
 
     # ------------------------------------------------------------------ getters (thread-safe)
 
@@ -114,6 +122,19 @@ class MockVehicle:
         """The stored plan of ``mission_type`` as a download returns it (int form, seq from 0)."""
         with self._lock:
             return [self._read_item(int(mission_type), seq) for seq in range(self._count(int(mission_type)))]
+
+    def flight(self) -> FlightSnapshot:
+        """The true state of a flying mock (``config.fly``): position, speeds, mode, armed."""
+        with self._lock:
+            if self.autopilot is None:
+                raise RuntimeError(f"sysid {self.sysid} does not fly (MockVehicleConfig.fly=False)")
+            return self.autopilot.snapshot()
+
+    def set_param(self, name: str, value: float) -> None:
+        """Set a parameter as a PARAM_SET would (e.g. SIM_WIND_SPD mid-flight)."""
+        with self._lock:
+            if self.autopilot is None or not self.autopilot.params.set(name, value):
+                raise KeyError(name)
 
     @property
     def current_seq(self) -> int:
@@ -216,6 +237,8 @@ class MockVehicle:
 
     def _set_plan(self, mission_type: int, items: list[MissionItem]) -> None:
         self._plans[mission_type] = items
+        if self.autopilot is not None and mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
+            self.autopilot.on_plan_changed()
 
     def _mission_total(self) -> int:
         """MISSION_CURRENT.total: items excluding ArduPilot's home; UINT16_MAX when there is none."""
@@ -263,10 +286,16 @@ class MockVehicle:
 
     def _send_mission_current(self) -> None:
         total = self._mission_total()
+        if self.autopilot is not None:
+            self._send(self.autopilot.mission_current(self._current_seq, total))
+            return
         state = mavlink.MISSION_STATE_NO_MISSION if total == _UINT16_MAX else mavlink.MISSION_STATE_NOT_STARTED
         self._send(mavlink.MAVLink_mission_current_message(self._current_seq, total, state, 0))
 
     def _send_heartbeat(self) -> None:
+        if self.autopilot is not None:
+            self._send(self.autopilot.heartbeat())
+            return
         self._send(mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_FIXED_WING, self.firmware.mav_autopilot,
             mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, mavlink.MAV_STATE_STANDBY, 3))
@@ -301,6 +330,9 @@ class MockVehicle:
                 "COMMAND_LONG": self._on_command,
                 "COMMAND_INT": self._on_command,
             }.get(name)
+            if self.autopilot is not None and handler is None and self.autopilot.handle(msg, partner, now):
+                self._changed.notify_all()
+                return
             if handler is not None:
                 handler(msg, partner, now, mavlink2)
                 self._changed.notify_all()
@@ -314,7 +346,18 @@ class MockVehicle:
                 self._rebooting_until = None
                 self._boot_time = now
                 self._last_heartbeat = -math.inf
+                if self.autopilot is not None:
+                    self.autopilot.reboot()
                 self._changed.notify_all()
+            if self.autopilot is not None:
+                if self.config.silent:
+                    self.autopilot.streams_only_heartbeat()
+                self.autopilot.tick(now, self._send_mission_current)
+                self._changed.notify_all()
+                if not self.config.silent:
+                    self._tick_upload(now)
+                    self._tick_download(now)
+                return
             if now - self._last_heartbeat >= self.config.heartbeat_interval_s:
                 self._last_heartbeat = now
                 self._send_heartbeat()
@@ -336,6 +379,8 @@ class MockVehicle:
             elif self._upload is not None:
                 times.append(self._upload.last_request + self.config.retry_interval_s)
                 times.append(self._upload.last_recv + self.config.transfer_timeout_s)
+            if self.autopilot is not None and self._rebooting_until is None:
+                times = times[2:] + [now + self.autopilot.next_deadline(now)]
             return max(0.0, min(times) - now)
 
     # ------------------------------------------------------------------ upload
@@ -389,6 +434,10 @@ class MockVehicle:
         if not ap and self._download is not None:
             self._statustext("WPM: IGN MISSION_COUNT: Busy")
             self._ack(partner, _R.MAV_MISSION_ERROR, mt)
+            return
+        if self.autopilot is not None and ap and self.autopilot.refuses_upload(now):
+            self._ack(partner, _R.MAV_MISSION_NO_SPACE, mt)  # storage not up yet (seen right after SITL boots)
+            self._record("upload", mt, _R.MAV_MISSION_NO_SPACE, msg.count, partner, now, now, "vehicle still booting")
             return
         rejected = self._reject_now(mt, None)
         if rejected is not None:
@@ -677,7 +726,15 @@ class MockVehicle:
             return False
         self._current_seq = seq
         self._send_mission_current()
+        if self.autopilot is not None:
+            self.autopilot.on_current_changed(seq)
         return True
+
+    def _autopilot_set_current(self, seq: int) -> None:
+        """The mission moved on by itself (an item completed): announce it."""
+        if seq != self._current_seq:
+            self._current_seq = seq
+            self._send_mission_current()
 
     def _on_set_current(self, msg, partner, now, mavlink2) -> None:
         if self.firmware is Firmware.PX4 and (self._upload is not None or self._download is not None):
@@ -692,7 +749,10 @@ class MockVehicle:
         cmd = msg.command
         result = C.MAV_RESULT_UNSUPPORTED
         reply = None
-        if cmd == C.MAV_CMD_DO_SET_MISSION_CURRENT:
+        owned = self.autopilot.command(msg, partner, now) if self.autopilot is not None else None
+        if owned is not None:
+            result, reply = owned
+        elif cmd == C.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = int(msg.param1)
             if seq == -1:
                 seq = self._current_seq
@@ -704,6 +764,9 @@ class MockVehicle:
         elif cmd == C.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == C.MAVLINK_MSG_ID_HEARTBEAT:
             result = C.MAV_RESULT_ACCEPTED  # one heartbeat at once, off the 1 Hz beat
             self._send_heartbeat()
+        elif cmd == C.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == C.MAVLINK_MSG_ID_MISSION_CURRENT:
+            result = C.MAV_RESULT_ACCEPTED
+            self._send_mission_current()
         elif cmd == C.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == C.MAVLINK_MSG_ID_HOME_POSITION:
             lat, lon, alt = self._home
             result = C.MAV_RESULT_ACCEPTED
