@@ -9,7 +9,8 @@
 # Climbs <= 8 deg: at most 2.5 m/s at 18 m/s (max_climb_rate 4 m/s; SIH climbs ~7 m/s).
 # Homes are geodetic (each UAV its own, 400 m apart, 1.15 km west of the origin); the origin's
 # height is 0 m AMSL because this airframe's home is at sea level (SIH_LOC_H0 0).
-# Links: PX4 instance N listens on UDP 18570+N and has system id N+1.
+# Links: PX4 instance N (system id N+1) sends its API link to UDP 14540+N from boot; listening
+# there (udpin) keeps one address across reconnects (PX4 answers only the first one that spoke).
 version: 1
 name: px4_sitl
 origin: {lat: 47.397742, lon: 8.545594, alt_amsl: 0.0}
@@ -34,12 +35,12 @@ uavs:
     start: [-1000, 600, 100]
     end: [1000, 600, 100]
     home: {lat: 47.399541, lon: 8.530337}
-    link: {url: "udpout:127.0.0.1:18570", sysid: 1}
+    link: {url: "udpin:127.0.0.1:14540", sysid: 1}
   - name: uav2
     start: [-1000, -600, 100]
     end: [1000, -600, 100]
     home: {lat: 47.395943, lon: 8.530337}
-    link: {url: "udpout:127.0.0.1:18571", sysid: 2}
+    link: {url: "udpin:127.0.0.1:14541", sysid: 2}
 ground_terminals:
   - {name: gt1, position: [-580, 750, 0]}
   - {name: gt2, position: [0, 250, 0]}

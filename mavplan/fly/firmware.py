@@ -80,6 +80,12 @@ class Autopilot(ABC):
         """True: DO_SET_MISSION_CURRENT first (ArduPilot); False: the MISSION_SET_CURRENT message (PX4)."""
         return True
 
+    @property
+    def clear_before_upload(self) -> bool:
+        """True: MISSION_CLEAR_ALL before each upload (PX4 keeps a finished mission's end index when the
+        same mission is uploaded again, and then refuses to arm: "Mission finished, landed")."""
+        return False
+
     # -- telemetry
 
     @abstractmethod

@@ -27,8 +27,9 @@ import numpy as np
 
 from mavplan.fly.firmware import Limits
 from mavplan.fly.vehicle import Vehicle
-from mavplan.link.client import MissionClient, Timing
+from mavplan.link.client import MissionClient, MissionError, Timing
 from mavplan.link.connection import mavlink
+from mavplan.mission.items import MissionType
 
 
 @dataclass
@@ -104,6 +105,11 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
     deadline = time.monotonic() + boot_wait_s
     while True:
         res.upload_attempts += 1
+        if ap.clear_before_upload:
+            try:
+                client.clear(MissionType.MISSION)
+            except MissionError as exc:
+                vehicle.log("upload", f"clearing the old mission failed ({exc}); uploading anyway")
         result = client.upload_plan(mission.plan)
         if result.verified:
             res.notes += result.notes

@@ -478,6 +478,19 @@ _BUSY_RESULTS = {mavlink.MAV_MISSION_ERROR, mavlink.MAV_MISSION_DENIED}
 _WAKE = object()  # put on a client's queue to wake it (cancel)
 
 
+def _wire_frame(item: MissionItem, mission_type: MissionType, autopilot: int | None) -> int:
+    """The frame an item is sent in: PX4 rally points in GLOBAL_RELATIVE_ALT (3), not its _INT twin (6).
+
+    PX4's RTL reads safe points only in frames GLOBAL (0) and GLOBAL_RELATIVE_ALT (3); one stored as 6 is
+    skipped with "RTL: unsupported MAV_FRAME", several times a second in flight (PX4 v1.17 SITL).
+    The read-back compares 3 and 6 as one frame (``_FRAME_NON_INT``).
+    """
+    if (autopilot == mavlink.MAV_AUTOPILOT_PX4 and mission_type == MissionType.RALLY
+            and item.frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+        return mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    return item.frame
+
+
 def _item_from_message(msg) -> MissionItem:
     return MissionItem(
         seq=msg.seq,
@@ -781,7 +794,7 @@ class MissionClient:
                 self._send(
                     "mission_item_int",
                     item.seq,
-                    item.frame,
+                    _wire_frame(item, mission_type, self.vehicle.autopilot if self.vehicle else None),
                     item.command,
                     item.current,
                     item.autocontinue,

@@ -1,0 +1,138 @@
+"""The PX4 fixed-wing adapter of :class:`~mavplan.fly.firmware.Autopilot`.
+
+What PX4 does, as measured in PX4 v1.17-dev SITL with its SIH fixed wing
+(tuned airframe, speed factor 4; docs/px4.md has the whole list):
+
+* modes: HEARTBEAT ``custom_mode`` carries the main mode in bits 16-23 and
+  the sub mode in bits 24-31 (PX4 ``px4_custom_mode.h``); AUTO.MISSION is
+  main 4 / sub 4, AUTO.LOITER 4 / 3, AUTO.RTL 4 / 5, set with
+  MAV_CMD_DO_SET_MODE (param1 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 main,
+  param3 sub), acked ACCEPTED.  A fresh vehicle sits in AUTO.LOITER;
+* arming: MAV_CMD_COMPONENT_ARM_DISARM is refused with a "Preflight Fail: ..."
+  STATUSTEXT while the estimator settles after boot ("heading estimate not
+  stable"); in AUTO.MISSION the armed vehicle takes off at once ("Takeoff
+  detected", runway take-off along the NAV_TAKEOFF item's course, climbing
+  about 7 m/s) and disarms by itself after the landing ("Disarmed by landing");
+* release: MAV_CMD_DO_SET_MISSION_CURRENT answers UNSUPPORTED (3); the
+  MISSION_SET_CURRENT message moves the vehicle off a NAV_LOITER_UNLIM hold;
+* speed: MAV_CMD_DO_CHANGE_SPEED type 0 (airspeed) is ACCEPTED at any value
+  and clamped to FW_AIRSPD_MIN..MAX (25 m/s flew 19.4 with MAX 20); -1 and -2
+  return to FW_AIRSPD_TRIM; the airspeed settles in about 16 vehicle seconds;
+  ground speed = 1.005 x airspeed in still air (SIH has no wind model);
+* waypoints: switched at NAV_ACC_RAD whatever the item's param2 (39.5 m with
+  NAV_ACC_RAD 40), so the switch distance the mission was built for must be
+  the vehicle's NAV_ACC_RAD (:mod:`mavplan.mission.preflight` checks it);
+* missions: a fixed-wing mission needs a landing (MIS_TKO_LAND_REQ 2); after
+  a finished mission, uploading the same mission again keeps its end index
+  (PX4 skips re-activation when the mission's CRC is unchanged) and arming
+  then reports "Mission finished, landed": clear the mission before upload;
+* integer parameters (MIS_TKO_LAND_REQ, ...) arrive byte-wise in PARAM_VALUE's
+  float (MAV_PARAM_TYPE_INT32): decoded here;
+* time: ``time_boot_ms`` runs at the speed factor (3.83-3.93 x the wall clock
+  at factor 4), and every instance has its own boot clock;
+* links: each instance's UDP links answer only the *first* address:port that
+  sent to them after boot (later clients from other ports get nothing), so a
+  ground station that reconnects must keep its port: listen with
+  ``udpin:127.0.0.1:14540+N`` (the API link sends there from boot) rather
+  than ``udpout`` from a fresh port.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from mavplan.fly.firmware import Autopilot, Command, Limits, ParameterVerdict
+from mavplan.link.connection import mavlink
+from mavplan.mission.items import Firmware
+from mavplan.mission.preflight import PX4_PARAMETERS, px4_mission_problems, switch_distance_of
+
+#: PX4 main modes (px4_custom_mode.h, PX4_CUSTOM_MAIN_MODE_*).
+MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
+#: AUTO sub modes (PX4_CUSTOM_SUB_MODE_AUTO_*); the names mavplan fly uses for the three it commands.
+AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "AUTO", 5: "RTL", 6: "LAND", 8: "FOLLOW", 9: "PRECLAND"}
+_SET = {"AUTO": (4, 4), "LOITER": (4, 3), "RTL": (4, 5)}
+#: PX4 parameters that are INT32 (sent byte-wise in PARAM_VALUE.param_value).
+INT_PARAMETERS = frozenset({"MIS_TKO_LAND_REQ"})
+
+
+def split_custom_mode(custom_mode: int) -> tuple[int, int]:
+    """(main mode, sub mode) of a PX4 HEARTBEAT ``custom_mode``."""
+    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
+
+
+def decode_int_parameter(value: float) -> int:
+    """The INT32 a PX4 PARAM_VALUE carries byte-wise in its float field."""
+    return int(struct.unpack("<i", struct.pack("<f", float(value)))[0])
+
+
+class Px4(Autopilot):
+    """PX4 fixed wing (MAV_AUTOPILOT_PX4, MAV_TYPE_FIXED_WING); see the module docstring."""
+
+    firmware = Firmware.PX4
+
+    def mode_name(self, custom_mode: int, base_mode: int) -> str:
+        if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return "UNKNOWN"
+        main, sub = split_custom_mode(custom_mode)
+        if main == 4:
+            return AUTO_SUB_MODES.get(sub, f"AUTO{sub}")
+        return MAIN_MODES.get(main, f"MODE{main}")
+
+    def set_mode(self, mode: str) -> Command:
+        main, sub = _SET[mode]
+        return Command(mavlink.MAV_CMD_DO_SET_MODE,
+                       (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub), 0, 0, 0, 0),
+                       f"mode {mode} ({main}/{sub})")
+
+    def change_airspeed(self, airspeed_m_s: float) -> Command:
+        # param1 0 = airspeed, param2 m/s, param3 -1 = throttle unchanged (PX4 clamps to FW_AIRSPD_MIN..MAX).
+        return Command(mavlink.MAV_CMD_DO_CHANGE_SPEED, (0.0, float(airspeed_m_s), -1.0, 0, 0, 0, 0),
+                       f"airspeed {airspeed_m_s:.1f}")
+
+    @property
+    def release_by_command(self) -> bool:
+        return False  # DO_SET_MISSION_CURRENT is UNSUPPORTED: MISSION_SET_CURRENT
+
+    @property
+    def clear_before_upload(self) -> bool:
+        return True  # a finished mission uploaded again keeps its end index
+
+    def stream_rates_hz(self) -> dict[int, float]:
+        m = mavlink
+        return {
+            m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+            m.MAVLINK_MSG_ID_VFR_HUD: 5.0,
+            m.MAVLINK_MSG_ID_MISSION_CURRENT: 2.0,
+            m.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 2.0,
+            m.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+            m.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+            m.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+            m.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        }
+
+    def parameter_names(self) -> list[str]:
+        return list(PX4_PARAMETERS)
+
+    def judge_parameters(self, values: dict[str, float], mission, vehicle_settings) -> ParameterVerdict:
+        """:func:`mavplan.mission.preflight.px4_mission_problems` on the decoded values; limits for clock keeping."""
+        decoded = {k: (float(decode_int_parameter(v)) if k in INT_PARAMETERS else float(v)) for k, v in values.items()}
+        verdict = ParameterVerdict(values=decoded)
+        verdict.problems += [f"{p.parameter} = {'not read' if p.value is None else f'{p.value:g}'}, "
+                             f"the mission needs {p.needed}" for p in px4_mission_problems(mission, decoded)]
+        if verdict.problems:
+            return verdict
+        lo, hi = decoded["FW_AIRSPD_MIN"], decoded["FW_AIRSPD_MAX"]
+        verdict.notes.append(f"hold radius {mission.release.hold_radius_m:.0f} m from the mission item "
+                             f"(NAV_LOITER_RAD {decoded.get('NAV_LOITER_RAD', float('nan')):g} m is not used)")
+        verdict.limits = Limits(
+            airspeed_min=max(lo, float(vehicle_settings.airspeed_min)),
+            airspeed_max=min(hi, float(vehicle_settings.airspeed_max)),
+            switch_distance_m=float(switch_distance_of(mission) or decoded["NAV_ACC_RAD"]),
+            loiter_radius_m=mission.release.hold_radius_m,
+            roll_limit_deg=decoded.get("FW_R_LIM"),
+        )
+        return verdict
+
+    def booting(self, status_text: str) -> bool:
+        text = status_text.lower()
+        return any(w in text for w in ("preflight fail", "estimate not stable", "ekf", "gps", "not ready", "calibrat"))
