@@ -9,6 +9,11 @@ bench's own recording on each simulator's second port, on one timeline
 (see sitl_tests/harness.py ``judge``), from the start passes to the end.
 
     MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py [--speedup 5] [--cases still,wind] [--json out.json]
+    MAVPLAN_PX4=/path/to/px4 python bench/fly_bench.py --cases px4 [--px4-speed-factor 4]
+
+Case ``px4``: missions/px4_sitl.yaml flown in PX4 SITL (SIH fixed wing, one
+instance per UAV, sitl_tests/px4_harness.py), still air only (SIH has no
+wind model), recorded on each instance's ground-station link.
 
 Targets (the issue's): cross-track p95 <= 15 m, clock error p95 <= 30 m,
 arrival within 2 s of t0 + T, start passes within 1 s, separation never
@@ -32,8 +37,10 @@ from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
 from sitl_tests.harness import arduplane_paths, fly_and_judge  # noqa: E402
+from sitl_tests.px4_harness import fly_px4_and_judge, px4_root  # noqa: E402
 
-CASES = {"still": [], "wind": ["--sim-wind", "6,0,1"]}
+CASES = {"still": [], "wind": ["--sim-wind", "6,0,1"], "px4": []}
+PX4_CASES = {"px4"}
 MODES = {"clock keeping": [], "missions alone": ["--no-clock-keeping"]}
 
 
@@ -44,28 +51,46 @@ def _f(x, fmt=".1f") -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speedup", type=int, default=5)
+    ap.add_argument("--px4-speed-factor", type=int, default=4)
     ap.add_argument("--cases", default="still,wind")
     ap.add_argument("--modes", default="clock keeping,missions alone")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--work", type=Path, default=None, help="keep plans, flights and simulator logs here")
     args = ap.parse_args()
     paths = arduplane_paths()
-    if paths is None:
-        print("MAVPLAN_ARDUPLANE is not set: nothing to fly", file=sys.stderr)
+    px4 = px4_root()
+    cases = args.cases.split(",")
+    if paths is None and any(c not in PX4_CASES for c in cases):
+        print("MAVPLAN_ARDUPLANE is not set: the ArduPlane cases are skipped", file=sys.stderr)
+        cases = [c for c in cases if c in PX4_CASES]
+    if px4 is None and any(c in PX4_CASES for c in cases):
+        print("MAVPLAN_PX4 is not set: the PX4 cases are skipped", file=sys.stderr)
+        cases = [c for c in cases if c not in PX4_CASES]
+    if not cases:
+        print("nothing to fly", file=sys.stderr)
         return 2
     console = Console(width=200)
     rows = []
     with tempfile.TemporaryDirectory(prefix="fly_bench_") as scratch:
         tmp = str(args.work.resolve()) if args.work else scratch
-        planned = Path(tmp) / "plan"
-        subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/plane_sitl.yaml"), "-o", str(planned),
-                        "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
-        for case in args.cases.split(","):
+        plans = {}
+        for scenario in {"px4_sitl" if c in PX4_CASES else "plane_sitl" for c in cases}:
+            plans[scenario] = Path(tmp) / f"plan_{scenario}"
+            subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / f"missions/{scenario}.yaml"), "-o",
+                            str(plans[scenario]), "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
+        for case in cases:
             for mode in args.modes.split(","):
                 work = Path(tmp) / f"{case}_{mode.replace(' ', '_')}"
                 started = time.monotonic()
                 try:
-                    ev, report, _ = fly_and_judge(paths, planned, work, CASES[case] + MODES[mode], speedup=args.speedup)
+                    if case in PX4_CASES:
+                        assert px4 is not None
+                        ev, report, _ = fly_px4_and_judge(px4, plans["px4_sitl"], work, CASES[case] + MODES[mode],
+                                                          speed_factor=args.px4_speed_factor)
+                    else:
+                        assert paths is not None
+                        ev, report, _ = fly_and_judge(paths, plans["plane_sitl"], work, CASES[case] + MODES[mode],
+                                                      speedup=args.speedup)
                 except AssertionError as exc:
                     console.print(f"{case} / {mode}: flight failed: {str(exc)[:2000]}")
                     continue
@@ -78,8 +103,9 @@ def main() -> int:
                                  "throughput_planned": ev["throughput_planned_bits_per_hz"],
                                  "throughput_realized": ev["throughput_realized_bits_per_hz"]})
                 console.print(f"{case} / {mode}: flown in {wall:.0f} s wall")
-    table = Table(title="mavplan fly in ArduPlane SITL (missions/plane_sitl.yaml; bench's own recording)")
-    for col in ("wind", "mode", "UAV", "x-track med/p95/max m", "clock err med/p95 m", "arrival s",
+    table = Table(title="mavplan fly in SITL (ArduPlane: missions/plane_sitl.yaml, px4: missions/px4_sitl.yaml "
+                        "in PX4 SIH; bench's own recording)")
+    for col in ("case", "mode", "UAV", "x-track med/p95/max m", "clock err med/p95 m", "arrival s",
                 "start spread s", "min sep m", "throughput flown/planned"):
         table.add_column(col)
     for r in rows:

@@ -27,13 +27,19 @@ UDP link after boot):
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+from mavplan.fly.plan import load_fleet_plan
+from mavplan.geodesy import enu_to_geodetic
+from sitl_tests.harness import Observer, judge
 
 
 def px4_root() -> Path | None:
@@ -141,3 +147,44 @@ def stop_px4_instances(instances: list[Px4Instance]) -> None:
         except subprocess.TimeoutExpired:
             inst.process.kill()
             inst.process.wait(timeout=5.0)
+
+
+def fly_px4_and_judge(root: Path, planned: Path, tmp_path: Path, extra: list[str], *,
+                      speed_factor: int = 4) -> tuple[dict, dict, str]:
+    """Start one PX4 per UAV, fly ``planned`` with ``mavplan fly``, judge from the observers; always stop PX4."""
+    fleet = load_fleet_plan(planned)
+    homes = []
+    for u in fleet.uavs:
+        lat, lon, _h = enu_to_geodetic(*u.home_enu, fleet.origin)
+        homes.append((float(lat), float(lon)))
+    instances = start_px4_instances(root, tmp_path / "sitl", homes, speed_factor=speed_factor)
+    observers: dict[str, Observer] = {}
+    try:
+        for u, inst in zip(fleet.uavs, instances):  # first partner of each ground-station link
+            observers[u.name] = Observer(inst.observer_url, fleet.origin).start()
+        links = []
+        for u, inst in zip(fleet.uavs, instances):
+            links += ["--link", f"{u.name}={inst.url}"]
+        out = tmp_path / "flight"
+        try:
+            proc = subprocess.run([sys.executable, "-m", "mavplan", "fly", str(planned), *links, "--no-live",
+                                   "-o", str(out), *extra], capture_output=True, text=True, timeout=1200)
+        except subprocess.TimeoutExpired as exc:
+            raise AssertionError(f"mavplan fly did not finish in 1200 s:\n{str(exc.stdout)[-3000:]}") from None
+        # PX4 completes the last waypoint NAV_ACC_RAD early: record on until both reached their ends
+        time.sleep(40.0 / speed_factor)
+        for o in observers.values():
+            o.stop()
+        assert proc.returncode == 0, f"mavplan fly exited {proc.returncode}:\n{proc.stdout[-4000:]}\n{proc.stderr[-2000:]}"
+        report = json.loads((out / "flight.json").read_text())
+        for u in fleet.uavs:
+            assert (out / f"{u.name}.tlog").stat().st_size > 10_000, f"{u.name}.tlog nearly empty"
+        for inst in instances:
+            log = (inst.workdir / "px4.log").read_text(errors="replace")
+            assert "unsupported MAV_FRAME" not in log, f"PX4 -i {inst.number} rejected a frame: see {inst.workdir}/px4.log"
+        return judge(fleet, observers), report, proc.stdout
+    finally:
+        for o in observers.values():
+            if not o._stop.is_set():
+                o.stop()
+        stop_px4_instances(instances)

@@ -1,0 +1,67 @@
+"""``mavplan fly`` on missions/px4_sitl.yaml's two UAVs in real PX4 SITL (SIH fixed wing).
+
+Needs ``MAVPLAN_PX4`` (a PX4 SITL folder with ``bin/`` and ``etc/``; skipped with
+the reason without it).  The test plans the scenario, starts one PX4 process per
+UAV (:mod:`sitl_tests.px4_harness`: free instance numbers, own fresh working
+directory, speed factor 4, the plan's homes), runs ``mavplan fly`` as a user
+would (a subprocess, on each instance's API link ``udpin:127.0.0.1:14540+N``),
+and judges the flight from *its own* recording on each instance's
+ground-station link (``udpout:127.0.0.1:18570+N``), not from the controller's
+estimates (:func:`sitl_tests.harness.judge`: every instance's boot clock fitted
+against the local clock, t = 0 the mean of the start passes).
+
+PX4's SIH has no wind model, so PX4 flies in still air only (wind cases fly
+on ArduPlane).  The bounds are the issue's targets with room for one run under
+a loaded CI machine (bench/fly_bench.py reports the figures against the
+targets themselves): start spread 2 s, cross-track p95 30 m, clock error p95
+90 m, arrival within 5 s, separation never below d_min.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mavplan.fly.plan import load_fleet_plan
+from sitl_tests.px4_harness import fly_px4_and_judge, px4_root
+
+ROOT = Path(__file__).resolve().parents[1]
+BOUNDS = {"start_spread_s": 2.0, "cross_track_p95_m": 30.0, "clock_error_p95_m": 90.0, "arrival_s": 5.0}
+
+
+@pytest.fixture(scope="module")
+def px4():
+    root = px4_root()
+    if root is None:
+        pytest.skip("MAVPLAN_PX4 is not set (a PX4 SITL folder with bin/px4 and etc/); see sitl_tests/README.md")
+    if not (root / "bin" / "px4").is_file() or not (root / "etc").is_dir():
+        pytest.fail(f"MAVPLAN_PX4={root}: bin/px4 or etc/ missing")
+    return root
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("px4_sitl")
+    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/px4_sitl.yaml"), "-o", str(out),
+                    "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
+    return out
+
+
+def test_px4_fleet_flies_the_plan_on_its_clock(px4, planned, tmp_path):
+    ev, report, stdout = fly_px4_and_judge(px4, planned, tmp_path, [])
+    fleet = load_fleet_plan(planned)
+    lines = [f"start spread {ev['start_spread_s']:.2f} s, min separation {ev['min_separation_m']:.0f} m"]
+    for n, r in ev["uavs"].items():
+        lines.append(f"{n}: cross-track p95 {r['cross_track_m']['p95']:.1f} m, clock error p95 "
+                     f"{r['clock_error_m']['p95']:.1f} m, arrival {r['arrival_error_s']} s")
+    text = "\n".join(lines) + "\n" + stdout[-2000:]
+    assert ev["start_spread_s"] <= BOUNDS["start_spread_s"], text
+    assert ev["min_separation_m"] >= fleet.d_min, text
+    for r in ev["uavs"].values():
+        assert r["cross_track_m"]["p95"] <= BOUNDS["cross_track_p95_m"], text
+        assert r["clock_error_m"]["p95"] <= BOUNDS["clock_error_p95_m"], text
+        assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= BOUNDS["arrival_s"], text
+    assert report["ok"] is True and report["alarm"] is None, report.get("alarm")

@@ -1,0 +1,91 @@
+"""The PX4 adapter of ``mavplan fly``: mode encoding, commands, parameters (no vehicle needed)."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from mavplan.fly.firmware import autopilot_for
+from mavplan.fly.px4 import Px4, decode_int_parameter, split_custom_mode
+from mavplan.link.connection import mavlink
+from mavplan.mission.builder import build_vehicle_plans
+from mavplan.mission.items import Firmware
+from mavplan.model import NO_GT
+from mavplan.scenario import parse_scenario
+from mavplan.solution import Solution
+
+ROOT = Path(__file__).resolve().parents[2]
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+def _encoded_int(value: int) -> float:
+    """An INT32 parameter as PX4 puts it in PARAM_VALUE's float (byte-wise)."""
+    return struct.unpack("<f", struct.pack("<i", value))[0]
+
+
+#: The tuned SIH airframe as read from PX4 v1.17 SITL (MIS_TKO_LAND_REQ arrives byte-wise).
+SIH_READ = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_TRIM": 15.0, "FW_AIRSPD_MAX": 20.0, "NAV_ACC_RAD": 40.0,
+            "NAV_LOITER_RAD": 80.0, "FW_R_LIM": 50.0, "FW_T_CLMB_MAX": 8.0, "FW_T_SINK_MAX": 5.0,
+            "FW_LND_ANG": 5.0, "MIS_TKO_LAND_REQ": _encoded_int(2)}
+
+
+def test_heartbeat_modes_seen_in_px4_sitl_are_named():
+    px4 = autopilot_for(Firmware.PX4)
+    assert isinstance(px4, Px4)
+    assert split_custom_mode(50593792) == (4, 3)  # a fresh SIH vehicle's HEARTBEAT: AUTO.LOITER
+    assert px4.mode_name(50593792, CUSTOM) == "LOITER"
+    assert px4.mode_name((4 << 16) | (4 << 24), CUSTOM) == "AUTO"  # AUTO.MISSION
+    assert px4.mode_name((4 << 16) | (5 << 24), CUSTOM) == "RTL"
+    assert px4.mode_name(3 << 16, CUSTOM) == "POSCTL"
+    assert px4.mode_name(0, 0) == "UNKNOWN"
+
+
+@pytest.mark.parametrize("mode, main, sub", [("AUTO", 4, 4), ("LOITER", 4, 3), ("RTL", 4, 5)])
+def test_set_mode_is_do_set_mode_with_main_and_sub_mode(mode, main, sub):
+    cmd = Px4().set_mode(mode)
+    assert cmd.command == mavlink.MAV_CMD_DO_SET_MODE and cmd.params[:3] == (CUSTOM, main, sub)
+    assert Px4().mode_name((main << 16) | (sub << 24), CUSTOM) == mode  # what it sets is what it reads
+
+
+def test_airspeed_release_and_upload_rules():
+    px4 = Px4()
+    cmd = px4.change_airspeed(13.5)
+    assert cmd.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and cmd.params[:3] == (0.0, 13.5, -1.0)
+    assert px4.release_by_command is False  # DO_SET_MISSION_CURRENT is UNSUPPORTED on PX4
+    assert px4.clear_before_upload is True
+    assert decode_int_parameter(_encoded_int(2)) == 2 and decode_int_parameter(_encoded_int(-7)) == -7
+    assert px4.booting("Preflight Fail: heading estimate not stable")
+
+
+def _px4_mission():
+    doc = yaml.safe_load((ROOT / "missions/px4_sitl.yaml").read_text())
+    doc["time"] = {"horizon": 40.0, "slot": 2.0}
+    doc["uavs"][0].update(start=[-300, 600, 100], end=[300, 600, 100])  # 15 m/s east
+    doc["uavs"][1].update(start=[-300, -600, 100], end=[300, -600, 100])
+    scenario = parse_scenario(doc)
+    f = np.linspace(0.0, 1.0, 21)[:, None]
+    traj = np.array([s + f * (e - s) for s, e in zip(scenario.starts, scenario.ends)])
+    solution = Solution(scenario_name=scenario.name, scheme="joint", slot_s=2.0, uav_names=list(scenario.uav_names),
+                        trajectories=traj, gt_names=list(scenario.gt_names), schedule=np.full((20, 2), NO_GT),
+                        power_w=np.zeros((scenario.n_gts, 20)), throughput_bits_per_hz=0.0)
+    return scenario, build_vehicle_plans(solution, scenario, Firmware.PX4)[0]
+
+
+def test_judge_parameters_accepts_the_sih_airframe_and_gives_the_clock_keeping_band():
+    scenario, mission = _px4_mission()
+    verdict = Px4().judge_parameters(SIH_READ, mission, scenario.vehicle)
+    assert verdict.problems == [] and verdict.values["MIS_TKO_LAND_REQ"] == 2.0
+    assert verdict.limits is not None
+    assert (verdict.limits.airspeed_min, verdict.limits.airspeed_max) == (10.0, 20.0)
+    assert verdict.limits.switch_distance_m == 40.0
+
+
+def test_judge_parameters_refuses_a_vehicle_slower_than_the_plan():
+    scenario, mission = _px4_mission()
+    verdict = Px4().judge_parameters(dict(SIH_READ, FW_AIRSPD_MAX=14.0), mission, scenario.vehicle)
+    assert verdict.limits is None
+    assert any(p.startswith("FW_AIRSPD_MAX = 14, the mission needs airspeed 15.0 m/s") for p in verdict.problems), verdict.problems
