@@ -8,7 +8,7 @@ Phases (each vehicle's state in brackets; see docs/fly.md):
    failure stops here, nothing armed, exit 1 [preflight ok];
 3. launch, staggered: a vehicle is armed (retrying while refused, the refusal
    text shown) and switched to AUTO once the one before it is past its
-   take-off and ``2 d_min`` from this one's home [arming, takeoff, to hold,
+   take-off or ``10 d_min`` from this one's home [arming, takeoff, to hold,
    holding];
 4. synchronized start (:mod:`mavplan.fly.sync`) once every vehicle holds
    [waiting release, lead-in];
@@ -44,6 +44,8 @@ from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
 from mavplan.link.client import Link, MissionClient, MissionError
 from mavplan.link.connection import mavlink
 
+#: A vehicle launches when the one before it holds or is this many d_min from its home (shared homes).
+LAUNCH_CLEAR_D_MIN = 10.0
 #: States after which a vehicle is past its take-off (the separation watch covers it).
 AIRBORNE = {"to hold", "holding", "waiting release", "lead-in", "timed", "done"}
 
@@ -396,7 +398,7 @@ class Flight:
                     return
 
     def _launch_turns(self) -> None:
-        """Let the next vehicle launch once the one before is past take-off and 2 d_min from its home."""
+        """Let the next vehicle launch once the one before holds, or is LAUNCH_CLEAR_D_MIN d_min from its home."""
         for i, v in enumerate(self.vehicles):
             go = self.launch_go[v.name]
             if go.is_set():
@@ -407,7 +409,7 @@ class Flight:
             prev = self.vehicles[i - 1]
             if prev.state in AIRBORNE and prev.telemetry.enu is not None:
                 d = float(np.linalg.norm((prev.telemetry.enu - v.plan.home_enu)[:2]))
-                if d > 2 * self.fleet.d_min:
+                if d > LAUNCH_CLEAR_D_MIN * self.fleet.d_min or prev.state not in ("to hold",):
                     go.set()
             return
 

@@ -1,0 +1,134 @@
+"""``mavplan fly`` end to end against the mock vehicle's kinematic fixed wing, over real UDP.
+
+The mock (mavplan.link.mock_vehicle, ``fly=True``) flies its mission with a
+kinematic model at a speed-up, speaks MAVLink like ArduPlane SITL (arming
+refused for its first seconds, NO_SPACE before its storage is up, modes,
+DO_CHANGE_SPEED, DO_SET_MISSION_CURRENT, streams), and has its own boot clock
+per vehicle (``boot_offset_s``), so the fleet clock is exercised too.  Bounds
+are loose (a kinematic model, a loaded machine): what is asserted is that
+the flight completes, starts together and stays on the plan's clock to tens
+of metres; bench/fly_bench.py measures the real simulator.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from mavplan.fly.flight import Flight, FlyOptions
+from mavplan.fly.plan import load_fleet_plan
+from mavplan.link.connection import mavlink, mavutil
+from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig, Rejection
+
+SPEEDUP = 20.0
+
+
+def _configs(**kw):
+    return [MockVehicleConfig(sysid=i, fly=True, speedup=SPEEDUP, boot_offset_s=37.0 * i, **kw) for i in (1, 2)]
+
+
+def _fly(plane_sitl_dir, out, fleet, *extra):
+    args = [sys.executable, "-m", "mavplan", "fly", str(plane_sitl_dir), "--link", f"uav1={fleet.urls[0]}",
+            "--link", f"uav2={fleet.urls[1]}", "--no-live", "-o", str(out), *extra]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.timeout(240)
+def test_two_mock_planes_fly_the_plan_together_and_record_it(plane_sitl_dir, tmp_path):
+    out = tmp_path / "flight"
+    with MockFleet(_configs()) as fleet:
+        proc = _fly(plane_sitl_dir, out, fleet)
+        stdout, _ = proc.communicate(timeout=200)
+        modes = [v.flight().mode for v in fleet.vehicles]
+    assert proc.returncode == 0, stdout[-3000:]
+    report = json.loads((out / "flight.json").read_text())
+    assert report["ok"] and {v["state"] for v in report["vehicles"].values()} == {"done"}
+    assert modes == ["AUTO", "AUTO"]  # left in the mission's own end loiter, as the output says
+    ev = report["evaluation"]
+    assert ev["start_spread_s"] is not None and ev["start_spread_s"] <= 2.0, ev
+    assert ev["min_separation_m"] >= ev["d_min_m"]
+    for r in ev["uavs"].values():
+        assert r["clock_error_m"]["p95"] <= 80.0, r
+        assert abs(r["arrival_error_s"]) <= 5.0, r
+    planned, realized = ev["throughput_planned_bits_per_hz"], ev["throughput_realized_bits_per_hz"]
+    assert abs(realized - planned) <= 0.15 * planned
+    # the two vehicles' t0 lie on their own boot clocks, 37 s apart like the clocks themselves
+    t0 = [report["vehicles"][n]["t0_boot_s"] for n in ("uav1", "uav2")]
+    assert t0[1] - t0[0] == pytest.approx(37.0, abs=1.0)
+    # the tlog holds the vehicle's positions and our airspeed commands, readable by pymavlink
+    conn = mavutil.mavlink_connection(str(out / "uav1.tlog"))
+    kinds, speeds = set(), 0
+    while (m := conn.recv_match()) is not None:
+        kinds.add(m.get_type())
+        if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            speeds += 1
+    assert {"GLOBAL_POSITION_INT", "HEARTBEAT", "MISSION_ITEM_INT", "COMMAND_LONG"} <= kinds
+    assert speeds >= 5
+    assert (out / "flight_track.png").stat().st_size > 0 and (out / "flight_clock.png").stat().st_size > 0
+
+
+@pytest.mark.timeout(240)
+def test_ctrl_c_puts_every_vehicle_in_loiter_and_names_their_states(plane_sitl_dir, tmp_path):
+    with MockFleet(_configs()) as fleet:
+        proc = _fly(plane_sitl_dir, tmp_path / "flight", fleet, "--no-figures")
+        lines: list[str] = []
+
+        def read() -> None:
+            assert proc.stdout is not None
+            for line in proc.stdout:
+                lines.append(line)
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 150
+        while not any("uav1: AUTO, taking off" in ln for ln in lines):
+            assert proc.poll() is None and time.monotonic() < deadline, "".join(lines)
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+        reader.join(timeout=5)
+        modes = {v.config.sysid: v.flight().mode for v in fleet.vehicles}
+    text = "".join(lines)
+    assert proc.returncode == 1, text
+    assert "Ctrl-C" in text and "uav1: aborted: LOITER" in text
+    assert "uav2:" in text.split("outputs:")[-1]  # every vehicle's state is named
+    assert modes[1] == "LOITER"
+
+
+def test_preflight_refuses_a_vehicle_whose_airspeed_range_the_mission_exceeds(plane_sitl_dir, tmp_path):
+    cfgs = [MockVehicleConfig(sysid=1, fly=True, speedup=SPEEDUP, params={"AIRSPEED_MAX": 20.0}),
+            MockVehicleConfig(sysid=2, fly=True, speedup=SPEEDUP)]
+    with MockFleet(cfgs) as fleet:
+        proc = _fly(plane_sitl_dir, tmp_path / "flight", fleet, "--no-figures")
+        stdout, _ = proc.communicate(timeout=120)
+        armed = [v.flight().armed for v in fleet.vehicles]
+    assert proc.returncode == 1, stdout
+    assert "preflight failed, nothing armed" in stdout and "AIRSPEED_MAX" in stdout and "uav1" in stdout
+    assert armed == [False, False]
+
+
+def test_upload_to_a_booting_vehicle_is_retried_until_it_takes(plane_sitl_dir, tmp_path):
+    fleet_plan = load_fleet_plan(plane_sitl_dir)
+    cfgs = [MockVehicleConfig(sysid=i, fly=True, speedup=4.0,
+                              reject=Rejection(mavlink.MAV_MISSION_NO_SPACE, times=2) if i == 1 else None)
+            for i in (1, 2)]
+    with MockFleet(cfgs) as fleet:
+        for u, url in zip(fleet_plan.uavs, fleet.urls):
+            u.link = type(u.link)(url, u.link.sysid, u.link.compid)  # type: ignore[union-attr, misc]
+        flight = Flight(fleet_plan, FlyOptions(out_dir=tmp_path / "f", live=False, figures=False))
+        try:
+            flight.connect()
+            flight.run_preflight()
+        finally:
+            flight._close()
+    # (a refused MISSION_COUNT may be answered twice within one upload: the client re-sends it)
+    assert flight.preflight["uav1"].upload_attempts >= 2
+    assert any("still booting" in e.text for e in flight.vehicles[0].events)
+    assert flight.preflight["uav2"].upload_attempts == 1
+    assert all(r.ok for r in flight.preflight.values())
