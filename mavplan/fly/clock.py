@@ -8,10 +8,13 @@ since its own t0):
   ``s`` the arc length along the planned trajectory (:meth:`UavPlan.locate`).
   Before t0 (the lead-in) the plan is extended backwards along the lead-in
   line at the first slot's speed, so the same law brings the UAV to q0 at t0;
-* wanted ground speed ``v = v_plan(t + lead_s) + e / tau_s``: the plan's speed
-  a little ahead (DO_CHANGE_SPEED takes seconds to settle) plus a
-  proportional correction with time constant ``tau_s``, clipped to the plan's
-  ``v_min..v_max``;
+* wanted ground speed ``v = v_plan(t + lead_s) + (e + int e dt / integral_s) / tau_s``:
+  the plan's speed a little ahead (DO_CHANGE_SPEED takes seconds to settle)
+  plus a proportional correction with time constant ``tau_s`` and a slow
+  integral one (an airframe that does not quite reach its commanded airspeed
+  would otherwise stay behind), clipped to ``v_min..v_max`` (the plan's range
+  with a margin to catch up, set by the caller); the integral stops while a
+  limit holds the command;
 * airspeed ``v / r`` with ``r`` the ground/air speed ratio *measured in
   flight*: an exponential average (time constant ``ratio_tau_s``) of
   ground speed / airspeed over the last seconds, so wind along the track and
@@ -71,12 +74,14 @@ class ClockKeeper:
     """The law of the module docstring for one UAV."""
 
     def __init__(self, plan: UavPlan, *, airspeed_min: float, airspeed_max: float, v_min: float, v_max: float,
-                 tau_s: float = 6.0, lead_s: float = 6.0, min_change: float = 0.3, refresh_s: float = 2.0,
-                 ratio: RatioEstimator | None = None):
+                 tau_s: float = 6.0, lead_s: float = 6.0, integral_s: float = 40.0, min_change: float = 0.3,
+                 refresh_s: float = 2.0, ratio: RatioEstimator | None = None):
         self.plan = plan
         self.airspeed_min, self.airspeed_max = airspeed_min, airspeed_max
         self.v_min, self.v_max = v_min, v_max
-        self.tau_s, self.lead_s = tau_s, lead_s
+        self.tau_s, self.lead_s, self.integral_s = tau_s, lead_s, integral_s
+        self._integral = 0.0  # m s: the along-track error integrated over the vehicle's time
+        self._last_t: float | None = None
         self.min_change, self.refresh_s = min_change, refresh_s
         self.ratio = ratio or RatioEstimator()
         self.state = ClockState()
@@ -120,9 +125,15 @@ class ClockKeeper:
         r = self.ratio.value or 1.0
         st.ratio = r
         v_ff = self.plan.speed_at(max(t + self.lead_s, 0.0))
-        wanted = float(np.clip(v_ff + st.along_error_m / self.tau_s, self.v_min, self.v_max))
+        dt = 0.0 if self._last_t is None else max(0.0, min(boot_s - self._last_t, 2.0))
+        self._last_t = boot_s
+        raw = v_ff + (st.along_error_m + self._integral / self.integral_s) / self.tau_s
+        wanted = float(np.clip(raw, self.v_min, self.v_max))
+        unclipped = float(np.clip(wanted / r, self.airspeed_min, self.airspeed_max))
+        if wanted == raw and self.airspeed_min < unclipped < self.airspeed_max:
+            self._integral += st.along_error_m * dt  # no wind-up while a limit holds the command
         st.wanted_ground = wanted
-        cmd = round(float(np.clip(wanted / r, self.airspeed_min, self.airspeed_max)), 1)
+        cmd = round(unclipped, 1)
         if self._last_sent is not None:
             last_t, last_v = self._last_sent
             if abs(cmd - last_v) < self.min_change and boot_s - last_t < self.refresh_s:

@@ -44,6 +44,9 @@ from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
 from mavplan.link.client import Link, MissionClient, MissionError
 from mavplan.link.connection import mavlink
 
+#: Ground speeds the clock keeper may ask for, as fractions of the plan's v_min / v_max: room to catch
+#: up (the airspeed stays inside the vehicle's and the scenario's airspeed limits in any case).
+CATCH_UP_LOW, CATCH_UP_HIGH = 0.8, 1.2
 #: A vehicle launches when the one before it holds or is this many d_min from its home (shared homes).
 LAUNCH_CLEAR_D_MIN = 10.0
 #: States after which a vehicle is past its take-off (the separation watch covers it).
@@ -292,7 +295,8 @@ class Flight:
         v.set_state("waiting release")
         release_at = self.release_boot[v.name]
         # send the release a little early: the command's trip and the firmware's reaction (vehicle seconds)
-        latency_boot = 0.15 * v.clock.rate
+        # (released before the tangent point it only keeps turning a little longer; after it, it must turn back)
+        latency_boot = 1.0 + 0.15 * v.clock.rate
         self._wait(lambda: v.now_boot_s() >= release_at - latency_boot, self.opt.max_wall_s, "release time", v)
         client = self.clients[v.name]
         client.set_current(rel.release_seq)
@@ -306,7 +310,7 @@ class Flight:
         lim = self.limits[v.name]
         sc = self.fleet.scenario.limits  # type: ignore[attr-defined]
         keeper = ClockKeeper(v.plan, airspeed_min=lim.airspeed_min, airspeed_max=lim.airspeed_max,
-                             v_min=sc.v_min, v_max=sc.v_max, ratio=self.ratios[v.name])
+                             v_min=CATCH_UP_LOW * sc.v_min, v_max=CATCH_UP_HIGH * sc.v_max, ratio=self.ratios[v.name])
         self.keepers[v.name] = keeper
         t0 = self.clock.t0_boot[v.name]
         last_timed = m.timed_seqs[-1]
