@@ -74,12 +74,14 @@ class HoldTracker:
 
     @property
     def radius(self) -> float:
-        return float(np.mean([s[2] for s in self._samples])) if self._samples else math.nan
+        samples = tuple(self._samples)
+        return float(np.mean([s[2] for s in samples])) if samples else math.nan
 
     def _time_of(self, unwrapped: float) -> float | None:
         """When the vehicle was at ``unwrapped`` angle (interpolated), None if outside the history."""
-        t = np.array([s[0] for s in self._samples])
-        a = np.array([s[1] for s in self._samples])
+        samples = tuple(self._samples)  # one C-level copy: the pilot thread appends while the fleet reads
+        t = np.array([s[0] for s in samples])
+        a = np.array([s[1] for s in samples])
         if self.omega < 0:
             a, t = -a, t
             unwrapped = -unwrapped
