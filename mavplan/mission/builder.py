@@ -41,6 +41,7 @@ Mission layout (seq numbers for ArduPilot; PX4 has no home item, so subtract 1):
     5  NAV_WAYPOINT         q0, the first trajectory point (planned time 0)
     .. NAV_WAYPOINT ...     the simplified timed trajectory, DO_CHANGE_SPEED after the waypoint
                             whose completion must trigger it
+    .. NAV_WAYPOINT         PX4 only: run-out, one switch distance beyond qN on the last course
     .. DO_CHANGE_SPEED      back to cruise_speed after the last timed waypoint
     .. end: NAV_LOITER_UNLIM at the end point | NAV_RETURN_TO_LAUNCH |
             land: ArduPilot DO_LAND_START (with the approach location), NAV_LOITER_TO_ALT
@@ -544,6 +545,19 @@ def _landing(items: _ItemList, fw: Firmware, end_enu: np.ndarray, home: np.ndarr
     return start
 
 
+def _px4_run_out(points: np.ndarray, switch_m: float) -> np.ndarray | None:
+    """PX4's run-out waypoint: ``switch_m`` beyond the last timed point along the last leg (None: no leg)."""
+    if len(points) < 2 or switch_m <= 0:
+        return None
+    last = points[-1] - points[-2]
+    norm = float(np.linalg.norm(last[:2]))
+    if norm < 1e-6:
+        return None
+    out = points[-1].copy()
+    out[:2] += switch_m * last[:2] / norm
+    return out
+
+
 def _lead_in_legs(v_lead: float, c0: float, hold_seq: int, radius: float, release_seq: int,
                   release_point: np.ndarray, a_point: np.ndarray, q0: np.ndarray, q0_seq: int,
                   limits: VehicleLimits) -> list[Leg]:
@@ -651,6 +665,11 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
         timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=wp_p2, p4=wp_yaw))
         for air in triggers.get(k, []):
             items.change_speed(air)
+    run_out = _px4_run_out(speed.points, wp_p2) if fw is Firmware.PX4 else None
+    if run_out is not None:
+        # PX4 leaves a waypoint `switch` before it: one that far beyond the end makes it pass q_N
+        # on course and at the plan's speed, switching exactly there (SIH turned back 40 m early).
+        items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, run_out, p2=wp_p2, p4=wp_yaw)
     if abs(speed.commands[-1].airspeed_m_s - cruise_air) > 0.05:
         items.change_speed(cruise_air)
 
@@ -660,6 +679,8 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     geometry.circles.append(("hold", hold, radius))
     geometry.add_polyline("lead-in", np.array([release_point, a_point, q0]))
     geometry.add_polyline("timed path", speed.points)
+    if run_out is not None:
+        geometry.add_polyline("run-out", np.array([speed.points[-1], run_out]))
     legs = _lead_in_legs(p.lead_ground_speed, speed.commands[0].airspeed_m_s, hold_seq, radius, release_seq,
                          release_point, a_point, q0, timed_seqs[0], limits)
     legs += _timed_legs(speed, timed_seqs, a_point, p.lead_ground_speed, limits)

@@ -119,21 +119,25 @@ def test_px4_mission_has_no_home_and_appends_a_landing_after_the_loiter():
         ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT"),  # 3 A = release seq
         ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT"),  # 4 q0
         ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT"),  # 5 qN
-        ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT"),  # 6 end
-        ("DO_LAND_START", "MISSION"),  # 7 (MIS_TKO_LAND_REQ=2 wants a landing)
-        ("NAV_LOITER_TO_ALT", "GLOBAL_RELATIVE_ALT_INT"),  # 8 approach loiter
-        ("NAV_LAND", "GLOBAL_RELATIVE_ALT_INT"),  # 9 at home
+        ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT"),  # 6 run-out: PX4 leaves qN on course
+        ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT"),  # 7 end
+        ("DO_LAND_START", "MISSION"),  # 8 (MIS_TKO_LAND_REQ=2 wants a landing)
+        ("NAV_LOITER_TO_ALT", "GLOBAL_RELATIVE_ALT_INT"),  # 9 approach loiter
+        ("NAV_LAND", "GLOBAL_RELATIVE_ALT_INT"),  # 10 at home
     ]
     m = b.plan.mission
     assert m[0].current == 1 and sum(it.current for it in m) == 1
     assert math.isnan(m[0].param4) and m[0].z == 50.0
     home = _home_geodetic(scenario, scenario.uav_homes[0])
     assert (m[0].x, m[0].y) != (round(float(home[0]) * 1e7), round(float(home[1]) * 1e7))  # a real course point
-    assert (m[7].x, m[7].y, m[7].z) == (0, 0, 0.0)
-    assert m[8].param1 == 1.0 and m[8].param2 >= 80.0 and m[8].z == 40.0
-    assert m[9].z == 0.0 and math.isnan(m[9].param4)
-    assert any("MIS_TKO_LAND_REQ" in n and "seq 7" in n for n in b.notes)
+    assert (m[8].x, m[8].y, m[8].z) == (0, 0, 0.0)
+    assert m[9].param1 == 1.0 and m[9].param2 >= 80.0 and m[9].z == 40.0
+    assert m[10].z == 0.0 and math.isnan(m[10].param4)
+    assert any("MIS_TKO_LAND_REQ" in n and "seq 8" in n for n in b.notes)
     assert b.release_seq == 3
+    # the run-out lies one switch distance beyond qN on the last leg (east), at qN's height
+    q_n, run_out = (_enu_of(m[k], scenario, scenario.uav_homes[0]) for k in (5, 6))
+    np.testing.assert_allclose(run_out - q_n, [PX4_SWITCH_DISTANCE_M, 0.0, 0.0], atol=0.05)
 
 
 def test_px4_landing_glide_slope_from_the_loiter_tangent_is_within_fw_lnd_ang():
@@ -506,6 +510,7 @@ PAPER_PX4 = [
     ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 40, 0, NAN), 200.001),  # A: release seq 3; p2 NAV_ACC_RAD
     ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 40, 0, NAN), 200.001),  # q0
     ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 40, 0, NAN), 200.017),  # qN
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 40, 0, NAN), 200.020),  # run-out, 40 m beyond qN
     ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.0, -1, 0), 0.0),
     ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.017),  # end: loiter
     ("DO_LAND_START", "MISSION", 0, (0, 0, 0, 0), 0.0),  # PX4 wants a landing (MIS_TKO_LAND_REQ=2)
@@ -541,7 +546,7 @@ def test_paper_mission_item_by_item(firmware, expected):
         first + 3: tuple(a_point),  # A
         # hold: clockwise, tangent to the lead-in line 3 radii (240 m) before A, centre 80 m to its right
         first + 2: tuple(a_point - 3 * 80.0 * course + 80.0 * right),
-        first + 7: (450.0, -100.0, 200.0),  # end loiter around qN
+        first + (7 if firmware is Firmware.ARDUPILOT else 8): (450.0, -100.0, 200.0),  # end loiter around qN
     }
     for seq, enu in expected_points.items():
         lat, lon, _ = pymap3d.enu2geodetic(*enu, o.lat_deg, o.lon_deg, o.height_m)
