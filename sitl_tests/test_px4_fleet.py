@@ -58,6 +58,7 @@ def test_px4_fleet_flies_the_plan_on_its_clock(px4, planned, tmp_path):
         lines.append(f"{n}: cross-track p95 {r['cross_track_m']['p95']:.1f} m, clock error p95 "
                      f"{r['clock_error_m']['p95']:.1f} m, arrival {r['arrival_error_s']} s")
     text = "\n".join(lines) + "\n" + stdout[-2000:]
+    print("\n".join(lines))  # the figures, also when the bounds hold (pytest -s, CI logs)
     assert ev["start_spread_s"] <= BOUNDS["start_spread_s"], text
     assert ev["min_separation_m"] >= fleet.d_min, text
     for r in ev["uavs"].values():
