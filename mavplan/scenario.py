@@ -89,6 +89,7 @@ class UavModel(_Strict):
     end: Position
     link: LinkModel | None = None
     home: Position | None = None
+    firmware: Literal["ardupilot", "px4"] | None = None  # this UAV's, when it differs from vehicle.firmware
 
 
 class GroundTerminalModel(_Strict):
@@ -245,6 +246,11 @@ class Scenario:
     solver: SolverSettings
     vehicle: Vehicle
     document: dict = field(repr=False, default_factory=dict)  # the validated YAML, for embedding
+    uav_firmwares: tuple[str, ...] = ()  # per UAV: uavs[i].firmware, else vehicle.firmware (mixed fleets)
+
+    def firmware_of(self, u: int) -> str:
+        """The firmware of UAV ``u`` ("ardupilot" or "px4")."""
+        return self.uav_firmwares[u] if self.uav_firmwares else self.vehicle.firmware
 
     @property
     def n_slots(self) -> int:
@@ -421,6 +427,7 @@ def parse_scenario(document: Any, source: str | None = None) -> Scenario:
             home_enu=_ro(vehicle_home),
         ),
         document=model.model_dump(mode="json"),
+        uav_firmwares=tuple(u.firmware or v.firmware for u in model.uavs),
     )
     problems = physics_problems(scenario)
     if problems:

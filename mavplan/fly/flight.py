@@ -89,7 +89,7 @@ class Flight:
         self.fleet = fleet
         self.opt = options
         self.console = console
-        self.autopilot = autopilot_for(fleet.firmware)
+        self.autopilot = autopilot_for(fleet.firmware)  # the fleet default; each Vehicle has its own (mixed fleets)
         self.links: dict[str, Link] = {}
         self.vehicles: list[Vehicle] = []
         self.clients: dict[str, MissionClient] = {}
@@ -144,7 +144,7 @@ class Flight:
                 raise JobError(f"{u.name}: {exc}") from None
             tlog = TlogWriter(self.opt.out_dir / f"{u.name}.tlog")
             self.tlogs[u.name] = tlog
-            v = Vehicle(u, link, self.autopilot, self.fleet.origin, sysid=info.system_id, compid=info.component_id, tlog=tlog)
+            v = Vehicle(u, link, autopilot_for(u.mission.firmware), self.fleet.origin, sysid=info.system_id, compid=info.component_id, tlog=tlog)
             v.telemetry.autopilot, v.telemetry.vehicle_type = info.autopilot, info.vehicle_type
             self.vehicles.append(v)
             self.clients[u.name] = client
@@ -206,7 +206,7 @@ class Flight:
                 raise _Aborted()
             if time.monotonic() > deadline:
                 raise CommandFailed(f"{v.name}: arming refused for {self.opt.arm_timeout_s:g} s: {shown or 'no reason given'}")
-            result = v.command(self.autopilot.arm(), timeout_s=2.0, retries=1)
+            result = v.command(v.autopilot.arm(), timeout_s=2.0, retries=1)
             if result == mavlink.MAV_RESULT_ACCEPTED:
                 self._wait(lambda: v.telemetry.armed, 5.0, "armed heartbeat", v)
                 break
@@ -219,7 +219,7 @@ class Flight:
 
     def _mode(self, v: Vehicle, mode: str) -> None:
         for _ in range(5):
-            v.command(self.autopilot.set_mode(mode), timeout_s=2.0, retries=2)
+            v.command(v.autopilot.set_mode(mode), timeout_s=2.0, retries=2)
             t_end = time.monotonic() + 3.0
             while time.monotonic() < t_end:
                 if v.telemetry.mode == mode:

@@ -156,7 +156,7 @@ def load_fleet_plan(path: str | Path, *, links: dict[str, str] | None = None) ->
     unknown = sorted(set(links) - set(scenario.uav_names))
     problems = [Problem("--link", name, f"one of the plan's UAVs {list(scenario.uav_names)}") for name in unknown]
     firmware = Firmware(scenario.vehicle.firmware)
-    built = build_vehicle_plans(solution, scenario, firmware)
+    built = build_vehicle_plans(solution, scenario)  # each UAV its own firmware (uavs[i].firmware: mixed fleets)
     uavs: list[UavPlan] = []
     for u, (name, mission) in enumerate(zip(scenario.uav_names, built)):
         target: LinkTarget | None = None

@@ -768,7 +768,10 @@ def build_vehicle_plans(
     tolerance_m: float = 5.0,
     **options,
 ) -> list[BuiltMission]:
-    """One :class:`BuiltMission` per UAV of ``solution``, for ``firmware`` (default: scenario.vehicle.firmware).
+    """One :class:`BuiltMission` per UAV of ``solution``, for ``firmware``.
+
+    Without ``firmware`` each UAV gets its own (``uavs[i].firmware``, else
+    ``vehicle.firmware``: a mixed fleet of PX4 and ArduPilot vehicles).
 
     Raises InputError for unusable options or a solution that does not fit
     the scenario, JobError when a mission would exceed the firmware's item
@@ -798,18 +801,21 @@ def build_vehicle_plans(
     if problems:
         raise InputError(problems)
 
-    prepared = [_prepare(u, name, traj[u], solution.slot_s, scenario, fw, opt) for u, name in enumerate(solution.uav_names)]
+    assert fw is not None
+    per_uav = getattr(scenario, "firmware_of", None)
+    fws = [fw if firmware is not None or per_uav is None else Firmware(per_uav(u)) for u in range(len(solution.uav_names))]
+    prepared = [_prepare(u, name, traj[u], solution.slot_s, scenario, fws[u], opt) for u, name in enumerate(solution.uav_names)]
     # Same lead-in time for every UAV: released together, they start the schedule together.
     lead_time = max(p.lead_in_min / p.lead_ground_speed for p in prepared)
-    built = [_build_one(p, scenario, solution.slot_s, fw, opt, lead_time) for p in prepared]
+    built = [_build_one(p, scenario, solution.slot_s, fws[p.u], opt, lead_time) for p in prepared]
 
     _note_hold_conflicts(built, scenario.limits.d_min)
-    limit = opt.max_items if opt.max_items is not None else MAX_ITEMS[fw]
-    over = [b for b in built if len(b.plan.mission) > limit]
+    over = [b for b in built if len(b.plan.mission) > (opt.max_items if opt.max_items is not None else MAX_ITEMS[b.firmware])]
     if over:
+        limit = opt.max_items if opt.max_items is not None else MAX_ITEMS[over[0].firmware]
         detail = ", ".join(f"{b.name}: {len(b.plan.mission)} items" for b in over)
         raise JobError(
-            f"mission too long for {fw.value} (at most {limit} items): {detail}; "
+            f"mission too long for {over[0].firmware.value} (at most {limit} items): {detail}; "
             f"raise the tolerance (--tolerance, now {opt.tolerance_m:g} m) to keep fewer waypoints"
         )
     if opt.strict:

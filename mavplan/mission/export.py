@@ -129,7 +129,9 @@ def export_solution(
     extra: dict = {} if groundspeed_ratio is None else {"groundspeed_ratio": groundspeed_ratio}
     if acceptance_radius_m is not None:
         extra["switch_distance_m" if fw is Firmware.PX4 else "acceptance_radius_m"] = acceptance_radius_m
-    missions = build_vehicle_plans(solution, scenario, fw, tolerance_m=tolerance_m, strict=strict, **extra)
+    # without --firmware each UAV keeps its own (uavs[i].firmware: a mixed fleet)
+    missions = build_vehicle_plans(solution, scenario, fw if firmware is not None else None, tolerance_m=tolerance_m,
+                                   strict=strict, **extra)
     plans = [m.plan for m in missions]
 
     pending: list[tuple[Path, str]] = []  # every file's text, rendered before anything is written

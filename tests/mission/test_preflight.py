@@ -89,3 +89,27 @@ def test_limits_of_roll_climb_landing_and_unread_parameters_are_each_named():
     missing = {k: v for k, v in SIH.items() if k != "FW_T_CLMB_MAX"}
     problems = px4_mission_problems(built, missing)
     assert [str(p) for p in problems] == ["uav1: FW_T_CLMB_MAX = not read, the mission needs a value (parameter read failed)"]
+
+
+def test_a_mixed_fleet_gets_each_uav_its_own_firmware():
+    doc = yaml.safe_load((MISSIONS / "px4_sitl.yaml").read_text())
+    doc["time"] = {"horizon": 40.0, "slot": 2.0}
+    doc["uavs"][0].update(start=[-300, 600, 100], end=[300, 600, 100])
+    doc["uavs"][1].update(start=[-300, -600, 100], end=[300, -600, 100], firmware="ardupilot")
+    scenario = parse_scenario(doc)
+    assert [scenario.firmware_of(u) for u in range(2)] == ["px4", "ardupilot"]
+    f = np.linspace(0.0, 1.0, 21)[:, None]
+    traj = np.array([s + f * (e - s) for s, e in zip(scenario.starts, scenario.ends)])
+    solution = Solution(
+        scenario_name=scenario.name, scheme="joint", slot_s=2.0, uav_names=list(scenario.uav_names),
+        trajectories=traj, gt_names=list(scenario.gt_names), schedule=np.full((20, 2), NO_GT),
+        power_w=np.zeros((scenario.n_gts, 20)), throughput_bits_per_hz=0.0,
+    )
+    px4, ardupilot = build_vehicle_plans(solution, scenario)
+    assert (px4.firmware, ardupilot.firmware) == (Firmware.PX4, Firmware.ARDUPILOT)
+    assert [it.command for it in ardupilot.plan.mission[:2]] == [16, 22]  # ArduPilot: home at seq 0, then NAV_TAKEOFF
+    assert px4.plan.mission[0].command == 22  # PX4: NAV_TAKEOFF first, no home item
+    # released together: the same lead-in time whatever the firmware
+    assert px4.release.release_to_start_s == pytest.approx(ardupilot.release.release_to_start_s, rel=1e-9)
+    forced = build_vehicle_plans(solution, scenario, "px4")  # --firmware still overrides every UAV
+    assert {b.firmware for b in forced} == {Firmware.PX4}
