@@ -83,13 +83,13 @@ class Instance:
 
 
 def start_instances(binary: Path, defaults: Path, root: Path, homes: list[tuple[float, float, float]],
-                    *, speedup: int = 5, sysids: list[int] | None = None) -> list[Instance]:
+                    *, speedup: int = 5, sysids: list[int] | None = None, first: int = 0) -> list[Instance]:
     """One ArduPlane process per home (lat, lon, alt AMSL), each in ``root/I<N>``."""
     sysids = sysids or list(range(1, len(homes) + 1))
     extra = root / "extra.parm"
     root.mkdir(parents=True, exist_ok=True)
     extra.write_text("LOG_BITMASK 0\n")
-    numbers = free_instances(len(homes))
+    numbers = free_instances(len(homes), first=first)
     out = []
     try:
         for n, sysid, (lat, lon, alt) in zip(numbers, sysids, homes):

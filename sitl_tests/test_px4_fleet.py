@@ -10,6 +10,10 @@ ground-station link (``udpout:127.0.0.1:18570+N``), not from the controller's
 estimates (:func:`sitl_tests.harness.judge`: every instance's boot clock fitted
 against the local clock, t = 0 the mean of the start passes).
 
+``test_mixed_fleet_one_px4_one_arduplane_flies_together`` (needs ``MAVPLAN_ARDUPLANE`` too)
+flies the same scenario with uav2 on ArduPlane (``uavs[1].firmware: ardupilot``), both
+simulators at speed-up 4, ArduPlane recorded on its second port (TCP 5762+10N).
+
 PX4's SIH has no wind model, so PX4 flies in still air only (wind cases fly
 on ArduPlane).  The bounds are the issue's targets with room for one run under
 a loaded CI machine (bench/fly_bench.py reports the figures against the
@@ -21,12 +25,21 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from mavplan.fly.plan import load_fleet_plan
-from sitl_tests.px4_harness import fly_px4_and_judge, px4_root
+from mavplan.geodesy import enu_to_geodetic
+from sitl_tests.harness import Observer, arduplane_paths, judge, start_instances, stop_instances
+from sitl_tests.px4_harness import (
+    fly_px4_and_judge,
+    px4_root,
+    start_px4_instances,
+    stop_px4_instances,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 BOUNDS = {"start_spread_s": 2.0, "cross_track_p95_m": 30.0, "clock_error_p95_m": 90.0, "arrival_s": 5.0}
@@ -66,3 +79,61 @@ def test_px4_fleet_flies_the_plan_on_its_clock(px4, planned, tmp_path):
         assert r["clock_error_m"]["p95"] <= BOUNDS["clock_error_p95_m"], text
         assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= BOUNDS["arrival_s"], text
     assert report["ok"] is True and report["alarm"] is None, report.get("alarm")
+
+
+def test_mixed_fleet_one_px4_one_arduplane_flies_together(px4, tmp_path):
+    """px4_sitl.yaml with uav2 on ArduPlane (``uavs[1].firmware: ardupilot``), both simulators at speed-up 4."""
+    arduplane = arduplane_paths()
+    if arduplane is None:
+        pytest.skip("MAVPLAN_ARDUPLANE is not set: the mixed fleet needs an ArduPlane SITL beside PX4")
+    doc = yaml.safe_load((ROOT / "missions/px4_sitl.yaml").read_text())
+    doc["name"] = "mixed_sitl"
+    doc["uavs"][1]["firmware"] = "ardupilot"
+    scenario_file = tmp_path / "mixed_sitl.yaml"
+    scenario_file.write_text(yaml.safe_dump(doc, sort_keys=False))
+    planned = tmp_path / "plan"
+    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(scenario_file), "-o", str(planned), "--monte-carlo", "0",
+                    "--no-figures"], check=True, capture_output=True)
+    fleet = load_fleet_plan(planned)
+    assert [u.mission.firmware.value for u in fleet.uavs] == ["px4", "ardupilot"]
+    homes = [tuple(float(x) for x in enu_to_geodetic(*u.home_enu, fleet.origin)) for u in fleet.uavs]
+    px4_inst = start_px4_instances(px4, tmp_path / "sitl", [homes[0][:2]], speed_factor=4)
+    ap_inst: list = []
+    observers: dict[str, Observer] = {}
+    try:
+        ap_inst = start_instances(*arduplane, tmp_path / "sitl_ap", [homes[1]], speedup=4, sysids=[2], first=4)
+        links = ["--link", f"uav1={px4_inst[0].url}", "--link", f"uav2={ap_inst[0].url}"]
+        out = tmp_path / "flight"
+        observers["uav1"] = Observer(px4_inst[0].observer_url, fleet.origin).start()
+        proc = subprocess.Popen([sys.executable, "-m", "mavplan", "fly", str(planned), *links, "--no-live", "--no-figures",
+                                 "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        time.sleep(3.0)  # ArduPlane starts simulating once mavplan holds SERIAL0; the observer joins on SERIAL1
+        observers["uav2"] = Observer(ap_inst[0].observer_url, fleet.origin).start()
+        try:
+            stdout, _ = proc.communicate(timeout=1200)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            stdout, _ = proc.communicate()
+            raise AssertionError(f"mavplan fly did not finish in 1200 s:\n{stdout[-3000:]}") from None
+        time.sleep(10.0)  # record on past the ends
+        for o in observers.values():
+            o.stop()
+        assert proc.returncode == 0, f"mavplan fly exited {proc.returncode}:\n{stdout[-4000:]}"
+        ev = judge(fleet, observers)
+    finally:
+        for o in observers.values():
+            if not o._stop.is_set():
+                o.stop()
+        stop_px4_instances(px4_inst)
+        stop_instances(ap_inst)
+    lines = [f"mixed: start spread {ev['start_spread_s']:.2f} s, min separation {ev['min_separation_m']:.0f} m"]
+    for n, r in ev["uavs"].items():
+        lines.append(f"{n}: cross-track p95 {r['cross_track_m']['p95']:.1f} m, clock error p95 "
+                     f"{r['clock_error_m']['p95']:.1f} m, arrival {r['arrival_error_s']} s")
+    print("\n".join(lines))
+    text = "\n".join(lines) + "\n" + stdout[-2000:]
+    assert ev["start_spread_s"] <= BOUNDS["start_spread_s"], text
+    assert ev["min_separation_m"] >= fleet.d_min, text
+    for r in ev["uavs"].values():
+        assert r["cross_track_m"]["p95"] <= BOUNDS["cross_track_p95_m"], text
+        assert r["clock_error_m"]["p95"] <= BOUNDS["clock_error_p95_m"], text
