@@ -89,6 +89,9 @@ def test_mixed_fleet_one_px4_one_arduplane_flies_together(px4, tmp_path):
     doc = yaml.safe_load((ROOT / "missions/px4_sitl.yaml").read_text())
     doc["name"] = "mixed_sitl"
     doc["uavs"][1]["firmware"] = "ardupilot"
+    # ArduPlane 4.7 refuses to arm with a DO_LAND_START in its mission unless RTL_AUTOLAND is set
+    # ("Arm: DO_LAND_START set and RTL_AUTOLAND disabled"): end in a loiter (PX4 still gets its landing after it)
+    doc["vehicle"]["end"] = "loiter"
     scenario_file = tmp_path / "mixed_sitl.yaml"
     scenario_file.write_text(yaml.safe_dump(doc, sort_keys=False))
     planned = tmp_path / "plan"
