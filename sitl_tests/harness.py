@@ -10,7 +10,7 @@ the home given, and ``LOG_BITMASK 0`` (no 100 MB dataflash logs).
 to the simulator's SERIAL1 (TCP 5762+10N), independent of ``mavplan fly``,
 with GLOBAL_POSITION_INT at 10 Hz of the vehicle's clock.  Its positions
 carry the vehicle's ``time_boot_ms`` and the local receive time, from which
-:class:`mavplan.fly.vehicle.BootClock` maps every instance onto one timeline.
+:func:`judge` maps every instance onto one timeline.
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ import numpy as np
 
 from mavplan.fly.analysis import crossing_time, evaluate_fleet
 from mavplan.fly.plan import load_fleet_plan
-from mavplan.fly.vehicle import BootClock
 from mavplan.geodesy import GeodeticOrigin, enu_to_geodetic, geodetic_to_enu
 from mavplan.link.connection import mavlink, open_connection
 
@@ -135,8 +134,8 @@ class Observer:
     url: str
     origin: GeodeticOrigin
     boot_s: list[float] = field(default_factory=list)
+    wall: list[float] = field(default_factory=list)  # local monotonic receive time of each report
     enu: list[np.ndarray] = field(default_factory=list)
-    clock: BootClock = field(default_factory=lambda: BootClock(window_s=1e9))
     _stop: threading.Event = field(default_factory=threading.Event)
 
     def start(self) -> Observer:
@@ -165,8 +164,8 @@ class Observer:
                 continue  # a repeat, or no position yet
             e, n, u = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.origin)
             self.boot_s.append(b)
+            self.wall.append(wall)
             self.enu.append(np.array([float(e), float(n), float(u)]))
-            self.clock.add(wall, b)
 
     def stop(self) -> None:
         self._stop.set()
@@ -177,24 +176,46 @@ class Observer:
         return np.array(self.boot_s), np.array(self.enu)
 
 
+def local_wall_at(boot_q: float, boot: np.ndarray, wall: np.ndarray, half_window_s: float = 10.0) -> tuple[float, float]:
+    """(wall time, speed-up) of vehicle time ``boot_q`` from a line fitted to the reports within
+    ``half_window_s`` vehicle seconds of it: a simulator's speed drifts with the machine's load, so
+    one line over a whole flight would not do; link latency averages out over the window."""
+    sel = np.abs(boot - boot_q) <= half_window_s
+    if sel.sum() < 5:
+        sel = np.argsort(np.abs(boot - boot_q))[:20]
+    slope, icpt = np.polyfit(boot[sel], wall[sel], 1)
+    return float(slope * boot_q + icpt), float(1.0 / slope)
+
+
 def judge(fleet, observers: dict[str, Observer]) -> dict:
-    """Evaluate the flight from the observers' recordings on one timeline (see the module docstring)."""
-    rate = float(np.mean([o.clock.rate for o in observers.values()]))
-    common, passes = {}, {}
+    """Evaluate the flight from the observers' recordings (the test's own, not the controller's).
+
+    Each vehicle's start pass (crossing of q_u[0]) is found on its own clock
+    and placed on the wall clock by :func:`local_wall_at`; the fleet's t0 is
+    the mean of those wall instants, and each vehicle's plan time is its own
+    boot time since *its* boot time at that instant.  The start spread is the
+    spread of the wall instants in vehicle seconds.
+    """
+    passes_wall, rates, tracks = {}, {}, {}
+    raw = {}
     for u in fleet.uavs:
-        o = observers[u.name]
-        boot, pos = o.track()
-        c = np.array([o.clock.wall_at(b) for b in boot]) * rate  # common seconds (vehicle-rate)
-        common[u.name] = (c, pos)
+        boot, pos = observers[u.name].track()
+        wall = np.array(observers[u.name].wall)
         q = u.trajectory
-        passes[u.name] = crossing_time(c, pos, q[0], q[1] - q[0])
-    assert all(p is not None for p in passes.values()), f"a UAV never passed its start point: {passes}"
-    t0 = float(np.mean(list(passes.values())))
-    tracks = {n: (c - t0, pos) for n, (c, pos) in common.items()}
+        b_pass = crossing_time(boot, pos, q[0], q[1] - q[0])
+        assert b_pass is not None, f"{u.name} never passed its start point"
+        passes_wall[u.name], rates[u.name] = local_wall_at(b_pass, boot, wall)
+        raw[u.name] = (boot, pos, b_pass)
+    w0 = float(np.mean(list(passes_wall.values())))
+    for name, (boot, pos, b_pass) in raw.items():
+        b0 = b_pass - (passes_wall[name] - w0) * rates[name]  # its boot time at the fleet's t0
+        tracks[name] = (boot - b0, pos)
     ev = evaluate_fleet(fleet, tracks)
     ev.pop("flown")
-    ev["start_passes_s"] = {n: p - t0 for n, p in passes.items()}
-    ev["start_spread_s"] = max(passes.values()) - min(passes.values())
+    rate = float(np.mean(list(rates.values())))
+    ev["start_passes_s"] = {n: (w - w0) * rate for n, w in passes_wall.items()}
+    ev["start_spread_s"] = (max(passes_wall.values()) - min(passes_wall.values())) * rate
+    ev["speedup"] = rates
     return ev
 
 

@@ -6,8 +6,10 @@ since its own t0):
 
 * along-track error ``e = s_plan(t) - s_uav`` (m, positive: behind), with
   ``s`` the arc length along the planned trajectory (:meth:`UavPlan.locate`).
-  Before t0 (the lead-in) the plan is extended backwards along the lead-in
-  line at the first slot's speed, so the same law brings the UAV to q0 at t0;
+  Before t0 (the lead-in) a virtual plan runs along the lead-in line from
+  the release to q0 (:meth:`ClockKeeper.set_lead_in`: a constant speed, then
+  a ramp to the first slot's speed), so the same law brings the UAV to q0 at
+  t0 and at the plan's speed;
 * wanted ground speed ``v = v_plan(t + lead_s) + (e + int e dt / integral_s) / tau_s``:
   the plan's speed a little ahead (DO_CHANGE_SPEED takes seconds to settle)
   plus a proportional correction with time constant ``tau_s`` and a slow
@@ -82,6 +84,7 @@ class ClockKeeper:
         self.tau_s, self.lead_s, self.integral_s = tau_s, lead_s, integral_s
         self._integral = 0.0  # m s: the along-track error integrated over the vehicle's time
         self._last_t: float | None = None
+        self._lead: tuple[float, float, float, float] | None = None
         self.min_change, self.refresh_s = min_change, refresh_s
         self.ratio = ratio or RatioEstimator()
         self.state = ClockState()
@@ -90,6 +93,34 @@ class ClockKeeper:
         self._a = np.asarray(rel.lead_in_start_enu, dtype=float)
         self._q0 = np.asarray(plan.trajectory[0], dtype=float)
         self._lead_in_m = float(np.linalg.norm(self._q0 - self._a))
+
+    def set_lead_in(self, t_release: float, distance_m: float, ramp_s: float = 10.0) -> None:
+        """The lead-in's own clock: from plan time ``t_release`` (< 0) fly ``distance_m`` to q0 by t = 0.
+
+        The virtual plan flies a constant speed ``v_a``, then ramps linearly to
+        the first slot's speed ``v0`` over the last ``ramp_s`` seconds, so the
+        UAV reaches q0 at t0 *and* at the plan's speed; ``v_a`` makes the
+        distance come out right.  Without it the lead-in plan is the first
+        slot's speed extended backwards.
+        """
+        T = -float(t_release)
+        if not T > 0:
+            return
+        v0 = self.plan.speed_at(0.0)
+        tr = min(ramp_s, T / 2)
+        v_a = (distance_m - v0 * tr / 2) / (T - tr / 2)
+        self._lead = (T, tr, v_a, v0)
+
+    def _lead_remaining(self, t: float) -> tuple[float, float]:
+        """(distance still to fly m, speed m/s) of the virtual lead-in plan at plan time ``t`` <= 0."""
+        if self._lead is None:
+            v0 = self.plan.speed_at(0.0)
+            return -v0 * t, v0
+        _T, tr, v_a, v0 = self._lead
+        u = -t
+        if u <= tr:
+            return v0 * u - (v0 - v_a) * u * u / (2 * tr), v0 - (v0 - v_a) * u / tr
+        return v0 * tr - (v0 - v_a) * tr / 2 + v_a * (u - tr), v_a
 
     def remaining_lead_in_m(self, p, past_a: bool) -> float:
         """Distance (m) still to fly to q0: via A while A is ahead, else along A -> q0."""
@@ -105,8 +136,7 @@ class ClockKeeper:
         st.t_plan = t
         if t < 0:
             s_uav = -self.remaining_lead_in_m(p, past_a)
-            v0 = self.plan.speed_at(0.0)
-            s_plan = v0 * t
+            s_plan = -self._lead_remaining(t)[0]
             st.cross_track_m = math.nan
             st.clock_error_m = abs(s_plan - s_uav)
         else:
@@ -114,7 +144,7 @@ class ClockKeeper:
             s_plan = self.plan.arc_at(t)
             st.clock_error_m = float(np.linalg.norm(np.asarray(p, dtype=float) - self.plan.position_at(t)))
         st.along_error_m = s_plan - s_uav
-        v = self.plan.speed_at(max(t, 0.0))
+        v = self.plan.speed_at(t) if t >= 0 else self._lead_remaining(t)[1]
         st.clock_error_s = st.along_error_m / max(v, 1e-3)
         return st
 
@@ -124,7 +154,8 @@ class ClockKeeper:
         st = self.measure(t, p, past_a=past_a)
         r = self.ratio.value or 1.0
         st.ratio = r
-        v_ff = self.plan.speed_at(max(t + self.lead_s, 0.0))
+        ahead = t + self.lead_s
+        v_ff = self.plan.speed_at(ahead) if ahead >= 0 else self._lead_remaining(ahead)[1]
         dt = 0.0 if self._last_t is None else max(0.0, min(boot_s - self._last_t, 2.0))
         self._last_t = boot_s
         raw = v_ff + (st.along_error_m + self._integral / self.integral_s) / self.tau_s

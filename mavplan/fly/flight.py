@@ -112,6 +112,7 @@ class Flight:
         self.errors: dict[str, str] = {}
         self.events: list[dict] = []
         self._threads: list[threading.Thread] = []
+        self._order: list[Vehicle] = []
 
     # ------------------------------------------------------------------ helpers
 
@@ -299,12 +300,13 @@ class Flight:
         latency_boot = 1.0 + 0.15 * v.clock.rate
         self._wait(lambda: v.now_boot_s() >= release_at - latency_boot, self.opt.max_wall_s, "release time", v)
         client = self.clients[v.name]
+        n_before = len(v.samples)
         client.set_current(rel.release_seq)
         v.log("command", f"release: current item {rel.release_seq} via {client.set_current_via}")
         v.set_state("lead-in")
-        self._keep_clock(v)
+        self._keep_clock(v, n_before)
 
-    def _keep_clock(self, v: Vehicle) -> None:
+    def _keep_clock(self, v: Vehicle, n_before: int) -> None:
         m = v.plan.mission
         rel = m.release
         lim = self.limits[v.name]
@@ -314,6 +316,9 @@ class Flight:
         self.keepers[v.name] = keeper
         t0 = self.clock.t0_boot[v.name]
         last_timed = m.timed_seqs[-1]
+        self._wait(lambda: len(v.samples) > n_before, 10.0, "a position after the release", v)
+        s0 = v.samples[-1]
+        keeper.set_lead_in(s0.boot_s - t0, keeper.remaining_lead_in_m(s0.enu, past_a=False))
         n_seen = len(v.samples)
         handed_over = False
         T = v.plan.horizon_s
@@ -325,6 +330,11 @@ class Flight:
                 continue
             s = v.samples[-1]
             n_seen = len(v.samples)
+            if self.start_choice is not None and time.monotonic() < self.start_choice.wall:
+                # until the start, follow the start's wall instant on this vehicle's clock as its fit
+                # improves (a simulator's speed drifts with the machine's load); fixed from t0 on
+                t0 = v.clock.boot_at(self.start_choice.wall)
+                self.clock.t0_boot[v.name] = t0
             t = s.boot_s - t0
             past_a = (s.seq if s.seq is not None else 0) > rel.release_seq
             ground = float(np.linalg.norm(s.vel_enu))
@@ -401,16 +411,34 @@ class Flight:
                     self.trigger(alarm)
                     return
 
+    def launch_order(self) -> list[Vehicle]:
+        """The vehicles in launch order: the largest turn from the climb-out heading first.
+
+        ArduPlane climbs out on its heading at arming and then turns toward the
+        hold; a UAV that turns further sweeps the airspace the others' holds lie
+        in, so it goes first and the later ones, turning less, do not cross its
+        circle.  A heuristic for shared homes; the separation watch still guards.
+        """
+        def turn(v: Vehicle) -> float:
+            heading = v.telemetry.heading_deg
+            if heading is None:
+                return 0.0
+            d = v.plan.mission.release.hold_centre_enu - v.plan.home_enu
+            bearing = math.degrees(math.atan2(float(d[0]), float(d[1])))
+            return abs((bearing - heading + 180.0) % 360.0 - 180.0)
+
+        return sorted(self.vehicles, key=lambda v: -turn(v))
+
     def _launch_turns(self) -> None:
         """Let the next vehicle launch once the one before holds, or is LAUNCH_CLEAR_D_MIN d_min from its home."""
-        for i, v in enumerate(self.vehicles):
+        for i, v in enumerate(self._order):
             go = self.launch_go[v.name]
             if go.is_set():
                 continue
             if i == 0:
                 go.set()
                 continue
-            prev = self.vehicles[i - 1]
+            prev = self._order[i - 1]
             if prev.state in AIRBORNE and prev.telemetry.enu is not None:
                 d = float(np.linalg.norm((prev.telemetry.enu - v.plan.home_enu)[:2]))
                 if d > LAUNCH_CLEAR_D_MIN * self.fleet.d_min or prev.state not in ("to hold",):
@@ -460,6 +488,8 @@ class Flight:
             self._close()
             raise
         self.phase = "launch"
+        self._order = self.launch_order()
+        self.say("launch order: " + ", ".join(v.name for v in self._order))
         for v in self.vehicles:
             self.launch_go[v.name] = threading.Event()
             th = threading.Thread(target=self._pilot, args=(v,), name=f"pilot {v.name}", daemon=True)

@@ -166,3 +166,16 @@ def test_an_early_no_space_is_booting_a_late_one_is_not():
     assert looks_booting("mission upload: MAV_MISSION_NO_SPACE", None, 5.0)
     assert not looks_booting("mission upload: MAV_MISSION_NO_SPACE", None, 600.0)
     assert looks_booting("anything", 1, 600.0)  # MAV_STATE_BOOT
+
+
+def test_lead_in_clock_covers_the_distance_and_ends_at_the_plan_speed(fleet):
+    u = fleet.uavs[0]
+    k = ClockKeeper(u, airspeed_min=10, airspeed_max=30, v_min=10, v_max=30)
+    k.set_lead_in(-30.0, 560.0)
+    remaining, speed = k._lead_remaining(-30.0)
+    assert remaining == pytest.approx(560.0)
+    assert k._lead_remaining(0.0) == pytest.approx((0.0, u.speed_at(0.0)))
+    # distance is the integral of speed
+    ts = np.linspace(-30.0, 0.0, 3001)
+    v = np.array([k._lead_remaining(t)[1] for t in ts])
+    assert float(np.sum((v[1:] + v[:-1]) / 2 * np.diff(ts))) == pytest.approx(560.0, rel=1e-4)
