@@ -53,9 +53,14 @@ class Autopilot(ABC):
 
     # -- modes
 
+    # The flight uses three mode names whatever the firmware calls them: "AUTO" (fly the mission),
+    # "LOITER" (circle where it is) and "RTL"; an adapter maps them both ways.  The hold is released
+    # by MissionClient.set_current, which tries DO_SET_MISSION_CURRENT and falls back to the
+    # MISSION_SET_CURRENT message (PX4 answers the command UNSUPPORTED).
+
     @abstractmethod
     def mode_name(self, custom_mode: int, base_mode: int) -> str:
-        """The firmware's name of a HEARTBEAT mode ("AUTO", "LOITER", "RTL", ...)."""
+        """The name of a HEARTBEAT mode: "AUTO", "LOITER", "RTL" for those three, else the firmware's own."""
 
     @abstractmethod
     def set_mode(self, mode: str) -> Command:
@@ -74,11 +79,6 @@ class Autopilot(ABC):
     @abstractmethod
     def change_airspeed(self, airspeed_m_s: float) -> Command:
         """MAV_CMD_DO_CHANGE_SPEED as the firmware takes it for an airspeed target."""
-
-    @property
-    def release_by_command(self) -> bool:
-        """True: DO_SET_MISSION_CURRENT first (ArduPilot); False: the MISSION_SET_CURRENT message (PX4)."""
-        return True
 
     # -- telemetry
 

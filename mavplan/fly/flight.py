@@ -218,15 +218,15 @@ class Flight:
             time.sleep(1.0)
         self.say(f"{v.name}: armed")
 
-    def _mode(self, v: Vehicle, mode: str) -> None:
-        for _ in range(5):
+    def _mode(self, v: Vehicle, mode: str, attempts: int = 5) -> None:
+        for _ in range(attempts):
             v.command(self.autopilot.set_mode(mode), timeout_s=2.0, retries=2)
             t_end = time.monotonic() + 3.0
             while time.monotonic() < t_end:
                 if v.telemetry.mode == mode:
                     return
                 time.sleep(0.05)
-        raise CommandFailed(f"{v.name}: mode {mode} not reported after 5 requests (mode {v.telemetry.mode})")
+        raise CommandFailed(f"{v.name}: mode {mode} not reported after {attempts} requests (mode {v.telemetry.mode})")
 
     def _pilot(self, v: Vehicle) -> None:
         try:
@@ -373,7 +373,7 @@ class Flight:
                 v.set_state("not launched (disarmed)")
                 continue
             try:
-                self._mode(v, mode)
+                self._mode(v, mode, attempts=2 if v.silent_for_s() > self.opt.link_timeout_s else 5)
                 v.set_state(f"aborted: {mode}")
             except (CommandFailed, MissionError) as exc:
                 v.set_state(f"abort failed: {v.telemetry.mode}")
@@ -487,6 +487,9 @@ class Flight:
         except JobError:
             self._close()
             raise
+        except KeyboardInterrupt:
+            self._close()
+            raise JobError("interrupted by Ctrl-C before the launch: nothing armed, every vehicle as it was") from None
         self.phase = "launch"
         self._order = self.launch_order()
         self.say("launch order: " + ", ".join(v.name for v in self._order))
