@@ -90,10 +90,6 @@ class Px4(Autopilot):
                        f"airspeed {airspeed_m_s:.1f}")
 
     @property
-    def release_by_command(self) -> bool:
-        return False  # DO_SET_MISSION_CURRENT is UNSUPPORTED: MISSION_SET_CURRENT
-
-    @property
     def clear_before_upload(self) -> bool:
         return True  # a finished mission uploaded again keeps its end index
 

@@ -55,7 +55,6 @@ def test_airspeed_release_and_upload_rules():
     px4 = Px4()
     cmd = px4.change_airspeed(13.5)
     assert cmd.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and cmd.params[:3] == (0.0, 13.5, -1.0)
-    assert px4.release_by_command is False  # DO_SET_MISSION_CURRENT is UNSUPPORTED on PX4
     assert px4.clear_before_upload is True
     assert decode_int_parameter(_encoded_int(2)) == 2 and decode_int_parameter(_encoded_int(-7)) == -7
     assert px4.booting("Preflight Fail: heading estimate not stable")
