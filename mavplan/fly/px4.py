@@ -94,8 +94,20 @@ class Px4(Autopilot):
         return True  # a finished mission uploaded again keeps its end index
 
     def stream_rates_hz(self) -> dict[int, float]:
+        """What ``mavplan fly`` reads, and 0 (stop) for the API link's heavy defaults.
+
+        PX4 SITL's API link streams ~1600 messages per wall second at speed factor 4 (ATTITUDE 376,
+        HIGHRES_IMU 197, ATTITUDE_QUATERNION 188, GLOBAL_POSITION_INT 179, LOCAL_POSITION_NED and
+        ODOMETRY 118 each, ...): more than a Python ground station parses for two vehicles on a
+        loaded machine, so its queue and its view of the vehicle's time fall behind.
+        """
         m = mavlink
-        return {
+        off = (m.MAVLINK_MSG_ID_ATTITUDE, m.MAVLINK_MSG_ID_HIGHRES_IMU, m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+               m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, m.MAVLINK_MSG_ID_ODOMETRY, m.MAVLINK_MSG_ID_ALTITUDE,
+               m.MAVLINK_MSG_ID_DISTANCE_SENSOR, m.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+               m.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, m.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+               m.MAVLINK_MSG_ID_OPEN_DRONE_ID_LOCATION, m.MAVLINK_MSG_ID_OPEN_DRONE_ID_SYSTEM)
+        return {msg_id: 0.0 for msg_id in off} | {
             m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
             m.MAVLINK_MSG_ID_VFR_HUD: 5.0,
             m.MAVLINK_MSG_ID_MISSION_CURRENT: 2.0,

@@ -295,8 +295,9 @@ class Vehicle:
     def request_streams(self) -> None:
         """SET_MESSAGE_INTERVAL for every stream the adapter names (rates in the vehicle's time)."""
         for msg_id, hz in self.autopilot.stream_rates_hz().items():
+            interval = 1e6 / hz if hz > 0 else -1.0  # -1: stop the stream (rate 0 in the adapter's table)
             self.link.send("command_long", self.sysid, self.compid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                           float(msg_id), 1e6 / hz, 0, 0, 0, 0, 0)
+                           float(msg_id), interval, 0, 0, 0, 0, 0)
         self.link.send("command_long", self.sysid, self.compid, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                        float(mavlink.MAVLINK_MSG_ID_HOME_POSITION), 0, 0, 0, 0, 0, 0)
 
