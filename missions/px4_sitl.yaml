@@ -3,9 +3,11 @@
 # terminals and 2 jammers of uncertain position; j1 sits between the two rows of terminals.
 # The airframe's airspeed band is FW_AIRSPD_MIN / TRIM / MAX = 10 / 15 / 20 m/s and its
 # simulator has no wind, so ground speed = airspeed (groundspeed_ratio 1.0).  The plan's
-# ground speeds stay in 12-18 m/s: 2 m/s of room on either side for clock keeping.
-# Turns <= 20 deg per 2-s slot: radius v dt / (20 deg) = 69 m at 12 m/s (bank 12 deg) to
-# 103 m at 18 m/s (bank 18 deg), under max_bank_deg 35 (PX4 FW_R_LIM default 50).
+# ground speeds stay in 11-19 m/s: 1 m/s of room on either side of the band, and a lead-in
+# speed window wide enough for mavplan fly to find a common start from two holds.
+# Turns <= 20 deg per 2-s slot: radius v dt / (20 deg) = 63 m at 11 m/s (bank 11 deg) to
+# 109 m at 19 m/s (bank 19 deg); turns at slot corners need up to ~37 deg: max_bank_deg 40
+# (PX4 FW_R_LIM 50).
 # Climbs <= 8 deg: at most 2.5 m/s at 18 m/s (max_climb_rate 4 m/s; SIH climbs ~7 m/s).
 # Homes are geodetic (each UAV its own, 400 m apart, 1.15 km west of the origin); the origin's
 # height is 0 m AMSL because this airframe's home is at sea level (SIH_LOC_H0 0).
@@ -16,8 +18,8 @@ name: px4_sitl
 origin: {lat: 47.397742, lon: 8.545594, alt_amsl: 0.0}
 time: {horizon: 160.0, slot: 2.0}
 limits:
-  v_max: 18.0
-  v_min: 12.0
+  v_max: 19.0
+  v_min: 11.0
   h_min: 80.0
   h_max: 140.0
   d_min: 50.0
@@ -60,7 +62,7 @@ vehicle:
   cruise_speed: 15.0       # FW_AIRSPD_TRIM
   airspeed_min: 10.0       # FW_AIRSPD_MIN
   airspeed_max: 20.0       # FW_AIRSPD_MAX
-  max_bank_deg: 35.0
+  max_bank_deg: 40.0
   max_climb_rate: 4.0
   groundspeed_ratio: 1.0   # SIH: no wind, ground speed = airspeed
   takeoff_alt: 40.0
