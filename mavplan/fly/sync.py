@@ -22,6 +22,7 @@ airspeed on the lead-in (:mod:`mavplan.fly.clock`) to arrive at t0.
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 from dataclasses import dataclass
 
@@ -38,7 +39,8 @@ class HoldTracker:
     """Angular rate (rad/s, negative clockwise) and radius of a vehicle on its hold circle.
 
     The rate is the unwrapped angle's change over the last ``window_s``
-    vehicle seconds (a whole circle averages the wind out).
+    vehicle seconds (a whole circle averages the wind out).  Thread-safe: the
+    vehicle's pilot adds samples while the fleet reads the passes.
     """
 
     def __init__(self, centre, window_s: float = 40.0):
@@ -47,8 +49,13 @@ class HoldTracker:
         self._samples: deque[tuple[float, float, float]] = deque()  # boot s, unwrapped angle, radius
         self._unwrap = 0.0
         self._last: float | None = None
+        self._lock = threading.RLock()
 
     def add(self, boot_s: float, p) -> None:
+        with self._lock:
+            self._add(boot_s, p)
+
+    def _add(self, boot_s: float, p) -> None:
         a = angle_of(p, self.centre)
         if self._last is not None:
             da = (a - self._last + math.pi) % (2 * math.pi) - math.pi
@@ -63,18 +70,21 @@ class HoldTracker:
 
     @property
     def span_s(self) -> float:
-        return self._samples[-1][0] - self._samples[0][0] if len(self._samples) > 1 else 0.0
+        with self._lock:
+            return self._samples[-1][0] - self._samples[0][0] if len(self._samples) > 1 else 0.0
 
     @property
     def omega(self) -> float:
-        if self.span_s <= 0:
-            return 0.0
-        (t0, a0, _), (t1, a1, _) = self._samples[0], self._samples[-1]
-        return (a1 - a0) / (t1 - t0)
+        with self._lock:
+            if len(self._samples) < 2 or self._samples[-1][0] <= self._samples[0][0]:
+                return 0.0
+            (t0, a0, _), (t1, a1, _) = self._samples[0], self._samples[-1]
+            return (a1 - a0) / (t1 - t0)
 
     @property
     def radius(self) -> float:
-        return float(np.mean([s[2] for s in self._samples])) if self._samples else math.nan
+        with self._lock:
+            return float(np.mean([s[2] for s in self._samples])) if self._samples else math.nan
 
     def _time_of(self, unwrapped: float) -> float | None:
         """When the vehicle was at ``unwrapped`` angle (interpolated), None if outside the history."""
@@ -95,6 +105,10 @@ class HoldTracker:
         wind, where the angular rate varies around the circle.  Otherwise the
         mean angular rate extrapolates.
         """
+        with self._lock:
+            return self._passes(release_angle, count)
+
+    def _passes(self, release_angle: float, count: int) -> list[float]:
         if not self._samples or self.omega == 0:
             return []
         t, a = self._samples[-1][0], self._samples[-1][1]
