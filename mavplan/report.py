@@ -57,7 +57,7 @@ JAMMER_COLOUR = "tab:red"
 
 def uav_colours(n_uavs: int) -> list:
     """One distinct colour per UAV (matplotlib's tab10, cycled)."""
-    cycle = matplotlib.colormaps["tab10"].colors
+    cycle = matplotlib.color_sequences["tab10"]
     # skip tab10's green and red, which mark ground terminals and jammers
     usable = [c for i, c in enumerate(cycle) if i not in (2, 3)]
     return [usable[u % len(usable)] for u in range(n_uavs)]
@@ -204,7 +204,7 @@ def top_view(solution: Solution, scenario: Scenario) -> Figure:
     for j, name in enumerate(scenario.jammer_names):
         radius = float(scenario.jammer_radii[j])
         if radius > 0:
-            ax.add_patch(Circle(c[j, :2], radius, facecolor=JAMMER_COLOUR, alpha=0.15, edgecolor=JAMMER_COLOUR))
+            ax.add_patch(Circle((float(c[j, 0]), float(c[j, 1])), radius, facecolor=JAMMER_COLOUR, alpha=0.15, edgecolor=JAMMER_COLOUR))
         ax.annotate(f"{name} (Q={radius:g} m)", (c[j, 0], c[j, 1]), xytext=(5, -12), textcoords="offset points", fontsize=8, color=JAMMER_COLOUR)
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
@@ -277,7 +277,7 @@ def uav_distance(solution: Solution, scenario: Scenario) -> Figure:
     pairs, at_waypoints = model.pair_distances(solution.trajectories)
     _, between = model.pair_min_distance_between_waypoints(solution.trajectories)
     t = _time_of_waypoints(solution)
-    colours = matplotlib.colormaps["tab10"].colors
+    colours = matplotlib.color_sequences["tab10"]
     lowest = np.inf
     if len(pairs) <= MAX_PAIRS_DRAWN:
         for p, (u, v) in enumerate(pairs):
@@ -359,7 +359,7 @@ def schedule_heatmap(solution: Solution, scenario: Scenario) -> Figure:
     )
     ax.set_yticks(range(n_gts), solution.gt_names)
     ax.invert_yaxis()
-    ax.set_xlabel("slot n (slot length %g s)" % solution.slot_s)
+    ax.set_xlabel(f"slot n (slot length {solution.slot_s:g} s)")
     ax.set_ylabel("ground terminal")
     handles = [Patch(color=colours[u], label=f"served by {name}") for u, name in enumerate(solution.uav_names)]
     handles.append(Patch(facecolor=NO_SCHEDULE_COLOUR, edgecolor="grey", label="not scheduled"))
@@ -485,11 +485,11 @@ def mission_waypoints(solution: Solution, scenario: Scenario, missions: Iterable
         ax_alt.plot(q[:, 0], q[:, 2], "-", color=colour, alpha=0.4, linewidth=3, label=f"{name} optimized")
     for mission in missions:
         plan = _vehicle_plan(mission)
-        u = index.get(plan.name)
-        if u is None:
+        uav = index.get(plan.name)
+        if uav is None:
             continue
-        pts = mission_points_enu(plan, scenario, u)
-        colour = colours[u]
+        pts = mission_points_enu(plan, scenario, uav)
+        colour = colours[uav]
         ax_top.plot(pts[:, 0], pts[:, 1], "--", marker="D", markersize=4, color=colour, linewidth=1,
                     label=f"{plan.name} mission ({len(plan.mission)} items, {plan.firmware.value if hasattr(plan.firmware, 'value') else plan.firmware})")
         ax_alt.plot(pts[:, 0], pts[:, 2], "--", marker="D", markersize=4, linewidth=1, color=colour, label=f"{plan.name} mission items")

@@ -19,7 +19,7 @@ import copy
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -44,7 +44,7 @@ class GeoPosition(_Strict):
     alt: float = 0.0
 
 
-Position = Union[Annotated[list[float], Field(min_length=3, max_length=3)], GeoPosition]
+Position = Annotated[list[float], Field(min_length=3, max_length=3)] | GeoPosition
 
 
 class OriginModel(_Strict):
@@ -456,7 +456,7 @@ def physics_problems(s: Scenario) -> list[Problem]:
         out.append(Problem("vehicle.airspeed_min", v.airspeed_min, f"<= vehicle.airspeed_max={v.airspeed_max}"))
 
     reach = lim.v_max * s.horizon_s
-    for u, name in enumerate(s.uav_names):
+    for u in range(s.n_uavs):
         for key, point in (("start", s.starts[u]), ("end", s.ends[u])):
             if not (lim.h_min - 1e-9 <= point[2] <= lim.h_max + 1e-9):
                 out.append(Problem(f"uavs[{u}].{key}", point.round(3).tolist(), f"altitude within [h_min, h_max] = [{lim.h_min}, {lim.h_max}] m (C3)"))
@@ -474,10 +474,10 @@ def physics_problems(s: Scenario) -> list[Problem]:
                 d = float(np.linalg.norm(pts[a] - pts[b]))
                 if d < lim.d_min - 1e-9:
                     out.append(Problem(f"uavs[{b}].{key}", pts[b].round(3).tolist(), f"at least d_min={lim.d_min:g} m from uavs[{a}].{key} (C8), is {d:.2f} m"))
-    for j, jn in enumerate(s.jammer_names):
+    for j in range(s.n_jammers):
         if s.jammer_positions[j][2] > lim.h_min + 1e-9:
             out.append(Problem(f"jammers[{j}].position", s.jammer_positions[j].round(3).tolist(), f"height <= h_min={lim.h_min:g} m (the worst-case distance assumes UAVs above the estimate)"))
-    for g, gn in enumerate(s.gt_names):
+    for g in range(s.n_gts):
         if s.gt_positions[g][2] >= lim.h_min:
             out.append(Problem(f"ground_terminals[{g}].position", s.gt_positions[g].round(3).tolist(), f"height below h_min={lim.h_min:g} m"))
     if s.initial_association is not None:

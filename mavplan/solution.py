@@ -140,7 +140,12 @@ def solution_from_json(data: Any, source: str | None = None) -> Solution:
     if problems:
         raise InputError(problems, source)
 
-    uav_names = [u.get("name") if isinstance(u, dict) else None for u in uavs]
+    uav_names: list[str] = []
+    for i, u in enumerate(uavs):
+        name = u.get("name") if isinstance(u, dict) else None
+        if not isinstance(name, str):
+            problems.append(Problem(f"uavs[{i}].name", name, "the UAV's name (a string)"))
+        uav_names.append(str(name))
     trajectories = []
     for i, u in enumerate(uavs):
         try:

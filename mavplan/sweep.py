@@ -146,7 +146,7 @@ def _assign(node: Any, steps: tuple, value: Any, where: str) -> int:
         if step not in node:
             keys = ", ".join(sorted(node)) or "none"
             raise LookupError(f"no key {step!r} at {where or '<top>'} (keys there: {keys})")
-        targets = [(node, step)]
+        targets: list[tuple[Any, Any]] = [(node, step)]
     else:
         if not isinstance(node, list):
             raise LookupError(f"{where or '<top>'} is {type(node).__name__ if node is not None else 'null'}, not a list")
@@ -388,7 +388,7 @@ def parse_sweep(document: Any, *, source: str, base_dir: Path) -> SweepSpec:
         base_document=base_document,
         overrides=overrides,
         grid=grid,
-        x=x,
+        x=str(x),
         variants=tuple(variants),
         title=plot.get("title"),
         xlabel=plot.get("xlabel"),
@@ -479,9 +479,13 @@ def run_point(
         scheme = dict(settings).get("scheme", "joint")
         scenario = point_scenario(base_document, settings)
         if optimizer is None:
-            from mavplan.optimize import optimize as optimizer
+            from mavplan.optimize import optimize
+
+            optimizer = optimize
         if checker is None:
-            from mavplan.check import check_solution as checker
+            from mavplan.check import check_solution
+
+            checker = check_solution
         start = time.perf_counter()
         solution = optimizer(scenario, scheme)
         seconds = time.perf_counter() - start

@@ -45,6 +45,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from mavplan.link.connection import GCS_COMPONENT_ID, GCS_SYSTEM_ID, mavlink, open_connection
 from mavplan.mission.items import Firmware, MissionItem, MissionType, VehiclePlan
@@ -151,7 +152,7 @@ class Link:
         self._subscribers_lock = threading.Lock()
         self._stop = threading.Event()
         #: Last HEARTBEAT seen per (sysid, compid), to name the systems on the link in errors.
-        self.heard: dict[tuple[int, int], object] = {}
+        self.heard: dict[tuple[int, int], Any] = {}  # (sysid, compid) -> last HEARTBEAT
         self._heartbeat_period = heartbeat_period
         self._reader = threading.Thread(target=self._read_loop, name=f"mavlink-reader {url}", daemon=True)
         self._beater = threading.Thread(target=self._heartbeat_loop, name=f"gcs-heartbeat {url}", daemon=True)

@@ -102,7 +102,7 @@ def upload_plans(
     check_targets(plans, targets)
     console = console or Console(stderr=True, highlight=False)
     if dry_run:
-        results = [
+        planned = [
             UploadResult(
                 vehicle=plan.name,
                 target=target.describe(),
@@ -114,8 +114,8 @@ def upload_plans(
             for plan, target in zip(plans, targets)
         ]
         if progress:
-            console.print(results_table(results))
-        return results
+            console.print(results_table(planned))
+        return planned
 
     timing = timing or Timing(heartbeat_timeout=timeout, retries=retries)
     results: list[UploadResult | None] = [None] * len(plans)

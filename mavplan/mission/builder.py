@@ -293,7 +293,8 @@ def _first_course(q: np.ndarray, home: np.ndarray) -> np.ndarray:
         d = _unit_xy(b - a)
         if d is not None:
             return d
-    return _unit_xy(q[0] - home) if _unit_xy(q[0] - home) is not None else np.array([1.0, 0.0, 0.0])
+    from_home = _unit_xy(q[0] - home)
+    return from_home if from_home is not None else np.array([1.0, 0.0, 0.0])
 
 
 def _turn_deg(a_dir, b_dir) -> float:
@@ -746,6 +747,7 @@ def build_vehicle_plans(
         problems.append(Problem("slot_s", solution.slot_s, f"the scenario's slot {scenario.slot_s:g} s"))
     if problems:
         raise InputError(problems)
+    assert fw is not None  # a bad firmware added a Problem, raised above
 
     prepared = [_prepare(u, name, traj[u], solution.slot_s, scenario, fw, opt) for u, name in enumerate(solution.uav_names)]
     # Same lead-in time for every UAV: released together, they start the schedule together.

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from enum import Enum
+from enum import Enum, StrEnum
 
 from pymavlink.dialects.v20 import common as mavlink
 
 
-class Firmware(str, Enum):
+class Firmware(StrEnum):
     """The autopilot families mavplan builds missions for."""
 
     ARDUPILOT = "ardupilot"

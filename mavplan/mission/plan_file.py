@@ -367,8 +367,9 @@ class _Reader:
         if not isinstance(value, list) or len(value) != n:
             self.problems.append(Problem(path, value, f"an array of {n} numbers"))
             return None
-        out = [self.number(v, f"{path}[{i}]", nullable=False) for i, v in enumerate(value)]
-        return None if any(v is None for v in out) else out
+        read = [self.number(v, f"{path}[{i}]", nullable=False) for i, v in enumerate(value)]
+        out = [v for v in read if v is not None]
+        return out if len(out) == n else None
 
 
 def _read_item(r: _Reader, raw: Any, path: str, seq: int) -> tuple[MissionItem, int | None] | None:
@@ -392,8 +393,9 @@ def _read_item(r: _Reader, raw: Any, path: str, seq: int) -> tuple[MissionItem, 
     if len(params) != 7:
         r.problems.append(Problem(f"{path}.params", f"{len(params)} entries", "exactly 7 params"))
         return None
-    values = [r.number(p, f"{path}.params[{i}]", nullable=True) for i, p in enumerate(params)]
-    if any(v is None for v in values):
+    read = [r.number(p, f"{path}.params[{i}]", nullable=True) for i, p in enumerate(params)]
+    values = [v for v in read if v is not None]
+    if len(values) != 7:
         return None
     p1, p2, p3, p4, lat, lon, alt = values
     lat, lon = (0.0 if math.isnan(lat) else lat), (0.0 if math.isnan(lon) else lon)
@@ -413,9 +415,10 @@ def _read_item(r: _Reader, raw: Any, path: str, seq: int) -> tuple[MissionItem, 
 
 def _resolve_jumps(r: _Reader, items: list[MissionItem], jump_ids: list[int | None]) -> list[MissionItem]:
     """DO_JUMP param1 names a doJumpId; turn it into the target's seq (identity for mavplan's files)."""
-    if any(j is None for j in jump_ids):
+    ids = [j for j in jump_ids if j is not None]
+    if len(ids) != len(jump_ids):
         return items  # without doJumpIds (MAVSDK does not need them) param1 is taken as a seq
-    seq_of = {jump_id: item.seq for jump_id, item in zip(jump_ids, items)}
+    seq_of = {jump_id: item.seq for jump_id, item in zip(ids, items)}
     out = []
     for i, item in enumerate(items):
         if item.command == mavlink.MAV_CMD_DO_JUMP:
@@ -453,6 +456,8 @@ def plan_from_document(document: Any, *, name: str, source: str | None = None) -
     raw_items = r.get(mission, "items", "mission.items", (list,), "an array of SimpleItems") or []
     if r.problems:
         raise InputError(r.problems, source)
+    # Both are required keys: r.get/r.coordinates reported a Problem (raised above) when absent.
+    assert firmware is not None and home is not None
 
     first = first_item_seq(firmware)
     listed: list[MissionItem] = []
@@ -497,8 +502,9 @@ def _read_fence(r: _Reader, fence: dict, firmware: Firmware) -> list[MissionItem
         if len(vertices) < 3:
             r.problems.append(Problem(f"{path}.polygon", f"{len(vertices)} vertices", "at least 3 vertices"))
             continue
-        points = [r.coordinates(v, f"{path}.polygon[{k}]", 2) for k, v in enumerate(vertices)]
-        if all(p is not None for p in points):
+        read = [r.coordinates(v, f"{path}.polygon[{k}]", 2) for k, v in enumerate(vertices)]
+        points = [p for p in read if p is not None]
+        if len(points) == len(read):
             out.extend(fence_vertex_item(len(out), lat, lon, len(points), inclusion=inclusion, firmware=firmware) for lat, lon in points)
     for i, circle in enumerate(r.get(fence, "circles", "geoFence.circles", (list,), "an array", required=False) or []):
         path = f"geoFence.circles[{i}]"

@@ -38,6 +38,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -168,7 +169,7 @@ def read_schedule_csv(path: str | Path) -> list[ScheduleRow]:
         if len(cells) != len(SCHEDULE_COLUMNS):
             problems.append(Problem(f"line {line}", f"{len(cells)} cells", f"{len(SCHEDULE_COLUMNS)} cells"))
             continue
-        values = {}
+        values: dict[str, Any] = {}
         for name, cell in zip(SCHEDULE_COLUMNS, cells):
             kind = kinds[name]
             try:

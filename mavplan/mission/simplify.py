@@ -25,6 +25,7 @@ All lengths in metres; points are ENU ``(M, 3)`` arrays.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,6 +97,8 @@ def douglas_peucker(
     if n <= 2:
         return list(range(n))
     timed = times_s is not None and time_tolerance_s is not None and time_tolerance_s > 0
+    times = np.asarray(times_s if times_s is not None else [], dtype=float)
+    time_tol = float(time_tolerance_s) if time_tolerance_s is not None else math.inf
     keep = np.zeros(n, dtype=bool)
     keep[0] = keep[-1] = True
     stack = [(0, n - 1)]
@@ -105,7 +108,7 @@ def douglas_peucker(
             continue
         score = point_segment_distances(q[a + 1 : b], q[a], q[b]) / tolerance_m
         if timed:
-            score = np.maximum(score, np.abs(clock_errors(q, times_s, a, b)) / time_tolerance_s)
+            score = np.maximum(score, np.abs(clock_errors(q, times, a, b)) / time_tol)
         j = int(np.argmax(score))
         if score[j] > 1.0:
             m = a + 1 + j

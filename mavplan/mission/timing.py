@@ -180,7 +180,7 @@ def plan_speeds(points: np.ndarray, times_s: np.ndarray, trajectory_index: list[
     prev_trigger = -1
     starts = [int(np.argmin(np.abs(t - t_first))) for t_first in [times_s[first] for first, _, _ in blocks]]
     ends = starts[1:] + [len(p) - 1]
-    for b, (first, _last, c_ground) in enumerate(blocks):
+    for b, (_first, _last, c_ground) in enumerate(blocks):
         wanted_air = c_ground / s.groundspeed_ratio
         air = _clamp(c_ground, s)
         if b == 0:

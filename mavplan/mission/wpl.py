@@ -130,9 +130,11 @@ def _parse_line(fields: list[str], where: str, problems: list[Problem]) -> Missi
             return None
         return value
 
-    ints = [integer(c) for c in (0, 1, 2, 3, 11)]
-    floats = [number(c) for c in range(4, 11)]
-    if None in ints or None in floats:
+    read_ints = [integer(c) for c in (0, 1, 2, 3, 11)]
+    read_floats = [number(c) for c in range(4, 11)]
+    ints = [v for v in read_ints if v is not None]
+    floats = [v for v in read_floats if v is not None]
+    if len(ints) != len(read_ints) or len(floats) != len(read_floats):
         return None
     index, current, file_frame, command, auto = ints
     p1, p2, p3, p4, lat, lon, alt = floats

@@ -413,7 +413,7 @@ class TrajectoryProblem:
             self.set_point(q, schedule, power_w)
             result = self.solve()
             taken += 1
-            if result.trajectories is not None:
+            if result.trajectories is not None and result.predicted is not None:
                 predicted_gain = result.predicted - value
                 if predicted_gain <= rel_tol * 1e-2 * max(abs(value), 1e-12):
                     break  # the op is (numerically) stationary for the surrogate

@@ -73,8 +73,11 @@ def test_geodesic_circle_radius_holds_far_from_the_equator():
 
 def test_mission_line_places_relative_items_at_home_altitude_plus_their_own(paper_solution, paper_scenario):
     home = (-35.363261, 149.16523, 584.0)
-    wp = lambda seq, frame, z: MissionItem(seq=seq, frame=frame, command=mavlink.MAV_CMD_NAV_WAYPOINT,
-                                           x=deg_to_e7(-35.36 - seq * 1e-3), y=deg_to_e7(149.17), z=z)
+
+    def wp(seq, frame, z):
+        return MissionItem(seq=seq, frame=frame, command=mavlink.MAV_CMD_NAV_WAYPOINT,
+                           x=deg_to_e7(-35.36 - seq * 1e-3), y=deg_to_e7(149.17), z=z)
+
     plan = VehiclePlan(
         name="uav1", firmware=Firmware.ARDUPILOT, home_lat_lon_alt=home,
         mission=[

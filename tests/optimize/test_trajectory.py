@@ -129,7 +129,7 @@ def test_an_inaccurate_solve_is_counted_in_the_statuses_and_its_warning_not_prin
         value = real_solve(*args, **kwargs)
         problem.problem._status = cp.OPTIMAL_INACCURATE
         warnings.warn("Solution may be inaccurate. Try another solver, adjusting the solver settings, "
-                      "or solve with verbose=True for more information.", UserWarning)
+                      "or solve with verbose=True for more information.", UserWarning, stacklevel=2)
         return value
 
     monkeypatch.setattr(problem.problem, "solve", inaccurate_solve)
