@@ -240,3 +240,13 @@ def test_every_command_and_option_is_in_the_cli_page():
                 if not re.search(rf"`{re.escape(opt)}[ `]", sections[name]):
                     missing.append(f"{name} {opt}")
     assert not missing, "not documented in docs/cli.md: " + ", ".join(missing)
+
+
+def test_the_scenario_examples_are_valid_and_the_first_is_missions_paper_yaml():
+    from mavplan.scenario import load_scenario, parse_scenario
+
+    text = (DOCS / "scenario.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"^```yaml\n(.*?)^```", text, flags=re.S | re.M)
+    assert len(blocks) >= 2, "docs/scenario.md should show the paper's scenario and a minimal one"
+    scenarios = [parse_scenario(yaml.safe_load(b), source=f"docs/scenario.md example {i + 1}") for i, b in enumerate(blocks)]
+    assert scenarios[0].document == load_scenario(ROOT / "missions" / "paper.yaml").document
