@@ -250,3 +250,30 @@ def test_the_scenario_examples_are_valid_and_the_first_is_missions_paper_yaml():
     assert len(blocks) >= 2, "docs/scenario.md should show the paper's scenario and a minimal one"
     scenarios = [parse_scenario(yaml.safe_load(b), source=f"docs/scenario.md example {i + 1}") for i, b in enumerate(blocks)]
     assert scenarios[0].document == load_scenario(ROOT / "missions" / "paper.yaml").document
+
+
+def test_the_cli_page_shows_each_options_default():
+    from mavplan.cli import cli
+
+    sections = _cli_sections()
+    wrong = []
+    for name, command in cli.commands.items():
+        rows: dict[str, str] = {}
+        for line in _prose_lines(sections.get(name, "")):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if line.startswith("| `-") and len(cells) >= 2:
+                for opt in re.findall(r"`(-[-\w]+)", cells[0]):
+                    rows[opt] = cells[1]
+        for param in command.params:
+            if not isinstance(param, click.Option) or param.is_flag or param.multiple:
+                continue
+            if not isinstance(param.default, (int, float, str)):
+                continue  # no default (None, or click's UNSET sentinel): the page says what happens instead
+            cell = rows.get(param.opts[-1])
+            if cell is None:
+                wrong.append(f"{name} {param.opts[-1]}: no table row")
+                continue
+            literal = _code(cell)
+            if literal is None or yaml.safe_load(literal) != param.default:
+                wrong.append(f"{name} {param.opts[-1]}: documented default {cell!r}, the command's is {param.default!r}")
+    assert not wrong, "; ".join(wrong)
