@@ -277,3 +277,13 @@ def test_the_cli_page_shows_each_options_default():
             if literal is None or yaml.safe_load(literal) != param.default:
                 wrong.append(f"{name} {param.opts[-1]}: documented default {cell!r}, the command's is {param.default!r}")
     assert not wrong, "; ".join(wrong)
+
+
+def test_the_readme_map_has_a_line_for_every_module():
+    """Every module of the package has its line in the README's map (package ``__init__`` files may)."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    mapped = set(re.findall(r"^\| `(mavplan/[\w/]+\.py)` \|", text, flags=re.M))
+    files = {p.relative_to(ROOT).as_posix() for p in (ROOT / "mavplan").rglob("*.py")}
+    required = {f for f in files if not f.endswith("/__init__.py") and f != "mavplan/__main__.py"}
+    assert not required - mapped, f"modules missing from the README's map: {sorted(required - mapped)}"
+    assert not mapped - files, f"the README's map names modules that do not exist: {sorted(mapped - files)}"
