@@ -607,6 +607,23 @@ class _Client:
             self.cluster.close()
 
 
+def scatter_base(client: Any, document: dict) -> Any:
+    """Put the base scenario document on every worker as ONE value under a key of this run's own.
+
+    Returns the Dask future the points depend on.  Dask's ``scatter`` takes a
+    dict as a mapping *key -> value*: given the document itself it scatters each
+    top-level section under its own name (``"uavs"``, ``"time"``...), keys that
+    every sweep on the cluster shares whatever its base.  The clean-up of an
+    earlier sweep (a Ctrl-C'd one, say) then frees those keys on the workers
+    after a restart has scattered them again, and the restart's points are
+    cancelled ("lost dependencies"); two sweeps of different bases at once
+    would even read each other's sections.  Wrapped in a list with
+    ``hash=False`` the document is one value under a fresh ``dict-<uuid>`` key.
+    """
+    (base,) = client.scatter([document], broadcast=True, hash=False)
+    return base
+
+
 def run_sweep(
     spec: SweepSpec,
     out_dir: str | Path,
@@ -680,10 +697,7 @@ def _execute(
 
     client = _Client(scheduler, workers, len(todo))
     try:
-        # hash=False: a key of this run's own.  A content-hashed key is shared with an earlier
-        # sweep of the same base on the same cluster, whose clean-up can release it mid-run
-        # ("cancelled for reason: lost dependencies").
-        base = client.client.scatter(spec.base_document, broadcast=True, hash=False)
+        base = scatter_base(client.client, spec.base_document)
         futures = {
             client.client.submit(run_point, p.point_id, base, p.settings, optimizer, checker, pure=False): p
             for p in todo

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import copy
 import csv
+import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -289,9 +293,11 @@ def test_sweep_figure_draws_one_curve_per_variant_over_the_swept_parameter(tmp_p
     assert "1 failed" in ax.get_title()
 
 
-def test_a_sweep_stopped_by_ctrl_c_keeps_its_finished_points_and_a_restart_runs_only_the_rest(tmp_path, dask_cluster, monkeypatch):
+def _ctrl_c_then_restart(tmp_path: Path, scheduler: str, monkeypatch) -> None:
+    """Stop a 6-point sweep by Ctrl-C as its third point comes in, restart it, check the restart ran the rest."""
     from mavplan import sweep
 
+    tmp_path.mkdir(parents=True, exist_ok=True)
     spec = load_sweep(_tiny_sweep(tmp_path, horizons=(10, 12, 14)))
     real_write = sweep.write_results
     writes = {"n": 0}
@@ -304,15 +310,49 @@ def test_a_sweep_stopped_by_ctrl_c_keeps_its_finished_points_and_a_restart_runs_
 
     monkeypatch.setattr(sweep, "write_results", interrupted_after_two)
     with pytest.raises(KeyboardInterrupt):
-        run_sweep(spec, tmp_path, scheduler=dask_cluster.scheduler_address, progress=False)
+        run_sweep(spec, tmp_path, scheduler=scheduler, progress=False)
     monkeypatch.setattr(sweep, "write_results", real_write)
     finished = {r["point_id"] for r in _results(tmp_path / "tiny.csv")}
     assert len(finished) == 2
 
-    restart = run_sweep(spec, tmp_path, scheduler=dask_cluster.scheduler_address, progress=False)
+    restart = run_sweep(spec, tmp_path, scheduler=scheduler, progress=False)
+    errors = {pid: row["error"] for pid, row in restart.rows.items() if row["error"]}
+    assert errors == {}  # a lost point shows here as "CancelledError ... lost dependencies"
     assert restart.already_done == 2 and len(restart.executed) == 4
     assert not finished & set(restart.executed)
     assert len(_results(restart.csv_path)) == 6 and restart.failed == []
+
+
+def test_a_sweep_stopped_by_ctrl_c_keeps_its_finished_points_and_a_restart_runs_only_the_rest(tmp_path, dask_cluster, monkeypatch):
+    _ctrl_c_then_restart(tmp_path, dask_cluster.scheduler_address, monkeypatch)
+
+
+def test_a_restart_on_a_busy_machine_loses_no_point(tmp_path, dask_cluster, monkeypatch):
+    """The same Ctrl-C and restart, twice, with a CPU hog beside the two workers (a 2-core machine is then
+    oversubscribed, which is when the first run's clean-up reaches the workers late)."""
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        for attempt in range(2):
+            _ctrl_c_then_restart(tmp_path / f"attempt{attempt}", dask_cluster.scheduler_address, monkeypatch)
+    finally:
+        os.kill(hog.pid, signal.SIGKILL)
+        hog.wait()
+
+
+def test_the_base_scenario_goes_to_the_workers_as_one_value_under_a_key_of_its_own(dask_cluster):
+    """Not one future per top-level section (``scatter`` of a dict): those keys ("uavs", "time"...) are
+    shared by every sweep on the cluster, so an earlier sweep's clean-up frees them under a restart."""
+    from dask.distributed import Client, Future
+
+    from mavplan.sweep import scatter_base
+
+    document = load_scenario(PAPER).document
+    with Client(dask_cluster.scheduler_address) as client:
+        first, second = scatter_base(client, document), scatter_base(client, document)
+        assert isinstance(first, Future) and isinstance(second, Future)
+        assert first.key != second.key
+        assert not {first.key, second.key} & set(document)
+        assert client.gather(first) == document
 
 
 @pytest.mark.parametrize("address", ["garbage", "tcp://127.0.0.1", "tcp://127.0.0.1:port", "udp://127.0.0.1:8786"])
