@@ -14,6 +14,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from mavplan.link.bus import Link
@@ -23,6 +24,20 @@ from mavplan.link.timing import DEFAULT_TIMING, Timing
 from mavplan.mission.items import Firmware, MissionType
 
 _WAKE = object()  # put on a channel's queue to wake it (cancel)
+
+#: HEARTBEAT ``system_status`` of a vehicle that has not finished starting up.  ArduPlane
+#: sends MAV_STATE_CALIBRATING until "ArduPilot Ready" (then STANDBY) and, meanwhile,
+#: answers MISSION_COUNT with MAV_MISSION_NO_SPACE ("Only 0 items are supported"):
+#: its mission storage is not set up yet.
+BOOTING_STATES = frozenset({mavlink.MAV_STATE_UNINIT, mavlink.MAV_STATE_BOOT, mavlink.MAV_STATE_CALIBRATING})
+
+
+def state_name(system_status: int | None) -> str:
+    """``MAV_STATE_STANDBY`` for 3, etc. (``no heartbeat`` for None)."""
+    if system_status is None:
+        return "no heartbeat"
+    entry = mavlink.enums["MAV_STATE"].get(system_status)
+    return entry.name if entry else f"MAV_STATE({system_status})"
 
 
 @dataclass(frozen=True)
@@ -66,6 +81,13 @@ class VehicleChannel:
         self._cancelled = threading.Event()
         #: The plan type of the transfer running, told OPERATION_CANCELLED on cancel.
         self._active_type: MissionType | None = None
+        #: Called with a line for the operator when something takes a while (a booting vehicle).
+        self.on_note: Callable[[str], None] | None = None
+
+    def note(self, text: str) -> None:
+        """Tell the operator ``text`` now (through ``on_note``, if set)."""
+        if self.on_note is not None:
+            self.on_note(text)
 
     def close(self) -> None:
         self.link.unsubscribe(self._queue)
@@ -142,6 +164,35 @@ class VehicleChannel:
         if rejected:
             text += f"; {rejected} packets dropped for a missing or wrong signature (check --signing-key)"
         return text
+
+    def system_status(self) -> int | None:
+        """The MAV_STATE of the target's latest HEARTBEAT (None before the first)."""
+        if self.vehicle is None:
+            return None
+        heartbeat = self.link.heard.get((self.vehicle.system_id, self.vehicle.component_id))
+        return None if heartbeat is None else int(heartbeat.system_status)
+
+    def is_booting(self) -> bool:
+        """Whether the target's latest HEARTBEAT says it is still starting up (:data:`BOOTING_STATES`)."""
+        return self.system_status() in BOOTING_STATES
+
+    def wait_until_booted(self, timeout: float | None = None) -> float:
+        """Wait until a HEARTBEAT of the target says it finished booting; return the seconds waited.
+
+        ``timeout`` (None: ``timing.boot_timeout``) bounds the wait; past it
+        :class:`MissionError` names the state the vehicle is stuck in.
+        """
+        timeout = self.timing.boot_timeout if timeout is None else timeout
+        started = time.monotonic()
+        deadline = started + timeout
+        while self.is_booting():
+            msg = self._receive(deadline, {"HEARTBEAT"})
+            if msg is None:
+                raise MissionError(
+                    f"vehicle still booting after {timeout:g} s (HEARTBEAT system_status "
+                    f"{state_name(self.system_status())})"
+                )
+        return time.monotonic() - started
 
     def check_firmware(self, firmware: Firmware) -> None:
         """Refuse a vehicle whose autopilot is the other firmware than the plan's."""

@@ -7,12 +7,17 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from mavplan.link.connection import mavlink
-from mavplan.link.errors import MissionError, mission_type_name
+from mavplan.link.discovery import state_name
+from mavplan.link.errors import MissionError, mission_type_name, result_name
 from mavplan.link.verify import readback_problems
-from mavplan.mission.items import MissionType, VehiclePlan
+from mavplan.mission.items import MissionItem, MissionType, VehiclePlan
 
 if TYPE_CHECKING:
-    from mavplan.link.transfer import MissionClient
+    from mavplan.link.transfer import MissionClient, TransferReport
+
+#: What a vehicle that is still booting answers MISSION_COUNT with: ArduPlane NO_SPACE
+#: ("Only 0 items are supported") until its mission storage is set up, UNSUPPORTED before that.
+BOOT_REFUSALS = frozenset({mavlink.MAV_MISSION_NO_SPACE, mavlink.MAV_MISSION_UNSUPPORTED})
 
 
 @dataclass
@@ -59,7 +64,7 @@ def upload_plan(client: MissionClient, plan: VehiclePlan, *, verify: bool = True
         client.check_firmware(plan.firmware)
         for mission_type in MissionType:
             uploading = mission_type
-            report = client.upload(plan.items_of(mission_type), mission_type)
+            report = _upload_after_boot(client, plan.items_of(mission_type), mission_type, result)
             uploading = None
             if report.tolerated_acks:
                 result.notes.append(
@@ -91,3 +96,38 @@ def upload_plan(client: MissionClient, plan: VehiclePlan, *, verify: bool = True
     finally:
         result.seconds = time.monotonic() - started
     return result
+
+
+def _upload_after_boot(
+    client: MissionClient, items: list[MissionItem], mission_type: MissionType, result: UploadResult
+) -> TransferReport:
+    """``client.upload``, waiting and trying again when a vehicle that is still booting refused it.
+
+    A refusal counts as "still booting" only when it came at MISSION_COUNT
+    (no item was requested: nothing on the vehicle changed), is one of
+    :data:`BOOT_REFUSALS`, and the vehicle's latest HEARTBEAT says it is
+    starting up (MAV_STATE_BOOT, CALIBRATING or UNINIT).  A vehicle in STANDBY
+    that answers NO_SPACE is full: that error stands.  The wait is bounded by
+    ``timing.boot_timeout`` and said on the console (``on_note``) and in the
+    result's notes.
+    """
+    kind = mission_type_name(mission_type)
+    for _attempt in range(client.timing.retries + 1):
+        try:
+            return client.upload(items, mission_type)
+        except MissionError as exc:
+            refusal = exc.result
+            refused_at_count = bool(client.reports) and client.reports[-1].requests == 0
+            if refusal is None or refusal not in BOOT_REFUSALS or not refused_at_count or not client.is_booting():
+                raise
+            state = state_name(client.system_status())
+            client.note(
+                f"vehicle still booting ({state}; it refused the {kind} upload with {result_name(refusal)}), "
+                f"waiting up to {client.timing.boot_timeout:g} s ..."
+            )
+            waited = client.wait_until_booted()
+            result.notes.append(
+                f"vehicle still booting ({state}, {kind} upload refused with {result_name(refusal)}): "
+                f"waited {waited:.1f} s until {state_name(client.system_status())}, then uploaded again"
+            )
+    return client.upload(items, mission_type)

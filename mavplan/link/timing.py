@@ -15,7 +15,9 @@ class Timing:
     CLEAR_ALL, SET_CURRENT and the final ack; ``item_timeout`` is the download
     re-request period; ``retries`` is how often a lost message is re-sent;
     ``vehicle_timeout`` (None: the firmware's own, 8 s ArduPilot / 5 s PX4)
-    is how long an upload waits for the vehicle's next request before giving up.
+    is how long an upload waits for the vehicle's next request before giving up;
+    ``boot_timeout`` is how long an upload refused by a vehicle that is still
+    booting waits for it to finish (ArduPlane SITL takes 2-3 s at 1x).
     """
 
     ack_timeout: float = 1.5
@@ -23,6 +25,7 @@ class Timing:
     retries: int = 5
     vehicle_timeout: float | None = None
     heartbeat_timeout: float = 5.0
+    boot_timeout: float = 60.0
 
     def upload_silence(self, autopilot: int | None) -> float:
         if self.vehicle_timeout is not None:

@@ -153,6 +153,8 @@ def upload_plans(
                 total = 2 * sum(len(plan.items_of(t)) for t in MissionType)
                 task = bars.add_task(f"{plan.name} -> {client.describe_target()}", total=max(total, 1))
                 client.on_item = lambda task=task: bars.advance(task)
+                if progress:
+                    client.on_note = lambda text, name=plan.name: bars.console.print(f"{name}: {text}")
 
             def run(index: int) -> None:
                 try:
