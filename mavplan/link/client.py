@@ -420,6 +420,8 @@ def _stored_form(item: MissionItem, autopilot: int) -> MissionItem:
     frame = _FRAME_NON_INT.get(item.frame, item.frame)
     x, y, z = item.x, item.y, _float32(item.z)
     autocontinue = item.autocontinue
+    if autopilot == mavlink.MAV_AUTOPILOT_PX4 and item.mission_type == MissionType.FENCE:
+        autocontinue = 0  # PX4 keeps no autocontinue for fence items: they read back 0 (seen on PX4 SITL)
     if ardupilot:
         autocontinue = 1  # ArduPilot always reports 1
         if item.mission_type == MissionType.MISSION and frame in (mavlink.MAV_FRAME_MISSION, mavlink.MAV_FRAME_GLOBAL) and not (x or y):

@@ -199,8 +199,9 @@ def ardupilot_fence_item(item: MissionItem) -> tuple[int, MissionItem | None]:
         param1 = _f32(item.param1)
     else:
         param1 = 0.0
+    # autocontinue reads back 0: seen on ArduPlane SITL (V4.7.0-dev), AC_PolyFence_loader keeps no flag.
     return _R.MAV_MISSION_ACCEPTED, MissionItem(
-        seq=item.seq, frame=mavlink.MAV_FRAME_GLOBAL, command=item.command, autocontinue=1,
+        seq=item.seq, frame=mavlink.MAV_FRAME_GLOBAL, command=item.command, autocontinue=0,
         param1=param1, x=item.x, y=item.y, z=0.0, mission_type=mavlink.MAV_MISSION_TYPE_FENCE,
     )
 
@@ -217,8 +218,9 @@ def ardupilot_rally_item(item: MissionItem) -> tuple[int, MissionItem | None]:
         return result, None
     if math.isnan(item.z):
         return _R.MAV_MISSION_INVALID_PARAM7, None
+    # autocontinue reads back 0 (seen on ArduPlane SITL): AP_Rally keeps no flag.
     return _R.MAV_MISSION_ACCEPTED, MissionItem(
-        seq=item.seq, frame=frame, command=item.command, autocontinue=1,
+        seq=item.seq, frame=frame, command=item.command, autocontinue=0,
         x=item.x, y=item.y, z=float(_c_int(item.z, 16, signed=True)),
         mission_type=mavlink.MAV_MISSION_TYPE_RALLY,
     )
@@ -330,8 +332,11 @@ def px4_item(item: MissionItem, mission_type: int, int_mode: bool) -> tuple[int,
     else:
         return _R.MAV_MISSION_UNSUPPORTED_FRAME, None
 
+    # Fence items read back with autocontinue 0 whatever was sent (seen on PX4 SITL v1.17-dev: PX4 keeps
+    # fence vertices as mission_fence_point_s, which has no autocontinue); missions and rally keep theirs.
+    autocontinue = 0 if mission_type == C.MAV_MISSION_TYPE_FENCE else item.autocontinue
     stored = MissionItem(
-        seq=item.seq, frame=stored_frame, command=cmd, current=0, autocontinue=item.autocontinue,
+        seq=item.seq, frame=stored_frame, command=cmd, current=0, autocontinue=autocontinue,
         param1=out[0], param2=out[1], param3=out[2], param4=out[3], x=x, y=y, z=z,
         mission_type=mission_type,
     )

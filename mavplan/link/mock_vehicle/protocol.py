@@ -232,7 +232,9 @@ class MockVehicle:
             item = self._home_item()  # AP: index 0 always reads back as the current home
         else:
             item = self._plans[mission_type][seq]
-        current = 1 if (self.firmware is Firmware.PX4 and mission_type == 0 and seq == self._current_seq) else 0
+        current = 0
+        if self.firmware is Firmware.PX4:  # PX4 marks the current item; seq 0 of fence and rally (seen on SITL)
+            current = int(seq == (self._current_seq if mission_type == mavlink.MAV_MISSION_TYPE_MISSION else 0))
         return replace(item, seq=seq, current=current, mission_type=mission_type)
 
     def _set_plan(self, mission_type: int, items: list[MissionItem]) -> None:
