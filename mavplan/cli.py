@@ -11,6 +11,7 @@ prints; the work itself lives in the modules.
 from __future__ import annotations
 
 import contextlib
+import math
 from pathlib import Path
 
 import click
@@ -269,6 +270,62 @@ def _host_port(option: str, text: str) -> tuple[str, int]:
     return host, int(port)
 
 
+def _floats(option: str, text: str, counts: tuple[int, ...], expected: str) -> list[float]:
+    from mavplan.errors import Problem
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in counts or not all(map(math.isfinite, values)):
+        raise InputError(Problem(option, text, expected))
+    return values
+
+
+def _mock_flight_options(fly, speedup, wind, homes, arm_delay, params, n: int, firmware) -> list[dict]:
+    """Per-vehicle MockVehicleConfig keywords of mock-vehicle's flight options (InputError on bad input)."""
+    from mavplan.errors import Problem
+    from mavplan.link.mock_vehicle import SITL_HOME
+    from mavplan.link.mock_vehicle.flight import Wind
+    from mavplan.link.mock_vehicle.params import Params
+
+    if not fly and (wind or arm_delay is not None or params or speedup != 1.0):
+        raise InputError(Problem("--fly", False, "--fly with --speedup, --wind, --arm-delay or --param"))
+    if len(homes) not in (0, 1, n):
+        raise InputError(Problem("--home", list(homes), f"once for all vehicles or once per vehicle ({n})"))
+    home_list = []
+    for text in homes:
+        lat, lon, alt = _floats("--home", text, (3,), "LAT,LON,ALT in degrees and m AMSL, e.g. -35.363261,149.16523,584")
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise InputError(Problem("--home", text, "latitude in -90..90 and longitude in -180..180 degrees"))
+        home_list.append((lat, lon, alt))
+    extra: dict = {}
+    if fly:
+        extra = {"fly": True, "speedup": speedup, "arm_delay_s": arm_delay}
+        if wind:
+            w = _floats("--wind", wind, (2, 3), "SPD,DIR[,TURB]: m/s, degrees the wind comes from, m/s (all >= 0)")
+            if w[0] < 0 or (len(w) == 3 and w[2] < 0):
+                raise InputError(Problem("--wind", wind, "SPD,DIR[,TURB] with SPD and TURB >= 0 m/s"))
+            extra["wind"] = Wind(w[0], w[1] % 360.0, w[2] if len(w) == 3 else 0.0)
+        overrides = {}
+        for text in params:
+            name, _, value = text.partition("=")
+            try:
+                overrides[name.strip().upper()] = float(value)
+            except ValueError:
+                raise InputError(Problem("--param", text, "NAME=VALUE with a number, e.g. WP_RADIUS=30")) from None
+        try:
+            Params(firmware, overrides)
+        except ValueError as exc:
+            raise InputError(Problem("--param", list(params), str(exc))) from None
+        extra["params"] = overrides
+    out = []
+    for i in range(n):
+        home = home_list[i] if len(home_list) == n else (home_list[0] if home_list else SITL_HOME)
+        out.append({**extra, "home": home})
+    return out
+
+
 @cli.command("mock-vehicle")
 @click.option("--udp", "udp", metavar="HOST:PORT", help="Vehicle listens on UDP (GCS: udpout:HOST:PORT). Default 127.0.0.1:0 (a free port).")
 @click.option("--udp-out", "udp_out", metavar="HOST:PORT", help="Vehicle sends to a GCS listening on UDP (GCS: udpin:HOST:PORT).")
@@ -289,11 +346,22 @@ def _host_port(option: str, text: str) -> tuple[str, int]:
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the fault injection.")
 @click.option("--silent", is_flag=True, help="Send heartbeats but never answer (for GCS timeout tests).")
 @click.option("--duration", type=click.FloatRange(min=0), help="Seconds to run (default: until Ctrl-C).")
+@click.option("--fly", is_flag=True, help="Fly: arming, modes, telemetry, parameters and the mission, with a kinematic fixed-wing model.")
+@click.option("--speedup", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="With --fly: sim seconds per wall second (each vehicle's boot clock, time_boot_ms, stream rates).")
+@click.option("--wind", metavar="SPD,DIR[,TURB]", help="With --fly: steady wind SPD m/s from DIR degrees, TURB m/s turbulence.")
+@click.option("--home", "homes", metavar="LAT,LON,ALT", multiple=True,
+              help="Home (degrees, m AMSL); once for all vehicles or once per vehicle [default: ArduPlane SITL's].")
+@click.option("--arm-delay", "arm_delay", type=click.FloatRange(min=0), help="With --fly: sim seconds before arming is accepted [default: the firmware's, 23 / 4.6].")
+@click.option("--param", "params", metavar="NAME=VALUE", multiple=True, help="With --fly: parameter default (e.g. WP_RADIUS=30); repeat.")
 def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_ports, loss, dup, reorder, delay_ms,
-                         reject, reboot_at, reboot_s, max_items, signing_key, seed, silent, duration) -> None:
+                         reject, reboot_at, reboot_s, max_items, signing_key, seed, silent, duration,
+                         fly, speedup, wind, homes, arm_delay, params) -> None:
     """Run mock fixed-wing vehicles: the vehicle side of the MAVLink mission protocol, for tests and demos.
 
     Prints one line per vehicle (the URL a ground station opens) and one line per finished transfer.
+    With --fly each vehicle also flies (kinematic point-mass model; see mavplan.link.mock_vehicle.flight):
+    several vehicles, one port each, e.g. --fly --count 2 --separate-ports --udp 127.0.0.1:14600 --speedup 10.
     """
     from mavplan.errors import Problem
     from mavplan.link.connection import parse_signing_key
@@ -341,12 +409,13 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
     faults = LinkFaults(loss=loss, duplicate=dup, reorder=reorder, delay_s=delay_ms / 1000.0)
     if separate_ports and mode is LinkMode.CONNECT and len(ids) > 1:
         raise InputError(Problem("--separate-ports", True, "listen mode (--udp/--tcp); with --udp-out all vehicles send to one GCS port"))
+    flight = _mock_flight_options(fly, speedup, wind, homes, arm_delay, params, len(ids), Firmware(firmware))
     configs = [
         MockVehicleConfig(
             sysid=sysid, firmware=Firmware(firmware), host=host,
             port=(port + i if port and separate_ports else port), mode=mode, transport=transport,
             max_items=max_items, signing_key=key, faults_in=faults, faults_out=faults, seed=seed,
-            reject=rejection, reboot_at=reboot_at, reboot_s=reboot_s, silent=silent,
+            reject=rejection, reboot_at=reboot_at, reboot_s=reboot_s, silent=silent, **flight[i],
         )
         for i, sysid in enumerate(ids)
     ]
@@ -356,9 +425,10 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
         raise JobError(f"cannot open {option} {text}: {exc}") from None
     for vehicle in fleet.vehicles:
         where = "sends to" if mode is LinkMode.CONNECT else f"listens on {transport.value}"
+        flying = f", flying at speed-up {speedup:g}" if fly else ""
         click.echo(
             f"mock vehicle sysid {vehicle.sysid} {firmware} fixed wing {where} "
-            f"{vehicle.url.split(':', 1)[1]}: connect a ground station with {vehicle.url}"
+            f"{vehicle.url.split(':', 1)[1]}{flying}: connect a ground station with {vehicle.url}"
         )
     serve(fleet, duration)
 

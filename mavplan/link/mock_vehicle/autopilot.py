@@ -157,6 +157,8 @@ _NAV_COMMANDS = {
 }
 _RELATIVE_FRAMES = {C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 _DT = 0.05  # physics step, sim seconds
+#: MAV_RESULT 9 (newer common.xml than some pymavlink releases): the command cannot take this frame.
+MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME = getattr(C, "MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME", 9)
 
 
 class SimClock:
@@ -702,7 +704,7 @@ class Autopilot:
     def _change_speed_command(self, speed_type: int, speed: float, is_int: bool) -> int:
         if self.firmware is _PX4:
             if is_int:
-                return C.MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME
+                return MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME
             self._px4_speed(speed)
             return C.MAV_RESULT_ACCEPTED
         if self.mode not in (AP_AUTO, AP_GUIDED):

@@ -244,7 +244,7 @@ def leg_accel(n: float, e: float, a: tuple[float, float], b: tuple[float, float]
     """Follow the line a -> b (and its extension beyond b): aim at the point ``l1`` m ahead on it."""
     track = leg_track(n, e, a, b)
     if track.length < 1e-6:
-        return l1_accel(v, course, track.bearing_b, max(track.to_b, l1))
+        return l1_accel(v, course, track.bearing_b, l1)
     un, ue = (b[0] - a[0]) / track.length, (b[1] - a[1]) / track.length
     foot = track.along
     ahead = math.sqrt(max(l1 * l1 - track.cross * track.cross, 0.0))
@@ -258,8 +258,8 @@ def loiter_accel(n: float, e: float, center: tuple[float, float], radius: float,
     dn, de = n - center[0], e - center[1]
     d = math.hypot(dn, de)
     sign = 1.0 if clockwise else -1.0
-    if d > radius + 2.0 * l1:  # far away: head for the circle's tangent point
-        return l1_accel(v, course, math.atan2(-de, -dn) + sign * math.asin(min(1.0, radius / d)), d)
+    if d > radius + 2.0 * l1:  # far away: head for the tangent point that joins the circle's direction
+        return l1_accel(v, course, math.atan2(-de, -dn) - sign * math.asin(min(1.0, radius / d)), l1)
     bearing_out = math.atan2(de, dn)
     desired = bearing_out + sign * (math.pi / 2 + math.atan((d - radius) / max(l1 * 0.5, 1.0)))
     centripetal = sign * v * v / max(radius, 1.0)
