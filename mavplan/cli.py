@@ -354,9 +354,11 @@ def _mock_flight_options(fly, speedup, wind, homes, arm_delay, params, n: int, f
               help="Home (degrees, m AMSL); once for all vehicles or once per vehicle [default: ArduPlane SITL's].")
 @click.option("--arm-delay", "arm_delay", type=click.FloatRange(min=0), help="With --fly: sim seconds before arming is accepted [default: the firmware's, 23 / 4.6].")
 @click.option("--param", "params", metavar="NAME=VALUE", multiple=True, help="With --fly: parameter default (e.g. WP_RADIUS=30); repeat.")
+@click.option("--plans", "plans_path", type=click.Path(exists=True, path_type=Path), metavar="DIR|FILE",
+              help="One vehicle per plan in DIR (what `mavplan plan` wrote) or FILE: its firmware and home, its own port.")
 def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_ports, loss, dup, reorder, delay_ms,
                          reject, reboot_at, reboot_s, max_items, signing_key, seed, silent, duration,
-                         fly, speedup, wind, homes, arm_delay, params) -> None:
+                         fly, speedup, wind, homes, arm_delay, params, plans_path) -> None:
     """Run mock fixed-wing vehicles: the vehicle side of the MAVLink mission protocol, for tests and demos.
 
     Prints one line per vehicle (the URL a ground station opens) and one line per finished transfer.
@@ -409,10 +411,27 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
     faults = LinkFaults(loss=loss, duplicate=dup, reorder=reorder, delay_s=delay_ms / 1000.0)
     if separate_ports and mode is LinkMode.CONNECT and len(ids) > 1:
         raise InputError(Problem("--separate-ports", True, "listen mode (--udp/--tcp); with --udp-out all vehicles send to one GCS port"))
-    flight = _mock_flight_options(fly, speedup, wind, homes, arm_delay, params, len(ids), Firmware(firmware))
+    firmwares = [Firmware(firmware)] * len(ids)
+    plan_homes: list = []
+    if plans_path is not None:
+        from mavplan.link.upload import load_plans
+
+        plans = load_plans(plans_path)
+        if count is not None or len(sysids) > 1:
+            raise InputError(Problem("--plans", str(plans_path), "--plans alone (one vehicle per plan), without --count or several --sysid"))
+        if mode is LinkMode.CONNECT and len(plans) > 1:
+            raise InputError(Problem("--plans", str(plans_path), "listen mode (--udp/--tcp) for several vehicles"))
+        ids = list(range(first, first + len(plans)))
+        firmwares = [plan.firmware for plan in plans]
+        plan_homes = [plan.home_lat_lon_alt for plan in plans]
+        separate_ports = True
+    flight = _mock_flight_options(fly, speedup, wind, homes, arm_delay, params, len(ids), firmwares[0])
+    for i, home in enumerate(plan_homes):
+        if home is not None and not homes:
+            flight[i]["home"] = home
     configs = [
         MockVehicleConfig(
-            sysid=sysid, firmware=Firmware(firmware), host=host,
+            sysid=sysid, firmware=firmwares[i], host=host,
             port=(port + i if port and separate_ports else port), mode=mode, transport=transport,
             max_items=max_items, signing_key=key, faults_in=faults, faults_out=faults, seed=seed,
             reject=rejection, reboot_at=reboot_at, reboot_s=reboot_s, silent=silent, **flight[i],
@@ -427,7 +446,7 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
         where = "sends to" if mode is LinkMode.CONNECT else f"listens on {transport.value}"
         flying = f", flying at speed-up {speedup:g}" if fly else ""
         click.echo(
-            f"mock vehicle sysid {vehicle.sysid} {firmware} fixed wing {where} "
+            f"mock vehicle sysid {vehicle.sysid} {vehicle.firmware.value} fixed wing {where} "
             f"{vehicle.url.split(':', 1)[1]}{flying}: connect a ground station with {vehicle.url}"
         )
     serve(fleet, duration)

@@ -3,7 +3,10 @@
 It is a real MAVLink 2 peer on loopback (pymavlink framing, optional signing),
 not a function call: a ground station talks to it exactly as it would talk to
 ArduPlane or PX4 SITL, and the tests can then look at what the vehicle *really*
-stored.  There is no flight physics.
+stored.  With ``MockVehicleConfig(fly=True)`` it also flies: a kinematic
+fixed-wing model (``flight``) under an autopilot that arms, changes modes,
+streams telemetry on its own sim clock (``speedup``) and executes the mission
+as ArduPlane or PX4 SITL does at the MAVLink level (``autopilot``).
 
 Modules (one idea each; this package re-exports the public names)
 ==================================================================
@@ -16,6 +19,17 @@ Modules (one idea each; this package re-exports the public names)
 ``protocol``  ``MockVehicle``: the mission-protocol state machines (upload,
               download, clear, set current) and commands of one system id.
 ``server``    the sockets and threads: ``MockFleet``, ``serve``.
+``flight``    the kinematic point-mass model and its guidance (L1 legs, loiters).
+``params``    the parameters and their real SITL defaults (PARAM_* protocol).
+``autopilot`` sim clock, arming, modes, commands, streams, mission execution
+              (``fly=True``); its docstring lists what was checked on real SITL.
+
+Flying vehicles for ``mavplan fly`` (one per plan, own port, own boot clock)::
+
+    configs = configs_for_plans(plans, speedup=20, wind=Wind(6, 270, 1))
+    with MockFleet(configs) as fleet:
+        fleet.urls          # ["udpout:127.0.0.1:PORT1", ...] in plan order, sysids 1, 2, ...
+        fleet.vehicles[0].flight()   # the true position / airspeed / mode (tests)
 
 Public API (stable; other modules and tests build on it)
 =========================================================
@@ -121,9 +135,10 @@ mavlink_int_to_mission_cmd).
 Not modelled: MAVLink 1 framing of outgoing messages, opaque_id (pymavlink
 2.4.50 has no such field), partial lists, terrain frames on PX4, ArduPilot's
 byte packing of commands other than those in ``ardupilot_mission_item`` (kept
-as sent), flight.
+as sent), flight dynamics (the flight model is kinematic).
 """
 
+from mavplan.link.mock_vehicle.autopilot import FlightSnapshot
 from mavplan.link.mock_vehicle.config import (
     AUTOPILOT_COMPONENT,
     SITL_HOME,
@@ -131,6 +146,7 @@ from mavplan.link.mock_vehicle.config import (
     MockVehicleConfig,
     TransferRecord,
     Transport,
+    configs_for_plans,
     mission_result_name,
     parse_mission_result,
 )
@@ -143,6 +159,7 @@ from mavplan.link.mock_vehicle.firmware import (
     px4_check_for_type,
     px4_item,
 )
+from mavplan.link.mock_vehicle.flight import Wind
 from mavplan.link.mock_vehicle.protocol import MockVehicle
 from mavplan.link.mock_vehicle.server import MockFleet, serve
 
@@ -165,6 +182,9 @@ __all__ = [
     "FaultInjector",
     "MockVehicle",
     "MockFleet",
+    "Wind",
+    "configs_for_plans",
+    "FlightSnapshot",
     "mission_result_name",
     "parse_mission_result",
 ]

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 
 from mavplan.link.connection import mavlink  # first: forces MAVLink 2
 from mavplan.link.mock_vehicle.faults import LinkFaults, Rejection
 from mavplan.link.mock_vehicle.flight import Wind
-from mavplan.mission.items import Firmware
+from mavplan.mission.items import Firmware, VehiclePlan
 
 #: ArduPlane SITL's default home (CMAC, Canberra): lat, lon in degrees, altitude in m AMSL.
 SITL_HOME: tuple[float, float, float] = (-35.363261, 149.165230, 584.0)
@@ -148,3 +148,28 @@ def parse_mission_result(text: str) -> int:
         if known == name:
             return value
     raise ValueError(text)
+
+
+def configs_for_plans(
+    plans: Sequence[VehiclePlan],
+    *,
+    fly: bool = True,
+    speedup: float = 1.0,
+    wind: Wind | None = None,
+    host: str = "127.0.0.1",
+    first_port: int = 0,
+    first_sysid: int = 1,
+    **options,
+) -> list[MockVehicleConfig]:
+    """One vehicle per plan: its firmware, its home (else SITL_HOME), sysid ``first_sysid + i``.
+
+    ``first_port`` 0 lets the OS pick a free port per vehicle, else PORT, PORT+1, ...  Further
+    ``options`` go to every MockVehicleConfig (e.g. ``arm_delay_s``, ``params``).
+    """
+    return [
+        MockVehicleConfig(
+            sysid=first_sysid + i, firmware=plan.firmware, home=plan.home_lat_lon_alt or SITL_HOME,
+            host=host, port=first_port + i if first_port else 0, fly=fly, speedup=speedup, wind=wind, **options,
+        )
+        for i, plan in enumerate(plans)
+    ]

@@ -389,3 +389,19 @@ def test_cli_bad_flight_options_exit_2_naming_the_option(args, key):
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert key in out.stderr + out.stdout and "Traceback" not in out.stderr
+
+
+def test_cli_plans_starts_one_flying_vehicle_per_plan_with_its_firmware_and_home(tmp_path):
+    from mavplan.link.upload import load_plans
+    from mavplan.mission.plan_file import write_plan
+
+    scenario = load_scenario(SCENARIO)
+    built = build_vehicle_plans(straight_solution(scenario), scenario, PX4)
+    for b in built:
+        write_plan(b.plan, tmp_path / f"{b.name}.plan")
+    assert len(load_plans(tmp_path)) == len(built)
+    out = subprocess.run([sys.executable, "-m", "mavplan", "mock-vehicle", "--fly", "--plans", str(tmp_path),
+                          "--duration", "0.5"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lines = [line for line in out.stdout.splitlines() if line.startswith("mock vehicle")]
+    assert [line.split()[3:5] for line in lines] == [[str(i + 1), "px4"] for i in range(len(built))]
