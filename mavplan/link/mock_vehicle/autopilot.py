@@ -30,8 +30,8 @@ DO_CHANGE_SPEED: ArduPilot only in AUTO / GUIDED (else FAILED); speed type
 0 inside AIRSPEED_MIN..MAX sets the airspeed ("Set airspeed N m/s"), outside
 FAILED, -2 = AIRSPEED_CRUISE; type 1 is accepted and only says "Set
 groundspeed N".  COMMAND_LONG and COMMAND_INT alike.  PX4: COMMAND_LONG
-ACCEPTED in every mode and for any value (the target is clamped to
-FW_AIRSPD_MIN..MAX, <= 0 = FW_AIRSPD_TRIM); COMMAND_INT answered
+ACCEPTED in every mode and for any value (45 m/s flew FW_AIRSPD_MAX 20, 5 m/s
+and -1 changed nothing, 12 flew 12); COMMAND_INT answered
 MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME (frames 0 and 2 both).
 DO_SET_MISSION_CURRENT: ArduPilot ACCEPTED (DENIED out of range); PX4
 UNSUPPORTED always (release a hold with MISSION_SET_CURRENT).  NAV_LAND as a
@@ -42,8 +42,8 @@ launch").  SET_MESSAGE_INTERVAL, REQUEST_MESSAGE: ACCEPTED.
 Streams (sim Hz): ArduPilot starts everything at 1 Hz and
 REQUEST_DATA_STREAM sets groups; PX4's GCS link streams at its own rates
 (the mock's are lower than PX4's 30-50 Hz position and attitude), no
-SYSTEM_TIME and no NAV_CONTROLLER_OUTPUT unless asked with
-SET_MESSAGE_INTERVAL.  GPS_RAW_INT fix_type: ArduPilot SITL 6 (RTK fixed)
+SYSTEM_TIME unless asked, and never NAV_CONTROLLER_OUTPUT (SET_MESSAGE_INTERVAL
+for it is ACCEPTED, yet none came, on the ground or flying a mission).  GPS_RAW_INT fix_type: ArduPilot SITL 6 (RTK fixed)
 after ~10 s, PX4 3 after ~1.2 s.  MISSION_CURRENT: mission_state ACTIVE (3)
 and mission_mode 1 while the mission runs, NOT_STARTED (2) / mode 0 in other
 modes.  PX4 repeats its last MISSION_ITEM_REACHED.
@@ -407,7 +407,8 @@ class Autopilot:
             state = C.MISSION_STATE_ACTIVE
         else:
             state = C.MISSION_STATE_NOT_STARTED
-        mode = 1 if self.behaviour() == MISSION else 0
+        # mission_mode: 1 in mission mode; otherwise ArduPilot says 0 (unknown), PX4 2 (suspended), as seen on SITL.
+        mode = 1 if self.behaviour() == MISSION else (0 if self.firmware is _AP else 2)
         return C.MAVLink_mission_current_message(seq, total, state, mode)
 
     def _message(self, name: str, wall_now: float):
@@ -449,9 +450,7 @@ class Autopilot:
             return C.MAVLink_extended_sys_state_message(C.MAV_VTOL_STATE_UNDEFINED, landed)
         if name == "NAV_CONTROLLER_OUTPUT":
             return self._nav_controller_output()
-        if name == "MISSION_CURRENT":
-            return None  # the protocol side sends it (it knows the plan)
-        return None
+        return None  # MISSION_CURRENT: the protocol side sends it (it knows the plan)
 
     def home_position(self, wall_now: float | None = None):
         lat, lon, alt = self.config.home
@@ -509,6 +508,8 @@ class Autopilot:
                 if self.firmware is _PX4 and self._last_reached is not None:
                     self.send(C.MAVLink_mission_item_reached_message(self._last_reached))
                 continue
+            if name == "NAV_CONTROLLER_OUTPUT" and self.firmware is _PX4:
+                continue  # PX4 SITL accepts the interval but never sends it
             msg = self._message(name, wall_now)
             if msg is not None:
                 self.send(msg)
@@ -608,6 +609,8 @@ class Autopilot:
             name = _MSG_NAMES.get(int(p[0]))
             if name is None or name == "MISSION_CURRENT":
                 return None  # HEARTBEAT / AUTOPILOT_VERSION / MISSION_CURRENT: the protocol side answers
+            if name == "NAV_CONTROLLER_OUTPUT" and not ap:
+                return C.MAV_RESULT_ACCEPTED, None
             return C.MAV_RESULT_ACCEPTED, self._message(name, wall_now)
         return None
 
@@ -731,11 +734,12 @@ class Autopilot:
         return False
 
     def _px4_speed(self, speed: float) -> None:
+        """PX4 SITL: above FW_AIRSPD_MAX flies MAX, below FW_AIRSPD_MIN (and -1) changes nothing."""
         p = self.params
-        if speed <= 0:
-            self.airspeed_target = p["FW_AIRSPD_TRIM"]
-        else:
-            self.airspeed_target = min(max(speed, p["FW_AIRSPD_MIN"]), p["FW_AIRSPD_MAX"])
+        if speed == -2:
+            self.airspeed_target = p["FW_AIRSPD_TRIM"]  # MAVLink's "default" (not checked on the SITL)
+        elif speed >= p["FW_AIRSPD_MIN"]:
+            self.airspeed_target = min(speed, p["FW_AIRSPD_MAX"])
 
     # ------------------------------------------------------------------ mission
 

@@ -175,6 +175,7 @@ def fly(firmware: Firmware) -> Flight:
             gcs.command("speed 45", C.MAV_CMD_DO_CHANGE_SPEED, 0, 45, -1)
             gcs.command("speed int", C.MAV_CMD_DO_CHANGE_SPEED, 0, 16, -1, as_int=True)
             gcs.command("speed 16", C.MAV_CMD_DO_CHANGE_SPEED, 0, 16, -1)
+            gcs.command("speed 5", C.MAV_CMD_DO_CHANGE_SPEED, 0, 5, -1)  # below the minimum airspeed
             gcs.wait_sim(30.0)
             flight.marks["speed settled"] = gcs.boot_ms
             gcs.command("set current hold", C.MAV_CMD_DO_SET_MISSION_CURRENT, release.hold_seq)
@@ -284,12 +285,14 @@ def test_do_change_speed_answers_and_airspeed_as_the_firmware_does(flight):
         assert acks["speed 45"] == C.MAV_RESULT_FAILED  # above AIRSPEED_MAX
         assert acks["speed int"] == C.MAV_RESULT_ACCEPTED
         assert acks["speed 16"] == C.MAV_RESULT_ACCEPTED
+        assert acks["speed 5"] == C.MAV_RESULT_FAILED
         assert "Set airspeed 16 m/s" in flight.texts()
         target = 16.0
     else:
         assert acks["speed before AUTO"] == C.MAV_RESULT_ACCEPTED
         assert acks["speed 45"] == C.MAV_RESULT_ACCEPTED  # accepted, clamped to FW_AIRSPD_MAX
         assert acks["speed int"] == MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME
+        assert acks["speed 5"] == C.MAV_RESULT_ACCEPTED  # accepted, and ignored: it keeps flying 16
         target = 16.0
     # 30 s after a step the first-order lag (tau 4 s) has closed all but e^-7.5 of it.
     assert all(abs(m.airspeed - target) < 0.2 for m in settled)
