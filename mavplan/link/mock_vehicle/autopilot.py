@@ -718,8 +718,7 @@ class Autopilot:
         """ArduPlane's do_change_speed: True when applied."""
         p = self.params
         if speed_type in (0, 1) and speed == -2:
-            self.airspeed_target = p["AIRSPEED_CRUISE"]
-            self.text(f"Set airspeed {self.airspeed_target:.0f} m/s")
+            self.airspeed_target = p["AIRSPEED_CRUISE"]  # no STATUSTEXT for this one on the SITL
             return True
         if speed_type == 0:
             if p["AIRSPEED_MIN"] <= speed <= p["AIRSPEED_MAX"]:
