@@ -62,9 +62,11 @@ down; the vehicle disarms after LAND_DISARMDELAY / COM_DISARM_LAND.
 Modelled without checking on the real firmware: the exact take-off /
 landing geometry, RTL (fly home at RTL_ALTITUDE / RTL_RETURN_ALT and
 circle), GUIDED (circles where it is), manual modes (hold heading, height
-and airspeed), PX4's "mission finished" re-upload quirk (not modelled), the
+and airspeed), the
 ArduPilot "upload while booting" NO_SPACE (issue 9's observation: answered
-NO_SPACE for the first ``storage_delay_s``).
+NO_SPACE for the first 3 sim seconds), and PX4's "mission finished" quirk from
+the SITL notes (the same mission uploaded again after it finished keeps its end
+index; arming in AUTO.MISSION then says "Mission finished, landed" and stays).
 """
 
 from __future__ import annotations
@@ -291,7 +293,7 @@ class Autopilot:
         self._target: _Target | None = None
         self._jumps: dict[int, int] = {}
         self._last_reached: int | None = None
-        self._mission_complete = False
+        self.mission_finished = False
         self._landed_at: float | None = None
         self._texts_sent = 0
         table = AP_STREAMS if self.firmware is _AP else PX4_STREAMS
@@ -401,7 +403,7 @@ class Autopilot:
     def mission_current(self, seq: int, total: int):
         if total == 65535:
             state = C.MISSION_STATE_NO_MISSION
-        elif self._mission_complete:
+        elif self.mission_finished:
             state = C.MISSION_STATE_COMPLETE
         elif self.behaviour() == MISSION and self.armed:
             state = C.MISSION_STATE_ACTIVE
@@ -639,8 +641,11 @@ class Autopilot:
             return C.MAV_RESULT_TEMPORARILY_REJECTED
         self.armed = True
         self._landed_at = None
-        self._mission_complete = False
         self.text("Throttle armed" if ap else "Armed by external command")
+        if self.behaviour() == MISSION and self.mission_finished and not ap:
+            self.text("Mission finished, landed")  # PX4: clear or change the mission first
+            return C.MAV_RESULT_ACCEPTED
+        self.mission_finished = False
         if self.behaviour() == MISSION:
             self._start_mission()
         elif self.behaviour() == TAKEOFF:
@@ -747,12 +752,12 @@ class Autopilot:
 
     def on_current_changed(self, seq: int) -> None:
         """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: go there now if the mission is running."""
-        self._mission_complete = False
+        self.mission_finished = False
         if self.behaviour() == MISSION and self.armed and not self.state.on_ground:
             self._begin(seq, announce=True)
 
     def on_plan_changed(self) -> None:
-        self._mission_complete = False
+        self.mission_finished = False
         self._jumps.clear()
         if self.behaviour() == MISSION and self.armed and self._nav is not None:
             self._begin(self.get_current(), announce=False)
@@ -802,7 +807,7 @@ class Autopilot:
 
     def _finish_mission(self) -> None:
         self._nav = None
-        self._mission_complete = True
+        self.mission_finished = True
         if self.firmware is _AP:
             self.text("Mission complete, changing mode to RTL")
             self._enter(RTL)
@@ -861,7 +866,7 @@ class Autopilot:
                 self._last_reached = nav.seq
                 self.send(C.MAVLink_mission_item_reached_message(nav.seq))
                 self._nav = None
-                self._mission_complete = True
+                self.mission_finished = True
                 if self.firmware is _AP:
                     self.text("Land complete")
         self._target = None

@@ -571,10 +571,17 @@ class MockVehicle:
             result = ardupilot_fence_complete(up.buffer)
             if result == _R.MAV_MISSION_ACCEPTED:
                 self._set_plan(up.mission_type, up.buffer)
-        elif not ap:
+        keep_end = False
+        if not ap:
+            # PX4 quirk (its SITL): the same mission uploaded again after it finished keeps its end index.
+            keep_end = (self.autopilot is not None and self.autopilot.mission_finished
+                        and up.mission_type == mavlink.MAV_MISSION_TYPE_MISSION
+                        and _plan_crc(self._plans[up.mission_type]) == _plan_crc(up.buffer))
             self._set_plan(up.mission_type, up.buffer)  # atomic swap
+            if keep_end and self.autopilot is not None:
+                self.autopilot.mission_finished = True
         if up.mission_type == mavlink.MAV_MISSION_TYPE_MISSION and result == _R.MAV_MISSION_ACCEPTED:
-            if not ap:
+            if not ap and not keep_end:
                 self._current_seq = max(up.current_seq, 0)
             elif self._current_seq >= up.count:
                 self._current_seq = 0

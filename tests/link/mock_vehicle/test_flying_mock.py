@@ -408,3 +408,37 @@ def test_cli_plans_starts_one_flying_vehicle_per_plan_with_its_firmware_and_home
     assert out.returncode == 0, out.stderr
     lines = [line for line in out.stdout.splitlines() if line.startswith("mock vehicle")]
     assert [line.split()[3:5] for line in lines] == [[str(i + 1), "px4"] for i in range(len(built))]
+
+
+def test_px4_landing_sequence_lands_disarms_and_the_same_mission_again_stays_finished():
+    scenario = load_scenario(SCENARIO)
+    plan = build_vehicle_plans(straight_solution(scenario), scenario, PX4)[0].plan
+    land_start = next(i.seq for i in plan.mission if i.command == C.MAV_CMD_DO_LAND_START)
+    land = next(i.seq for i in plan.mission if i.command == C.MAV_CMD_NAV_LAND)
+    flight = Flight(PX4, None)
+    cfg = MockVehicleConfig(sysid=SYSID, firmware=PX4, fly=True, speedup=SPEEDUP, home=plan.home_lat_lon_alt,
+                            arm_delay_s=1.0)
+    with MockFleet([cfg]) as fleet:
+        gcs = Gcs(fleet.urls[0], flight)
+        try:
+            gcs.client.wait_heartbeat(5)
+            assert gcs.client.upload_plan(plan).verified
+            gcs.command("mode", C.MAV_CMD_DO_SET_MODE, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_AUTO, PX4_MISSION)
+            gcs.wait_sim(2.0)
+            assert gcs.command("arm", C.MAV_CMD_COMPONENT_ARM_DISARM, 1) == C.MAV_RESULT_ACCEPTED
+            gcs.pump(lambda m: m.get_type() == "MISSION_CURRENT" and m.seq > 0, timeout=10)
+            gcs.link.send("mission_set_current", SYSID, 1, land_start)  # straight to the landing
+            reached = gcs.pump(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == land, timeout=30)
+            assert reached is not None, "the landing was never completed"
+            disarmed = gcs.pump(lambda m: m.get_type() == "HEARTBEAT" and not _armed(m), timeout=10)
+            assert disarmed is not None
+            assert "Landing detected" in flight.texts()
+            assert fleet.vehicles[0].flight().on_ground
+            assert gcs.client.upload_plan(plan).verified  # the same mission again
+            assert fleet.vehicles[0].current_seq == land  # keeps its end index (PX4 SITL)
+            assert gcs.command("arm again", C.MAV_CMD_COMPONENT_ARM_DISARM, 1) == C.MAV_RESULT_ACCEPTED
+            gcs.wait_sim(5.0)
+            assert "Mission finished, landed" in flight.texts()
+            assert fleet.vehicles[0].flight().on_ground
+        finally:
+            gcs.link.close()
