@@ -51,8 +51,9 @@ modes.  PX4 repeats its last MISSION_ITEM_REACHED.
 Mission execution: ArduPlane completes a waypoint inside param2 (or
 WP_RADIUS) - "Reached waypoint #N dist Dm" - or on crossing the line through
 it perpendicular to the leg - "Passed waypoint #N dist Dm" - and announces
-each item ("Mission: N WP"); at the end it says "Mission complete, changing
-mode to RTL".  PX4 switches at max(param2, NAV_ACC_RAD).  Take-off: the
+each item ("Mission: N WP", "Takeoff complete at 50.29m", "Set airspeed N
+m/s").  PX4 switches at max(param2, NAV_ACC_RAD) ("Executing Mission",
+"Takeoff detected").  Take-off: the
 aircraft rolls along its heading, lifts off at the minimum airspeed and
 climbs to the item's altitude (ArduPilot ignores its latitude / longitude).
 Loiters circle the item's radius (ArduPilot LOITER_TIME: WP_LOITER_RAD);
@@ -60,9 +61,12 @@ NAV_LOITER_UNLIM never completes.  NAV_LAND glides to the point and touches
 down; the vehicle disarms after LAND_DISARMDELAY / COM_DISARM_LAND.
 
 Modelled without checking on the real firmware: the exact take-off /
-landing geometry, RTL (fly home at RTL_ALTITUDE / RTL_RETURN_ALT and
-circle), GUIDED (circles where it is), manual modes (hold heading, height
-and airspeed), the
+landing geometry and texts (ArduPilot "Land complete", PX4 "Landing
+detected"), the end of an ArduPilot mission ("Mission complete, changing
+mode to RTL", from ArduPlane's source), RTL (fly home at RTL_ALTITUDE /
+RTL_RETURN_ALT and circle), GUIDED (circles where it is), manual modes
+(hold heading, height and airspeed), NAV_TAKEOFF as a command (TAKEOFF
+mode), the
 ArduPilot "upload while booting" NO_SPACE (issue 9's observation: answered
 NO_SPACE for the first 3 sim seconds), and PX4's "mission finished" quirk from
 the SITL notes (the same mission uploaded again after it finished keeps its end
