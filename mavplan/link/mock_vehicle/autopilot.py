@@ -426,15 +426,18 @@ class Autopilot:
         heading_deg = math.degrees(s.heading) % 360.0
         if name == "HEARTBEAT":
             return self.heartbeat(wall_now)
+        fixed = self.sim_now(wall_now) >= self.boot["gps_s"]
         if name == "GLOBAL_POSITION_INT":
+            # No position before the first GPS fix: latitude / longitude 0.
             return C.MAVLink_global_position_int_message(
-                boot_ms, deg_to_e7(lat), deg_to_e7(lon), int(alt_amsl * 1000), int(s.up * 1000),
+                boot_ms, deg_to_e7(lat) if fixed else 0, deg_to_e7(lon) if fixed else 0, int(alt_amsl * 1000), int(s.up * 1000),
                 int(vn * 100), int(ve * 100), int(-s.climb * 100), int(heading_deg * 100) % 36000)
         if name == "GPS_RAW_INT":
-            fix = 0 if self.sim_now(wall_now) < self.boot["gps_s"] else (6 if self.firmware is _AP else 3)
+            fix = 0 if not fixed else (6 if self.firmware is _AP else 3)
             course = math.degrees(s.course(wind)) % 360.0
             return C.MAVLink_gps_raw_int_message(
-                int(self.clock.at(wall_now) * 1e6), fix, deg_to_e7(lat), deg_to_e7(lon), int(alt_amsl * 1000),
+                int(self.clock.at(wall_now) * 1e6), fix, deg_to_e7(lat) if fixed else 0, deg_to_e7(lon) if fixed else 0,
+                int(alt_amsl * 1000),
                 121, 200, int(math.hypot(vn, ve) * 100), int(course * 100) % 36000, 10 if fix else 0,
                 int(alt_amsl * 1000), 300, 300, 40, 0, 0)
         if name == "VFR_HUD":

@@ -236,7 +236,8 @@ def test_arming_is_refused_with_the_firmwares_prearm_text_then_accepted(flight):
         assert refused == {C.MAV_RESULT_TEMPORARILY_REJECTED}
         assert any(t.startswith("Arming denied") for t in texts)
     assert flight.marks["armed"] > flight.marks["arm 0"]
-    assert flight.marks["armed"] >= ARM_DELAY_S * 1000  # on the vehicle's clock
+    # On the vehicle's clock, as the GCS last saw it (time_boot_ms of a 5 Hz stream: at most 1 s behind).
+    assert flight.marks["armed"] >= (ARM_DELAY_S - 1.0) * 1000
 
 
 def test_parameters_report_the_real_defaults(flight):
