@@ -83,7 +83,30 @@ def test_fast_clarabel_formats_exactly_the_problem_cvxpy_would(paper, paper_prob
     assert fast["dims"].soc == reference["dims"].soc and fast["dims"].exp == reference["dims"].exp
 
 
-def test_large_problems_recanonicalize_instead_of_dpp_and_take_the_same_step(paper, monkeypatch):
+def _solver_objective_tolerance(status: str, value: float) -> float:
+    """How far two solutions of the same convex problem may differ in objective, from Clarabel's own settings.
+
+    Clarabel stops when ``|primal - dual| <= tol_gap_abs + tol_gap_rel * |objective|``
+    (the reduced tolerances for ``optimal_inaccurate``), so each reported value lies
+    within that gap of the common optimum: two of them within twice the gap.
+    """
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    if status == cp.OPTIMAL:
+        gap_abs, gap_rel = settings.tol_gap_abs, settings.tol_gap_rel
+    else:
+        gap_abs, gap_rel = settings.reduced_tol_gap_abs, settings.reduced_tol_gap_rel
+    return 2.0 * (gap_abs + gap_rel * abs(value))
+
+
+def test_large_problems_recanonicalize_instead_of_dpp_and_solve_the_same_problem(paper, monkeypatch):
+    """Both compile paths give an optimum of the same subproblem: equal objective to within the solver's gap,
+    feasible for the true constraints, and a true objective at or above the surrogate (the minorant property).
+
+    The optimum is flat in some directions (on paper.yaml two solves 2 mm apart differ by 5e-9 relative in
+    objective), so the waypoints themselves are not compared.
+    """
     from mavplan.optimize import trajectory
 
     start = initial_point(paper)
@@ -94,8 +117,16 @@ def test_large_problems_recanonicalize_instead_of_dpp_and_take_the_same_step(pap
         assert problem.use_dpp == (limit > 0)
         problem.set_point(start.trajectories, start.schedule, start.power_w)
         steps[limit] = problem.solve()
-    assert steps[0].predicted == pytest.approx(steps[10**9].predicted, rel=1e-6)
-    np.testing.assert_allclose(steps[0].trajectories, steps[10**9].trajectories, atol=1e-3)
+    for step in steps.values():
+        assert step.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+        assert constraint_violations(paper, step.trajectories) == []
+        true_value = true_throughput(paper, step.trajectories, start.schedule, start.power_w)
+        assert true_value >= step.predicted - _solver_objective_tolerance(step.status, step.predicted)
+        # the solver's value is the surrogate at its own solution (no hidden slack)
+        surrogate = _numpy_surrogate_objective(paper, step.trajectories, start.trajectories, start.schedule, start.power_w)
+        assert surrogate == pytest.approx(step.predicted, abs=_solver_objective_tolerance(step.status, step.predicted))
+    worst = max(steps.values(), key=lambda r: _solver_objective_tolerance(r.status, r.predicted))
+    assert abs(steps[0].predicted - steps[10**9].predicted) <= _solver_objective_tolerance(worst.status, worst.predicted)
 
 
 def test_a_failed_solve_keeps_the_current_iterate_and_shrinks_the_trust_region(paper, paper_problem, monkeypatch):
@@ -129,7 +160,7 @@ def test_an_inaccurate_solve_is_counted_in_the_statuses_and_its_warning_not_prin
         value = real_solve(*args, **kwargs)
         problem.problem._status = cp.OPTIMAL_INACCURATE
         warnings.warn("Solution may be inaccurate. Try another solver, adjusting the solver settings, "
-                      "or solve with verbose=True for more information.", UserWarning)
+                      "or solve with verbose=True for more information.", UserWarning, stacklevel=2)
         return value
 
     monkeypatch.setattr(problem.problem, "solve", inaccurate_solve)
