@@ -28,12 +28,12 @@ from cvxpy.reductions.solvers.conic_solvers.conic_solver import ConicSolver
 def _block_rows(constr, exp_cone_order) -> tuple[np.ndarray, np.ndarray, int]:
     """For one constraint: new row of each old row, its sign, and the block's height."""
     size = constr.size
-    if type(constr) == Zero:
+    if type(constr) is Zero:
         return np.arange(size), -np.ones(size), size
-    if type(constr) == NonNeg:
+    if type(constr) is NonNeg:
         return np.arange(size), np.ones(size), size
     total_height = sum(arg.size for arg in constr.args)
-    if type(constr) == SOC:
+    if type(constr) is SOC:
         x_dim = constr.args[1].shape[0] if constr.args[1].shape else 1
         t_spacer = ConicSolver.get_spacing_matrix(
             shape=(total_height, constr.args[0].size), spacing=x_dim, streak=1, num_blocks=constr.args[0].size, offset=0

@@ -8,7 +8,8 @@
 * Separation (C8): where two initial paths come closer than ``d_min`` (the
   paper's lines cross exactly at (250, 0, 200) at slot N/2), one UAV is moved
   vertically by a tent: a plateau over the conflicting slots and linear ramps
-  whose slope stays within the climb limit (C7) and the speed limit (C2).
+  whose slope stays within the climb limit (C7) and the speed limit (C2); when
+  neither UAV has the altitude margin alone, both move apart (one up, one down).
 * Association: ``scenario.initial_association`` (UAV -> ordered GTs, each GT
   served over an equal contiguous share of the slots) or, without one, each
   GT to the UAV whose path passes nearest, in the order the path passes them.
@@ -33,6 +34,8 @@ from mavplan.scenario import Scenario
 
 SEPARATION_FACTOR = 1.25  # tents separate conflicting paths by this multiple of d_min
 _RAMP_USE = 0.9  # fraction of the allowed climb per slot a tent ramp may use
+_FALLBACK_FACTOR = 1.05  # when 1.25 d_min does not fit the altitude band, separate by this multiple of d_min
+_SPLIT_SHARES = (0.5, 0.3, 0.7, 0.1, 0.9)  # share of the gap the raised UAV takes when both move
 
 
 @dataclass
@@ -164,28 +167,53 @@ def separate_paths(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, l
         # the plateau covers the contiguous run of close segments around the worst one
         run = _contiguous_run(seg[p] < target, int(i))
         first, last = run[0], run[1] + 1
-        done = False
-        for mover, other in ((v, u), (u, v)):
-            for direction in (-1.0, 1.0):
-                tent = _tent(s, q[mover], q[other], first, last, direction, target)
-                if tent is None:
-                    continue
-                q[mover, :, 2] += tent
-                notes.append(
-                    f"initial paths separated: {s.uav_names[mover]} {'lowered' if direction < 0 else 'raised'} by "
-                    f"up to {np.abs(tent).max():.1f} m around slots {first}-{last} to keep d_min = {lim.d_min:g} m "
-                    f"from {s.uav_names[other]} (straight lines came {seg[p, i]:.1f} m apart)"
-                )
-                done = True
-                break
-            if done:
-                break
-        if not done:
+        note = _separate_pair(s, q, int(u), int(v), first, last, target)
+        if note is None and target > _FALLBACK_FACTOR * lim.d_min:  # a smaller margin may fit the altitude band
+            note = _separate_pair(s, q, int(u), int(v), first, last, _FALLBACK_FACTOR * lim.d_min)
+        if note is None:
             raise JobError(
                 f"cannot separate the initial paths of {s.uav_names[u]} and {s.uav_names[v]} "
-                f"({seg[p, i]:.1f} m apart around slot {i + 1}) within [h_min, h_max] and the climb limit"
+                f"({seg[p, i]:.1f} m apart around slot {i + 1}) within [h_min, h_max] and the climb limit "
+                f"(tried lowering or raising either UAV, and moving both apart vertically)"
             )
+        notes.append(f"{note} to keep d_min = {lim.d_min:g} m (straight lines came {seg[p, i]:.1f} m apart)")
     raise JobError("cannot separate the initial paths: too many conflicts")
+
+
+def _separate_pair(s: Scenario, q: np.ndarray, u: int, v: int, first: int, last: int, target: float) -> str | None:
+    """Open a vertical gap of ``target`` m between UAVs ``u`` and ``v`` over waypoints ``first..last`` (in place).
+
+    Tries, in order: one UAV lowered or raised by the whole gap (either UAV), then
+    both moved apart (one up, one down) sharing the gap in several proportions,
+    which fits when neither altitude margin alone is large enough (two UAVs at
+    120 m in [80, 150] m that need 50 m: 95 m and 145 m).  Returns a note saying
+    what was done, or None (``q`` untouched) when nothing fits.
+    """
+    names = s.uav_names
+    for mover, other in ((v, u), (u, v)):
+        for direction in (-1.0, 1.0):
+            tent = _tent(s, q[mover], q[other], first, last, direction, target)
+            if tent is not None:
+                q[mover, :, 2] += tent
+                return (
+                    f"initial paths separated: {names[mover]} {'lowered' if direction < 0 else 'raised'} by up to "
+                    f"{np.abs(tent).max():.1f} m around slots {first}-{last} from {names[other]}"
+                )
+    for up, down in ((u, v), (v, u)):
+        need = float(np.max(target - (q[up, first : last + 1, 2] - q[down, first : last + 1, 2])))
+        if need <= 0:
+            continue
+        for share in _SPLIT_SHARES:
+            tent_up = _tent(s, q[up], q[down], first, last, 1.0, target, amplitude=share * need)
+            tent_down = _tent(s, q[down], q[up], first, last, -1.0, target, amplitude=(1.0 - share) * need)
+            if tent_up is not None and tent_down is not None:
+                q[up, :, 2] += tent_up
+                q[down, :, 2] += tent_down
+                return (
+                    f"initial paths separated: {names[up]} raised by up to {np.abs(tent_up).max():.1f} m and "
+                    f"{names[down]} lowered by up to {np.abs(tent_down).max():.1f} m around slots {first}-{last}"
+                )
+    return None
 
 
 def _contiguous_run(mask: np.ndarray, at: int) -> tuple[int, int]:
@@ -197,14 +225,27 @@ def _contiguous_run(mask: np.ndarray, at: int) -> tuple[int, int]:
     return lo, hi
 
 
-def _tent(s: Scenario, path: np.ndarray, other: np.ndarray, first: int, last: int, direction: float, target: float):
-    """Vertical offsets (N+1,) lifting/lowering ``path`` over waypoints ``first..last``, or None if they do not fit."""
+def _tent(
+    s: Scenario,
+    path: np.ndarray,
+    other: np.ndarray,
+    first: int,
+    last: int,
+    direction: float,
+    target: float,
+    amplitude: float | None = None,
+) -> np.ndarray | None:
+    """Vertical offsets (N+1,) m lifting/lowering ``path`` over waypoints ``first..last``, or None if they do not fit.
+
+    The plateau height is ``amplitude`` m, or by default what opens a vertical gap of
+    ``target`` m to ``other`` on its own.
+    """
     lim = s.limits
     n_slots, dt = s.n_slots, s.slot_s
-    gap = direction * (path[first : last + 1, 2] - other[first : last + 1, 2])
-    amplitude = float(np.max(target - gap))
-    if amplitude <= 0:
-        amplitude = 0.0
+    if amplitude is None:
+        gap = direction * (path[first : last + 1, 2] - other[first : last + 1, 2])
+        amplitude = float(np.max(target - gap))
+    amplitude = max(amplitude, 0.0)
     steps = np.diff(path, axis=0)
     horiz = np.linalg.norm(steps[:, :2], axis=-1)
     level = np.abs(steps[:, 2])

@@ -82,7 +82,8 @@ def schedule_and_power(
         best_p, best_r = p_wf, r_wf
     quality_kn = np.transpose(quality, (1, 2, 0))  # (U, K, N)
     rounds = 0
-    for rounds in range(1, max_rounds + 1):
+    while rounds < max_rounds:
+        rounds += 1
         _, levels = capped_water_filling(scheduled_gains(quality, best_b), p_peak, p_mean)
         scorings = (
             np.full_like(best_p, p_peak)[None].repeat(quality.shape[1], axis=0),  # (U, K, N)

@@ -71,3 +71,24 @@ def test_an_initial_point_that_cannot_meet_v_min_is_a_job_error(paper, variant):
     )
     with pytest.raises(JobError, match="too short to fly"):
         initial_point(close)
+
+
+def test_crossing_fixed_wings_with_no_room_for_one_tent_are_separated_by_moving_both():
+    """missions/crossing.yaml: simultaneous crossing at 120 m in [80, 150] m, d_min 40 m, climbs <= 8 deg.
+
+    Lowering one UAV by 1.25 d_min = 50 m leaves h_min, raising one leaves h_max:
+    only moving both apart gives a feasible start (it exists: 95 m and 145 m).
+    """
+    from pathlib import Path
+
+    from mavplan.scenario import load_scenario
+
+    s = load_scenario(Path(__file__).resolve().parents[2] / "missions" / "crossing.yaml")
+    straight = s.starts[:, None] + np.linspace(0, 1, s.n_slots + 1)[None, :, None] * (s.ends - s.starts)[:, None]
+    _, before = model.pair_min_distance_between_waypoints(straight)
+    assert before.min() < 1e-6  # the straight lines really meet
+    start = initial_point(s)
+    assert constraint_violations(s, start.trajectories) == []
+    z = start.trajectories[:, :, 2]
+    assert z.max() > 120.0 + 1.0 and z.min() < 120.0 - 1.0  # one went up, the other down
+    assert any("raised" in note and "lowered" in note for note in start.notes)
