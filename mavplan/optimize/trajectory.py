@@ -112,6 +112,71 @@ def _selector(n_rows: int, n_cols: int, cols: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(len(cols)), (np.arange(n_rows), cols)), shape=(n_rows, n_cols))
 
 
+@dataclass(frozen=True)
+class _Structure:
+    """Which surrogate rows the subproblem holds (all of them on the compile-once DPP path).
+
+    Above the DPP size limit the subproblem is rebuilt at every step around the op and
+    keeps only the rows that can matter inside the trust region (every waypoint moves at
+    most ``reach = sqrt(3) trust`` m), which is exact or conservative:
+
+    * C10 for (link, jammer) only where ``rho_op - reach`` can reach the margin, and C8
+      for pair segments only where ``closest_op - 2 reach`` can reach ``d_min``: the true
+      constraint holds for every point of the trust region otherwise (triangle inequality);
+    * the rate's jammer terms as variables only for *near* jammers of each scheduled
+      link; a far jammer's distance is bounded by ``rho_op +- reach`` (its interference
+      from above, its ``f1`` term from below), a conservative constant;
+    * no rate rows for unscheduled links (weight 0).
+    """
+
+    links: np.ndarray  # (Ml,) links (u*N + n-1) with a rate term
+    rate_link: np.ndarray  # (E,) position in ``links`` of each near (link, jammer) pair, sorted
+    rate_jam: np.ndarray  # (E,) jammer index of the pair
+    log_noise: np.ndarray  # (Ml,) log((noise + frozen interference bound) / i_ref)
+    c10_link: np.ndarray  # (E10,) link of each C10 row
+    c10_jam: np.ndarray  # (E10,) jammer of each C10 row
+    sep_rows: np.ndarray  # (S,) rows of the pair-segment list kept for C8
+    cone_pairs: np.ndarray | None = None  # turning pairs with the cone fallback rows (None: all, as parameters)
+
+
+NEAR_REACH_FACTOR = 3.0  # on the large path a jammer farther than this many trust-region reaches gets the quadratic bound
+
+
+@dataclass(frozen=True)
+class _LargeRate:
+    """The rate surrogate of the large (re-canonicalizing) path, without exponential cones.
+
+    Per scheduled link (weight ``w``, nats): the tangent of ``f1`` as in MODEL.md, and the
+    interference term ``-log(z)`` replaced by its tangent in ``z = sigma2 + I`` (``-log`` is
+    convex: a global lower bound, tight at the op), so that only an upper bound of
+    ``I = sum_j A_j / rho_j^2`` is needed:
+
+    * near jammers: ``A_j / t_j^2`` with ``t_j`` the tangent distance (a convex power of an
+      affine function: second-order cones), and ``coef_j ||q - c_j||`` as a norm;
+    * far jammers (``rho_op > NEAR_REACH_FACTOR * reach``): over the trust region, Taylor
+      bounds with the curvature at its nearest point, ``||q - c|| <= r0 + e.dq + |dq|^2/(2 r_lo)``
+      and ``1/t^2 <= 1/rho0^2 - 2 e.dq/rho0^3 + 3 (e.dq)^2/rho_lo^4``: a concave quadratic in
+      ``dq`` per link (a 3x3 block of the objective's P), tight at the op.
+
+    Coefficients are in solver units (positions / SCALE_M), weights included.
+    """
+
+    links: np.ndarray  # (Ml,) links with a rate term
+    const: float
+    cd: np.ndarray  # (Ml,) coefficient of the link distance norm
+    gt: np.ndarray  # (Ml, 3) m, the scheduled GT
+    near_link: np.ndarray  # (E,) link of each near (link, jammer) pair
+    cr: np.ndarray  # (E,) coefficient of its distance norm
+    near_c: np.ndarray  # (E, 3) m, jammer estimate
+    near_e: np.ndarray  # (E, 3) tangent direction
+    near_off: np.ndarray  # (E,) tangent offset (solver units)
+    coef_u: np.ndarray  # (E,) coefficient of 1/t^2
+    far_link: np.ndarray  # (F,) links with far jammers
+    far_op: np.ndarray  # (F, 3) m, the op
+    far_g: np.ndarray  # (F, 3) linear coefficient of dq
+    far_G: sp.csr_matrix  # (3F, 3F) block-diagonal, G^T G = the quadratic's matrix
+
+
 class TrajectoryProblem:
     """The parametrised SCA subproblem of one scenario: :meth:`set_point`, :meth:`solve`, :meth:`improve`."""
 
@@ -119,10 +184,43 @@ class TrajectoryProblem:
         t0 = time.perf_counter()
         self.s = s
         self.stats = SolverStats()
-        lim = s.limits
-        U, N, L = s.n_uavs, s.n_slots, SCALE_M
+        U, N = s.n_uavs, s.n_slots
         self.U, self.N = U, N
+        M = U * N
         self.trust_m = TRUST_INITIAL_M
+        self.rate_jammers = np.nonzero(s.jammer_powers > 0)[0]
+        if len(self.rate_jammers):
+            self.i_ref = float((s.jammer_powers[self.rate_jammers] * s.radio.beta0 / SCALE_M**2).sum())
+        else:
+            self.i_ref = s.radio.noise_w
+        self.pairs = [(u, v) for u in range(U) for v in range(u + 1, U)]
+        R, J = len(self.rate_jammers), s.n_jammers
+        every = np.arange(M)
+        self.full = _Structure(
+            links=every,
+            rate_link=np.repeat(every, R),
+            rate_jam=np.tile(self.rate_jammers, M),
+            log_noise=np.full(M, math.log(s.radio.noise_w / self.i_ref)),
+            c10_link=np.repeat(every, J),
+            c10_jam=np.tile(np.arange(J), M),
+            sep_rows=np.arange(len(self.pairs) * N) if s.limits.d_min > 0 else np.zeros(0, dtype=int),
+        )
+        self._build(self.full)
+        self.parameter_entries = sum(p.size for p in self.problem.parameters())
+        self.use_dpp = self.parameter_entries <= DPP_MAX_PARAMETER_ENTRIES
+        if self.use_dpp and not self.problem.is_dpp():
+            raise AssertionError("the trajectory subproblem is not DPP; it would be recompiled at every step")
+        self.stats.setup_seconds += time.perf_counter() - t0
+
+    def _build(self, st: _Structure, large: _LargeRate | None = None) -> None:
+        """Assemble the CVXPY problem for structure ``st`` (parameters get their values in :meth:`set_point`).
+
+        With ``large`` (the re-canonicalizing path) the rate objective is the exponential-cone-free
+        form of :class:`_LargeRate`, built from its constant coefficients.
+        """
+        s, U, N, L = self.s, self.U, self.N, SCALE_M
+        lim = s.limits
+        self.structure = st
         n_all, n_int = U * (N + 1), U * (N - 1)
 
         # X (interior waypoints, scaled) -> all waypoints, steps, served points
@@ -135,11 +233,11 @@ class TrajectoryProblem:
         diff = _selector(U * N, n_all, all_rows[:, 1:].ravel()) - _selector(U * N, n_all, all_rows[:, :-1].ravel())
         steps = waypoints.then(diff)  # row u*N + (n-1) = q_u[n] - q_u[n-1]
         served = waypoints.then(_selector(U * N, n_all, all_rows[:, 1:].ravel()))  # row u*N + (n-1) = q_u[n]
+        M = U * N
 
         x = cp.Variable((n_int, 3), name="waypoints")
         self.x = x
         d_expr = steps.expr(x)
-        xs = served.expr(x)
         cons: list[cp.Constraint] = []
         inward = _INWARD_M / L
 
@@ -152,49 +250,76 @@ class TrajectoryProblem:
             norm_rows.append(rows if rows.shape[1] == 3 else cp.hstack([rows, np.zeros((rows.shape[0], 3 - rows.shape[1]))]))
             return slice(start, start + rows.shape[0])
 
+        def rows_of(affine: _Affine, idx: np.ndarray) -> cp.Expression:
+            return affine.then(_selector(len(idx), M, idx)).expr(x)
+
         # trust region, C3
         self.p_x0 = cp.Parameter((n_int, 3), name="x_op")
         self.p_trust = cp.Parameter(nonneg=True, name="trust")
-        cons.append(cp.abs(x - self.p_x0) <= self.p_trust)
+        cons += [x - self.p_x0 <= self.p_trust, self.p_x0 - x <= self.p_trust]
         cons += [x[:, 2] >= lim.h_min / L + inward, x[:, 2] <= lim.h_max / L - inward]
 
-        # rate objective: coef_d * ||xs - gt|| written as ||coef_d xs - coef_d gt||
-        M = U * N
-        self.p_cd = cp.Parameter((M, 1), nonneg=True, name="coef_d")
-        self.p_cdg = cp.Parameter((M, 3), name="coef_d_gt")
-        self.p_c0 = cp.Parameter(name="const")
-        link_norms = add_norms(cp.multiply(self.p_cd, xs) - self.p_cdg)
-        # jammers: tangent distances (C10 and the rate's t_j), per (jammer, served point), jammer-major rows
-        J = s.n_jammers
-        self.rate_jammers = np.nonzero(s.jammer_powers > 0)[0]
-        R = len(self.rate_jammers)
-        lse = None
-        if J:
-            rep = sp.vstack([sp.identity(M, format="csr")] * J).tocsr()
-            xj_map = served.then(rep)
-            xj = xj_map.expr(x)
-            self.p_ej = cp.Parameter((J * M, 3), name="jammer_dir")
-            self.p_ecj = cp.Parameter(J * M, name="jammer_offset")
-            t_lin = cp.sum(cp.multiply(self.p_ej, xj), axis=1) - self.p_ecj
-            cons.append(t_lin >= lim.jammer_margin / L + inward)  # C10
-            if R:
-                rows = np.concatenate([np.arange(j * M, (j + 1) * M) for j in self.rate_jammers])
-                xr = served.then(sp.vstack([sp.identity(M, format="csr")] * R).tocsr()).expr(x)
-                self.p_cr = cp.Parameter((R * M, 1), nonneg=True, name="coef_rho")
-                self.p_crc = cp.Parameter((R * M, 3), name="coef_rho_c")
+        Ml = len(st.links)
+        E = len(st.rate_link) if large is None else 0
+        lse_terms: list[tuple[np.ndarray, cp.Expression]] = []
+        if large is None:
+            # rate objective: coef_d * ||xs - gt|| written as ||coef_d xs - coef_d gt||
+            self.p_c0 = cp.Parameter(name="const")
+            objective: cp.Expression = self.p_c0
+            if Ml:
+                self.p_cd = cp.Parameter((Ml, 1), nonneg=True, name="coef_d")
+                self.p_cdg = cp.Parameter((Ml, 3), name="coef_d_gt")
+                link_norms = add_norms(cp.multiply(self.p_cd, rows_of(served, st.links)) - self.p_cdg)
+            # C10: tangent distances per (served point, jammer)
+            E10 = len(st.c10_link)
+            if E10:
+                self.p_ej = cp.Parameter((E10, 3), name="jammer_dir")
+                self.p_ecj = cp.Parameter(E10, name="jammer_offset")
+                t10 = cp.sum(cp.multiply(self.p_ej, rows_of(served, st.c10_link)), axis=1) - self.p_ecj
+                cons.append(t10 >= lim.jammer_margin / L + inward)
+            # the rate's near jammers: f1 terms as norms, the interference through tangent distances t
+            if E:
+                xr = rows_of(served, st.links[st.rate_link])
+                self.p_cr = cp.Parameter((E, 1), nonneg=True, name="coef_rho")
+                self.p_crc = cp.Parameter((E, 3), name="coef_rho_c")
                 rho_norms = add_norms(cp.multiply(self.p_cr, xr) - self.p_crc)
-                self.p_cf = cp.Parameter(M, nonneg=True, name="coef_f2")
-                interference = s.jammer_powers[self.rate_jammers] * s.radio.beta0 / L**2
-                self.i_ref = float(interference.sum())
-                log_a = np.log(interference / self.i_ref)
-                log_noise = math.log(s.radio.noise_w / self.i_ref)
-                t = cp.Variable(R * M, name="tangent_distance")  # t <= t_lin keeps lse parameter-free (DPP)
-                cons.append(t <= t_lin[rows])
-                log_t = cp.reshape(cp.log(t), (M, R), order="F")
-                lse_args = cp.hstack([np.tile(log_a, (M, 1)) - 2.0 * log_t, np.full((M, 1), log_noise)])
-                lse = cp.log_sum_exp(lse_args, axis=1)
-        if not R:
-            self.i_ref = s.radio.noise_w
+                self.p_ejr = cp.Parameter((E, 3), name="rate_jammer_dir")
+                self.p_ecjr = cp.Parameter(E, name="rate_jammer_offset")
+                t_lin = cp.sum(cp.multiply(self.p_ejr, xr), axis=1) - self.p_ecjr
+                t = cp.Variable(E, name="tangent_distance")  # t <= t_lin keeps lse parameter-free (DPP)
+                cons.append(t <= t_lin)
+                log_t = cp.log(t)
+                log_a = np.log(s.jammer_powers[st.rate_jam] * s.radio.beta0 / L**2 / self.i_ref)
+                counts = np.bincount(st.rate_link, minlength=Ml)
+                offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+                for k in np.unique(counts[counts > 0]):
+                    pos = np.nonzero(counts == k)[0]
+                    flat = (offsets[pos][:, None] + np.arange(k)[None]).ravel()
+                    args = log_a[flat] - 2.0 * log_t[flat]
+                    args = cp.reshape(args, (len(pos), int(k)), order="C")
+                    lse = cp.log_sum_exp(cp.hstack([args, st.log_noise[pos][:, None]]), axis=1)
+                    lse_terms.append((pos, lse))
+        else:
+            objective = cp.Constant(large.const)
+            if len(large.links):
+                xs = rows_of(served, large.links)
+                link_norms = add_norms(cp.multiply(large.cd[:, None], xs) - large.cd[:, None] * large.gt / L)
+                Ml = len(large.links)
+            if len(large.near_link):
+                xr = rows_of(served, large.near_link)
+                rho_norms_l = add_norms(cp.multiply(large.cr[:, None], xr) - large.cr[:, None] * large.near_c / L)
+                t_lin = cp.sum(cp.multiply(large.near_e, xr), axis=1) - large.near_off
+                objective = objective - cp.sum(cp.multiply(large.coef_u, cp.power(t_lin, -2)))
+            if len(large.far_link):
+                delta = rows_of(served, large.far_link) - large.far_op / L
+                objective = objective + cp.sum(cp.multiply(large.far_g, delta))
+                objective = objective - cp.sum_squares(large.far_G @ cp.vec(delta, order="C"))
+            E10 = len(st.c10_link)
+            if E10:
+                self.p_ej = cp.Parameter((E10, 3), name="jammer_dir")
+                self.p_ecj = cp.Parameter(E10, name="jammer_offset")
+                t10 = cp.sum(cp.multiply(self.p_ej, rows_of(served, st.c10_link)), axis=1) - self.p_ecj
+                cons.append(t10 >= lim.jammer_margin / L + inward)
         # C2 speed
         speed_norms = add_norms(d_expr)
 
@@ -220,13 +345,20 @@ class TrajectoryProblem:
                 self.p_rb = cp.Parameter((n_pairs, 1), nonneg=True, name="young_b_sqrt")
                 self.p_relax = cp.Parameter(n_pairs, nonneg=True, name="young_off")
                 stacked = cp.hstack([(a - b) / 2, cp.multiply(self.p_ra, a), cp.multiply(self.p_rb, b)])
-                cons.append(cp.sum(cp.square(stacked), axis=1) <= dot_lin + self.p_relax)
+                # ||stacked||^2 <= r as one rotated cone per pair: ||(stacked, (r - 1)/2)|| <= (r + 1)/2
+                rhs = dot_lin + self.p_relax
+                young_rows = cp.hstack([stacked, cp.reshape((rhs - 1) / 2, (n_pairs, 1), order="C")])
+                cons.append(cp.norm(young_rows, 2, axis=1) <= (rhs + 1) / 2)
                 # cone fallback: ||kc a|| <= axis.a and ||kc b|| <= axis.b
-                self.p_kc = cp.Parameter((n_pairs, 1), nonneg=True, name="cone_cos")
-                self.p_axis = cp.Parameter((n_pairs, 2), name="cone_axis")
-                cone_a = add_norms(cp.multiply(self.p_kc, a))
-                cone_b = add_norms(cp.multiply(self.p_kc, b))
-                cone_norms = (cone_a, cone_b, cp.sum(cp.multiply(self.p_axis, a), axis=1), cp.sum(cp.multiply(self.p_axis, b), axis=1))
+                # (on the large path only for the pairs that use it)
+                cp_idx = st.cone_pairs if st.cone_pairs is not None else np.arange(n_pairs)
+                if len(cp_idx):
+                    a_c, b_c = a[cp_idx], b[cp_idx]
+                    self.p_kc = cp.Parameter((len(cp_idx), 1), nonneg=True, name="cone_cos")
+                    self.p_axis = cp.Parameter((len(cp_idx), 2), name="cone_axis")
+                    cone_a = add_norms(cp.multiply(self.p_kc, a_c))
+                    cone_b = add_norms(cp.multiply(self.p_kc, b_c))
+                    cone_norms = (cone_a, cone_b, cp.sum(cp.multiply(self.p_axis, a_c), axis=1), cp.sum(cp.multiply(self.p_axis, b_c), axis=1))
             else:
                 self.turn_mode = "product"
                 nu = -cos_alpha
@@ -246,9 +378,15 @@ class TrajectoryProblem:
                 cons += [dot_lin - cp.sum(cp.square(a - b), axis=1) / 4 + prod_lb >= 0, xa >= 0, yb >= 0]
 
         norms = cp.norm(cp.vstack(norm_rows), 2, axis=1)
-        objective = self.p_c0 - cp.sum(norms[link_norms])
-        if lse is not None:
-            objective = objective - cp.sum(norms[rho_norms]) - cp.sum(cp.multiply(self.p_cf, lse))
+        if Ml:
+            objective = objective - cp.sum(norms[link_norms])
+        if large is not None and len(large.near_link):
+            objective = objective - cp.sum(norms[rho_norms_l])
+        if E:
+            objective = objective - cp.sum(norms[rho_norms])
+            self.p_cf = cp.Parameter(Ml, nonneg=True, name="coef_f2")
+            for pos, lse in lse_terms:
+                objective = objective - cp.sum(cp.multiply(self.p_cf[pos], lse))
         cons.append(norms[speed_norms] <= lim.v_max * s.slot_s / L - inward)
         if cone_norms is not None:
             cons += [norms[cone_norms[0]] <= cone_norms[2], norms[cone_norms[1]] <= cone_norms[3]]
@@ -262,42 +400,124 @@ class TrajectoryProblem:
         if lim.v_min > 0:
             self.p_vdir = cp.Parameter((U * N, 3), name="speed_dir")
             cons.append(cp.sum(cp.multiply(self.p_vdir, d_expr), axis=1) >= lim.v_min * s.slot_s / L + inward)
-        # C8 separation on whole segments
-        self.pairs = [(u, v) for u in range(U) for v in range(u + 1, U)]
-        if self.pairs and lim.d_min > 0:
-            P = len(self.pairs)
-            iu = np.array([p[0] for p in self.pairs])
-            iv = np.array([p[1] for p in self.pairs])
-            n_idx = np.arange(N)
-            seg0_u = (iu[:, None] * (N + 1) + n_idx[None]).ravel()
-            seg0_v = (iv[:, None] * (N + 1) + n_idx[None]).ravel()
-            start_rel = _selector(P * N, n_all, seg0_u) - _selector(P * N, n_all, seg0_v)
-            end_rel = _selector(P * N, n_all, seg0_u + 1) - _selector(P * N, n_all, seg0_v + 1)
+        # C8 separation on whole segments (pair-major rows p*N + n)
+        S = len(st.sep_rows)
+        if S:
+            iu = np.array([p[0] for p in self.pairs])[st.sep_rows // N]
+            iv = np.array([p[1] for p in self.pairs])[st.sep_rows // N]
+            n_idx = st.sep_rows % N
+            start_rel = _selector(S, n_all, iu * (N + 1) + n_idx) - _selector(S, n_all, iv * (N + 1) + n_idx)
+            end_rel = _selector(S, n_all, iu * (N + 1) + n_idx + 1) - _selector(S, n_all, iv * (N + 1) + n_idx + 1)
             r0 = waypoints.then(start_rel).expr(x)
             r1 = waypoints.then(end_rel).expr(x)
-            self.p_sep = cp.Parameter((P * N, 3), name="separation_dir")
+            self.p_sep = cp.Parameter((S, 3), name="separation_dir")
             dmin = lim.d_min / L + inward
             cons += [cp.sum(cp.multiply(self.p_sep, r0), axis=1) >= dmin, cp.sum(cp.multiply(self.p_sep, r1), axis=1) >= dmin]
 
         self.problem = cp.Problem(cp.Maximize(objective), cons)
-        self._solver = FastClarabel()
-        if not self.problem.is_dpp():
-            raise AssertionError("the trajectory subproblem is not DPP; it would be recompiled at every step")
-        self.parameter_entries = sum(p.size for p in self.problem.parameters())
-        self.use_dpp = self.parameter_entries <= DPP_MAX_PARAMETER_ENTRIES
-        self.stats.setup_seconds += time.perf_counter() - t0
+        self._solver = getattr(self, "_solver", None) or FastClarabel()
+
+    def _large_point(self, q: np.ndarray, lin: sg.RateLinearization, weight: np.ndarray, gt: np.ndarray) -> tuple[_Structure, _LargeRate]:
+        """The rows that can matter within the trust region around ``q`` and the exponential-cone-free
+        rate surrogate of :class:`_LargeRate` (coefficients in solver units)."""
+        s, L = self.s, SCALE_M
+        q_served = q[:, 1:].reshape(-1, 3)
+        reach = math.sqrt(3.0) * self.trust_m
+        links = np.nonzero(weight > 0)[0]
+        w = weight[links]
+        jr = self.rate_jammers
+        a = s.jammer_powers[jr] * s.radio.beta0  # (R,) W m^2
+        qs = q_served[links]
+        diff = qs[:, None] - s.jammer_positions[jr][None]  # (Ml, R, 3)
+        r0 = np.linalg.norm(diff, axis=-1)
+        e = lin.e[links]  # (Ml, R, 3) unit c_j -> q_op
+        rho0 = np.maximum(r0 - s.jammer_radii[jr][None], sg.MIN_JAMMER_DISTANCE_M)
+        interference = np.sum(a[None] / rho0**2, axis=-1)
+        z_op = s.radio.noise_w + interference  # (Ml,)
+        coef = lin.coef_rho[links]  # (Ml, R) <= 0, per metre of rho
+        near = rho0 <= NEAR_REACH_FACTOR * reach
+        far = ~near
+        # constant: f1's tangent constant, -log z_op + I_op / z_op (tangent of -log in I), -coef Q (near),
+        # coef rho0 - A / (z rho0^2) (far: the value at the op of their bounds)
+        c_link = lin.const[links] - np.log(z_op) + interference / z_op
+        c_link += np.sum(np.where(near, -coef * s.jammer_radii[jr][None], coef * rho0 - a[None] / (z_op[:, None] * rho0**2)), axis=-1)
+        const = float(np.sum(w * c_link))
+        # near jammers: -|coef| ||q - c|| as norms, -(A/z) / t^2 with t the tangent distance
+        pos, jj = np.nonzero(near)
+        cr = w[pos] * (-coef[pos, jj]) * L
+        near_e = e[pos, jj]
+        near_c = s.jammer_positions[jr][jj]
+        near_off = np.sum(near_e * near_c / L, axis=-1) + s.jammer_radii[jr][jj] / L
+        coef_u = w[pos] * a[jj] / (z_op[pos] * L**2)
+        # far jammers: ||q - c|| <= r0 + e.dq + |dq|^2 / (2 r_lo), 1/t^2 <= 1/rho0^2 - 2 e.dq / rho0^3 + 3 (e.dq)^2 / rho_lo^4
+        rho_lo = np.where(far, rho0 - reach, 1.0)
+        r_lo = np.where(far, r0 - reach, 1.0)
+        lin_coef = np.where(far, coef + 2.0 * a[None] / (z_op[:, None] * rho0**3), 0.0)  # per metre of e.dq
+        g = w[:, None] * L * np.sum(lin_coef[..., None] * e, axis=1)  # (Ml, 3) per solver unit of dq
+        iso = np.sum(np.where(far, -coef / (2.0 * r_lo), 0.0), axis=-1)  # (Ml,) per m^2 of |dq|^2
+        rank1 = np.where(far, 3.0 * a[None] / (z_op[:, None] * rho_lo**4), 0.0)  # (Ml, R) per m^2 of (e.dq)^2
+        K = iso[:, None, None] * np.eye(3)[None] + np.einsum("mr,mri,mrj->mij", rank1, e, e)
+        K *= (w * L**2)[:, None, None]
+        has_far = np.any(far, axis=-1)
+        far_links = np.nonzero(has_far)[0]
+        lam, vec = np.linalg.eigh(K[far_links])
+        G = np.sqrt(np.maximum(lam, 0.0))[:, :, None] * np.transpose(vec, (0, 2, 1))  # G^T G = K
+        nf = len(far_links)
+        rows = np.repeat(np.arange(3 * nf).reshape(nf, 3), 3, axis=1).ravel()
+        cols = np.tile(np.arange(3 * nf).reshape(nf, 1, 3), (1, 3, 1)).ravel()
+        far_G = sp.csr_matrix((G.ravel(), (rows, cols)), shape=(3 * nf, 3 * nf))
+        large = _LargeRate(
+            links=links,
+            const=const,
+            cd=w * (-lin.coef_d[links]) * L,
+            gt=gt[links],
+            near_link=links[pos],
+            cr=cr,
+            near_c=near_c,
+            near_e=near_e,
+            near_off=near_off,
+            coef_u=coef_u,
+            far_link=links[far_links],
+            far_op=qs[far_links],
+            far_g=g[far_links],
+            far_G=far_G,
+        )
+        if s.n_jammers:
+            dist = np.linalg.norm(q_served[:, None] - s.jammer_positions[None], axis=-1) - s.jammer_radii[None]
+            c10_link, c10_jam = np.nonzero(dist - reach <= s.limits.jammer_margin + 1.0)
+        else:
+            c10_link = c10_jam = np.zeros(0, dtype=int)
+        sep_rows = np.zeros(0, dtype=int)
+        if self.pairs and s.limits.d_min > 0:
+            iu = np.array([p[0] for p in self.pairs])
+            iv = np.array([p[1] for p in self.pairs])
+            rel = q[iu] - q[iv]
+            r_0, r_1 = rel[:, :-1].reshape(-1, 3), rel[:, 1:].reshape(-1, 3)
+            closest = sg.segment_separation_surrogate(r_0, r_1, sg.segment_separation_direction(r_0, r_1))
+            sep_rows = np.nonzero(closest - 2.0 * reach <= s.limits.d_min + 1.0)[0]
+        empty = np.zeros(0, dtype=int)
+        cone_pairs = None
+        if s.limits.has_turn_limit and self.N >= 2 and math.cos(math.radians(s.limits.turn_max_deg)) >= 0:
+            h = np.diff(q, axis=1).reshape(-1, 3)[:, :2]
+            step_rows = np.arange(self.U * self.N).reshape(self.U, self.N)
+            a_op, b_op = h[step_rows[:, 1:].ravel()], h[step_rows[:, :-1].ravel()]
+            young = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg).young
+            cone_pairs = np.nonzero(~young)[0]
+        structure = _Structure(links, empty, empty, np.zeros(len(links)), c10_link, c10_jam, sep_rows, cone_pairs)
+        return structure, large
 
     # ------------------------------------------------------------------ parameters
 
     def set_point(self, trajectories: np.ndarray, schedule: np.ndarray, power_w: np.ndarray) -> None:
-        """Write the surrogates' coefficients around the op ``trajectories`` for schedule/power."""
+        """Write the surrogates' coefficients around the op ``trajectories`` for schedule/power.
+
+        On the re-canonicalizing path (large problems) the problem is rebuilt here with only the
+        rows that can matter inside the current trust region.
+        """
         s, U, N, L = self.s, self.U, self.N, SCALE_M
         q = np.asarray(trajectories, dtype=float)
         self.q_op = q.copy()
-        self.p_x0.value = q[:, 1:N].reshape(-1, 3) / L
-        self.p_trust.value = self.trust_m / L
         q_served = q[:, 1:].reshape(-1, 3)  # row u*N + (n-1)
-        M = U * N
         gt_idx = np.asarray(schedule, dtype=int).T.ravel()  # (U*N,)
         scheduled = gt_idx >= 0
         gt = np.where(scheduled[:, None], s.gt_positions[np.maximum(gt_idx, 0)], 0.0)
@@ -308,21 +528,59 @@ class TrajectoryProblem:
         lin = sg.rate_linearization(
             q_served, gt, power, s.jammer_positions[jr], s.jammer_radii[jr], s.jammer_powers[jr], s.radio.beta0, s.radio.noise_w
         )
-        cd = weight * (-lin.coef_d) * L
-        self.p_cd.value = cd[:, None]
-        self.p_cdg.value = cd[:, None] * gt / L
-        const = lin.const - np.sum(lin.coef_rho * s.jammer_radii[jr][None], axis=-1) - math.log(self.i_ref)
-        self.p_c0.value = float(np.sum(weight * const))
-        if len(jr):
-            cr = (weight[:, None] * (-lin.coef_rho) * L).T.ravel()  # jammer-major
-            self.p_cr.value = cr[:, None]
-            self.p_crc.value = cr[:, None] * np.repeat(s.jammer_positions[jr] / L, M, axis=0)
-            self.p_cf.value = weight
-        if s.n_jammers:
-            e, _ = sg.unit_rows(q_served[None] - s.jammer_positions[:, None])  # (J, M, 3)
-            self.p_ej.value = e.reshape(-1, 3)
-            self.p_ecj.value = (np.sum(e * s.jammer_positions[:, None] / L, axis=-1) + s.jammer_radii[:, None] / L).ravel()
+        large = None
+        if self.use_dpp:
+            st = self.full
+        else:
+            t0 = time.perf_counter()
+            st, large = self._large_point(q, lin, weight, gt)
+            self._build(st, large)
+            self.stats.setup_seconds += time.perf_counter() - t0
+        self.large = large
+        self.p_x0.value = q[:, 1:N].reshape(-1, 3) / L
+        self.p_trust.value = self.trust_m / L
+        if large is None:
+            self._set_rate_parameters(st, lin, weight, gt)
+        if len(st.c10_link):
+            e, _ = sg.unit_rows(q_served[st.c10_link] - s.jammer_positions[st.c10_jam])
+            self.p_ej.value = e
+            self.p_ecj.value = np.sum(e * s.jammer_positions[st.c10_jam] / L, axis=-1) + s.jammer_radii[st.c10_jam] / L
+        self._set_constraint_parameters(q)
 
+    def _set_rate_parameters(self, st: _Structure, lin: sg.RateLinearization, weight: np.ndarray, gt: np.ndarray) -> None:
+        """The exact (log-sum-exp) rate surrogate's parameters on the DPP path."""
+        s, L = self.s, SCALE_M
+        jr = self.rate_jammers
+        links = st.links
+        w = weight[links]
+        # constants: f1's tangent constant, -coef Q of the near jammers' distances, the frozen bounds
+        near_q = np.zeros(len(links))
+        if len(st.rate_link):
+            jpos = np.searchsorted(jr, st.rate_jam)
+            np.add.at(near_q, st.rate_link, -lin.coef_rho[links[st.rate_link], jpos] * s.jammer_radii[st.rate_jam])
+        const = lin.const[links] + near_q - math.log(self.i_ref)
+        if len(links):
+            counts = np.bincount(st.rate_link, minlength=len(links))
+            const = const - np.where(counts == 0, st.log_noise, 0.0)  # links without a near jammer: -log(noise_eff)
+            cd = w * (-lin.coef_d[links]) * L
+            self.p_cd.value = cd[:, None]
+            self.p_cdg.value = cd[:, None] * gt[links] / L
+        self.p_c0.value = float(np.sum(w * const))
+        if len(st.rate_link):
+            jpos = np.searchsorted(jr, st.rate_jam)
+            m = links[st.rate_link]
+            cr = w[st.rate_link] * (-lin.coef_rho[m, jpos]) * L
+            self.p_cr.value = cr[:, None]
+            self.p_crc.value = cr[:, None] * s.jammer_positions[st.rate_jam] / L
+            e = lin.e[m, jpos]
+            self.p_ejr.value = e
+            self.p_ecjr.value = np.sum(e * s.jammer_positions[st.rate_jam] / L, axis=-1) + s.jammer_radii[st.rate_jam] / L
+            self.p_cf.value = w
+
+    def _set_constraint_parameters(self, q: np.ndarray) -> None:
+        """Turning, climbing, minimum speed and separation surrogates around the op ``q``."""
+        s, U, N, L = self.s, self.U, self.N, SCALE_M
+        st = self.structure
         steps = np.diff(q, axis=1).reshape(-1, 3)  # metres, row u*N + (n-1)
         h = steps[:, :2]
         if self.turn_mode is not None:
@@ -337,8 +595,10 @@ class TrajectoryProblem:
                 self.p_rb.value = np.sqrt(np.where(young, tl.cos_alpha / (2 * np.where(young, tl.theta, 1.0)), 0.0))[:, None]
                 self.p_relax.value = np.where(young, 0.0, 1.01 * (s.limits.v_max * s.slot_s / L) ** 2)
                 half = math.cos(math.radians(s.limits.turn_max_deg) / 2)
-                self.p_kc.value = np.where(young, 0.0, half)[:, None]
-                self.p_axis.value = tl.axis
+                cp_idx = st.cone_pairs if st.cone_pairs is not None else np.arange(len(young))
+                if len(cp_idx):
+                    self.p_kc.value = np.where(young, 0.0, half)[cp_idx, None]
+                    self.p_axis.value = tl.axis[cp_idx]
             else:
                 tl = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg)
                 nu = -tl.cos_alpha
@@ -355,11 +615,12 @@ class TrajectoryProblem:
             self.p_climb.value = sg.climb_direction(h, s.limits.climb_max_deg)
         if s.limits.v_min > 0:
             self.p_vdir.value = sg.unit_rows(steps)[0]
-        if self.pairs and s.limits.d_min > 0:
+        if len(st.sep_rows):
             iu = np.array([p[0] for p in self.pairs])
             iv = np.array([p[1] for p in self.pairs])
             rel = q[iu] - q[iv]  # (P, N+1, 3)
-            self.p_sep.value = sg.segment_separation_direction(rel[:, :-1].reshape(-1, 3), rel[:, 1:].reshape(-1, 3))
+            dirs = sg.segment_separation_direction(rel[:, :-1].reshape(-1, 3), rel[:, 1:].reshape(-1, 3))
+            self.p_sep.value = dirs[st.sep_rows]
 
     # ------------------------------------------------------------------ one solve
 

@@ -100,33 +100,39 @@ def _solver_objective_tolerance(status: str, value: float) -> float:
     return 2.0 * (gap_abs + gap_rel * abs(value))
 
 
-def test_large_problems_recanonicalize_instead_of_dpp_and_solve_the_same_problem(paper, monkeypatch):
-    """Both compile paths give an optimum of the same subproblem: equal objective to within the solver's gap,
-    feasible for the true constraints, and a true objective at or above the surrogate (the minorant property).
+def test_large_problems_are_rebuilt_without_exponential_cones_and_take_a_conservative_tight_step(paper, monkeypatch):
+    """Above the DPP size limit the subproblem is rebuilt per step (trust-region pruning, no exponential cones).
 
-    The optimum is flat in some directions (on paper.yaml two solves 2 mm apart differ by 5e-9 relative in
-    objective), so the waypoints themselves are not compared.
+    Its rate surrogate replaces ``-log(sigma2 + I)`` by its tangent in ``I``, so it lies below the exact
+    surrogate of the DPP path, below the true objective (minorant: the step is feasible and the true gain at
+    least the predicted one), and equals the true objective at the op (a vanishing trust region predicts
+    the current value).  Tolerances: Clarabel's own gap (``_solver_objective_tolerance``).
     """
     from mavplan.optimize import trajectory
 
+    monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", 0)
     start = initial_point(paper)
-    steps = {}
-    for limit in (10**9, 0):  # compile-once DPP, then the ignore_dpp path used above the size limit
-        monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", limit)
-        problem = TrajectoryProblem(paper)
-        assert problem.use_dpp == (limit > 0)
-        problem.set_point(start.trajectories, start.schedule, start.power_w)
-        steps[limit] = problem.solve()
-    for step in steps.values():
-        assert step.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
-        assert constraint_violations(paper, step.trajectories) == []
-        true_value = true_throughput(paper, step.trajectories, start.schedule, start.power_w)
-        assert true_value >= step.predicted - _solver_objective_tolerance(step.status, step.predicted)
-        # the solver's value is the surrogate at its own solution (no hidden slack)
-        surrogate = _numpy_surrogate_objective(paper, step.trajectories, start.trajectories, start.schedule, start.power_w)
-        assert surrogate == pytest.approx(step.predicted, abs=_solver_objective_tolerance(step.status, step.predicted))
-    worst = max(steps.values(), key=lambda r: _solver_objective_tolerance(r.status, r.predicted))
-    assert abs(steps[0].predicted - steps[10**9].predicted) <= _solver_objective_tolerance(worst.status, worst.predicted)
+    before = true_throughput(paper, start.trajectories, start.schedule, start.power_w)
+    problem = TrajectoryProblem(paper)
+    assert not problem.use_dpp
+    problem.set_point(start.trajectories, start.schedule, start.power_w)
+    data, _, _ = problem.problem.get_problem_data(cp.CLARABEL, ignore_dpp=True)
+    assert data["dims"].exp == 0
+    step = problem.solve()
+    tol = _solver_objective_tolerance(step.status, step.predicted)
+    assert step.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+    assert constraint_violations(paper, step.trajectories) == []
+    after = true_throughput(paper, step.trajectories, start.schedule, start.power_w)
+    exact = _numpy_surrogate_objective(paper, step.trajectories, start.trajectories, start.schedule, start.power_w)
+    assert step.predicted <= exact + tol and exact <= after + tol  # large surrogate <= exact surrogate <= true
+    assert after > before + 1.0  # a real step (9.17 -> ~10.4 bit/Hz in the initial 100 m box)
+
+    problem.trust_m = trajectory.TRUST_MIN_M
+    problem.set_point(start.trajectories, start.schedule, start.power_w)
+    tiny = problem.solve()
+    tiny_after = true_throughput(paper, tiny.trajectories, start.schedule, start.power_w)
+    tol = _solver_objective_tolerance(tiny.status, tiny.predicted)
+    assert before - tol <= tiny.predicted <= tiny_after + tol  # tight at the op
 
 
 def test_a_failed_solve_keeps_the_current_iterate_and_shrinks_the_trust_region(paper, paper_problem, monkeypatch):
