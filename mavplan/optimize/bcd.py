@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
+from mavplan.errors import JobError
 from mavplan.optimize.feasibility import link_quality, true_throughput
-from mavplan.optimize.init import initial_point
+from mavplan.optimize.init import InitialPoint, initial_point
 from mavplan.optimize.schedule import schedule_and_power
-from mavplan.optimize.trajectory import TrajectoryProblem
+from mavplan.optimize.trajectory import TRUST_INITIAL_M, TrajectoryProblem
 from mavplan.scenario import Scenario
 from mavplan.solution import IterationRecord, Solution
 
@@ -26,6 +28,26 @@ from mavplan.solution import IterationRecord, Solution
 # local optimum.  Measured on missions/paper.yaml (bit/Hz, joint / no angle): 1 step 53.3 / 53.7,
 # 2: 54.1 / 54.1, 3: 54.2 / 54.2, 5: 54.1 / 54.1, 10: 53.9 / 53.9.  scenario.solver.sca_steps stays the cap.
 JOINT_SCA_STEPS = 3
+
+
+# Fixed wings (v_min > 0): the optimum flies over or circles near its terminals, which SCA cannot reach
+# from the straight line (every step is local).  Up to this many links (U * N) the joint and only-traj
+# schemes also start from the loiter and pursuit paths of mavplan.optimize.init and keep the best plan
+# on the true objective.  Measured on missions/plane_sitl.yaml: straight 1189.6, loiter 1215.6,
+# pursuit 1214.3 bit/Hz.
+MULTISTART_MAX_LINKS = 2000
+ALTERNATIVE_STARTS = ("loiter", "pursuit")
+
+
+@dataclass
+class _Run:
+    q: np.ndarray
+    schedule: np.ndarray
+    power: np.ndarray
+    value: float
+    history: list[IterationRecord]
+    notes: list[str]
+    converged: bool
 
 
 def run_scheme(
@@ -37,6 +59,73 @@ def run_scheme(
     """Plan ``s`` with ``scheme`` ("joint": Algorithm 1; "only-traj": trajectory only; "no-opt": the initial point)."""
     t_start = time.perf_counter()
     start = initial_point(s)
+    problem = TrajectoryProblem(s) if scheme != "no-opt" else None
+    best = _run_from(s, scheme, start, problem, on_iteration, max_iterations, t_start)
+    if problem is not None and s.limits.v_min > 0 and s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS:
+        tried = [f"straight {best.value:.4g}"]
+        for kind in ALTERNATIVE_STARTS:
+            try:
+                other_start = initial_point(s, loiter_at_gts=kind if kind == "pursuit" else True)
+            except JobError:
+                continue
+            if not any("ground terminals" in note for note in other_start.notes):
+                continue  # no UAV got the alternative path: the same start again
+            problem.trust_m = TRUST_INITIAL_M
+            other = _run_from(s, scheme, other_start, problem, None, max_iterations, t_start)
+            tried.append(f"{kind} {other.value:.4g}")
+            if other.value > best.value:
+                best = other
+        if len(tried) > 1:
+            best.notes.append("fixed-wing starts tried (bit/Hz): " + ", ".join(tried) + "; the best is kept")
+    q, schedule, power = best.q, best.schedule, best.power
+    history, notes, converged = best.history, best.notes, best.converged
+    if problem is not None:
+        failed = problem.stats.failed_solves
+        if failed:
+            statuses = ", ".join(f"{k} x{n}" for k, n in sorted(problem.stats.statuses.items()))
+            notes.append(f"{failed} of {problem.stats.solves} SCA solves failed ({statuses}); each kept the previous feasible iterate")
+    wall = time.perf_counter() - t_start
+    stats = problem.stats if problem is not None else None
+    solver = {
+        "name": "CLARABEL",
+        "seconds": stats.solver_seconds if stats else 0.0,
+        "solves": stats.solves if stats else 0,
+        "wall_seconds": wall,
+        "call_seconds": stats.call_seconds if stats else 0.0,
+        "setup_seconds": stats.setup_seconds if stats else 0.0,
+        "statuses": dict(stats.statuses) if stats else {},
+        "first_solve_seconds": stats.call_times[0] if stats and stats.call_times else 0.0,
+        "first_solve_solver_seconds": stats.solver_times[0] if stats and stats.solver_times else 0.0,
+    }
+    final = true_throughput(s, q, schedule, power)
+    return Solution(
+        scenario_name=s.name,
+        scheme=scheme,
+        slot_s=s.slot_s,
+        uav_names=list(s.uav_names),
+        trajectories=q,
+        gt_names=list(s.gt_names),
+        schedule=np.asarray(schedule, dtype=int),
+        power_w=np.asarray(power, dtype=float),
+        throughput_bits_per_hz=final,
+        history=history,
+        solver=solver,
+        scenario_document=s.document,
+        notes=notes,
+        converged=converged,
+    )
+
+
+def _run_from(
+    s: Scenario,
+    scheme: str,
+    start: InitialPoint,
+    problem: TrajectoryProblem | None,
+    on_iteration: Callable[[IterationRecord], None] | None,
+    max_iterations: int | None,
+    t_start: float,
+) -> _Run:
+    """Algorithm 1 (or the benchmark scheme) from ``start``; the history's seconds count from ``t_start``."""
     q, schedule, power = start.trajectories, start.schedule, start.power_w
     value = true_throughput(s, q, schedule, power)
     history = [IterationRecord(0, value, time.perf_counter() - t_start, None, 0)]
@@ -44,11 +133,10 @@ def run_scheme(
         on_iteration(history[0])
     notes = list(start.notes)
     converged = True
-    problem = None
-    if scheme != "no-opt":
-        problem = TrajectoryProblem(s)
+    if problem is not None:
         converged = False
         stalled = None
+        change = 0.0
         limit = s.solver.max_iterations if max_iterations is None else max_iterations
         for it in range(1, limit + 1):
             previous = value
@@ -80,41 +168,8 @@ def run_scheme(
             notes.append(f"stopped at BCD iteration {stalled}: every SCA solve of it failed; the last feasible iterate is kept")
         elif not converged:
             notes.append(f"stopped after {limit} BCD iterations; the last relative change was {change:.2e} (tolerance {s.solver.tolerance:g})")
-        failed = problem.stats.failed_solves
-        if failed:
-            statuses = ", ".join(f"{k} x{n}" for k, n in sorted(problem.stats.statuses.items()))
-            notes.append(f"{failed} of {problem.stats.solves} SCA solves failed ({statuses}); each kept the previous feasible iterate")
         if scheme == "only-traj":
             notes.append("only-traj: trajectories optimized; the initial association and P = p_mean kept")
     else:
         notes.append("no-opt: the initial trajectories, association and P = p_mean, not optimized")
-    wall = time.perf_counter() - t_start
-    stats = problem.stats if problem is not None else None
-    solver = {
-        "name": "CLARABEL",
-        "seconds": stats.solver_seconds if stats else 0.0,
-        "solves": stats.solves if stats else 0,
-        "wall_seconds": wall,
-        "call_seconds": stats.call_seconds if stats else 0.0,
-        "setup_seconds": stats.setup_seconds if stats else 0.0,
-        "statuses": dict(stats.statuses) if stats else {},
-        "first_solve_seconds": stats.call_times[0] if stats and stats.call_times else 0.0,
-        "first_solve_solver_seconds": stats.solver_times[0] if stats and stats.solver_times else 0.0,
-    }
-    final = true_throughput(s, q, schedule, power)
-    return Solution(
-        scenario_name=s.name,
-        scheme=scheme,
-        slot_s=s.slot_s,
-        uav_names=list(s.uav_names),
-        trajectories=q,
-        gt_names=list(s.gt_names),
-        schedule=np.asarray(schedule, dtype=int),
-        power_w=np.asarray(power, dtype=float),
-        throughput_bits_per_hz=final,
-        history=history,
-        solver=solver,
-        scenario_document=s.document,
-        notes=notes,
-        converged=converged,
-    )
+    return _Run(q, schedule, power, value, history, notes, converged)

@@ -35,7 +35,9 @@ from mavplan.scenario import Scenario
 SEPARATION_FACTOR = 1.25  # tents separate conflicting paths by this multiple of d_min
 _RAMP_USE = 0.9  # fraction of the allowed climb per slot a tent ramp may use
 _FALLBACK_FACTOR = 1.05  # when 1.25 d_min does not fit the altitude band, separate by this multiple of d_min
-_SPLIT_SHARES = (0.5, 0.3, 0.7, 0.1, 0.9)  # share of the gap the raised UAV takes when both move
+_SPLIT_SHARES = (0.5, 0.3, 0.7, 0.1, 0.9)
+_LOITER_SPEED_USE = 0.9  # the loiter start flies its line at this fraction of v_max
+_PURSUIT_SPEEDS = 200  # speeds tried by the pursuit start  # share of the gap the raised UAV takes when both move
 
 
 @dataclass
@@ -48,12 +50,23 @@ class InitialPoint:
     notes: list[str] = field(default_factory=list)
 
 
-def initial_point(s: Scenario) -> InitialPoint:
-    """The feasible initial point for scenario ``s`` (raises JobError when none can be built)."""
+def initial_point(s: Scenario, loiter_at_gts: bool | str = False) -> InitialPoint:
+    """The feasible initial point for scenario ``s`` (raises JobError when none can be built).
+
+    ``loiter_at_gts``: a second start for fixed wings (``v_min > 0``), see :func:`loiter_path`;
+    a UAV for which none fits keeps its default path.
+    """
     notes: list[str] = []
     paths = []
+    straight = initial_point(s).trajectories if loiter_at_gts else None
     for u in range(s.n_uavs):
         path, note = single_uav_path(s, u)
+        if loiter_at_gts and straight is not None:
+            gts = [k for k in np.unique(initial_schedule(s, straight)[0][:, u]) if k != NO_GT]
+            order = [int(k) for k in gts]
+            detour = pursuit_path(s, u, order) if loiter_at_gts == "pursuit" else loiter_path(s, u, order)
+            if detour is not None:
+                path, note = detour, f"initial path of {s.uav_names[u]}: loiter circles beside its ground terminals"
         paths.append(path)
         if note:
             notes.append(note)
@@ -138,6 +151,131 @@ def single_uav_path(s: Scenario, u: int) -> tuple[np.ndarray, str | None]:
         f"({'left' if side > 0 else 'right'} turns) after slot {where}"
     )
     return path, note
+
+
+def loiter_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
+    """Waypoints (N+1, 3) of UAV ``u``: its straight line flown fast, with one closed loiter polygon beside
+    each of its ground terminals ``gts`` (inserted where the line passes the terminal, turning towards it).
+
+    A fixed wing cannot hover, so the optimum spends its spare time circling near its terminals; SCA
+    moves a path only locally, and from the straight line it cannot discover those circles.  This start
+    spends the slots the line does not need on regular polygons (at most ``alpha_max`` per slot, the
+    line's step length, so C2, C6, C9 hold by construction); the optimizer then pulls them over the
+    terminals.  None when no such path fits (too few slots, a jammer region, the climb limit).
+    """
+    lim = s.limits
+    n_slots, dt = s.n_slots, s.slot_s
+    start, end = np.asarray(s.starts[u], float), np.asarray(s.ends[u], float)
+    horiz = end[:2] - start[:2]
+    length_h = float(np.linalg.norm(horiz))
+    if not gts or length_h <= 0 or lim.v_min <= 0:
+        return None
+    dz = (end[2] - start[2]) / n_slots
+    turn = lim.turn_max_deg if lim.has_turn_limit else 180.0
+    polygon_min = max(3, math.ceil(360.0 / turn - 1e-9))
+    step_max = math.sqrt(max((_LOITER_SPEED_USE * lim.v_max * dt) ** 2 - dz**2, 0.0))
+    n_line = math.ceil(length_h / step_max)
+    n_loiter = n_slots - n_line
+    k = min(len(gts), n_loiter // polygon_min)
+    if k < 1:
+        return None
+    line_step = length_h / n_line
+    if math.hypot(line_step, dz) < lim.v_min * dt * (1 + 1e-6):
+        return None
+    direction = horiz / length_h
+    heading = math.atan2(direction[1], direction[0])
+    along = [(float(np.dot(s.gt_positions[g][:2] - start[:2], direction)), g) for g in gts]
+    along.sort()
+    chosen = along[:: max(1, len(along) // k)][:k]
+    sizes = [n_loiter // k + (1 if i < n_loiter % k else 0) for i in range(k)]
+    headings: list[float] = []
+    cursor = 0
+    for (proj, g), size in zip(chosen, sizes, strict=True):
+        at = int(np.clip(round(proj / line_step), cursor, n_line))
+        headings += [heading] * (at - cursor)
+        cursor = at
+        offset = s.gt_positions[g][:2] - start[:2]
+        side = 1.0 if direction[0] * offset[1] - direction[1] * offset[0] >= 0 else -1.0
+        headings += [heading + side * 2 * math.pi * i / size for i in range(1, size + 1)]
+    headings += [heading] * (n_line - cursor)
+    h = np.asarray(headings)
+    steps = np.column_stack([np.cos(h) * line_step, np.sin(h) * line_step, np.full(n_slots, dz)])
+    path = start + np.vstack([np.zeros(3), np.cumsum(steps, axis=0)])
+    if np.max(np.abs(path[-1] - end)) > 1e-6 * max(length_h, 1.0):
+        return None
+    path[-1] = end
+    if _jammer_clearance(s, path) < 0:
+        return None
+    single = s.n_uavs == 1
+    del single
+    return path
+
+
+def pursuit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
+    """Waypoints (N+1, 3) of UAV ``u`` flying over its ground terminals ``gts`` (in passing order), then to its end.
+
+    Heading-limited pursuit at a constant speed: each slot the heading turns towards the current
+    target by at most ``alpha_max``; a target within one turn diameter counts as passed.  The speed
+    is the first of a grid in ``[v_min, v_max]`` whose last step lands exactly on the end point within
+    the speed and turn limits.  A fixed wing's optimum passes (or circles) over its terminals, which
+    SCA cannot find from the straight line; this start lets it.  None when no speed fits.
+    """
+    lim = s.limits
+    n_slots, dt = s.n_slots, s.slot_s
+    start, end = np.asarray(s.starts[u], float), np.asarray(s.ends[u], float)
+    if not gts or n_slots < 3:
+        return None
+    dz = (end[2] - start[2]) / n_slots
+    alpha = math.radians(lim.turn_max_deg if lim.has_turn_limit else 180.0) * (1 - 1e-6)
+    targets = [s.gt_positions[g][:2] for g in gts] + [end[:2]]
+    first = targets[0] - start[:2]
+    heading0 = math.atan2(first[1], first[0])
+    for frac in np.linspace(0.02, 0.98, _PURSUIT_SPEEDS):
+        v = lim.v_min + frac * (lim.v_max - lim.v_min)
+        step = math.sqrt(max((v * dt) ** 2 - dz**2, 0.0))
+        capture = step / (2.0 * math.sin(min(alpha, math.pi / 2) / 2.0))  # about one turn diameter
+        pos, heading, k = start[:2].copy(), heading0, 0
+        xy = [pos.copy()]
+        for _ in range(n_slots - 1):
+            while k < len(targets) - 1 and np.linalg.norm(targets[k] - pos) < capture:
+                k += 1
+            want = targets[k] - pos
+            delta = (math.atan2(want[1], want[0]) - heading + math.pi) % (2 * math.pi) - math.pi
+            heading += float(np.clip(delta, -alpha, alpha))
+            pos = pos + step * np.array([math.cos(heading), math.sin(heading)])
+            xy.append(pos.copy())
+        if k < len(targets) - 1:
+            continue
+        last = end[:2] - pos
+        length = math.hypot(float(np.linalg.norm(last)), dz)
+        if not (lim.v_min * dt * (1 + 1e-6) <= length <= lim.v_max * dt * (1 - 1e-6)):
+            continue
+        if lim.has_turn_limit:
+            turn = abs((math.atan2(last[1], last[0]) - heading + math.pi) % (2 * math.pi) - math.pi)
+            if math.degrees(turn) > lim.turn_max_deg - 1e-6:
+                continue
+        xy.append(end[:2].copy())
+        path = np.column_stack([np.asarray(xy), start[2] + dz * np.arange(n_slots + 1)])
+        path[-1] = end
+        if not constraint_violations_single(s, path):
+            return path
+    return None
+
+
+def constraint_violations_single(s: Scenario, path: np.ndarray) -> bool:
+    """Whether one UAV's path breaks C2, C3, C6, C7, C9 or C10 (the pair constraint C8 aside)."""
+    lim = s.limits
+    d = np.diff(path, axis=0)
+    length = np.linalg.norm(d, axis=-1)
+    if length.max() > lim.v_max * s.slot_s + 1e-9 or (lim.v_min > 0 and length.min() < lim.v_min * s.slot_s - 1e-9):
+        return True
+    if path[:, 2].min() < lim.h_min - 1e-9 or path[:, 2].max() > lim.h_max + 1e-9:
+        return True
+    if lim.has_turn_limit and model.turn_angles_deg(path[None]).max() > lim.turn_max_deg:
+        return True
+    if lim.has_climb_limit and np.any(np.abs(d[:, 2]) > math.tan(math.radians(lim.climb_max_deg)) * np.linalg.norm(d[:, :2], axis=-1)):
+        return True
+    return _jammer_clearance(s, path) < 0
 
 
 def _jammer_clearance(s: Scenario, path: np.ndarray) -> float:

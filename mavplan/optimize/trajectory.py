@@ -79,6 +79,9 @@ class SolverStats:
     statuses: Counter = field(default_factory=Counter)
     call_times: list[float] = field(default_factory=list)  # per solve: wall time in problem.solve (the first compiles)
     solver_times: list[float] = field(default_factory=list)  # per solve: time inside Clarabel
+    # per SCA step: (trust region m, predicted gain, true gain, outcome) in bit/Hz; outcome is "accepted",
+    # "worse" (true objective fell), "infeasible" (a true constraint broke), "stationary" or "failed"
+    steps: list[tuple[float, float, float, str]] = field(default_factory=list)
 
     @property
     def failed_solves(self) -> int:
@@ -674,12 +677,19 @@ class TrajectoryProblem:
             self.set_point(q, schedule, power_w)
             result = self.solve()
             taken += 1
-            if result.trajectories is not None:
+            trust = self.trust_m
+            if result.trajectories is None or result.predicted is None:
+                self.stats.steps.append((trust, math.nan, math.nan, "failed"))
+            else:
                 predicted_gain = result.predicted - value
                 if predicted_gain <= rel_tol * 1e-2 * max(abs(value), 1e-12):
+                    self.stats.steps.append((trust, predicted_gain, 0.0, "stationary"))
                     break  # the op is (numerically) stationary for the surrogate
                 cand_value = objective(result.trajectories)
-                if cand_value > value and not constraint_violations(self.s, result.trajectories):
+                broken = constraint_violations(self.s, result.trajectories)
+                outcome = "infeasible" if broken else ("worse" if cand_value <= value else "accepted")
+                self.stats.steps.append((trust, predicted_gain, cand_value - value, outcome))
+                if outcome == "accepted":
                     gain = cand_value - value
                     q, value = result.trajectories, cand_value
                     self.trust_m = min(self.trust_m * 2.0, TRUST_MAX_M)

@@ -176,3 +176,19 @@ def test_a_solver_failure_midway_keeps_the_last_accepted_iterate(paper, monkeypa
     assert solution.throughput_bits_per_hz > values[0] + 10  # the progress of the 4 good solves is kept
     assert not solution.converged
     assert any("SCA solves failed" in note and "solver_error" in note for note in solution.notes)
+
+
+def test_fixed_wings_keep_the_best_plan_of_the_straight_loiter_and_pursuit_starts(fixed_wing):
+    """v_min > 0: BCD also runs from the loiter and pursuit starts; the plan kept is the best on the true objective."""
+    import re
+
+    from mavplan.check import check_solution
+    from mavplan.optimize.bcd import run_scheme
+
+    solution = run_scheme(fixed_wing, "joint")
+    note = next(n for n in solution.notes if n.startswith("fixed-wing starts tried"))
+    values = [float(v) for v in re.findall(r"(?:straight|loiter|pursuit) ([0-9.eE+-]+)", note)]
+    assert len(values) >= 2 and note.startswith("fixed-wing starts tried (bit/Hz): straight")
+    # the note prints 4 significant digits
+    assert solution.throughput_bits_per_hz == pytest.approx(max(values), rel=1e-3)
+    assert check_solution(solution, fixed_wing).feasible
