@@ -66,6 +66,11 @@ TRUST_MIN_M = 1e-2
 # ``ignore_dpp=True`` takes 0.2 s.  Below this many parameter entries the compile-once DPP path is
 # faster (paper.yaml: ~2400 entries, 0.07 s once, then ~0.01 s per step instead of ~0.05 s).
 DPP_MAX_PARAMETER_ENTRIES = 20_000
+# Clarabel's stopping tolerances for the SCA subproblems.  Feasibility stays at its 1e-8 default (the
+# surrogate constraints keep _INWARD_M inside the true ones); the duality gap is loosened from 1e-8 to
+# 1e-6 relative: a step is accepted on the true objective, so the last digits of the surrogate optimum
+# buy nothing (paper.yaml: 31 -> 27 interior-point iterations per solve).
+SOLVER_SETTINGS = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-6}
 
 
 @dataclass
@@ -634,7 +639,7 @@ class TrajectoryProblem:
         try:
             with warnings.catch_warnings():  # counted as status optimal_inaccurate; the candidate is checked below
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
-                self.problem.solve(solver=self._solver, ignore_dpp=not self.use_dpp)
+                self.problem.solve(solver=self._solver, ignore_dpp=not self.use_dpp, **SOLVER_SETTINGS)
             status = self.problem.status
         except cp.error.SolverError as exc:  # Clarabel gave up
             status = f"solver_error: {str(exc)[:60]}"

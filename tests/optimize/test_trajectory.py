@@ -88,11 +88,16 @@ def _solver_objective_tolerance(status: str, value: float) -> float:
 
     Clarabel stops when ``|primal - dual| <= tol_gap_abs + tol_gap_rel * |objective|``
     (the reduced tolerances for ``optimal_inaccurate``), so each reported value lies
-    within that gap of the common optimum: two of them within twice the gap.
+    within that gap of the common optimum: two of them within twice the gap.  The
+    settings are those the trajectory step passes (``SOLVER_SETTINGS``) over Clarabel's defaults.
     """
     import clarabel
 
+    from mavplan.optimize.trajectory import SOLVER_SETTINGS
+
     settings = clarabel.DefaultSettings()
+    for key, value in SOLVER_SETTINGS.items():
+        setattr(settings, key, value)
     if status == cp.OPTIMAL:
         gap_abs, gap_rel = settings.tol_gap_abs, settings.tol_gap_rel
     else:
