@@ -1,16 +1,28 @@
 """Benchmark of the optimizer (run by hand; prints figures, asserts nothing).
 
-    python bench/plan_bench.py                  # paper.yaml schemes, swarm.yaml, scaling table
-    python bench/plan_bench.py --skip-swarm --skip-scaling
+    python bench/plan_bench.py                      # everything below
+    python bench/plan_bench.py --skip-scaling --skip-paper-schemes
 
-Every case runs in a fresh child process, so its wall time includes building
-the CVXPY problem and compiling it (but not importing cvxpy, which is reported
-separately), and its peak memory (ru_maxrss of the child) is its own.
+Tables:
 
-Figures per case: wall s (the solve, from the initial point to the returned
-Solution), BCD iterations, SCA solves, the solver's share of wall time after
-the first solve (the first includes CVXPY's compilation), peak memory, and the
-true worst-case throughput.  The machine is shared: the load average is printed.
+1. every scenario in ``missions/`` (sweep files aside), Algorithm 1 ("joint"):
+   worst-case throughput (bit/Hz), wall and CPU seconds of the solve, SCA
+   solves, peak memory of the child process, the independent checker's
+   verdict, and the paper's method side by side where a figure for it exists
+   (``PAPER_METHOD``: a plain CVXPY port of the paper's algorithm, measured
+   outside this repository and quoted, not re-run here) with the ratio;
+   then ``mission10min``'s wall time over ``paper``'s, measured in this run
+   (target: at most 60x, the growth of U x N);
+2. the paper's benchmark schemes on ``missions/paper.yaml`` against MODEL.md's
+   reference figures;
+3. scaling: generated lanes (``scaling_scenario``) over N in {150, 300, 600,
+   1200} and U in {2, 4, 8}, at most ``--table-iterations`` BCD iterations.
+
+Every case runs in a fresh child process (spawn), so its wall time includes
+building the CVXPY problems but not importing cvxpy, and its peak memory
+(``ru_maxrss``) and CPU time (user + system) are its own.  The machine may be
+shared: the load average is printed before and after, and CPU seconds are the
+figure to compare across runs when it is loaded.
 """
 
 from __future__ import annotations
@@ -26,6 +38,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+# The paper's method (S-procedure SDP, penalized scheduling LP, generic power step, one SCA step per BCD
+# iteration, CVXPY rebuilt every iteration, Clarabel) on the same scenarios, bit/Hz: MODEL.md's reference
+# figures and the plane_sitl run quoted in issue 11.
+PAPER_METHOD = {"paper": 49.78, "paper_noangle": 54.1, "paper_noerror": 61.8, "paper_q90": 46.4, "plane_sitl": 1169.6}
 PAPER_CASES = [
     ("No opt.", "paper.yaml", "no-opt", {}),
     ("Only Tra.", "paper.yaml", "only-traj", {}),
@@ -44,30 +60,24 @@ def _run_case(queue, kind, arg, scheme, options):
     from mavplan.scenario import load_scenario
 
     import_s = time.perf_counter() - t_import
-    if kind == "file":
-        scenario = load_scenario(ROOT / "missions" / arg)
-    else:
-        scenario = scaling_scenario(*arg)
+    scenario = load_scenario(ROOT / "missions" / arg) if kind == "file" else scaling_scenario(*arg)
     if options.get("no_angle"):
         scenario = scenario.without_angle_limits()
     if "radius_scale" in options:
         scenario = scenario.with_radius_scale(options["radius_scale"])
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     solution = run_scheme(scenario, scheme, max_iterations=options.get("max_iterations"))
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
     solver = solution.solver
-    wall = solver["wall_seconds"]
-    first = solver["first_solve_seconds"]
-    # the first solve ends at roughly setup + first call after the initial point; share over the rest
-    after_wall = max(wall - solver["setup_seconds"] - first, 1e-9)
-    after_solver = solver["seconds"] - solver["first_solve_solver_seconds"]
     queue.put(
         {
             "throughput": solution.throughput_bits_per_hz,
             "initial": solution.history[0].throughput_bits_per_hz,
             "iterations": len(solution.history) - 1,
             "solves": solver["solves"],
-            "wall": wall,
-            "first": first,
-            "share": after_solver / after_wall if solver["solves"] > 1 else float("nan"),
+            "wall": solver["wall_seconds"],
+            "cpu": (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime),
+            "clarabel": solver["seconds"],
             "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "import_s": import_s,
             "converged": solution.converged,
@@ -117,46 +127,86 @@ def scaling_scenario(n_slots: int, n_uavs: int):
     return parse_scenario(doc, source="bench")
 
 
+def mission_files() -> list[Path]:
+    """Scenario files of missions/ (sweep specifications, which have a ``sweep`` key, left out)."""
+    import yaml
+
+    out = []
+    for path in sorted((ROOT / "missions").glob("*.yaml")):
+        doc = yaml.safe_load(path.read_text())
+        if isinstance(doc, dict) and "sweep" not in doc and "uavs" in doc:
+            out.append(path)
+    return out
+
+
+def _load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
+
+
+def _flag(value: bool) -> str:
+    return "yes" if value else "NO"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--skip-paper", action="store_true")
-    parser.add_argument("--skip-swarm", action="store_true")
+    parser.add_argument("--skip-missions", action="store_true")
+    parser.add_argument("--skip-paper-schemes", action="store_true")
     parser.add_argument("--skip-scaling", action="store_true")
+    parser.add_argument("--only", nargs="*", help="scenario names of missions/ to run (default: all)")
     parser.add_argument("--table-iterations", type=int, default=2, help="BCD iteration cap for the scaling table")
     args = parser.parse_args()
-    print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} on {os.cpu_count()} cores")
-    header = f"{'case':18s} {'bit/Hz':>8s} {'ref':>6s} {'iters':>5s} {'solves':>6s} {'wall s':>7s} {'1st s':>6s} {'share':>6s} {'peak MiB':>8s} conv feas"
-    if not args.skip_paper:
-        print("\nmissions/paper.yaml (share = solver time / wall time after the first solve)")
-        print(header)
+    print(_load())
+    if not args.skip_missions:
+        print("\nmissions/ (joint; ref = the paper's method, quoted; wall/CPU s of the solve, peak MiB of the child)")
+        print(f"{'scenario':14s} {'U*N':>6s} {'bit/Hz':>10s} {'ref':>8s} {'ratio':>6s} {'iters':>5s} {'solves':>6s} "
+              f"{'wall s':>7s} {'CPU s':>7s} {'peak MiB':>8s} conv feas")
+        walls = {}
+        for path in mission_files():
+            name = path.stem
+            if args.only and name not in args.only:
+                continue
+            r = run_case("file", path.name, "joint")
+            walls[name] = r
+            ref = PAPER_METHOD.get(name)
+            ref_s = f"{ref:8.2f}" if ref else f"{'-':>8s}"
+            ratio = f"{r['throughput'] / ref:6.3f}" if ref else f"{'-':>6s}"
+            print(
+                f"{name:14s} {r['links']:6d} {r['throughput']:10.2f} {ref_s} {ratio} {r['iterations']:5d} {r['solves']:6d} "
+                f"{r['wall']:7.2f} {r['cpu']:7.2f} {r['peak_mib']:8.0f} {_flag(r['converged']):>4s} {_flag(r['feasible']):>4s}",
+                flush=True,
+            )
+        if "mission10min" in walls and "paper" in walls:
+            big, small = walls["mission10min"], walls["paper"]
+            print(f"mission10min / paper in this run: wall {big['wall'] / small['wall']:.1f}x, CPU {big['cpu'] / small['cpu']:.1f}x "
+                  f"(U x N grows {big['links'] / small['links']:.0f}x; target at most 60x)")
+        print(_load())
+    if not args.skip_paper_schemes:
+        print("\nmissions/paper.yaml schemes (ref = MODEL.md's figures for the paper's method)")
+        print(f"{'case':18s} {'bit/Hz':>8s} {'ref':>6s} {'ratio':>6s} {'iters':>5s} {'solves':>6s} {'wall s':>7s} {'CPU s':>6s} conv feas")
         for name, path, scheme, options in PAPER_CASES:
             r = run_case("file", path, scheme, options)
             print(
-                f"{name:18s} {r['throughput']:8.3f} {REFERENCE[name]:6.2f} {r['iterations']:5d} {r['solves']:6d} {r['wall']:7.2f} "
-                f"{r['first']:6.2f} {r['share']:6.2f} {r['peak_mib']:8.0f} {str(r['converged'])[0]:>4s} {str(r['feasible'])[0]:>4s}"
+                f"{name:18s} {r['throughput']:8.3f} {REFERENCE[name]:6.2f} {r['throughput'] / REFERENCE[name]:6.3f} {r['iterations']:5d} "
+                f"{r['solves']:6d} {r['wall']:7.2f} {r['cpu']:6.2f} {_flag(r['converged']):>4s} {_flag(r['feasible']):>4s}",
+                flush=True,
             )
         print(f"(importing cvxpy + mavplan in a fresh process: {r['import_s']:.2f} s, not in wall)")
-    if not args.skip_swarm:
-        print("\nmissions/swarm.yaml")
-        print(header)
-        r = run_case("file", "swarm.yaml", "joint")
-        print(
-            f"{'swarm Joint':18s} {r['throughput']:8.1f} {'-':>6s} {r['iterations']:5d} {r['solves']:6d} {r['wall']:7.2f} "
-            f"{r['first']:6.2f} {r['share']:6.2f} {r['peak_mib']:8.0f} {str(r['converged'])[0]:>4s} {str(r['feasible'])[0]:>4s}"
-            f"   statuses {r['statuses']}"
-        )
     if not args.skip_scaling:
-        print(f"\nscaling (generated lanes, Joint, at most {args.table_iterations} BCD iterations x 2 SCA steps each)")
-        print(f"{'N':>4s} {'U':>2s} {'U*N':>5s} {'solves':>6s} {'wall s':>7s} {'1st s':>6s} {'later/solve s':>13s} {'share':>6s} {'peak MiB':>8s} {'bit/Hz':>16s}")
+        print(f"\nscaling (generated lanes, joint, at most {args.table_iterations} BCD iterations)")
+        print(f"{'N':>5s} {'U':>2s} {'U*N':>6s} {'solves':>6s} {'wall s':>7s} {'CPU s':>7s} {'CPU/solve':>9s} "
+              f"{'CPU/(solve*UN) us':>17s} {'peak MiB':>8s} {'bit/Hz':>17s} feas")
         for n_uavs in (2, 4, 8):
-            for n_slots in (40, 80, 160, 320):
+            for n_slots in (150, 300, 600, 1200):
                 r = run_case("gen", (n_slots, n_uavs), "joint", {"max_iterations": args.table_iterations})
-                later = (r["wall"] - r["first"]) / max(r["solves"] - 1, 1)
+                per = r["cpu"] / max(r["solves"], 1)
                 print(
-                    f"{n_slots:4d} {n_uavs:2d} {r['links']:5d} {r['solves']:6d} {r['wall']:7.2f} {r['first']:6.2f} {later:13.2f} "
-                    f"{r['share']:6.2f} {r['peak_mib']:8.0f} {r['initial']:7.1f}->{r['throughput']:7.1f}",
+                    f"{n_slots:5d} {n_uavs:2d} {r['links']:6d} {r['solves']:6d} {r['wall']:7.2f} {r['cpu']:7.2f} {per:9.3f} "
+                    f"{1e6 * per / r['links']:17.1f} {r['peak_mib']:8.0f} {r['initial']:8.1f}->{r['throughput']:8.1f} "
+                    f"{_flag(r['feasible']):>4s}",
                     flush=True,
                 )
+        print(_load())
 
 
 if __name__ == "__main__":

@@ -465,9 +465,9 @@ def _check_power(sol: Solution, s: Scenario, tol: Tolerances, f: _Findings) -> N
     for k, n in zip(*np.nonzero(p > peak + tol_peak)):
         f.add(constraint="C5", message=f"{gts[k]} slot {n + 1}: power {p[k, n]:.6g} W > p_peak {peak:g} W",
               value=float(p[k, n]), limit=peak, tolerance=tol_peak, gt=gts[k], slot=int(n + 1))
-    for k in np.nonzero(mean > mean_limit + tol_mean)[0]:
-        f.add(constraint="C5", message=f"{gts[k]}: mean power {mean[k]:.6g} W > p_mean {mean_limit:g} W (energy budget)",
-              value=float(mean[k]), limit=mean_limit, tolerance=tol_mean, gt=gts[k])
+    for k_over in np.nonzero(mean > mean_limit + tol_mean)[0]:
+        f.add(constraint="C5", message=f"{gts[k_over]}: mean power {mean[k_over]:.6g} W > p_mean {mean_limit:g} W (energy budget)",
+              value=float(mean[k_over]), limit=mean_limit, tolerance=tol_mean, gt=gts[k_over])
 
 
 def _check_separation(q: np.ndarray, s: Scenario, sol: Solution, tol: Tolerances, f: _Findings) -> None:

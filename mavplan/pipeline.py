@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.table import Table
@@ -21,6 +22,9 @@ from mavplan.errors import JobError
 from mavplan.fileio import ensure_writable_dir, write_text
 from mavplan.scenario import Scenario, load_scenario
 from mavplan.solution import Solution, write_solution
+
+if TYPE_CHECKING:
+    from mavplan.check import CheckReport
 
 MISSION_NOTES_SHOWN = 6  # the rest go to mission_notes.txt
 
@@ -31,7 +35,7 @@ class PlanResult:
 
     scenario: Scenario
     solution: Solution
-    check: object
+    check: CheckReport
     out_dir: Path
     files: list[Path] = field(default_factory=list)
     uploads: list = field(default_factory=list)

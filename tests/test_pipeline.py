@@ -152,3 +152,15 @@ def test_an_output_directory_that_cannot_be_created_is_bad_input_before_any_solv
     assert isinstance(result.exception, SystemExit) and "Traceback" not in result.output
     lines = [line for line in result.output.splitlines() if line.startswith("error:")]
     assert lines == [f"error: --out: got '{blocker / 'out'}', expected a directory that can be created and written (Not a directory)"]
+
+
+def test_fixed_wings_crossing_at_the_same_time_with_little_altitude_room_get_a_feasible_plan(tmp_path):
+    """missions/crossing.yaml: one UAV alone cannot leave 1.25 d_min of height (issue 11: it used to exit 1)."""
+    out = tmp_path / "crossing"
+    result = CliRunner().invoke(
+        cli, ["plan", str(MISSIONS / "crossing.yaml"), "-o", str(out), "--no-missions", "--no-figures", "--monte-carlo", "20"],
+        terminal_width=120,
+    )
+    assert result.exit_code == 0, result.output
+    solution = json.loads((out / "solution.json").read_text())
+    assert solution["check"]["feasible"] is True and solution["check"]["violations"] == []

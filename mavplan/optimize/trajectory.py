@@ -393,8 +393,8 @@ class TrajectoryProblem:
         if E:
             objective = objective - cp.sum(norms[rho_norms])
             self.p_cf = cp.Parameter(Ml, nonneg=True, name="coef_f2")
-            for pos, lse in lse_terms:
-                objective = objective - cp.sum(cp.multiply(self.p_cf[pos], lse))
+            for pos, term in lse_terms:
+                objective = objective - cp.sum(cp.multiply(self.p_cf[pos], term))
         cons.append(norms[speed_norms] <= lim.v_max * s.slot_s / L - inward)
         if cone_norms is not None:
             cons += [norms[cone_norms[0]] <= cone_norms[2], norms[cone_norms[1]] <= cone_norms[3]]
