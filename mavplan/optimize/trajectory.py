@@ -60,6 +60,11 @@ _INWARD_M = 2e-6  # the surrogate constraints keep this far inside the true ones
 TRUST_INITIAL_M = 100.0
 TRUST_MAX_M = 400.0
 TRUST_MIN_M = 1e-2
+# On the large path the subproblem grows with the trust region's reach (near jammers get cones, more C8
+# and C10 rows are kept), while the steps are bounded by the surrogates' geometry rather than by the
+# trust region.  Measured on missions/mission10min.yaml, two BCD iterations: cap 400 m 16290 bit/Hz in
+# 21.3 s CPU, 200 m 16285 in 14.1 s, 100 m 16088 in 12.6 s.
+LARGE_TRUST_MAX_M = 200.0
 # CVXPY's DPP compilation grows about quadratically with the problem (measured for the generated
 # lanes of bench/plan_bench.py: N=160, U=8 took 24 s and 1.5 GiB to compile, and later solves spent
 # seconds applying the parameter tensor), while canonicalizing the same problem afresh with
@@ -697,7 +702,7 @@ class TrajectoryProblem:
                 if outcome == "accepted":
                     gain = cand_value - value
                     q, value = result.trajectories, cand_value
-                    self.trust_m = min(self.trust_m * 2.0, TRUST_MAX_M)
+                    self.trust_m = min(self.trust_m * 2.0, TRUST_MAX_M if self.use_dpp else LARGE_TRUST_MAX_M)
                     if gain < rel_tol * max(abs(value), 1e-12):
                         break
                     continue

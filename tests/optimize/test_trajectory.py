@@ -183,3 +183,21 @@ def test_an_inaccurate_solve_is_counted_in_the_statuses_and_its_warning_not_prin
     assert [str(w.message) for w in shown] == []
     assert result.status == cp.OPTIMAL_INACCURATE and result.trajectories is not None  # still a candidate, checked by improve
     assert problem.stats.statuses[cp.OPTIMAL_INACCURATE] == before + 1
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [{"jammers": []}, {"limits": {"turn_max_deg": 120.0}}, {"limits": {"v_min": 20.0}}],
+    ids=["no jammers", "turns over 90 deg", "fixed wing"],
+)
+def test_the_large_path_plans_feasibly_without_jammers_with_wide_turns_and_for_fixed_wings(paper, variant, monkeypatch, changes):
+    from mavplan.check import check_solution
+    from mavplan.optimize import trajectory
+    from mavplan.optimize.bcd import run_scheme
+
+    monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", 0)
+    s = variant(paper, **changes)
+    solution = run_scheme(s, "joint", max_iterations=1)
+    assert set(solution.solver["statuses"]) <= {cp.OPTIMAL, cp.OPTIMAL_INACCURATE}
+    assert solution.throughput_bits_per_hz > solution.history[0].throughput_bits_per_hz
+    assert check_solution(solution, s).feasible
