@@ -31,8 +31,8 @@ JOINT_SCA_STEPS = 3
 
 
 # Fixed wings (v_min > 0): the optimum flies over or circles near its terminals, which SCA cannot reach
-# from the straight line (every step is local).  Up to this many links (U * N) the joint and only-traj
-# schemes also start from the loiter and pursuit paths of mavplan.optimize.init and keep the best plan
+# from the straight line (every step is local).  Up to this many links (U * N) the joint scheme
+# also starts from the loiter and pursuit paths of mavplan.optimize.init and keeps the best plan
 # on the true objective.  Measured on missions/plane_sitl.yaml: straight 1189.6, loiter 1215.6,
 # pursuit 1214.3 bit/Hz.
 MULTISTART_MAX_LINKS = 2000
@@ -61,7 +61,7 @@ def run_scheme(
     start = initial_point(s)
     problem = TrajectoryProblem(s) if scheme != "no-opt" else None
     best = _run_from(s, scheme, start, problem, on_iteration, max_iterations, t_start)
-    if problem is not None and s.limits.v_min > 0 and s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS:
+    if scheme == "joint" and problem is not None and s.limits.v_min > 0 and s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS:
         tried = [f"straight {best.value:.4g}"]
         for kind in ALTERNATIVE_STARTS:
             try:

@@ -1,11 +1,20 @@
 """Trajectory step of Algorithm 1: successive convex approximation (SCA) with CVXPY + Clarabel.
 
-The convex subproblem (MODEL.md "The trajectory step") is built **once** per
-scenario with ``cp.Parameter``s; it is DPP, so CVXPY compiles it once and each
-SCA step only rewrites parameter values (above ``DPP_MAX_PARAMETER_ENTRIES``
-the same problem is re-canonicalized per step instead, because CVXPY's DPP
-compilation grows about quadratically).  The schedule and powers enter as
-nonnegative per-(UAV, slot) weights, so a new schedule needs no rebuild either.
+Two paths, chosen by size:
+
+* small problems (at most ``DPP_MAX_PARAMETER_ENTRIES`` parameter entries, e.g.
+  the paper's scenario): the convex subproblem (MODEL.md "The trajectory step")
+  is built **once** with ``cp.Parameter``s; it is DPP, so CVXPY compiles it
+  once and each SCA step only rewrites parameter values.  The schedule and
+  powers enter as nonnegative per-(UAV, slot) weights, so a new schedule needs
+  no rebuild either.  The rate surrogate is the exact log-sum-exp form below.
+* large problems (CVXPY's DPP compilation grows about quadratically): rebuilt
+  and canonicalized at every step with only the rows that can matter inside
+  the trust region (:class:`_Structure`) and a rate surrogate without
+  exponential cones (:class:`_LargeRate`): conservative and tight at the op
+  like the exact one, a little looser (the tangent of ``-log`` in the
+  interference), several times cheaper to solve.  mission10min (U x N = 4800):
+  one solve 8.0 -> 1.8 s of Clarabel CPU, KKT 850k -> 200k rows.
 Clarabel is called through :class:`~mavplan.optimize.clarabel_fast.FastClarabel`
 (CVXPY's interface with a linear-time restructuring of the compiled problem).
 
