@@ -70,9 +70,11 @@ TRUST_INITIAL_M = 100.0
 TRUST_MAX_M = 400.0
 TRUST_MIN_M = 1e-2
 # On the large path the subproblem grows with the trust region's reach (near jammers get cones, more C8
-# and C10 rows are kept), while the steps are bounded by the surrogates' geometry rather than by the
-# trust region.  Measured on missions/mission10min.yaml, two BCD iterations: cap 400 m 16290 bit/Hz in
-# 21.3 s CPU, 200 m 16285 in 14.1 s, 100 m 16088 in 12.6 s.
+# and C10 rows are kept).  For fixed wings (v_min > 0) the steps are bounded by the surrogates' geometry
+# (C9 and C6 linearized) rather than by the trust region.  Measured on missions/mission10min.yaml, two
+# BCD iterations: cap 400 m 16290 bit/Hz in 21.3 s CPU, 200 m 16285 in 14.1 s, 100 m 16088 in 12.6 s.
+# Rotary wings' steps are trust-limited (bench lanes, 8 x 1200, two iterations: 18598 bit/Hz at 400 m,
+# 17234 at 200 m for the same CPU), so they keep TRUST_MAX_M.
 LARGE_TRUST_MAX_M = 200.0
 # CVXPY's DPP compilation grows about quadratically with the problem (measured for the generated
 # lanes of bench/plan_bench.py: N=160, U=8 took 24 s and 1.5 GiB to compile, and later solves spent
@@ -711,7 +713,8 @@ class TrajectoryProblem:
                 if outcome == "accepted":
                     gain = cand_value - value
                     q, value = result.trajectories, cand_value
-                    self.trust_m = min(self.trust_m * 2.0, TRUST_MAX_M if self.use_dpp else LARGE_TRUST_MAX_M)
+                    fixed_wing_large = not self.use_dpp and self.s.limits.v_min > 0
+                    self.trust_m = min(self.trust_m * 2.0, LARGE_TRUST_MAX_M if fixed_wing_large else TRUST_MAX_M)
                     if gain < rel_tol * max(abs(value), 1e-12):
                         break
                     continue
