@@ -8,7 +8,8 @@
 * Separation (C8): where two initial paths come closer than ``d_min`` (the
   paper's lines cross exactly at (250, 0, 200) at slot N/2), one UAV is moved
   vertically by a tent: a plateau over the conflicting slots and linear ramps
-  whose slope stays within the climb limit (C7) and the speed limit (C2).
+  whose slope stays within the climb limit (C7) and the speed limit (C2); when
+  neither UAV has the altitude margin alone, both move apart (one up, one down).
 * Association: ``scenario.initial_association`` (UAV -> ordered GTs, each GT
   served over an equal contiguous share of the slots) or, without one, each
   GT to the UAV whose path passes nearest, in the order the path passes them.
@@ -33,6 +34,10 @@ from mavplan.scenario import Scenario
 
 SEPARATION_FACTOR = 1.25  # tents separate conflicting paths by this multiple of d_min
 _RAMP_USE = 0.9  # fraction of the allowed climb per slot a tent ramp may use
+_FALLBACK_FACTOR = 1.05  # when 1.25 d_min does not fit the altitude band, separate by this multiple of d_min
+_SPLIT_SHARES = (0.5, 0.3, 0.7, 0.1, 0.9)
+_LOITER_SPEED_USE = 0.9  # the loiter start flies its line at this fraction of v_max
+_PURSUIT_SPEEDS = 200  # speeds tried by the pursuit start  # share of the gap the raised UAV takes when both move
 
 
 @dataclass
@@ -45,12 +50,23 @@ class InitialPoint:
     notes: list[str] = field(default_factory=list)
 
 
-def initial_point(s: Scenario) -> InitialPoint:
-    """The feasible initial point for scenario ``s`` (raises JobError when none can be built)."""
+def initial_point(s: Scenario, loiter_at_gts: bool | str = False) -> InitialPoint:
+    """The feasible initial point for scenario ``s`` (raises JobError when none can be built).
+
+    ``loiter_at_gts``: a second start for fixed wings (``v_min > 0``), see :func:`loiter_path`;
+    a UAV for which none fits keeps its default path.
+    """
     notes: list[str] = []
     paths = []
+    straight = initial_point(s).trajectories if loiter_at_gts else None
     for u in range(s.n_uavs):
         path, note = single_uav_path(s, u)
+        if loiter_at_gts and straight is not None:
+            gts = [k for k in np.unique(initial_schedule(s, straight)[0][:, u]) if k != NO_GT]
+            order = [int(k) for k in gts]
+            detour = pursuit_path(s, u, order) if loiter_at_gts == "pursuit" else loiter_path(s, u, order)
+            if detour is not None:
+                path, note = detour, f"initial path of {s.uav_names[u]}: loiter circles beside its ground terminals"
         paths.append(path)
         if note:
             notes.append(note)
@@ -137,6 +153,131 @@ def single_uav_path(s: Scenario, u: int) -> tuple[np.ndarray, str | None]:
     return path, note
 
 
+def loiter_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
+    """Waypoints (N+1, 3) of UAV ``u``: its straight line flown fast, with one closed loiter polygon beside
+    each of its ground terminals ``gts`` (inserted where the line passes the terminal, turning towards it).
+
+    A fixed wing cannot hover, so the optimum spends its spare time circling near its terminals; SCA
+    moves a path only locally, and from the straight line it cannot discover those circles.  This start
+    spends the slots the line does not need on regular polygons (at most ``alpha_max`` per slot, the
+    line's step length, so C2, C6, C9 hold by construction); the optimizer then pulls them over the
+    terminals.  None when no such path fits (too few slots, a jammer region, the climb limit).
+    """
+    lim = s.limits
+    n_slots, dt = s.n_slots, s.slot_s
+    start, end = np.asarray(s.starts[u], float), np.asarray(s.ends[u], float)
+    horiz = end[:2] - start[:2]
+    length_h = float(np.linalg.norm(horiz))
+    if not gts or length_h <= 0 or lim.v_min <= 0:
+        return None
+    dz = (end[2] - start[2]) / n_slots
+    turn = lim.turn_max_deg if lim.has_turn_limit else 180.0
+    polygon_min = max(3, math.ceil(360.0 / turn - 1e-9))
+    step_max = math.sqrt(max((_LOITER_SPEED_USE * lim.v_max * dt) ** 2 - dz**2, 0.0))
+    n_line = math.ceil(length_h / step_max)
+    n_loiter = n_slots - n_line
+    k = min(len(gts), n_loiter // polygon_min)
+    if k < 1:
+        return None
+    line_step = length_h / n_line
+    if math.hypot(line_step, dz) < lim.v_min * dt * (1 + 1e-6):
+        return None
+    direction = horiz / length_h
+    heading = math.atan2(direction[1], direction[0])
+    along = [(float(np.dot(s.gt_positions[g][:2] - start[:2], direction)), g) for g in gts]
+    along.sort()
+    chosen = along[:: max(1, len(along) // k)][:k]
+    sizes = [n_loiter // k + (1 if i < n_loiter % k else 0) for i in range(k)]
+    headings: list[float] = []
+    cursor = 0
+    for (proj, g), size in zip(chosen, sizes, strict=True):
+        at = int(np.clip(round(proj / line_step), cursor, n_line))
+        headings += [heading] * (at - cursor)
+        cursor = at
+        offset = s.gt_positions[g][:2] - start[:2]
+        side = 1.0 if direction[0] * offset[1] - direction[1] * offset[0] >= 0 else -1.0
+        headings += [heading + side * 2 * math.pi * i / size for i in range(1, size + 1)]
+    headings += [heading] * (n_line - cursor)
+    h = np.asarray(headings)
+    steps = np.column_stack([np.cos(h) * line_step, np.sin(h) * line_step, np.full(n_slots, dz)])
+    path = start + np.vstack([np.zeros(3), np.cumsum(steps, axis=0)])
+    if np.max(np.abs(path[-1] - end)) > 1e-6 * max(length_h, 1.0):
+        return None
+    path[-1] = end
+    if _jammer_clearance(s, path) < 0:
+        return None
+    single = s.n_uavs == 1
+    del single
+    return path
+
+
+def pursuit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
+    """Waypoints (N+1, 3) of UAV ``u`` flying over its ground terminals ``gts`` (in passing order), then to its end.
+
+    Heading-limited pursuit at a constant speed: each slot the heading turns towards the current
+    target by at most ``alpha_max``; a target within one turn diameter counts as passed.  The speed
+    is the first of a grid in ``[v_min, v_max]`` whose last step lands exactly on the end point within
+    the speed and turn limits.  A fixed wing's optimum passes (or circles) over its terminals, which
+    SCA cannot find from the straight line; this start lets it.  None when no speed fits.
+    """
+    lim = s.limits
+    n_slots, dt = s.n_slots, s.slot_s
+    start, end = np.asarray(s.starts[u], float), np.asarray(s.ends[u], float)
+    if not gts or n_slots < 3:
+        return None
+    dz = (end[2] - start[2]) / n_slots
+    alpha = math.radians(lim.turn_max_deg if lim.has_turn_limit else 180.0) * (1 - 1e-6)
+    targets = [s.gt_positions[g][:2] for g in gts] + [end[:2]]
+    first = targets[0] - start[:2]
+    heading0 = math.atan2(first[1], first[0])
+    for frac in np.linspace(0.02, 0.98, _PURSUIT_SPEEDS):
+        v = lim.v_min + frac * (lim.v_max - lim.v_min)
+        step = math.sqrt(max((v * dt) ** 2 - dz**2, 0.0))
+        capture = step / (2.0 * math.sin(min(alpha, math.pi / 2) / 2.0))  # about one turn diameter
+        pos, heading, k = start[:2].copy(), heading0, 0
+        xy = [pos.copy()]
+        for _ in range(n_slots - 1):
+            while k < len(targets) - 1 and np.linalg.norm(targets[k] - pos) < capture:
+                k += 1
+            want = targets[k] - pos
+            delta = (math.atan2(want[1], want[0]) - heading + math.pi) % (2 * math.pi) - math.pi
+            heading += float(np.clip(delta, -alpha, alpha))
+            pos = pos + step * np.array([math.cos(heading), math.sin(heading)])
+            xy.append(pos.copy())
+        if k < len(targets) - 1:
+            continue
+        last = end[:2] - pos
+        length = math.hypot(float(np.linalg.norm(last)), dz)
+        if not (lim.v_min * dt * (1 + 1e-6) <= length <= lim.v_max * dt * (1 - 1e-6)):
+            continue
+        if lim.has_turn_limit:
+            turn = abs((math.atan2(last[1], last[0]) - heading + math.pi) % (2 * math.pi) - math.pi)
+            if math.degrees(turn) > lim.turn_max_deg - 1e-6:
+                continue
+        xy.append(end[:2].copy())
+        path = np.column_stack([np.asarray(xy), start[2] + dz * np.arange(n_slots + 1)])
+        path[-1] = end
+        if not constraint_violations_single(s, path):
+            return path
+    return None
+
+
+def constraint_violations_single(s: Scenario, path: np.ndarray) -> bool:
+    """Whether one UAV's path breaks C2, C3, C6, C7, C9 or C10 (the pair constraint C8 aside)."""
+    lim = s.limits
+    d = np.diff(path, axis=0)
+    length = np.linalg.norm(d, axis=-1)
+    if length.max() > lim.v_max * s.slot_s + 1e-9 or (lim.v_min > 0 and length.min() < lim.v_min * s.slot_s - 1e-9):
+        return True
+    if path[:, 2].min() < lim.h_min - 1e-9 or path[:, 2].max() > lim.h_max + 1e-9:
+        return True
+    if lim.has_turn_limit and model.turn_angles_deg(path[None]).max() > lim.turn_max_deg:
+        return True
+    if lim.has_climb_limit and np.any(np.abs(d[:, 2]) > math.tan(math.radians(lim.climb_max_deg)) * np.linalg.norm(d[:, :2], axis=-1)):
+        return True
+    return _jammer_clearance(s, path) < 0
+
+
 def _jammer_clearance(s: Scenario, path: np.ndarray) -> float:
     """Smallest distance (m) beyond ``jammer_margin`` from any uncertainty region (inf without jammers)."""
     if not s.n_jammers:
@@ -164,28 +305,53 @@ def separate_paths(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, l
         # the plateau covers the contiguous run of close segments around the worst one
         run = _contiguous_run(seg[p] < target, int(i))
         first, last = run[0], run[1] + 1
-        done = False
-        for mover, other in ((v, u), (u, v)):
-            for direction in (-1.0, 1.0):
-                tent = _tent(s, q[mover], q[other], first, last, direction, target)
-                if tent is None:
-                    continue
-                q[mover, :, 2] += tent
-                notes.append(
-                    f"initial paths separated: {s.uav_names[mover]} {'lowered' if direction < 0 else 'raised'} by "
-                    f"up to {np.abs(tent).max():.1f} m around slots {first}-{last} to keep d_min = {lim.d_min:g} m "
-                    f"from {s.uav_names[other]} (straight lines came {seg[p, i]:.1f} m apart)"
-                )
-                done = True
-                break
-            if done:
-                break
-        if not done:
+        note = _separate_pair(s, q, int(u), int(v), first, last, target)
+        if note is None and target > _FALLBACK_FACTOR * lim.d_min:  # a smaller margin may fit the altitude band
+            note = _separate_pair(s, q, int(u), int(v), first, last, _FALLBACK_FACTOR * lim.d_min)
+        if note is None:
             raise JobError(
                 f"cannot separate the initial paths of {s.uav_names[u]} and {s.uav_names[v]} "
-                f"({seg[p, i]:.1f} m apart around slot {i + 1}) within [h_min, h_max] and the climb limit"
+                f"({seg[p, i]:.1f} m apart around slot {i + 1}) within [h_min, h_max] and the climb limit "
+                f"(tried lowering or raising either UAV, and moving both apart vertically)"
             )
+        notes.append(f"{note} to keep d_min = {lim.d_min:g} m (straight lines came {seg[p, i]:.1f} m apart)")
     raise JobError("cannot separate the initial paths: too many conflicts")
+
+
+def _separate_pair(s: Scenario, q: np.ndarray, u: int, v: int, first: int, last: int, target: float) -> str | None:
+    """Open a vertical gap of ``target`` m between UAVs ``u`` and ``v`` over waypoints ``first..last`` (in place).
+
+    Tries, in order: one UAV lowered or raised by the whole gap (either UAV), then
+    both moved apart (one up, one down) sharing the gap in several proportions,
+    which fits when neither altitude margin alone is large enough (two UAVs at
+    120 m in [80, 150] m that need 50 m: 95 m and 145 m).  Returns a note saying
+    what was done, or None (``q`` untouched) when nothing fits.
+    """
+    names = s.uav_names
+    for mover, other in ((v, u), (u, v)):
+        for direction in (-1.0, 1.0):
+            tent = _tent(s, q[mover], q[other], first, last, direction, target)
+            if tent is not None:
+                q[mover, :, 2] += tent
+                return (
+                    f"initial paths separated: {names[mover]} {'lowered' if direction < 0 else 'raised'} by up to "
+                    f"{np.abs(tent).max():.1f} m around slots {first}-{last} from {names[other]}"
+                )
+    for up, down in ((u, v), (v, u)):
+        need = float(np.max(target - (q[up, first : last + 1, 2] - q[down, first : last + 1, 2])))
+        if need <= 0:
+            continue
+        for share in _SPLIT_SHARES:
+            tent_up = _tent(s, q[up], q[down], first, last, 1.0, target, amplitude=share * need)
+            tent_down = _tent(s, q[down], q[up], first, last, -1.0, target, amplitude=(1.0 - share) * need)
+            if tent_up is not None and tent_down is not None:
+                q[up, :, 2] += tent_up
+                q[down, :, 2] += tent_down
+                return (
+                    f"initial paths separated: {names[up]} raised by up to {np.abs(tent_up).max():.1f} m and "
+                    f"{names[down]} lowered by up to {np.abs(tent_down).max():.1f} m around slots {first}-{last}"
+                )
+    return None
 
 
 def _contiguous_run(mask: np.ndarray, at: int) -> tuple[int, int]:
@@ -197,14 +363,27 @@ def _contiguous_run(mask: np.ndarray, at: int) -> tuple[int, int]:
     return lo, hi
 
 
-def _tent(s: Scenario, path: np.ndarray, other: np.ndarray, first: int, last: int, direction: float, target: float):
-    """Vertical offsets (N+1,) lifting/lowering ``path`` over waypoints ``first..last``, or None if they do not fit."""
+def _tent(
+    s: Scenario,
+    path: np.ndarray,
+    other: np.ndarray,
+    first: int,
+    last: int,
+    direction: float,
+    target: float,
+    amplitude: float | None = None,
+) -> np.ndarray | None:
+    """Vertical offsets (N+1,) m lifting/lowering ``path`` over waypoints ``first..last``, or None if they do not fit.
+
+    The plateau height is ``amplitude`` m, or by default what opens a vertical gap of
+    ``target`` m to ``other`` on its own.
+    """
     lim = s.limits
     n_slots, dt = s.n_slots, s.slot_s
-    gap = direction * (path[first : last + 1, 2] - other[first : last + 1, 2])
-    amplitude = float(np.max(target - gap))
-    if amplitude <= 0:
-        amplitude = 0.0
+    if amplitude is None:
+        gap = direction * (path[first : last + 1, 2] - other[first : last + 1, 2])
+        amplitude = float(np.max(target - gap))
+    amplitude = max(amplitude, 0.0)
     steps = np.diff(path, axis=0)
     horiz = np.linalg.norm(steps[:, :2], axis=-1)
     level = np.abs(steps[:, 2])
