@@ -48,7 +48,7 @@ class PreflightResult:
         return not self.problems
 
 
-_BOOT_STATES = {mavlink.MAV_STATE_UNINIT, mavlink.MAV_STATE_BOOT}
+_BOOT_STATES = {mavlink.MAV_STATE_UNINIT, mavlink.MAV_STATE_BOOT, mavlink.MAV_STATE_CALIBRATING}
 
 
 def looks_booting(error: str, system_status: int | None, boot_s: float | None) -> bool:

@@ -30,8 +30,8 @@ DO_CHANGE_SPEED: ArduPilot only in AUTO / GUIDED (else FAILED); speed type
 0 inside AIRSPEED_MIN..MAX sets the airspeed ("Set airspeed N m/s"), outside
 FAILED, -2 = AIRSPEED_CRUISE; type 1 is accepted and only says "Set
 groundspeed N".  COMMAND_LONG and COMMAND_INT alike.  PX4: COMMAND_LONG
-ACCEPTED in every mode and for any value (the target is clamped to
-FW_AIRSPD_MIN..MAX, <= 0 = FW_AIRSPD_TRIM); COMMAND_INT answered
+ACCEPTED in every mode and for any value (45 m/s flew FW_AIRSPD_MAX 20, 5 m/s
+and -1 changed nothing, 12 flew 12); COMMAND_INT answered
 MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME (frames 0 and 2 both).
 DO_SET_MISSION_CURRENT: ArduPilot ACCEPTED (DENIED out of range); PX4
 UNSUPPORTED always (release a hold with MISSION_SET_CURRENT).  NAV_LAND as a
@@ -42,8 +42,8 @@ launch").  SET_MESSAGE_INTERVAL, REQUEST_MESSAGE: ACCEPTED.
 Streams (sim Hz): ArduPilot starts everything at 1 Hz and
 REQUEST_DATA_STREAM sets groups; PX4's GCS link streams at its own rates
 (the mock's are lower than PX4's 30-50 Hz position and attitude), no
-SYSTEM_TIME and no NAV_CONTROLLER_OUTPUT unless asked with
-SET_MESSAGE_INTERVAL.  GPS_RAW_INT fix_type: ArduPilot SITL 6 (RTK fixed)
+SYSTEM_TIME unless asked, and never NAV_CONTROLLER_OUTPUT (SET_MESSAGE_INTERVAL
+for it is ACCEPTED, yet none came, on the ground or flying a mission).  GPS_RAW_INT fix_type: ArduPilot SITL 6 (RTK fixed)
 after ~10 s, PX4 3 after ~1.2 s.  MISSION_CURRENT: mission_state ACTIVE (3)
 and mission_mode 1 while the mission runs, NOT_STARTED (2) / mode 0 in other
 modes.  PX4 repeats its last MISSION_ITEM_REACHED.
@@ -51,8 +51,9 @@ modes.  PX4 repeats its last MISSION_ITEM_REACHED.
 Mission execution: ArduPlane completes a waypoint inside param2 (or
 WP_RADIUS) - "Reached waypoint #N dist Dm" - or on crossing the line through
 it perpendicular to the leg - "Passed waypoint #N dist Dm" - and announces
-each item ("Mission: N WP"); at the end it says "Mission complete, changing
-mode to RTL".  PX4 switches at max(param2, NAV_ACC_RAD).  Take-off: the
+each item ("Mission: N WP", "Takeoff complete at 50.29m", "Set airspeed N
+m/s").  PX4 switches at max(param2, NAV_ACC_RAD) ("Executing Mission",
+"Takeoff detected").  Take-off: the
 aircraft rolls along its heading, lifts off at the minimum airspeed and
 climbs to the item's altitude (ArduPilot ignores its latitude / longitude).
 Loiters circle the item's radius (ArduPilot LOITER_TIME: WP_LOITER_RAD);
@@ -60,11 +61,16 @@ NAV_LOITER_UNLIM never completes.  NAV_LAND glides to the point and touches
 down; the vehicle disarms after LAND_DISARMDELAY / COM_DISARM_LAND.
 
 Modelled without checking on the real firmware: the exact take-off /
-landing geometry, RTL (fly home at RTL_ALTITUDE / RTL_RETURN_ALT and
-circle), GUIDED (circles where it is), manual modes (hold heading, height
-and airspeed), PX4's "mission finished" re-upload quirk (not modelled), the
+landing geometry and texts (ArduPilot "Land complete", PX4 "Landing
+detected"), the end of an ArduPilot mission ("Mission complete, changing
+mode to RTL", from ArduPlane's source), RTL (fly home at RTL_ALTITUDE /
+RTL_RETURN_ALT and circle), GUIDED (circles where it is), manual modes
+(hold heading, height and airspeed), NAV_TAKEOFF as a command (TAKEOFF
+mode), the
 ArduPilot "upload while booting" NO_SPACE (issue 9's observation: answered
-NO_SPACE for the first ``storage_delay_s``).
+NO_SPACE for the first 3 sim seconds), and PX4's "mission finished" quirk from
+the SITL notes (the same mission uploaded again after it finished keeps its end
+index; arming in AUTO.MISSION then says "Mission finished, landed" and stays).
 """
 
 from __future__ import annotations
@@ -157,6 +163,8 @@ _NAV_COMMANDS = {
 }
 _RELATIVE_FRAMES = {C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 _DT = 0.05  # physics step, sim seconds
+#: MAV_RESULT 9 (newer common.xml than some pymavlink releases): the command cannot take this frame.
+MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME = getattr(C, "MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME", 9)
 
 
 class SimClock:
@@ -289,7 +297,7 @@ class Autopilot:
         self._target: _Target | None = None
         self._jumps: dict[int, int] = {}
         self._last_reached: int | None = None
-        self._mission_complete = False
+        self.mission_finished = False
         self._landed_at: float | None = None
         self._texts_sent = 0
         table = AP_STREAMS if self.firmware is _AP else PX4_STREAMS
@@ -399,13 +407,14 @@ class Autopilot:
     def mission_current(self, seq: int, total: int):
         if total == 65535:
             state = C.MISSION_STATE_NO_MISSION
-        elif self._mission_complete:
+        elif self.mission_finished:
             state = C.MISSION_STATE_COMPLETE
         elif self.behaviour() == MISSION and self.armed:
             state = C.MISSION_STATE_ACTIVE
         else:
             state = C.MISSION_STATE_NOT_STARTED
-        mode = 1 if self.behaviour() == MISSION else 0
+        # mission_mode: 1 in mission mode; otherwise ArduPilot says 0 (unknown), PX4 2 (suspended), as seen on SITL.
+        mode = 1 if self.behaviour() == MISSION else (0 if self.firmware is _AP else 2)
         return C.MAVLink_mission_current_message(seq, total, state, mode)
 
     def _message(self, name: str, wall_now: float):
@@ -417,15 +426,18 @@ class Autopilot:
         heading_deg = math.degrees(s.heading) % 360.0
         if name == "HEARTBEAT":
             return self.heartbeat(wall_now)
+        fixed = self.sim_now(wall_now) >= self.boot["gps_s"]
         if name == "GLOBAL_POSITION_INT":
+            # No position before the first GPS fix: latitude / longitude 0.
             return C.MAVLink_global_position_int_message(
-                boot_ms, deg_to_e7(lat), deg_to_e7(lon), int(alt_amsl * 1000), int(s.up * 1000),
+                boot_ms, deg_to_e7(lat) if fixed else 0, deg_to_e7(lon) if fixed else 0, int(alt_amsl * 1000), int(s.up * 1000),
                 int(vn * 100), int(ve * 100), int(-s.climb * 100), int(heading_deg * 100) % 36000)
         if name == "GPS_RAW_INT":
-            fix = 0 if self.sim_now(wall_now) < self.boot["gps_s"] else (6 if self.firmware is _AP else 3)
+            fix = 0 if not fixed else (6 if self.firmware is _AP else 3)
             course = math.degrees(s.course(wind)) % 360.0
             return C.MAVLink_gps_raw_int_message(
-                int(self.clock.at(wall_now) * 1e6), fix, deg_to_e7(lat), deg_to_e7(lon), int(alt_amsl * 1000),
+                int(self.clock.at(wall_now) * 1e6), fix, deg_to_e7(lat) if fixed else 0, deg_to_e7(lon) if fixed else 0,
+                int(alt_amsl * 1000),
                 121, 200, int(math.hypot(vn, ve) * 100), int(course * 100) % 36000, 10 if fix else 0,
                 int(alt_amsl * 1000), 300, 300, 40, 0, 0)
         if name == "VFR_HUD":
@@ -447,9 +459,7 @@ class Autopilot:
             return C.MAVLink_extended_sys_state_message(C.MAV_VTOL_STATE_UNDEFINED, landed)
         if name == "NAV_CONTROLLER_OUTPUT":
             return self._nav_controller_output()
-        if name == "MISSION_CURRENT":
-            return None  # the protocol side sends it (it knows the plan)
-        return None
+        return None  # MISSION_CURRENT: the protocol side sends it (it knows the plan)
 
     def home_position(self, wall_now: float | None = None):
         lat, lon, alt = self.config.home
@@ -507,6 +517,8 @@ class Autopilot:
                 if self.firmware is _PX4 and self._last_reached is not None:
                     self.send(C.MAVLink_mission_item_reached_message(self._last_reached))
                 continue
+            if name == "NAV_CONTROLLER_OUTPUT" and self.firmware is _PX4:
+                continue  # PX4 SITL accepts the interval but never sends it
             msg = self._message(name, wall_now)
             if msg is not None:
                 self.send(msg)
@@ -606,6 +618,8 @@ class Autopilot:
             name = _MSG_NAMES.get(int(p[0]))
             if name is None or name == "MISSION_CURRENT":
                 return None  # HEARTBEAT / AUTOPILOT_VERSION / MISSION_CURRENT: the protocol side answers
+            if name == "NAV_CONTROLLER_OUTPUT" and not ap:
+                return C.MAV_RESULT_ACCEPTED, None
             return C.MAV_RESULT_ACCEPTED, self._message(name, wall_now)
         return None
 
@@ -634,8 +648,11 @@ class Autopilot:
             return C.MAV_RESULT_TEMPORARILY_REJECTED
         self.armed = True
         self._landed_at = None
-        self._mission_complete = False
         self.text("Throttle armed" if ap else "Armed by external command")
+        if self.behaviour() == MISSION and self.mission_finished and not ap:
+            self.text("Mission finished, landed")  # PX4: clear or change the mission first
+            return C.MAV_RESULT_ACCEPTED
+        self.mission_finished = False
         if self.behaviour() == MISSION:
             self._start_mission()
         elif self.behaviour() == TAKEOFF:
@@ -702,7 +719,7 @@ class Autopilot:
     def _change_speed_command(self, speed_type: int, speed: float, is_int: bool) -> int:
         if self.firmware is _PX4:
             if is_int:
-                return C.MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME
+                return MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME
             self._px4_speed(speed)
             return C.MAV_RESULT_ACCEPTED
         if self.mode not in (AP_AUTO, AP_GUIDED):
@@ -713,8 +730,7 @@ class Autopilot:
         """ArduPlane's do_change_speed: True when applied."""
         p = self.params
         if speed_type in (0, 1) and speed == -2:
-            self.airspeed_target = p["AIRSPEED_CRUISE"]
-            self.text(f"Set airspeed {self.airspeed_target:.0f} m/s")
+            self.airspeed_target = p["AIRSPEED_CRUISE"]  # no STATUSTEXT for this one on the SITL
             return True
         if speed_type == 0:
             if p["AIRSPEED_MIN"] <= speed <= p["AIRSPEED_MAX"]:
@@ -729,11 +745,12 @@ class Autopilot:
         return False
 
     def _px4_speed(self, speed: float) -> None:
+        """PX4 SITL: above FW_AIRSPD_MAX flies MAX, below FW_AIRSPD_MIN (and -1) changes nothing."""
         p = self.params
-        if speed <= 0:
-            self.airspeed_target = p["FW_AIRSPD_TRIM"]
-        else:
-            self.airspeed_target = min(max(speed, p["FW_AIRSPD_MIN"]), p["FW_AIRSPD_MAX"])
+        if speed == -2:
+            self.airspeed_target = p["FW_AIRSPD_TRIM"]  # MAVLink's "default" (not checked on the SITL)
+        elif speed >= p["FW_AIRSPD_MIN"]:
+            self.airspeed_target = min(speed, p["FW_AIRSPD_MAX"])
 
     # ------------------------------------------------------------------ mission
 
@@ -742,12 +759,12 @@ class Autopilot:
 
     def on_current_changed(self, seq: int) -> None:
         """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: go there now if the mission is running."""
-        self._mission_complete = False
+        self.mission_finished = False
         if self.behaviour() == MISSION and self.armed and not self.state.on_ground:
             self._begin(seq, announce=True)
 
     def on_plan_changed(self) -> None:
-        self._mission_complete = False
+        self.mission_finished = False
         self._jumps.clear()
         if self.behaviour() == MISSION and self.armed and self._nav is not None:
             self._begin(self.get_current(), announce=False)
@@ -797,7 +814,7 @@ class Autopilot:
 
     def _finish_mission(self) -> None:
         self._nav = None
-        self._mission_complete = True
+        self.mission_finished = True
         if self.firmware is _AP:
             self.text("Mission complete, changing mode to RTL")
             self._enter(RTL)
@@ -856,7 +873,7 @@ class Autopilot:
                 self._last_reached = nav.seq
                 self.send(C.MAVLink_mission_item_reached_message(nav.seq))
                 self._nav = None
-                self._mission_complete = True
+                self.mission_finished = True
                 if self.firmware is _AP:
                     self.text("Land complete")
         self._target = None
