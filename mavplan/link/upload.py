@@ -102,7 +102,7 @@ def upload_plans(
     check_targets(plans, targets)
     console = console or Console(stderr=True, highlight=False)
     if dry_run:
-        results = [
+        planned = [
             UploadResult(
                 vehicle=plan.name,
                 target=target.describe(),
@@ -114,8 +114,8 @@ def upload_plans(
             for plan, target in zip(plans, targets)
         ]
         if progress:
-            console.print(results_table(results))
-        return results
+            console.print(results_table(planned))
+        return planned
 
     timing = timing or Timing(heartbeat_timeout=timeout, retries=retries)
     results: list[UploadResult | None] = [None] * len(plans)
@@ -153,6 +153,8 @@ def upload_plans(
                 total = 2 * sum(len(plan.items_of(t)) for t in MissionType)
                 task = bars.add_task(f"{plan.name} -> {client.describe_target()}", total=max(total, 1))
                 client.on_item = lambda task=task: bars.advance(task)
+                if progress:
+                    client.on_note = lambda text, name=plan.name: bars.console.print(f"{name}: {text}")
 
             def run(index: int) -> None:
                 try:

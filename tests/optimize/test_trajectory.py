@@ -83,19 +83,61 @@ def test_fast_clarabel_formats_exactly_the_problem_cvxpy_would(paper, paper_prob
     assert fast["dims"].soc == reference["dims"].soc and fast["dims"].exp == reference["dims"].exp
 
 
-def test_large_problems_recanonicalize_instead_of_dpp_and_take_the_same_step(paper, monkeypatch):
+def _solver_objective_tolerance(status: str, value: float) -> float:
+    """How far two solutions of the same convex problem may differ in objective, from Clarabel's own settings.
+
+    Clarabel stops when ``|primal - dual| <= tol_gap_abs + tol_gap_rel * |objective|``
+    (the reduced tolerances for ``optimal_inaccurate``), so each reported value lies
+    within that gap of the common optimum: two of them within twice the gap.  The
+    settings are those the trajectory step passes (``SOLVER_SETTINGS``) over Clarabel's defaults.
+    """
+    import clarabel
+
+    from mavplan.optimize.trajectory import SOLVER_SETTINGS
+
+    settings = clarabel.DefaultSettings()
+    for key, value in SOLVER_SETTINGS.items():
+        setattr(settings, key, value)
+    if status == cp.OPTIMAL:
+        gap_abs, gap_rel = settings.tol_gap_abs, settings.tol_gap_rel
+    else:
+        gap_abs, gap_rel = settings.reduced_tol_gap_abs, settings.reduced_tol_gap_rel
+    return 2.0 * (gap_abs + gap_rel * abs(value))
+
+
+def test_large_problems_are_rebuilt_without_exponential_cones_and_take_a_conservative_tight_step(paper, monkeypatch):
+    """Above the DPP size limit the subproblem is rebuilt per step (trust-region pruning, no exponential cones).
+
+    Its rate surrogate replaces ``-log(sigma2 + I)`` by its tangent in ``I``, so it lies below the exact
+    surrogate of the DPP path, below the true objective (minorant: the step is feasible and the true gain at
+    least the predicted one), and equals the true objective at the op (a vanishing trust region predicts
+    the current value).  Tolerances: Clarabel's own gap (``_solver_objective_tolerance``).
+    """
     from mavplan.optimize import trajectory
 
+    monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", 0)
     start = initial_point(paper)
-    steps = {}
-    for limit in (10**9, 0):  # compile-once DPP, then the ignore_dpp path used above the size limit
-        monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", limit)
-        problem = TrajectoryProblem(paper)
-        assert problem.use_dpp == (limit > 0)
-        problem.set_point(start.trajectories, start.schedule, start.power_w)
-        steps[limit] = problem.solve()
-    assert steps[0].predicted == pytest.approx(steps[10**9].predicted, rel=1e-6)
-    np.testing.assert_allclose(steps[0].trajectories, steps[10**9].trajectories, atol=1e-3)
+    before = true_throughput(paper, start.trajectories, start.schedule, start.power_w)
+    problem = TrajectoryProblem(paper)
+    assert not problem.use_dpp
+    problem.set_point(start.trajectories, start.schedule, start.power_w)
+    data, _, _ = problem.problem.get_problem_data(cp.CLARABEL, ignore_dpp=True)
+    assert data["dims"].exp == 0
+    step = problem.solve()
+    tol = _solver_objective_tolerance(step.status, step.predicted)
+    assert step.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+    assert constraint_violations(paper, step.trajectories) == []
+    after = true_throughput(paper, step.trajectories, start.schedule, start.power_w)
+    exact = _numpy_surrogate_objective(paper, step.trajectories, start.trajectories, start.schedule, start.power_w)
+    assert step.predicted <= exact + tol and exact <= after + tol  # large surrogate <= exact surrogate <= true
+    assert after > before + 1.0  # a real step (9.17 -> ~10.4 bit/Hz in the initial 100 m box)
+
+    problem.trust_m = trajectory.TRUST_MIN_M
+    problem.set_point(start.trajectories, start.schedule, start.power_w)
+    tiny = problem.solve()
+    tiny_after = true_throughput(paper, tiny.trajectories, start.schedule, start.power_w)
+    tol = _solver_objective_tolerance(tiny.status, tiny.predicted)
+    assert before - tol <= tiny.predicted <= tiny_after + tol  # tight at the op
 
 
 def test_a_failed_solve_keeps_the_current_iterate_and_shrinks_the_trust_region(paper, paper_problem, monkeypatch):
@@ -129,7 +171,7 @@ def test_an_inaccurate_solve_is_counted_in_the_statuses_and_its_warning_not_prin
         value = real_solve(*args, **kwargs)
         problem.problem._status = cp.OPTIMAL_INACCURATE
         warnings.warn("Solution may be inaccurate. Try another solver, adjusting the solver settings, "
-                      "or solve with verbose=True for more information.", UserWarning)
+                      "or solve with verbose=True for more information.", UserWarning, stacklevel=2)
         return value
 
     monkeypatch.setattr(problem.problem, "solve", inaccurate_solve)
@@ -141,3 +183,21 @@ def test_an_inaccurate_solve_is_counted_in_the_statuses_and_its_warning_not_prin
     assert [str(w.message) for w in shown] == []
     assert result.status == cp.OPTIMAL_INACCURATE and result.trajectories is not None  # still a candidate, checked by improve
     assert problem.stats.statuses[cp.OPTIMAL_INACCURATE] == before + 1
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [{"jammers": []}, {"limits": {"turn_max_deg": 120.0}}, {"limits": {"v_min": 20.0}}],
+    ids=["no jammers", "turns over 90 deg", "fixed wing"],
+)
+def test_the_large_path_plans_feasibly_without_jammers_with_wide_turns_and_for_fixed_wings(paper, variant, monkeypatch, changes):
+    from mavplan.check import check_solution
+    from mavplan.optimize import trajectory
+    from mavplan.optimize.bcd import run_scheme
+
+    monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", 0)
+    s = variant(paper, **changes)
+    solution = run_scheme(s, "joint", max_iterations=1)
+    assert set(solution.solver["statuses"]) <= {cp.OPTIMAL, cp.OPTIMAL_INACCURATE}
+    assert solution.throughput_bits_per_hz > solution.history[0].throughput_bits_per_hz
+    assert check_solution(solution, s).feasible
