@@ -42,8 +42,6 @@ from mavplan.link.timing import DEFAULT_TIMING, Timing
 from mavplan.mission.items import MissionItem, MissionType, VehiclePlan
 
 
-@dataclass
-
 def _wire_frame(item: MissionItem, mission_type: MissionType, autopilot: int | None) -> int:
     """The frame an item is sent in: PX4 rally points in GLOBAL_RELATIVE_ALT (3), not its _INT twin (6).
 
@@ -56,6 +54,8 @@ def _wire_frame(item: MissionItem, mission_type: MissionType, autopilot: int | N
         return mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
     return item.frame
 
+
+@dataclass
 class TransferReport:
     """What one upload of one plan type saw on the wire (for notes and tests)."""
 
