@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import signal
 from pathlib import Path
 
 import click
@@ -49,6 +50,22 @@ def cli() -> None:
 
 
 # --------------------------------------------------------------------------- plan
+
+
+def _interrupt_on_sigint_and_sigterm() -> None:
+    """Make Ctrl-C (SIGINT) and SIGTERM raise ``KeyboardInterrupt`` in the main thread.
+
+    A command started in the background by a non-interactive shell inherits
+    SIGINT *ignored*, and Python then installs no ``KeyboardInterrupt`` handler;
+    SIGTERM (what ``kill`` and service managers send) would end the process at
+    once.  Commands that command vehicles, or keep work a restart resumes, let
+    both reach the code that leaves every vehicle (or point) in a named state.
+    """
+    def terminated(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt("SIGTERM")
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, terminated)
 
 
 @contextlib.contextmanager
@@ -294,6 +311,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
     airspeed, separation and link watch.  Exit 0 flown, 1 aborted or failed
     (each vehicle's state printed), 2 bad input.
     """
+    _interrupt_on_sigint_and_sigterm()
     from mavplan.errors import Problem
     from mavplan.fileio import ensure_writable_dir
     from mavplan.fly.flight import Flight, FlyOptions
@@ -453,6 +471,7 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
     With --fly each vehicle also flies (kinematic point-mass model; see mavplan.link.mock_vehicle.flight):
     several vehicles, one port each, e.g. --fly --count 2 --separate-ports --udp 127.0.0.1:14600 --speedup 10.
     """
+    _interrupt_on_sigint_and_sigterm()
     from mavplan.errors import Problem
     from mavplan.link.connection import parse_signing_key
     from mavplan.link.mock_vehicle import (
@@ -595,6 +614,7 @@ def sweep_command(sweep_file: Path, out_dir: Path | None, scheduler: str | None,
     Points already in the CSV are not run again.  Exit status 1 when a point failed
     (its error is in the CSV's error column), 2 for a bad sweep file.
     """
+    _interrupt_on_sigint_and_sigterm()
     from mavplan.errors import Problem
     from mavplan.sweep import load_sweep, run_sweep
 

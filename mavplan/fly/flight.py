@@ -489,7 +489,7 @@ class Flight:
             raise
         except KeyboardInterrupt:
             self._close()
-            raise JobError("interrupted by Ctrl-C before the launch: nothing armed, every vehicle as it was") from None
+            raise JobError("interrupted (Ctrl-C or SIGTERM) before the launch: nothing armed, every vehicle as it was") from None
         self.phase = "launch"
         self._order = self.launch_order()
         self.say("launch order: " + ", ".join(v.name for v in self._order))
@@ -526,9 +526,10 @@ class Flight:
 
                         live.update(fleet_table(self))
                     time.sleep(0.1)
-                except KeyboardInterrupt:
+                except KeyboardInterrupt as exc:
                     interrupted = True
-                    self.trigger(Alarm("Ctrl-C from the operator", ()))
+                    what = str(exc) or "Ctrl-C"  # "SIGTERM" when the CLI's handler raised it
+                    self.trigger(Alarm(f"{what} from the operator", ()))
         finally:
             if live is not None:
                 live.stop()

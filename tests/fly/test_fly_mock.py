@@ -33,10 +33,16 @@ def _configs(**kw):
     return [MockVehicleConfig(sysid=i, fly=True, speedup=SPEEDUP, boot_offset_s=37.0 * i, **kw) for i in (1, 2)]
 
 
+def _as_a_background_script_starts_it() -> None:
+    """A non-interactive shell starts background jobs with SIGINT ignored; `mavplan fly` must still hear it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _fly(plane_sitl_dir, out, fleet, *extra):
     args = [sys.executable, "-m", "mavplan", "fly", str(plane_sitl_dir), "--link", f"uav1={fleet.urls[0]}",
             "--link", f"uav2={fleet.urls[1]}", "--no-live", "-o", str(out), *extra]
-    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=_as_a_background_script_starts_it)
 
 
 @pytest.mark.timeout(240)
@@ -74,7 +80,8 @@ def test_two_mock_planes_fly_the_plan_together_and_record_it(plane_sitl_dir, tmp
 
 
 @pytest.mark.timeout(240)
-def test_ctrl_c_puts_every_vehicle_in_loiter_and_names_their_states(plane_sitl_dir, tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_puts_every_vehicle_in_loiter_and_names_their_states(plane_sitl_dir, tmp_path, signum):
     with MockFleet(_configs()) as fleet:
         proc = _fly(plane_sitl_dir, tmp_path / "flight", fleet, "--no-figures")
         lines: list[str] = []
@@ -90,13 +97,14 @@ def test_ctrl_c_puts_every_vehicle_in_loiter_and_names_their_states(plane_sitl_d
         while not any("uav1: AUTO, taking off" in ln for ln in lines):
             assert proc.poll() is None and time.monotonic() < deadline, "".join(lines)
             time.sleep(0.1)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         proc.wait(timeout=60)
         reader.join(timeout=5)
         modes = {v.config.sysid: v.flight().mode for v in fleet.vehicles}
     text = "".join(lines)
     assert proc.returncode == 1, text
-    assert "Ctrl-C" in text and "uav1: aborted: LOITER" in text
+    assert ("Ctrl-C" if signum == signal.SIGINT else "SIGTERM") + " from the operator" in text, text
+    assert "uav1: aborted: LOITER" in text
     assert "uav2:" in text.split("outputs:")[-1]  # every vehicle's state is named
     assert modes[1] == "LOITER"
 

@@ -814,7 +814,9 @@ def test_cli_runs_vehicles_prints_their_urls_and_logs_each_transfer():
     port = _free_port()
     cmd = [sys.executable, "-c", "from mavplan.cli import main; main()", "mock-vehicle",
            "--udp", f"127.0.0.1:{port}", "--firmware", "px4", "--count", "2", "--duration", "60"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_cli_env())
+    # started with SIGINT ignored, as a non-interactive shell starts a background job: Ctrl-C must still stop it
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_cli_env(),
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
         lines = [proc.stdout.readline() for _ in range(2)]
         assert all(f"udpout:127.0.0.1:{port}" in line for line in lines), lines

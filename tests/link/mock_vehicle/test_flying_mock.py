@@ -337,7 +337,10 @@ def test_time_boot_ms_runs_speedup_times_the_wall_clock(flight):
 
 def test_wind_shifts_ground_speed_by_up_to_the_wind_speed_around_the_hold(flight):
     if flight.firmware is PX4:
-        pytest.skip("PX4 SIH has no wind model (no SIM_WIND_*); the mock's PX4 wind comes from its config only")
+        # PX4 SIH has no wind model (no SIM_WIND_*): ground speed is the airspeed all the way through the mission
+        timed = flight.between("VFR_HUD", flight.marks["release"], flight.marks["end"])
+        assert timed and max(abs(m.groundspeed - m.airspeed) for m in timed) < 0.5
+        return
     calm = flight.between("VFR_HUD", flight.marks["end"], flight.marks["calm"])
     windy = flight.between("VFR_HUD", flight.marks["windy"], flight.marks["windy end"])
     assert max(abs(m.groundspeed - m.airspeed) for m in calm) < 0.5
