@@ -114,8 +114,8 @@ def start_instances(binary: Path, defaults: Path, root: Path, homes: list[tuple[
     return out
 
 
-def stop_instances(instances: list[Instance]) -> None:
-    """SIGTERM each process by its PID, SIGKILL after 5 s."""
+def stop_instances(instances) -> None:
+    """SIGTERM each simulator process by its PID, SIGKILL after 5 s (anything with a ``process``: ArduPlane, PX4)."""
     for inst in instances:
         if inst.process.poll() is None:
             inst.process.send_signal(signal.SIGTERM)

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -39,7 +38,7 @@ from pathlib import Path
 
 from mavplan.fly.plan import load_fleet_plan
 from mavplan.geodesy import enu_to_geodetic
-from sitl_tests.harness import Observer, judge
+from sitl_tests.harness import Observer, judge, stop_instances
 
 
 def px4_root() -> Path | None:
@@ -137,16 +136,8 @@ def start_px4_instances(root: Path, scratch: Path, homes: list[tuple[float, floa
 
 
 def stop_px4_instances(instances: list[Px4Instance]) -> None:
-    """SIGTERM each process by its PID, SIGKILL after 5 s."""
-    for inst in instances:
-        if inst.process.poll() is None:
-            inst.process.send_signal(signal.SIGTERM)
-    for inst in instances:
-        try:
-            inst.process.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            inst.process.kill()
-            inst.process.wait(timeout=5.0)
+    """SIGTERM each PX4 process by its PID, SIGKILL after 5 s."""
+    stop_instances(instances)
 
 
 def fly_px4_and_judge(root: Path, planned: Path, tmp_path: Path, extra: list[str], *,
