@@ -90,15 +90,15 @@ point or segment from its flown leg (an upper bound of the two-sided distance
 of the polylines).
 
 Waypoint spacing and acceptance: ArduPlane completes a waypoint inside
-param2 (set small, ``acceptance_radius_m`` = 3 m, so it does not turn tens of
-metres early) or on crossing the line through the waypoint perpendicular to
-the leg, so close waypoints are completed in order (SITL: all of 50 at 25 m).
-The trade-off: param2 > 0 replaces ArduPlane's own anticipation
-``min(WP_RADIUS, L1) x turn / 90 deg`` (11 m for a 20-degree turn), so with
-3 m it starts each turn at the waypoint and overshoots by about
-``R (1 - cos turn)`` on the outside (5 m for 20 degrees at R = 80 m) instead
-of cutting the corner by a similar amount; ``acceptance_radius_m=0`` gives the
-firmware default back.
+param2 or on crossing the line through the waypoint perpendicular to the leg,
+so close waypoints are completed in order (SITL: all of 50 at 25 m).  With
+param2 = 0 (the ArduPilot default of ``acceptance_radius_m``) it uses its own
+turn anticipation ``min(WP_RADIUS, L1) x turn / 90 deg`` (11 m for a 20-degree
+turn) and starts the turn before the corner; a small param2 (3 m, the former
+default) starts each turn at the waypoint and overshoots by about
+``R (1 - cos turn)`` on the outside.  SITL (missions/plane_sitl.yaml, still
+air, bench/fly_bench.py): cross-track p95 25.6/19.4 m with 3 m, 21.5/15.8 m
+with 0.
 PX4 switches to the next waypoint at max(NAV_ACC_RAD, L1 ~ 70 m): waypoints
 closer than that are passed one after another as soon as they come within
 70 m, so the UAV tracks a leg that ends up to 70 m ahead and cuts curves.
@@ -189,6 +189,16 @@ RULES = {
 #: The item limit and minimum spacing per firmware (the defaults of ``max_items`` / ``min_spacing_m``).
 MAX_ITEMS = {fw: r.max_items for fw, r in RULES.items()}
 MIN_SPACING_M = {fw: r.min_spacing_m for fw, r in RULES.items()}
+#: The default NAV_WAYPOINT param2 (m) per firmware.  ArduPilot 0: ArduPlane's own turn
+#: anticipation (it starts the turn ``min(WP_RADIUS, L1) x turn / 90 deg`` before the corner);
+#: SITL, missions/plane_sitl.yaml, still air: cross-track p95 25.6/19.4 m with 3 m, 21.5/15.8 m with 0.
+#: PX4 3 m (it switches at max(NAV_ACC_RAD, L1) anyway).
+ACCEPTANCE_RADIUS_M = {Firmware.ARDUPILOT: 0.0, Firmware.PX4: 3.0}
+
+
+def acceptance_radius(opt: BuildOptions, fw: Firmware) -> float:
+    """NAV_WAYPOINT param2 (m) for ``fw``: ``opt.acceptance_radius_m`` or the firmware's default."""
+    return ACCEPTANCE_RADIUS_M[fw] if opt.acceptance_radius_m is None else float(opt.acceptance_radius_m)
 
 _POSITIONAL_FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 _NONPOSITIONAL_FRAME = mavlink.MAV_FRAME_MISSION
@@ -379,7 +389,7 @@ class BuildOptions:
     tolerance_m: float = 5.0
     time_tolerance_s: float | None = None  # None: a quarter slot (a dropped point's clock error at one speed)
     min_spacing_m: float | None = None  # None: MIN_SPACING_M[firmware]
-    acceptance_radius_m: float = 3.0  # NAV_WAYPOINT param2
+    acceptance_radius_m: float | None = None  # NAV_WAYPOINT param2; None: ACCEPTANCE_RADIUS_M[firmware]
     groundspeed_ratio: float = 1.0
     speed_step_m_s: float = 2.0
     tau_s: float = 4.0
@@ -407,7 +417,7 @@ class BuildOptions:
             out.append(Problem("landing_slope_deg", self.landing_slope_deg, "a glide slope in (0, 15) deg"))
         if not 0 <= self.takeoff_pitch_deg <= 45:
             out.append(Problem("takeoff_pitch_deg", self.takeoff_pitch_deg, "a pitch in [0, 45] deg"))
-        if self.acceptance_radius_m > 255:
+        if self.acceptance_radius_m is not None and self.acceptance_radius_m > 255:
             out.append(Problem("acceptance_radius_m", self.acceptance_radius_m, "<= 255 m (ArduPilot stores one byte)"))
         if self.max_items is not None and self.max_items < 1:
             out.append(Problem("max_items", self.max_items, "an integer >= 1"))
@@ -455,7 +465,7 @@ def _prepare(u: int, name: str, q: np.ndarray, slot_s: float, scenario, fw: Firm
         drift_budget_s=0.25 * slot_s,
         tau_s=opt.tau_s,
         lead_s=opt.tau_s if opt.lead_s is None else opt.lead_s,
-        reach_m=opt.acceptance_radius_m if rules.switch_distance_m is None else rules.switch_distance_m,
+        reach_m=acceptance_radius(opt, fw) if rules.switch_distance_m is None else rules.switch_distance_m,
         snap_m=3.0,
     )
     speed = plan_speeds(q[idx], idx * slot_s, [float(i) for i in idx], settings)
@@ -489,7 +499,7 @@ def _landing(items: _ItemList, fw: Firmware, end_enu: np.ndarray, home: np.ndarr
         descend = approach + 3.0 * radius * u_dir
         start = items.nav(mavlink.MAV_CMD_DO_LAND_START, approach, z=h_a)
         items.nav(mavlink.MAV_CMD_NAV_LOITER_TO_ALT, descend, p2=radius, z=h_a)
-        items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, approach, p2=opt.acceptance_radius_m, z=h_a)
+        items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, approach, p2=acceptance_radius(opt, fw), z=h_a)
         items.nav(mavlink.MAV_CMD_NAV_LAND, touchdown, z=0.0)
         geometry.add_polyline("landing", np.array([end_enu, descend]))
         geometry.circles.append(("landing loiter", descend, radius))
@@ -611,7 +621,7 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     z0 = float(relative_altitude(q0.reshape(1, 3), home, origin)[0])
     hold_seq = items.nav(mavlink.MAV_CMD_NAV_LOITER_UNLIM, hold, p3=radius, z=z0)
     wp_yaw = rules.waypoint_yaw
-    release_seq = items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, a_point, p2=opt.acceptance_radius_m, p4=wp_yaw, z=z0)
+    release_seq = items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, a_point, p2=acceptance_radius(opt, fw), p4=wp_yaw, z=z0)
 
     # The timed part.
     triggers: dict[int, list[float]] = {}
@@ -619,7 +629,7 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
         triggers.setdefault(c.trigger_index, []).append(c.airspeed_m_s)
     timed_seqs: list[int] = []
     for k, point in enumerate(speed.points):
-        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=opt.acceptance_radius_m, p4=wp_yaw))
+        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=acceptance_radius(opt, fw), p4=wp_yaw))
         for air in triggers.get(k, []):
             items.change_speed(air)
     if abs(speed.commands[-1].airspeed_m_s - cruise_air) > 0.05:

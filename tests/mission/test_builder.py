@@ -101,7 +101,7 @@ def test_ardupilot_mission_of_a_straight_leg_is_home_takeoff_speed_hold_leadin_p
     assert m[3].param3 >= 80.0  # loiter radius, + = clockwise
     assert m[3].z == m[4].z == m[5].z  # hold and lead-in at the first point's height above home
     assert m[5].z == pytest.approx(120.0 + (400.0**2 + 600.0**2) / 2 / 6.37e6, abs=0.005)  # q0 = (-400, 600, 120): + d^2/2R
-    assert all(it.param2 == 3.0 for it in m[4:7])  # small acceptance: the finish line decides
+    assert all(it.param2 == 0.0 for it in m[4:7])  # ArduPlane anticipates the turn (its own turn distance)
     assert [it.current for it in m] == [1] + [0] * 7
     assert b.release_seq == 4 and b.release.hold_seq == 3
     assert b.timed_seqs == (5, 6)
@@ -303,7 +303,7 @@ def test_speed_change_is_commanded_ahead_of_where_the_plan_needs_it():
     steps = np.array([16.0] * 10 + [24.0] * 10) * 2.0  # metres per 2-s slot
     line = s + np.concatenate([[0.0], np.cumsum(steps)])[:, None] * np.array([1.0, 0.0, 0.0])
     traj = np.array([line, _straight_solution(scenario).trajectories[1]])
-    for firmware, reach in ((Firmware.ARDUPILOT, 3.0), (Firmware.PX4, 70.0)):
+    for firmware, reach in ((Firmware.ARDUPILOT, 0.0), (Firmware.PX4, 70.0)):
         b = build_vehicle_plans(_solution(scenario, traj, 2.0), scenario, firmware)[0]
         speeds = [it for it in b.plan.mission if it.command == CMD.MAV_CMD_DO_CHANGE_SPEED]
         assert [it.param2 for it in speeds] == [pytest.approx(16.0), pytest.approx(24.0), pytest.approx(20.0)]
@@ -311,7 +311,7 @@ def test_speed_change_is_commanded_ahead_of_where_the_plan_needs_it():
         trigger = _enu_of(b.plan.mission[trigger_seq], scenario, scenario.uav_homes[0])
         change_x = line[10, 0]
         # takes effect 4 s (lead) at 16 m/s = 64 m before the change; the firmware reaches the
-        # trigger waypoint `reach` before it (ArduPlane ~ acceptance 3 m, PX4 ~ L1 70 m)
+        # trigger waypoint `reach` before it (ArduPlane: its turn distance, 0 on a straight line; PX4 ~ L1 70 m)
         assert trigger[0] == pytest.approx(change_x - 64.0 + reach, abs=0.1)
         # first-order lag commanded tau early: the worst clock error is ~ e^-1 dv tau / v = 0.74 s
         assert b.timing.within_one_slot and b.timing.max_abs_error_s < math.exp(-1) * 8.0 * 4.0 / 16.0
@@ -490,9 +490,9 @@ PAPER_ARDUPILOT = [
     ("NAV_TAKEOFF", "GLOBAL_RELATIVE_ALT_INT", 0, (15, 0, 0, 0), 60.0),  # min pitch 15, takeoff_alt
     ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.361, -1, 0), 0.0),  # airspeed 22.36, throttle unchanged
     ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.001),  # hold, r 80 clockwise
-    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, 0), 200.001),  # A: release seq 4
-    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, 0), 200.001),  # q0 (t = 0)
-    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, 0), 200.017),  # qN (t = 20 s); +d^2/2R at 461 m
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 0, 0), 200.001),  # A: release seq 4; param2 0: own turn anticipation
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 0, 0), 200.001),  # q0 (t = 0)
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 0, 0), 200.017),  # qN (t = 20 s); +d^2/2R at 461 m
     ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.0, -1, 0), 0.0),  # back to cruise_speed
     ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.017),  # end: loiter
 ]
