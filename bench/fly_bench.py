@@ -8,7 +8,7 @@ the synchronized start is kept)}.  Every figure is measured from the
 bench's own recording on each simulator's second port, on one timeline
 (see sitl_tests/harness.py ``judge``), from the start passes to the end.
 
-    MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py [--speedup 5] [--cases still,wind] [--json out.json]
+    MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py [--speedup 5] [--cases still,wind] [--tune-guidance 11] [--json out.json]
 
 Targets (the issue's): cross-track p95 <= 15 m, clock error p95 <= 30 m,
 arrival within 2 s of t0 + T, start passes within 1 s, separation never
@@ -46,6 +46,8 @@ def main() -> int:
     ap.add_argument("--speedup", type=int, default=5)
     ap.add_argument("--cases", default="still,wind")
     ap.add_argument("--modes", default="clock keeping,missions alone")
+    ap.add_argument("--tune-guidance", type=float, default=None, metavar="SECONDS",
+                    help="pass --tune-guidance SECONDS to mavplan fly (NAVL1_PERIOD for the flights)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--work", type=Path, default=None, help="keep plans, flights and simulator logs here")
     args = ap.parse_args()
@@ -65,7 +67,8 @@ def main() -> int:
                 work = Path(tmp) / f"{case}_{mode.replace(' ', '_')}"
                 started = time.monotonic()
                 try:
-                    ev, report, _ = fly_and_judge(paths, planned, work, CASES[case] + MODES[mode], speedup=args.speedup)
+                    tune = [] if args.tune_guidance is None else ["--tune-guidance", f"{args.tune_guidance:g}"]
+                    ev, report, proc = fly_and_judge(paths, planned, work, CASES[case] + MODES[mode] + tune, speedup=args.speedup)
                 except AssertionError as exc:
                     console.print(f"{case} / {mode}: flight failed: {str(exc)[:2000]}")
                     continue
@@ -78,6 +81,9 @@ def main() -> int:
                                  "throughput_planned": ev["throughput_planned_bits_per_hz"],
                                  "throughput_realized": ev["throughput_realized_bits_per_hz"]})
                 console.print(f"{case} / {mode}: flown in {wall:.0f} s wall")
+                for line in proc.stdout.splitlines():
+                    if "NAVL1_PERIOD" in line:
+                        console.print("  " + line.strip(), highlight=False)
     table = Table(title="mavplan fly in ArduPlane SITL (missions/plane_sitl.yaml; bench's own recording)")
     for col in ("wind", "mode", "UAV", "x-track med/p95/max m", "clock err med/p95 m", "arrival s",
                 "start spread s", "min sep m", "throughput flown/planned"):

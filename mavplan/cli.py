@@ -279,10 +279,13 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
               help="Simulators only: set SIM_WIND_SPD/DIR/TURB on each vehicle before take-off (m/s, deg, m/s).")
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where the tlogs, flight.json and figures go (default: DIR/flight).")
+@click.option("--tune-guidance", "l1_period_s", type=click.FloatRange(min=5.0, max=30.0), default=None, metavar="SECONDS",
+              help="ArduPlane only: set NAVL1_PERIOD to SECONDS on every vehicle for this flight (a shorter L1 period "
+                   "follows the plan's turns closer; 11 is what the SITL bench measured) and restore each vehicle's own value after.")
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
-                heartbeat_timeout_s, sim_wind, out_dir, no_live, no_figures) -> None:
+                heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
     Preflight, launch, synchronized start from the holds, clock keeping by
@@ -316,7 +319,8 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
     ensure_writable_dir(out, option="--out")
     options = FlyOptions(out_dir=out, on_abort=on_abort, signing_key=key, clock_keeping=not no_clock_keeping,
                          home_tolerance_m=home_tolerance_m, link_timeout_s=link_timeout_s,
-                         heartbeat_timeout_s=heartbeat_timeout_s, live=not no_live, figures=not no_figures, wind=wind)
+                         heartbeat_timeout_s=heartbeat_timeout_s, live=not no_live, figures=not no_figures, wind=wind,
+                         l1_period_s=l1_period_s)
     flight = Flight(fleet, options, console=console)
     result = flight.fly()
     ev = result.summary.get("evaluation", {})

@@ -22,6 +22,10 @@ MODES = {
 _NUMBER = {name: number for number, name in MODES.items()}
 
 
+#: The NAVL1_PERIOD (s) at or below which the preflight gives no advice (what bench/fly_bench.py measured).
+L1_PERIOD_ADVICE_S = 11.0
+
+
 class ArduPilot(Autopilot):
     """ArduPlane (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_TYPE_FIXED_WING)."""
 
@@ -60,7 +64,7 @@ class ArduPilot(Autopilot):
 
     def parameter_names(self) -> list[str]:
         return ["AIRSPEED_MIN", "AIRSPEED_MAX", "AIRSPEED_CRUISE", "WP_RADIUS", "WP_LOITER_RAD",
-                "ROLL_LIMIT_DEG", "TECS_CLMB_MAX", "TECS_SINK_MAX", "ARSPD_USE"]
+                "ROLL_LIMIT_DEG", "TECS_CLMB_MAX", "TECS_SINK_MAX", "ARSPD_USE", "NAVL1_PERIOD"]
 
     def judge_parameters(self, values: dict[str, float], mission, vehicle_settings) -> ParameterVerdict:
         """Airspeed commands inside AIRSPEED_MIN..MAX, bank and climb the plan needs within ROLL_LIMIT / TECS.
@@ -89,6 +93,13 @@ class ArduPilot(Autopilot):
         climb = values.get("TECS_CLMB_MAX")
         if climb is not None and climb + 1e-6 < vehicle_settings.max_climb_rate:
             verdict.notes.append(f"TECS_CLMB_MAX = {climb:g} m/s is below the plan's max_climb_rate {vehicle_settings.max_climb_rate:g} m/s")
+        period = values.get("NAVL1_PERIOD")
+        if period is not None and period > L1_PERIOD_ADVICE_S + 1e-6:
+            verdict.notes.append(
+                f"NAVL1_PERIOD = {period:g} s: the plan's tight turns are overshot with a slow L1 loop (SITL, 80 m turns: "
+                f"cross-track p95 ~20 m at 15 s, ~11 m at {L1_PERIOD_ADVICE_S:g} s); --tune-guidance {L1_PERIOD_ADVICE_S:g} "
+                "sets it for this flight only, if your airframe's tuning allows"
+            )
         hold = mission.release
         loiter = values.get("WP_LOITER_RAD")
         if loiter is not None:

@@ -49,6 +49,8 @@ from mavplan.link.connection import mavlink
 CATCH_UP_LOW, CATCH_UP_HIGH = 0.8, 1.2
 #: A vehicle launches when the one before it holds or is this many d_min from its home (shared homes).
 LAUNCH_CLEAR_D_MIN = 10.0
+#: The ArduPlane guidance parameter ``--tune-guidance`` sets for the flight (L1 period, s).
+GUIDANCE_PARAMETER = "NAVL1_PERIOD"
 #: States after which a vehicle is past its take-off (the separation watch covers it).
 AIRBORNE = {"to hold", "holding", "waiting release", "lead-in", "timed", "done"}
 
@@ -72,6 +74,8 @@ class FlyOptions:
     figures: bool = True
     wind: tuple[float, float, float] | None = None  # SITL only: speed m/s, from deg, turbulence m/s
     max_wall_s: float = 3600.0
+    #: --tune-guidance: NAVL1_PERIOD (s) set on every ArduPlane before take-off, restored after the flight
+    l1_period_s: float | None = None
 
 
 @dataclass
@@ -110,6 +114,7 @@ class Flight:
         self.launch_go: dict[str, threading.Event] = {}
         self.start_set = threading.Event()
         self.errors: dict[str, str] = {}
+        self.tuned: dict[str, dict[str, float]] = {}  # vehicle -> {parameter: the user's value} to restore
         self.events: list[dict] = []
         self._threads: list[threading.Thread] = []
         self._order: list[Vehicle] = []
@@ -175,6 +180,8 @@ class Flight:
             res = self.preflight[v.name]
             for note in res.notes:
                 self.say(f"{v.name}: note: {note}")
+            if res.ok and self.opt.l1_period_s is not None and GUIDANCE_PARAMETER not in res.parameters:
+                res.problems.append(f"--tune-guidance: {GUIDANCE_PARAMETER} could not be read (ArduPlane only)")
             if res.ok:
                 assert res.limits is not None
                 self.limits[v.name] = res.limits
@@ -249,6 +256,12 @@ class Flight:
             for name, value in (("SIM_WIND_SPD", spd), ("SIM_WIND_DIR", frm), ("SIM_WIND_TURB", turb)):
                 if not v.set_parameter(name, value):
                     raise CommandFailed(f"{v.name}: {name} could not be set (not a simulator?)")
+        if self.opt.l1_period_s is not None:
+            user_value = self.preflight[v.name].parameters[GUIDANCE_PARAMETER]
+            self.tuned[v.name] = {GUIDANCE_PARAMETER: user_value}
+            if not v.set_parameter(GUIDANCE_PARAMETER, self.opt.l1_period_s):
+                raise CommandFailed(f"{v.name}: {GUIDANCE_PARAMETER} could not be set to {self.opt.l1_period_s:g}")
+            self.say(f"{v.name}: {GUIDANCE_PARAMETER} {user_value:g} -> {self.opt.l1_period_s:g} s for this flight (--tune-guidance)")
         self._arm(v)
         self._mode(v, "AUTO")
         v.set_state("takeoff")
@@ -539,6 +552,7 @@ class Flight:
                     pass
             for th in self._threads:
                 th.join(timeout=3.0)
+            self._restore_tuning()
         summary = self.summarize()
         self._close()
         states = {v.name: v.state for v in self.vehicles}
@@ -546,6 +560,15 @@ class Flight:
             reason = self.alarm.reason if self.alarm else ("interrupted" if interrupted else "aborted")
             return FlightResult(False, reason, states, summary)
         return FlightResult(True, "flown", states, summary)
+
+    def _restore_tuning(self) -> None:
+        """Give every vehicle back the guidance parameters --tune-guidance changed (said when it fails)."""
+        for v in self.vehicles:
+            for name, value in self.tuned.get(v.name, {}).items():
+                if v.set_parameter(name, value):
+                    self.say(f"{v.name}: {name} restored to {value:g}")
+                else:
+                    self.say(f"{v.name}: {name} could NOT be restored to {value:g}: set it by hand")
 
     # ------------------------------------------------------------------ outputs
 
@@ -578,6 +601,7 @@ class Flight:
                 "release_boot_s": self.release_boot.get(v.name),
                 "speedup": v.clock.rate,
                 "parameters": self.preflight[v.name].parameters if v.name in self.preflight else {},
+                "tuned_for_flight": {k: self.opt.l1_period_s for k in self.tuned.get(v.name, {})},
                 "error": self.errors.get(v.name),
                 "track": {
                     "boot_s": [round(s.boot_s, 3) for s in samples],

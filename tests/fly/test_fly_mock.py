@@ -132,3 +132,30 @@ def test_upload_to_a_booting_vehicle_is_retried_until_it_takes(plane_sitl_dir, t
     assert any("still booting" in e.text for e in flight.vehicles[0].events)
     assert flight.preflight["uav2"].upload_attempts == 1
     assert all(r.ok for r in flight.preflight.values())
+
+
+@pytest.mark.timeout(240)
+def test_tune_guidance_sets_the_l1_period_for_the_flight_and_restores_the_users_value(plane_sitl_dir, tmp_path):
+    out = tmp_path / "flight"
+    with MockFleet(_configs()) as fleet:
+        proc = _fly(plane_sitl_dir, out, fleet, "--no-figures", "--tune-guidance", "11")
+        stdout, _ = proc.communicate(timeout=200)
+        after = [v.autopilot.params["NAVL1_PERIOD"] for v in fleet.vehicles]
+    assert proc.returncode == 0, stdout[-3000:]
+    assert after == [15.0, 15.0]  # the vehicles' own value (the mock's ArduPlane default) is back
+    report = json.loads((out / "flight.json").read_text())
+    for name in ("uav1", "uav2"):
+        assert report["vehicles"][name]["parameters"]["NAVL1_PERIOD"] == 15.0
+        assert report["vehicles"][name]["tuned_for_flight"] == {"NAVL1_PERIOD": 11.0}
+        assert f"{name}: NAVL1_PERIOD 15 -> 11 s for this flight" in stdout
+        assert f"{name}: NAVL1_PERIOD restored to 15" in stdout
+    # what went out on the link: 11 before the arming command, 15 after the flight
+    conn = mavutil.mavlink_connection(str(out / "uav1.tlog"))
+    sent = []
+    while (m := conn.recv_match()) is not None:
+        if m.get_type() == "PARAM_SET" and m.param_id == "NAVL1_PERIOD":
+            sent.append(("set", m.param_value))
+        elif m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 == 1:
+            sent.append(("arm", None))
+    first_arm = sent.index(("arm", None))
+    assert ("set", 11.0) in sent[:first_arm] and sent[-1] == ("set", 15.0), sent

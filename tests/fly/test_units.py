@@ -160,6 +160,10 @@ def test_ardupilot_refuses_a_mission_whose_speeds_the_vehicle_would_refuse(fleet
     bad = ap.judge_parameters({"AIRSPEED_MIN": 10, "AIRSPEED_MAX": 20, "ROLL_LIMIT_DEG": 30}, u.mission, vs)
     assert any("AIRSPEED_MAX" in p for p in bad.problems) and any("ROLL_LIMIT_DEG" in p for p in bad.problems)
     assert ap.mode_name(10, 1) == "AUTO" and ap.set_mode("LOITER").params[1] == 12
+    slow = ap.judge_parameters({"AIRSPEED_MIN": 10, "AIRSPEED_MAX": 30, "NAVL1_PERIOD": 15}, u.mission, vs)
+    assert slow.problems == [] and any("--tune-guidance" in n for n in slow.notes)  # advice, never a refusal
+    assert not any("NAVL1_PERIOD" in n for n in ap.judge_parameters({"AIRSPEED_MIN": 10, "AIRSPEED_MAX": 30, "NAVL1_PERIOD": 11},
+                                                                      u.mission, vs).notes)
 
 
 def test_an_early_no_space_is_booting_a_late_one_is_not():
