@@ -194,6 +194,8 @@ MIN_SPACING_M = {fw: r.min_spacing_m for fw, r in RULES.items()}
 #: SITL, missions/plane_sitl.yaml, still air: cross-track p95 25.6/19.4 m with 3 m, 21.5/15.8 m with 0.
 #: PX4 3 m (it switches at max(NAV_ACC_RAD, L1) anyway).
 ACCEPTANCE_RADIUS_M = {Firmware.ARDUPILOT: 0.0, Firmware.PX4: 3.0}
+#: The last timed waypoint's param2 (m) at most: the finish is flown through, not anticipated.
+FINISH_ACCEPTANCE_M = 3.0
 
 
 def acceptance_radius(opt: BuildOptions, fw: Firmware) -> float:
@@ -629,7 +631,11 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
         triggers.setdefault(c.trigger_index, []).append(c.airspeed_m_s)
     timed_seqs: list[int] = []
     for k, point in enumerate(speed.points):
-        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=acceptance_radius(opt, fw), p4=wp_yaw))
+        # the last point (q_N, the finish) at most 3 m: ArduPlane's anticipation would complete it up to
+        # min(WP_RADIUS, L1) early, before the next item (the end loiter), and cut the finish line
+        last = k == len(speed.points) - 1
+        reach = min(acceptance_radius(opt, fw) or FINISH_ACCEPTANCE_M, FINISH_ACCEPTANCE_M) if last else acceptance_radius(opt, fw)
+        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=reach, p4=wp_yaw))
         for air in triggers.get(k, []):
             items.change_speed(air)
     if abs(speed.commands[-1].airspeed_m_s - cruise_air) > 0.05:

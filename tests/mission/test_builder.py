@@ -101,7 +101,7 @@ def test_ardupilot_mission_of_a_straight_leg_is_home_takeoff_speed_hold_leadin_p
     assert m[3].param3 >= 80.0  # loiter radius, + = clockwise
     assert m[3].z == m[4].z == m[5].z  # hold and lead-in at the first point's height above home
     assert m[5].z == pytest.approx(120.0 + (400.0**2 + 600.0**2) / 2 / 6.37e6, abs=0.005)  # q0 = (-400, 600, 120): + d^2/2R
-    assert all(it.param2 == 0.0 for it in m[4:7])  # ArduPlane anticipates the turn (its own turn distance)
+    assert m[4].param2 == m[5].param2 == 0.0 and m[6].param2 == 3.0  # ArduPlane anticipates turns; the finish q_N is flown through
     assert [it.current for it in m] == [1] + [0] * 7
     assert b.release_seq == 4 and b.release.hold_seq == 3
     assert b.timed_seqs == (5, 6)
@@ -492,7 +492,7 @@ PAPER_ARDUPILOT = [
     ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.001),  # hold, r 80 clockwise
     ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 0, 0), 200.001),  # A: release seq 4; param2 0: own turn anticipation
     ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 0, 0), 200.001),  # q0 (t = 0)
-    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 0, 0), 200.017),  # qN (t = 20 s); +d^2/2R at 461 m
+    ("NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 3, 0, 0), 200.017),  # qN, the finish: 3 m (t = 20 s); +d^2/2R at 461 m
     ("DO_CHANGE_SPEED", "MISSION", 0, (0, 22.0, -1, 0), 0.0),  # back to cruise_speed
     ("NAV_LOITER_UNLIM", "GLOBAL_RELATIVE_ALT_INT", 0, (0, 0, 80, 0), 200.017),  # end: loiter
 ]
