@@ -8,7 +8,7 @@ the synchronized start is kept)}.  Every figure is measured from the
 bench's own recording on each simulator's second port, on one timeline
 (see sitl_tests/harness.py ``judge``), from the start passes to the end.
 
-    MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py [--speedup 5] [--cases still,wind] [--json out.json]
+    MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py [--speedup 5] [--cases still,wind] [--tune-guidance 11] [--json out.json]
     MAVPLAN_PX4=/path/to/px4 python bench/fly_bench.py --cases px4 [--px4-speed-factor 4]
 
 Case ``px4``: missions/px4_sitl.yaml flown in PX4 SITL (SIH fixed wing, one
@@ -54,6 +54,8 @@ def main() -> int:
     ap.add_argument("--px4-speed-factor", type=int, default=4)
     ap.add_argument("--cases", default="still,wind")
     ap.add_argument("--modes", default="clock keeping,missions alone")
+    ap.add_argument("--tune-guidance", type=float, default=None, metavar="SECONDS",
+                    help="pass --tune-guidance SECONDS to mavplan fly (NAVL1_PERIOD for the flights)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--work", type=Path, default=None, help="keep plans, flights and simulator logs here")
     args = ap.parse_args()
@@ -83,14 +85,15 @@ def main() -> int:
                 work = Path(tmp) / f"{case}_{mode.replace(' ', '_')}"
                 started = time.monotonic()
                 try:
+                    tune = [] if args.tune_guidance is None else ["--tune-guidance", f"{args.tune_guidance:g}"]
                     if case in PX4_CASES:
                         assert px4 is not None
-                        ev, report, _ = fly_px4_and_judge(px4, plans["px4_sitl"], work, CASES[case] + MODES[mode],
-                                                          speed_factor=args.px4_speed_factor)
+                        ev, report, proc = fly_px4_and_judge(px4, plans["px4_sitl"], work, CASES[case] + MODES[mode],
+                                                             speed_factor=args.px4_speed_factor)
                     else:
                         assert paths is not None
-                        ev, report, _ = fly_and_judge(paths, plans["plane_sitl"], work, CASES[case] + MODES[mode],
-                                                      speedup=args.speedup)
+                        ev, report, proc = fly_and_judge(paths, plans["plane_sitl"], work,
+                                                         CASES[case] + MODES[mode] + tune, speedup=args.speedup)
                 except AssertionError as exc:
                     console.print(f"{case} / {mode}: flight failed: {str(exc)[:2000]}")
                     continue
@@ -103,6 +106,10 @@ def main() -> int:
                                  "throughput_planned": ev["throughput_planned_bits_per_hz"],
                                  "throughput_realized": ev["throughput_realized_bits_per_hz"]})
                 console.print(f"{case} / {mode}: flown in {wall:.0f} s wall")
+                out_text = proc if isinstance(proc, str) else (proc.stdout or "")  # PX4's harness returns the text
+                for line in out_text.splitlines():
+                    if "NAVL1_PERIOD" in line:
+                        console.print("  " + line.strip(), highlight=False)
     table = Table(title="mavplan fly in SITL (ArduPlane: missions/plane_sitl.yaml, px4: missions/px4_sitl.yaml "
                         "in PX4 SIH; bench's own recording)")
     for col in ("case", "mode", "UAV", "x-track med/p95/max m", "clock err med/p95 m", "arrival s",

@@ -91,15 +91,17 @@ point or segment from its flown leg (an upper bound of the two-sided distance
 of the polylines).
 
 Waypoint spacing and acceptance: ArduPlane completes a waypoint inside
-param2 (set small, ``acceptance_radius_m`` = 3 m, so it does not turn tens of
-metres early) or on crossing the line through the waypoint perpendicular to
-the leg, so close waypoints are completed in order (SITL: all of 50 at 25 m).
-The trade-off: param2 > 0 replaces ArduPlane's own anticipation
-``min(WP_RADIUS, L1) x turn / 90 deg`` (11 m for a 20-degree turn), so with
-3 m it starts each turn at the waypoint and overshoots by about
-``R (1 - cos turn)`` on the outside (5 m for 20 degrees at R = 80 m) instead
-of cutting the corner by a similar amount; ``acceptance_radius_m=0`` gives the
-firmware default back.
+param2 or on crossing the line through the waypoint perpendicular to the leg,
+so close waypoints are completed in order (SITL: all of 50 at 25 m).  With
+param2 = 0 (the ArduPilot default of ``acceptance_radius_m``,
+:data:`ARDUPILOT_ACCEPTANCE_RADIUS_M`) it uses its own turn anticipation
+``min(WP_RADIUS, L1) x turn / 90 deg`` (11 m for a 20-degree turn) and starts
+the turn before the corner; a small param2 (3 m, the former default) starts
+each turn at the waypoint and overshoots by about ``R (1 - cos turn)`` on the
+outside.  SITL (missions/plane_sitl.yaml, still air, bench/fly_bench.py):
+cross-track p95 25.6/19.4 m with 3 m, 21.5/15.8 m with 0.  The finish q_N
+keeps at most :data:`FINISH_ACCEPTANCE_M`, so it is flown through rather than
+completed early before the end loiter.
 PX4 switches to the next waypoint when it comes within its *switch distance*
 of the current one: NAV_ACC_RAD in PX4 v1.15-v1.17 (the NPFG switch distance
 is computed but not used for fixed wings there, upstream PR #27571), whatever
@@ -203,6 +205,10 @@ RULES = {
 #: missions at 15-18 m/s (about NPFG's own switch distance there; the stock default is 10 m, which
 #: overshoots 90-degree corners by ~30 m).  ``mavplan fly`` reads the vehicle's NAV_ACC_RAD instead.
 PX4_SWITCH_DISTANCE_M = 40.0
+#: ArduPilot's NAV_WAYPOINT param2 (m) when none is given: 0, ArduPlane's own turn anticipation.
+ARDUPILOT_ACCEPTANCE_RADIUS_M = 0.0
+#: ArduPilot's last timed waypoint's param2 (m) at most: the finish is flown through, not anticipated.
+FINISH_ACCEPTANCE_M = 3.0
 #: The item limit and minimum spacing per firmware (the defaults of ``max_items`` / ``min_spacing_m``).
 MAX_ITEMS = {fw: r.max_items for fw, r in RULES.items()}
 MIN_SPACING_M = {fw: r.min_spacing_m for fw, r in RULES.items()}
@@ -396,7 +402,7 @@ class BuildOptions:
     tolerance_m: float = 5.0
     time_tolerance_s: float | None = None  # None: a quarter slot (a dropped point's clock error at one speed)
     min_spacing_m: float | None = None  # None: MIN_SPACING_M[firmware]
-    acceptance_radius_m: float = 3.0  # NAV_WAYPOINT param2 (ArduPilot)
+    acceptance_radius_m: float | None = None  # ArduPilot NAV_WAYPOINT param2; None: ARDUPILOT_ACCEPTANCE_RADIUS_M
     switch_distance_m: float | None = None  # PX4: NAV_ACC_RAD (m); None: PX4_SWITCH_DISTANCE_M
     groundspeed_ratio: float = 1.0
     speed_step_m_s: float = 2.0
@@ -425,7 +431,7 @@ class BuildOptions:
             out.append(Problem("landing_slope_deg", self.landing_slope_deg, "a glide slope in (0, 15) deg"))
         if not 0 <= self.takeoff_pitch_deg <= 45:
             out.append(Problem("takeoff_pitch_deg", self.takeoff_pitch_deg, "a pitch in [0, 45] deg"))
-        if self.acceptance_radius_m > 255:
+        if self.acceptance_radius_m is not None and self.acceptance_radius_m > 255:
             out.append(Problem("acceptance_radius_m", self.acceptance_radius_m, "<= 255 m (ArduPilot stores one byte)"))
         if self.switch_distance_m is not None and self.switch_distance_m > 1000:
             out.append(Problem("switch_distance_m", self.switch_distance_m, "a switch distance <= 1000 m (PX4 NAV_ACC_RAD)"))
@@ -445,7 +451,7 @@ def _waypoint_param2(fw: Firmware, opt: BuildOptions) -> float:
     """
     if fw is Firmware.PX4:
         return PX4_SWITCH_DISTANCE_M if opt.switch_distance_m is None else float(opt.switch_distance_m)
-    return opt.acceptance_radius_m
+    return ARDUPILOT_ACCEPTANCE_RADIUS_M if opt.acceptance_radius_m is None else float(opt.acceptance_radius_m)
 
 
 @dataclass
@@ -519,7 +525,7 @@ def _landing(items: _ItemList, fw: Firmware, end_enu: np.ndarray, home: np.ndarr
         descend = approach + 3.0 * radius * u_dir
         start = items.nav(mavlink.MAV_CMD_DO_LAND_START, approach, z=h_a)
         items.nav(mavlink.MAV_CMD_NAV_LOITER_TO_ALT, descend, p2=radius, z=h_a)
-        items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, approach, p2=opt.acceptance_radius_m, z=h_a)
+        items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, approach, p2=_waypoint_param2(fw, opt), z=h_a)
         items.nav(mavlink.MAV_CMD_NAV_LAND, touchdown, z=0.0)
         geometry.add_polyline("landing", np.array([end_enu, descend]))
         geometry.circles.append(("landing loiter", descend, radius))
@@ -663,7 +669,12 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
         triggers.setdefault(c.trigger_index, []).append(c.airspeed_m_s)
     timed_seqs: list[int] = []
     for k, point in enumerate(speed.points):
-        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=wp_p2, p4=wp_yaw))
+        reach = wp_p2
+        if fw is Firmware.ARDUPILOT and k == len(speed.points) - 1:
+            # the finish q_N at most 3 m: ArduPlane's anticipation would complete it up to
+            # min(WP_RADIUS, L1) early, before the next item (the end loiter), and cut the finish line
+            reach = min(wp_p2 or FINISH_ACCEPTANCE_M, FINISH_ACCEPTANCE_M)
+        timed_seqs.append(items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, point, p2=reach, p4=wp_yaw))
         for air in triggers.get(k, []):
             items.change_speed(air)
     run_out = _px4_run_out(speed.points, wp_p2) if fw is Firmware.PX4 else None

@@ -118,7 +118,7 @@ def export_solution(
     scenario's ``vehicle.groundspeed_ratio``.
 
     ``acceptance_radius_m`` (m) is how far before a waypoint the vehicle counts it reached:
-    ArduPilot's NAV_WAYPOINT param2 (default 3 m), PX4's switch distance NAV_ACC_RAD (default
+    ArduPilot's NAV_WAYPOINT param2 (default 0, its own turn anticipation), PX4's switch distance NAV_ACC_RAD (default
     :data:`mavplan.mission.builder.PX4_SWITCH_DISTANCE_M`, 40 m; give the vehicle's value).
     """
     from mavplan.mission.builder import build_vehicle_plans
