@@ -219,7 +219,9 @@ class Vehicle:
         t.messages += 1
         if kind == "GLOBAL_POSITION_INT":
             boot = msg.time_boot_ms / 1000.0
-            if msg.lat == 0 and msg.lon == 0:  # no position yet (before the first fix)
+            if (msg.lat == 0 and msg.lon == 0) or (t.gps_fix or 0) < 3:
+                # no position before the first 3-D fix: ArduPlane SITL reports made-up positions thousands of
+                # kilometres away (and 10,000 km down) in its first seconds, before its GPS and EKF are up
                 return
             self.clock.add(wall, boot)
             e, n, u = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.origin)
