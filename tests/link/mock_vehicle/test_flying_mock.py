@@ -74,6 +74,7 @@ class Flight:
     messages: list[tuple[float, object]] = field(default_factory=list)
     acks: dict[str, int] = field(default_factory=dict)  # label -> MAV_RESULT
     marks: dict[str, int] = field(default_factory=dict)  # label -> time_boot_ms when it happened
+    positions: dict[str, int] = field(default_factory=dict)  # label -> index in messages when it happened
     params: dict[str, float] = field(default_factory=dict)
 
     def of(self, name: str) -> list:
@@ -81,6 +82,15 @@ class Flight:
 
     def texts(self) -> list[str]:
         return [m.text for m in self.of("STATUSTEXT")]
+
+    def received(self, name: str, start: str, end: str | None = None) -> list:
+        """Messages `name` received after the mark `start` (and before `end`), by arrival order.
+
+        Untimed messages (MISSION_CURRENT has no time_boot_ms) that arrived just before a mark share
+        its clock value, so for them arrival order, not the vehicle's clock, says what came after.
+        """
+        stop = self.positions[end] if end is not None else len(self.messages)
+        return [m for _, m in self.messages[self.positions[start]:stop] if m.get_type() == name]
 
     def between(self, name: str, start_ms: int, end_ms: int | None = None) -> list:
         out, clock = [], 0
@@ -125,8 +135,13 @@ class Gcs:
         ack = self.pump(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout=3)
         assert ack is not None, f"no COMMAND_ACK for {label}"
         self.flight.acks[label] = ack.result
-        self.flight.marks[label] = self.boot_ms
+        self.mark(label)
         return ack.result
+
+    def mark(self, label: str) -> None:
+        """Note that `label` happened now: on the vehicle's clock and in the order of arrival."""
+        self.flight.marks[label] = self.boot_ms
+        self.flight.positions[label] = len(self.flight.messages)
 
     def param(self, name: str) -> float:
         self.link.send("param_request_read", SYSID, 1, name.encode(), -1)
@@ -165,36 +180,36 @@ def fly(firmware: Firmware) -> Flight:
                 gcs.command("mode AUTO", C.MAV_CMD_DO_SET_MODE, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_AUTO, PX4_MISSION)
             for attempt in range(200):
                 if gcs.command(f"arm {attempt}", C.MAV_CMD_COMPONENT_ARM_DISARM, 1) == C.MAV_RESULT_ACCEPTED:
-                    flight.marks["armed"] = gcs.boot_ms
+                    gcs.mark("armed")
                     break
                 gcs.wait_sim(1.0)
             got = gcs.pump(lambda m: m.get_type() == "MISSION_CURRENT" and m.seq == release.hold_seq, timeout=20)
             assert got is not None, "never reached the hold"
-            flight.marks["hold"] = gcs.boot_ms
+            gcs.mark("hold")
             gcs.wait_sim(150.0)  # the hold circle is ~1.8 km from home
             gcs.command("speed 45", C.MAV_CMD_DO_CHANGE_SPEED, 0, 45, -1)
             gcs.command("speed int", C.MAV_CMD_DO_CHANGE_SPEED, 0, 16, -1, as_int=True)
             gcs.command("speed 16", C.MAV_CMD_DO_CHANGE_SPEED, 0, 16, -1)
             gcs.command("speed 5", C.MAV_CMD_DO_CHANGE_SPEED, 0, 5, -1)  # below the minimum airspeed
             gcs.wait_sim(30.0)
-            flight.marks["speed settled"] = gcs.boot_ms
+            gcs.mark("speed settled")
             gcs.command("set current hold", C.MAV_CMD_DO_SET_MISSION_CURRENT, release.hold_seq)
             gcs.wait_sim(2.0)
-            flight.marks["release"] = gcs.boot_ms
+            gcs.mark("release")
             gcs.link.send("mission_set_current", SYSID, 1, release.release_seq)
             last_timed = built.timed_seqs[-1]
             end = gcs.pump(lambda m: m.get_type() == "MISSION_CURRENT" and m.seq > last_timed, timeout=30)
             assert end is not None, "never got past the last timed waypoint"
-            flight.marks["end"] = gcs.boot_ms
+            gcs.mark("end")
             if firmware is AP:  # wind on the end hold
                 gcs.wait_sim(30.0)
-                flight.marks["calm"] = gcs.boot_ms
+                gcs.mark("calm")
                 for name, value in (("SIM_WIND_DIR", 270.0), ("SIM_WIND_SPD", 8.0)):
                     gcs.link.send("param_set", SYSID, 1, name.encode(), value, C.MAV_PARAM_TYPE_REAL32)
                 gcs.wait_sim(10.0)
-                flight.marks["windy"] = gcs.boot_ms
+                gcs.mark("windy")
                 gcs.wait_sim(60.0)
-                flight.marks["windy end"] = gcs.boot_ms
+                gcs.mark("windy end")
         finally:
             gcs.link.close()
     return flight
@@ -273,7 +288,7 @@ def test_hold_circles_at_its_radius_until_released(flight):
     assert late, "no positions in the hold"
     dists = [math.hypot(*(np.subtract(frame.to_ne(m.lat / 1e7, m.lon / 1e7), (cn, ce)))) for m in late]
     assert min(dists) > 0.8 * r.hold_radius_m and max(dists) < 1.2 * r.hold_radius_m
-    currents = {m.seq for m in flight.between("MISSION_CURRENT", flight.marks["hold"], flight.marks["release"])}
+    currents = {m.seq for m in flight.received("MISSION_CURRENT", "hold", "release")}
     assert currents == {r.hold_seq}
 
 
@@ -308,7 +323,7 @@ def test_set_mission_current_command_is_accepted_by_ardupilot_and_unsupported_by
 
 
 def test_release_by_mission_set_current_sequences_every_timed_waypoint_in_order(flight):
-    seen = [m.seq for m in flight.between("MISSION_CURRENT", flight.marks["release"])]
+    seen = [m.seq for m in flight.received("MISSION_CURRENT", "release")]
     order = list(dict.fromkeys(seen))
     timed = list(flight.built.timed_seqs)
     flown = [s for s in order if s in set(timed)]
