@@ -17,7 +17,7 @@ import numpy as np
 
 from mavplan.errors import JobError
 from mavplan.optimize.feasibility import link_quality, true_throughput
-from mavplan.optimize.init import InitialPoint, initial_point
+from mavplan.optimize.init import InitialPoint, initial_point, visit_starts
 from mavplan.optimize.schedule import schedule_and_power
 from mavplan.optimize.trajectory import TRUST_INITIAL_M, TrajectoryProblem
 from mavplan.scenario import Scenario
@@ -37,6 +37,7 @@ JOINT_SCA_STEPS = 3
 # pursuit 1214.3 bit/Hz.
 MULTISTART_MAX_LINKS = 2000
 ALTERNATIVE_STARTS = ("loiter", "pursuit")
+VISIT_STARTS = 1
 
 
 @dataclass
@@ -61,22 +62,16 @@ def run_scheme(
     start = initial_point(s)
     problem = TrajectoryProblem(s) if scheme != "no-opt" else None
     best = _run_from(s, scheme, start, problem, on_iteration, max_iterations, t_start)
-    if scheme == "joint" and problem is not None and s.limits.v_min > 0 and s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS:
+    if scheme == "joint" and problem is not None and s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS:
         tried = [f"straight {best.value:.4g}"]
-        for kind in ALTERNATIVE_STARTS:
-            try:
-                other_start = initial_point(s, loiter_at_gts=kind if kind == "pursuit" else True)
-            except JobError:
-                continue
-            if not any("ground terminals" in note for note in other_start.notes):
-                continue  # no UAV got the alternative path: the same start again
+        for kind, other_start in _alternative_starts(s):
             problem.trust_m = TRUST_INITIAL_M
             other = _run_from(s, scheme, other_start, problem, None, max_iterations, t_start)
             tried.append(f"{kind} {other.value:.4g}")
             if other.value > best.value:
                 best = other
         if len(tried) > 1:
-            best.notes.append("fixed-wing starts tried (bit/Hz): " + ", ".join(tried) + "; the best is kept")
+            best.notes.append("starts tried (bit/Hz): " + ", ".join(tried) + "; the best is kept")
     q, schedule, power = best.q, best.schedule, best.power
     history, notes, converged = best.history, best.notes, best.converged
     if problem is not None:
@@ -114,6 +109,22 @@ def run_scheme(
         notes=notes,
         converged=converged,
     )
+
+
+def _alternative_starts(s: Scenario) -> list[tuple[str, InitialPoint]]:
+    """The other starts of the joint scheme: loiter and pursuit paths for fixed wings, visit paths for rotary wings."""
+    out: list[tuple[str, InitialPoint]] = []
+    if s.limits.v_min > 0:
+        for kind in ALTERNATIVE_STARTS:
+            try:
+                other_start = initial_point(s, loiter_at_gts=kind if kind == "pursuit" else True)
+            except JobError:
+                continue
+            if any("ground terminals" in note for note in other_start.notes):  # else no UAV got the alternative path
+                out.append((kind, other_start))
+    else:
+        out += [("visit", start) for _, start in visit_starts(s, VISIT_STARTS)]
+    return out
 
 
 def _run_from(

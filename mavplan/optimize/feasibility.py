@@ -13,6 +13,9 @@ from mavplan.scenario import Scenario
 
 DIST_TOL_M = 1e-5  # metres, for lengths and distances
 ANGLE_TOL_DEG = 1e-4  # degrees
+# A horizontal step shorter than this has no direction for C6 (the checker skips turns at steps under its
+# 1e-3 m length tolerance); a solver leaves ~1e-7 m of noise in a hover step, whose "direction" is random.
+TINY_TURN_STEP_M = 1e-4
 
 
 def constraint_violations(s: Scenario, trajectories: np.ndarray, dist_tol: float = DIST_TOL_M) -> list[str]:
@@ -34,7 +37,7 @@ def constraint_violations(s: Scenario, trajectories: np.ndarray, dist_tol: float
     if z.min() < lim.h_min - dist_tol or z.max() > lim.h_max + dist_tol:
         out.append(f"C3: altitude range [{z.min():.4f}, {z.max():.4f}] outside [{lim.h_min:g}, {lim.h_max:g}] m")
     if lim.has_turn_limit and q.shape[1] > 2:
-        turn = model.turn_angles_deg(q)
+        turn = model.turn_angles_deg(q, min_step_m=TINY_TURN_STEP_M)
         if turn.max() > lim.turn_max_deg + ANGLE_TOL_DEG:
             out.append(f"C6: a turn of {turn.max():.5f} deg > {lim.turn_max_deg:g} deg")
     if lim.has_climb_limit:

@@ -21,6 +21,7 @@ point is a :class:`~mavplan.errors.JobError`, never silently used.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -37,6 +38,8 @@ _RAMP_USE = 0.9  # fraction of the allowed climb per slot a tent ramp may use
 _FALLBACK_FACTOR = 1.05  # when 1.25 d_min does not fit the altitude band, separate by this multiple of d_min
 _SPLIT_SHARES = (0.5, 0.3, 0.7, 0.1, 0.9)
 _LOITER_SPEED_USE = 0.9  # the loiter start flies its line at this fraction of v_max
+_VISIT_SPEED_USE = 0.9  # the visit start flies its legs at this fraction of v_max
+_ASSOCIATION_CANDIDATES = 400  # associations scored for the visit starts
 _PURSUIT_SPEEDS = 200  # speeds tried by the pursuit start  # share of the gap the raised UAV takes when both move
 
 
@@ -260,6 +263,118 @@ def pursuit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
         if not constraint_violations_single(s, path):
             return path
     return None
+
+
+def visit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
+    """Waypoints (N+1, 3) of a rotary-wing UAV ``u`` (``v_min = 0``) that flies over its ground terminals ``gts``.
+
+    Straight legs at ``_VISIT_SPEED_USE * v_max`` from the start to each terminal in turn and on to the
+    end, hovering over each terminal for an equal share of the slots the legs leave (at least one,
+    so every corner is a stop and C6 holds).  The altitude changes with the horizontal distance flown
+    (none while hovering, C7).  The straight-line start lets the trajectory step pull a path only
+    towards the terminals the first schedule gives it; this start realizes another association in
+    the geometry itself.  None when the legs do not fit in ``T`` or a single-UAV constraint breaks.
+    """
+    lim = s.limits
+    n_slots, dt = s.n_slots, s.slot_s
+    if not gts or lim.v_min > 0:
+        return None
+    start, end = np.asarray(s.starts[u], float), np.asarray(s.ends[u], float)
+    points = [start[:2]] + [np.asarray(s.gt_positions[g][:2], float) for g in gts] + [end[:2]]
+    step = _VISIT_SPEED_USE * lim.v_max * dt
+    legs = [max(1, math.ceil(float(np.linalg.norm(b - a)) / step)) for a, b in zip(points[:-1], points[1:], strict=True)]
+    spare = n_slots - sum(legs)
+    if spare < len(gts):
+        return None
+    hover = [spare // len(gts) + (1 if i < spare % len(gts) else 0) for i in range(len(gts))]
+    xy = [points[0]]
+    for i, (a, b) in enumerate(zip(points[:-1], points[1:], strict=True)):
+        xy += [a + (b - a) * j / legs[i] for j in range(1, legs[i] + 1)]
+        if i < len(gts):
+            xy += [b] * hover[i]
+    xy_arr = np.asarray(xy)
+    flown = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy_arr, axis=0), axis=1))])
+    z = start[2] + (end[2] - start[2]) * flown / max(float(flown[-1]), 1e-9)
+    path = np.column_stack([xy_arr, z])
+    path[-1] = end
+    return None if constraint_violations_single(s, path) else path
+
+
+def association_candidates(s: Scenario, limit: int = _ASSOCIATION_CANDIDATES) -> list[tuple[tuple[int, ...], ...]]:
+    """Associations to try as starts: per UAV an ordered tuple of ground terminals, each terminal to one UAV.
+
+    Every assignment and order when there are at most ``limit`` of them (2 UAVs, 4 terminals: 120),
+    else a seeded random sample of ``limit`` (deterministic).
+    """
+    U, K = s.n_uavs, s.n_gts
+    if math.factorial(K) * math.comb(K + U - 1, U - 1) <= limit:  # ordered lists of K distinct terminals
+        return [
+            orders
+            for owners in itertools.product(range(U), repeat=K)
+            for orders in itertools.product(*(itertools.permutations([k for k in range(K) if owners[k] == u]) for u in range(U)))
+        ]
+    rng = np.random.default_rng(0)
+    seen: set[tuple[tuple[int, ...], ...]] = set()
+    for _ in range(50 * limit):
+        if len(seen) >= limit:
+            break
+        owners, perm = rng.integers(0, U, size=K), rng.permutation(K)
+        seen.add(tuple(tuple(int(k) for k in perm if owners[k] == u) for u in range(U)))
+    return sorted(seen)
+
+
+def visit_starts(s: Scenario, count: int) -> list[tuple[float, InitialPoint]]:
+    """The ``count`` best rotary-wing visit starts (:func:`visit_path`) over :func:`association_candidates`.
+
+    Each candidate is scored by its true objective after the exact schedule-and-power block
+    (no SCA solve, milliseconds each); the start carries that schedule and those powers.
+    Returns ``(bit/Hz, start)`` pairs, best first; empty for fixed wings.
+    """
+    from mavplan.optimize.feasibility import link_quality
+    from mavplan.optimize.schedule import schedule_and_power
+
+    if s.limits.v_min > 0 or not s.n_gts:
+        return []
+    scored: list[tuple[float, InitialPoint]] = []
+    cache: dict[tuple[int, tuple[int, ...]], np.ndarray | None] = {}
+    p_mean = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
+    for cand in association_candidates(s):
+        paths = []
+        for u, gts in enumerate(cand):
+            key = (u, gts)
+            if key not in cache:
+                cache[key] = visit_path(s, u, list(gts)) if gts else single_uav_path(s, u)[0]
+            paths.append(cache[key])
+        if any(p is None for p in paths):
+            continue
+        try:
+            q, _ = separate_paths(s, np.array(paths))
+        except JobError:
+            continue
+        if constraint_violations(s, q):
+            continue
+        schedule = _visit_schedule(s, cand)
+        update = schedule_and_power(link_quality(s, q), schedule, p_mean, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
+        described = ", ".join(f"{s.uav_names[u]}: {[s.gt_names[k] for k in gts]}" for u, gts in enumerate(cand))
+        note = f"initial paths fly over the ground terminals ({described}) and hover there"
+        scored.append((update.throughput, InitialPoint(q, update.schedule, update.power_w, [note])))
+    scored.sort(key=lambda item: -item[0])
+    return scored[:count]
+
+
+def _visit_schedule(s: Scenario, cand: tuple[tuple[int, ...], ...]) -> np.ndarray:
+    """Each UAV's terminals over equal contiguous shares of the slots (C4: later UAVs yield)."""
+    schedule = np.full((s.n_slots, s.n_uavs), NO_GT, dtype=int)
+    for u, gts in enumerate(cand):
+        for i, k in enumerate(gts):
+            lo, hi = (i * s.n_slots) // len(gts), ((i + 1) * s.n_slots) // len(gts)
+            schedule[lo:hi, u] = k
+    for n in range(s.n_slots):
+        row = schedule[n]
+        for u in range(s.n_uavs):
+            if row[u] != NO_GT and row[u] in row[:u]:
+                row[u] = NO_GT
+    return schedule
 
 
 def constraint_violations_single(s: Scenario, path: np.ndarray) -> bool:

@@ -14,8 +14,9 @@ from mavplan import model
 from mavplan.errors import InputError
 from mavplan.model import NO_GT
 from mavplan.optimize import optimize
+from mavplan.optimize.bcd import VISIT_STARTS
 from mavplan.optimize.feasibility import constraint_violations, true_throughput
-from mavplan.optimize.init import initial_point
+from mavplan.optimize.init import initial_point, visit_starts
 
 
 @pytest.fixture(scope="module")
@@ -74,8 +75,10 @@ def test_larger_uncertainty_lowers_the_worst_case_throughput(plans):
 def test_history_starts_at_the_initial_point_rises_monotonically_and_converges(plans):
     for name, (scenario, solution) in plans.items():
         values = [h.throughput_bits_per_hz for h in solution.history]
-        start = initial_point(scenario)
-        assert values[0] == pytest.approx(true_throughput(scenario, start.trajectories, start.schedule, start.power_w)), name
+        # the kept run starts at the straight-line initial point or (joint) at one of the visit starts
+        starts = [initial_point(scenario)] + ([st for _, st in visit_starts(scenario, VISIT_STARTS)] if name not in ("no-opt", "only-traj") else [])
+        values0 = [true_throughput(scenario, st.trajectories, st.schedule, st.power_w) for st in starts]
+        assert any(values[0] == pytest.approx(v0, rel=1e-12) for v0 in values0), name
         assert all(b >= a for a, b in zip(values, values[1:])), name
         assert solution.converged, name
         if name != "no-opt":
@@ -95,12 +98,13 @@ def test_uavs_descend_to_h_min_over_their_ground_terminals(plans):
             and np.linalg.norm(q[u, n + 1, :2] - scenario.gt_positions[served[n], :2]) < 50.0
         ]
         assert len(near) >= 5
-        assert np.mean(q[u, [n + 1 for n in near], 2]) < scenario.limits.h_min + 5.0
+        assert np.median(q[u, [n + 1 for n in near], 2]) < scenario.limits.h_min + 5.0  # some arrive descending
 
 
 def test_angle_limits_smooth_the_paths(plans):
-    joint = model.turn_angles_deg(plans["joint"][1].trajectories).max()
-    free = model.turn_angles_deg(plans["no-angle"][1].trajectories).max()
+    # steps shorter than the checker's 1e-3 m length tolerance (solver noise in a hover) have no direction
+    joint = model.turn_angles_deg(plans["joint"][1].trajectories, min_step_m=1e-3).max()
+    free = model.turn_angles_deg(plans["no-angle"][1].trajectories, min_step_m=1e-3).max()
     assert joint <= 45.0 + 1e-4 < free
 
 
@@ -108,10 +112,11 @@ def test_solution_reports_solver_figures_notes_and_the_scenario(plans, paper):
     scenario, solution = plans["joint"]
     solver = solution.solver
     assert solver["name"] == "CLARABEL"
-    assert solver["solves"] == sum(h.sca_steps for h in solution.history)
+    assert solver["solves"] >= sum(h.sca_steps for h in solution.history)  # the kept run's, plus the other starts'
+    assert any(note.startswith("starts tried") for note in solution.notes)
     assert 0 < solver["seconds"] < solver["wall_seconds"]
     assert solver["statuses"].get("optimal", 0) >= 1
-    assert any(note.startswith("initial paths separated") for note in solution.notes)
+    assert any(note.startswith("initial paths") for note in solution.notes)
     assert solution.scenario_document == paper.document
     assert solution.trajectories.shape == (2, 41, 3) and solution.power_w.shape == (4, 40)
 
@@ -186,9 +191,9 @@ def test_fixed_wings_keep_the_best_plan_of_the_straight_loiter_and_pursuit_start
     from mavplan.optimize.bcd import run_scheme
 
     solution = run_scheme(fixed_wing, "joint")
-    note = next(n for n in solution.notes if n.startswith("fixed-wing starts tried"))
+    note = next(n for n in solution.notes if n.startswith("starts tried"))
     values = [float(v) for v in re.findall(r"(?:straight|loiter|pursuit) ([0-9.eE+-]+)", note)]
-    assert len(values) >= 2 and note.startswith("fixed-wing starts tried (bit/Hz): straight")
+    assert len(values) >= 2 and note.startswith("starts tried (bit/Hz): straight")
     # the note prints 4 significant digits
     assert solution.throughput_bits_per_hz == pytest.approx(max(values), rel=1e-3)
     assert check_solution(solution, fixed_wing).feasible
