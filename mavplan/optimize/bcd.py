@@ -28,6 +28,12 @@ from mavplan.solution import IterationRecord, Solution
 # local optimum.  Measured on missions/paper.yaml (bit/Hz, joint / no angle): 1 step 53.3 / 53.7,
 # 2: 54.1 / 54.1, 3: 54.2 / 54.2, 5: 54.1 / 54.1, 10: 53.9 / 53.9.  scenario.solver.sca_steps stays the cap.
 JOINT_SCA_STEPS = 3
+# On the large (re-canonicalizing) path a fixed wing's SCA steps are each bounded by the surrogates'
+# geometry, so every step gains about as much as the last, and the schedule and powers (milliseconds per
+# slot) are refreshed after every step.  Measured on missions/mission10min.yaml (bit/Hz after SCA solves):
+# 3 steps per iteration 19535.5 after 39 solves (14 iterations); 1 step: 18441 after 14, 19145 after 20,
+# 19538 after 30.
+LARGE_JOINT_SCA_STEPS = 1
 
 
 # Fixed wings (v_min > 0): the optimum flies over or circles near its terminals, which SCA cannot reach
@@ -61,8 +67,11 @@ def run_scheme(
     t_start = time.perf_counter()
     start = initial_point(s)
     problem = TrajectoryProblem(s) if scheme != "no-opt" else None
+    large = s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS
+    if scheme == "joint" and large and s.limits.v_min > 0:
+        start = _better_start(s, start)
     best = _run_from(s, scheme, start, problem, on_iteration, max_iterations, t_start)
-    if scheme == "joint" and problem is not None and s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS:
+    if scheme == "joint" and problem is not None and not large:
         tried = [f"straight {best.value:.4g}"]
         for kind, other_start in _alternative_starts(s):
             problem.trust_m = TRUST_INITIAL_M
@@ -111,6 +120,25 @@ def run_scheme(
     )
 
 
+def _better_start(s: Scenario, straight: InitialPoint) -> InitialPoint:
+    """For a large fixed-wing problem (one start only): the loiter start when it is better on the true objective.
+
+    Measured on missions/mission10min.yaml: straight start 6724 bit/Hz, 15651 after 4 SCA solves and 19535
+    after 39; loiter start 10043, 19500 after 4 solves.
+    """
+    try:
+        loiter = initial_point(s, loiter_at_gts=True)
+    except JobError:
+        return straight
+    if not any("ground terminals" in note for note in loiter.notes):
+        return straight
+    value = true_throughput(s, loiter.trajectories, loiter.schedule, loiter.power_w)
+    if value > true_throughput(s, straight.trajectories, straight.schedule, straight.power_w):
+        loiter.notes.append(f"the loiter start ({value:.6g} bit/Hz) is kept: better than the straight lines")
+        return loiter
+    return straight
+
+
 def _alternative_starts(s: Scenario) -> list[tuple[str, InitialPoint]]:
     """The other starts of the joint scheme: loiter and pursuit paths for fixed wings, visit paths for rotary wings."""
     out: list[tuple[str, InitialPoint]] = []
@@ -156,7 +184,8 @@ def _run_from(
             def objective(traj, schedule=schedule, power=power):
                 return true_throughput(s, traj, schedule, power)
 
-            steps_cap = s.solver.sca_steps if scheme != "joint" else min(s.solver.sca_steps, JOINT_SCA_STEPS)
+            joint_steps = JOINT_SCA_STEPS if problem.use_dpp else LARGE_JOINT_SCA_STEPS
+            steps_cap = s.solver.sca_steps if scheme != "joint" else min(s.solver.sca_steps, joint_steps)
             q, value, taken = problem.improve(q, schedule, power, objective, steps_cap, s.solver.tolerance)
             if scheme == "joint":
                 update = schedule_and_power(

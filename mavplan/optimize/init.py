@@ -265,13 +265,14 @@ def pursuit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
     return None
 
 
-def visit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
+def visit_path(s: Scenario, u: int, gts: list[int], descend: bool = True) -> np.ndarray | None:
     """Waypoints (N+1, 3) of a rotary-wing UAV ``u`` (``v_min = 0``) that flies over its ground terminals ``gts``.
 
     Straight legs at ``_VISIT_SPEED_USE * v_max`` from the start to each terminal in turn and on to the
     end, hovering over each terminal for an equal share of the slots the legs leave (at least one,
     so every corner is a stop and C6 holds).  The altitude changes with the horizontal distance flown
-    (none while hovering, C7).  The straight-line start lets the trajectory step pull a path only
+    (none while hovering, C7): with ``descend``, down to ``h_min`` over the terminals where the climb
+    limit allows, else linear in the distance flown.  The straight-line start lets the trajectory step pull a path only
     towards the terminals the first schedule gives it; this start realizes another association in
     the geometry itself.  None when the legs do not fit in ``T`` or a single-UAV constraint breaks.
     """
@@ -281,21 +282,32 @@ def visit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
         return None
     start, end = np.asarray(s.starts[u], float), np.asarray(s.ends[u], float)
     points = [start[:2]] + [np.asarray(s.gt_positions[g][:2], float) for g in gts] + [end[:2]]
+    # hover at h_min (the optimum descends over its terminals) where the climb limit lets the legs get there
+    tan_phi = math.tan(math.radians(lim.climb_max_deg)) * _RAMP_USE if lim.has_climb_limit else math.inf
+    levels = [float(start[2])] + [lim.h_min] * len(gts) + [float(end[2])]
+    lengths = [float(np.linalg.norm(b - a)) for a, b in zip(points[:-1], points[1:], strict=True)]
+    reachable = all(abs(h1 - h0) <= tan_phi * length for h0, h1, length in zip(levels[:-1], levels[1:], lengths, strict=True))
+    heights = levels if descend and reachable else None  # else the altitude is linear in the distance flown
     step = _VISIT_SPEED_USE * lim.v_max * dt
-    legs = [max(1, math.ceil(float(np.linalg.norm(b - a)) / step)) for a, b in zip(points[:-1], points[1:], strict=True)]
+    if heights is None:
+        legs = [max(1, math.ceil(length / step)) for length in lengths]
+    else:
+        legs = [max(1, math.ceil(math.hypot(length, h1 - h0) / step)) for h0, h1, length in zip(heights[:-1], heights[1:], lengths, strict=True)]
     spare = n_slots - sum(legs)
     if spare < len(gts):
         return None
     hover = [spare // len(gts) + (1 if i < spare % len(gts) else 0) for i in range(len(gts))]
-    xy = [points[0]]
+    wp = [np.array([*points[0], start[2]])]
     for i, (a, b) in enumerate(zip(points[:-1], points[1:], strict=True)):
-        xy += [a + (b - a) * j / legs[i] for j in range(1, legs[i] + 1)]
+        z0 = heights[i] if heights is not None else 0.0
+        z1 = heights[i + 1] if heights is not None else 0.0
+        wp += [np.array([*(a + (b - a) * j / legs[i]), z0 + (z1 - z0) * j / legs[i]]) for j in range(1, legs[i] + 1)]
         if i < len(gts):
-            xy += [b] * hover[i]
-    xy_arr = np.asarray(xy)
-    flown = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy_arr, axis=0), axis=1))])
-    z = start[2] + (end[2] - start[2]) * flown / max(float(flown[-1]), 1e-9)
-    path = np.column_stack([xy_arr, z])
+            wp += [wp[-1].copy() for _ in range(hover[i])]
+    path = np.asarray(wp)
+    if heights is None:
+        flown = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
+        path[:, 2] = start[2] + (end[2] - start[2]) * flown / max(float(flown[-1]), 1e-9)
     path[-1] = end
     return None if constraint_violations_single(s, path) else path
 
@@ -324,42 +336,44 @@ def association_candidates(s: Scenario, limit: int = _ASSOCIATION_CANDIDATES) ->
 
 
 def visit_starts(s: Scenario, count: int) -> list[tuple[float, InitialPoint]]:
-    """The ``count`` best rotary-wing visit starts (:func:`visit_path`) over :func:`association_candidates`.
+    """The ``count`` best rotary-wing visit starts (:func:`visit_path`) over :func:`association_candidates`, per altitude profile.
 
     Each candidate is scored by its true objective after the exact schedule-and-power block
     (no SCA solve, milliseconds each); the start carries that schedule and those powers.
-    Returns ``(bit/Hz, start)`` pairs, best first; empty for fixed wings.
+    Returns ``(bit/Hz, start)`` pairs, the descending profile's first, each best first; empty for fixed wings.
     """
     from mavplan.optimize.feasibility import link_quality
     from mavplan.optimize.schedule import schedule_and_power
 
-    if s.limits.v_min > 0 or not s.n_gts:
+    if s.limits.v_min > 0 or not s.n_gts or count <= 0:
         return []
-    scored: list[tuple[float, InitialPoint]] = []
-    cache: dict[tuple[int, tuple[int, ...]], np.ndarray | None] = {}
     p_mean = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
-    for cand in association_candidates(s):
-        paths = []
-        for u, gts in enumerate(cand):
-            key = (u, gts)
-            if key not in cache:
-                cache[key] = visit_path(s, u, list(gts)) if gts else single_uav_path(s, u)[0]
-            paths.append(cache[key])
-        if any(p is None for p in paths):
-            continue
-        try:
-            q, _ = separate_paths(s, np.array(paths))
-        except JobError:
-            continue
-        if constraint_violations(s, q):
-            continue
-        schedule = _visit_schedule(s, cand)
-        update = schedule_and_power(link_quality(s, q), schedule, p_mean, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
-        described = ", ".join(f"{s.uav_names[u]}: {[s.gt_names[k] for k in gts]}" for u, gts in enumerate(cand))
-        note = f"initial paths fly over the ground terminals ({described}) and hover there"
-        scored.append((update.throughput, InitialPoint(q, update.schedule, update.power_w, [note])))
-    scored.sort(key=lambda item: -item[0])
-    return scored[:count]
+    out: list[tuple[float, InitialPoint]] = []
+    for descend in (True, False):
+        scored: list[tuple[float, InitialPoint]] = []
+        cache: dict[tuple[int, tuple[int, ...]], np.ndarray | None] = {}
+        for cand in association_candidates(s):
+            paths = []
+            for u, gts in enumerate(cand):
+                if (u, gts) not in cache:
+                    cache[(u, gts)] = visit_path(s, u, list(gts), descend) if gts else single_uav_path(s, u)[0]
+                paths.append(cache[(u, gts)])
+            if any(p is None for p in paths):
+                continue
+            try:
+                q, _ = separate_paths(s, np.array(paths))
+            except JobError:
+                continue
+            if constraint_violations(s, q):
+                continue
+            update = schedule_and_power(link_quality(s, q), _visit_schedule(s, cand), p_mean, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
+            described = ", ".join(f"{s.uav_names[u]}: {[s.gt_names[k] for k in gts]}" for u, gts in enumerate(cand))
+            how = "descending to h_min" if descend else "at the altitude of their lines"
+            note = f"initial paths fly over the ground terminals ({described}) and hover there {how}"
+            scored.append((update.throughput, InitialPoint(q, update.schedule, update.power_w, [note])))
+        scored.sort(key=lambda item: -item[0])
+        out += scored[:count]
+    return out
 
 
 def _visit_schedule(s: Scenario, cand: tuple[tuple[int, ...], ...]) -> np.ndarray:

@@ -178,7 +178,9 @@ def test_a_solver_failure_midway_keeps_the_last_accepted_iterate(paper, monkeypa
     assert all(b >= a for a, b in zip(values, values[1:]))
     assert constraint_violations(paper, solution.trajectories) == []
     assert solution.throughput_bits_per_hz == pytest.approx(values[-1])
-    assert solution.throughput_bits_per_hz > values[0] + 10  # the progress of the 4 good solves is kept
+    straight = initial_point(paper)
+    start_value = true_throughput(paper, straight.trajectories, straight.schedule, straight.power_w)
+    assert solution.throughput_bits_per_hz > start_value + 10  # the 4 good solves' progress (or a better start) is kept
     assert not solution.converged
     assert any("SCA solves failed" in note and "solver_error" in note for note in solution.notes)
 

@@ -192,10 +192,11 @@ def test_an_inaccurate_solve_is_counted_in_the_statuses_and_its_warning_not_prin
 )
 def test_the_large_path_plans_feasibly_without_jammers_with_wide_turns_and_for_fixed_wings(paper, variant, monkeypatch, changes):
     from mavplan.check import check_solution
-    from mavplan.optimize import trajectory
+    from mavplan.optimize import bcd, trajectory
     from mavplan.optimize.bcd import run_scheme
 
     monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", 0)
+    monkeypatch.setattr(bcd, "VISIT_STARTS", 0)  # the straight start only: its one iteration must gain
     s = variant(paper, **changes)
     solution = run_scheme(s, "joint", max_iterations=1)
     assert set(solution.solver["statuses"]) <= {cp.OPTIMAL, cp.OPTIMAL_INACCURATE}
