@@ -34,6 +34,9 @@ JOINT_SCA_STEPS = 3
 # 3 steps per iteration 19535.5 after 39 solves (14 iterations); 1 step: 18441 after 14, 19145 after 20,
 # 19538 after 30.
 LARGE_JOINT_SCA_STEPS = 1
+# A one-step iteration whose step the true objective or constraints rejected changes nothing but the trust
+# region (now a quarter): up to this many such iterations in a row do not count as convergence.
+ONE_STEP_RETRIES = 3
 
 
 # Fixed wings (v_min > 0): the optimum flies over or circles near its terminals, which SCA cannot reach
@@ -176,6 +179,7 @@ def _run_from(
         converged = False
         stalled = None
         change = 0.0
+        retries = 0
         limit = s.solver.max_iterations if max_iterations is None else max_iterations
         for it in range(1, limit + 1):
             previous = value
@@ -198,6 +202,11 @@ def _run_from(
             history.append(record)
             if on_iteration:
                 on_iteration(record)
+            rejected = taken == 1 and problem.stats.steps and problem.stats.steps[-1][3] in ("worse", "infeasible")
+            if change < s.solver.tolerance and rejected and retries < ONE_STEP_RETRIES:
+                retries += 1  # a one-step iteration whose step was rejected: the trust region shrank, try again
+                continue
+            retries = 0
             if change < s.solver.tolerance:
                 if taken and problem.stats.failed_solves - failed_before == taken and value == previous:
                     stalled = it  # no progress because the solver failed, not because the plan converged
