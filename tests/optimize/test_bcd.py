@@ -58,10 +58,11 @@ def test_schemes_reach_the_reference_numbers(plans):
     # MODEL.md references (plain paper method): 9.17, 31.3, 49.8, 54.1, 61.8, 46.4
     assert value(plans, "no-opt") == pytest.approx(9.17, abs=0.01)
     assert value(plans, "only-traj") >= 31.0  # reaches 31.16: a local optimum 0.5 % below the reference 31.3
-    assert value(plans, "joint") >= 53.5
-    assert value(plans, "no-angle") >= 54.1
-    assert value(plans, "no-error") >= 64.0
-    assert value(plans, "q30-90") >= 49.0
+    # with the visit starts (the straight start alone: 53.9, 54.2, 65.4, 49.9)
+    assert value(plans, "joint") >= 57.5  # reaches 58.14
+    assert value(plans, "no-angle") >= 58.5  # 59.06
+    assert value(plans, "no-error") >= 69.5  # 70.12
+    assert value(plans, "q30-90") >= 53.3  # 53.84
 
 
 def test_joint_beats_only_trajectory_beats_no_optimization(plans):

@@ -92,3 +92,52 @@ def test_crossing_fixed_wings_with_no_room_for_one_tent_are_separated_by_moving_
     z = start.trajectories[:, :, 2]
     assert z.max() > 120.0 + 1.0 and z.min() < 120.0 - 1.0  # one went up, the other down
     assert any("raised" in note and "lowered" in note for note in start.notes)
+
+
+def test_association_candidates_are_every_ordered_split_of_the_terminals(paper):
+    from mavplan.optimize.init import association_candidates
+
+    cands = association_candidates(paper)
+    assert len(cands) == len(set(cands)) == 120  # 4! orders x 5 cut points between 2 UAVs
+    for cand in cands:
+        assert sorted(k for gts in cand for k in gts) == list(range(paper.n_gts))
+
+
+def test_association_candidates_beyond_the_limit_are_a_deterministic_sample(paper):
+    from mavplan.optimize.init import association_candidates
+
+    first, again = association_candidates(paper, limit=30), association_candidates(paper, limit=30)
+    assert first == again and len(first) == 30 == len(set(first))
+
+
+def test_a_visit_path_hovers_over_each_terminal_at_h_min_and_meets_the_single_uav_limits(paper):
+    from mavplan.optimize.init import constraint_violations_single, visit_path
+
+    gts = [2, 3]  # uav1: gt3 then gt4
+    for descend in (True, False):
+        path = visit_path(paper, 0, gts, descend)
+        assert path is not None and path.shape == (paper.n_slots + 1, 3)
+        np.testing.assert_allclose(path[0], paper.starts[0])
+        np.testing.assert_allclose(path[-1], paper.ends[0])
+        assert not constraint_violations_single(paper, path)
+        for k in gts:
+            over = np.linalg.norm(path[:, :2] - paper.gt_positions[k, :2], axis=-1) < 1e-9
+            assert over.sum() >= 2  # arrives and hovers
+            if descend:
+                np.testing.assert_allclose(path[over, 2], paper.limits.h_min)
+    assert visit_path(paper, 0, list(range(paper.n_gts)) * 3) is None  # 12 legs do not fit in 40 slots
+
+
+def test_visit_starts_are_feasible_and_scored_by_their_true_objective(paper, fixed_wing):
+    from mavplan.optimize.init import visit_starts
+
+    starts = visit_starts(paper, 2)
+    assert len(starts) == 4  # two per altitude profile
+    straight = initial_point(paper)
+    for value, start in starts:
+        assert constraint_violations(paper, start.trajectories) == []
+        assert value == pytest.approx(true_throughput(paper, start.trajectories, start.schedule, start.power_w), rel=1e-12)
+        assert np.all(start.power_w.mean(axis=1) <= paper.radio.p_mean_w * (1 + 1e-9))
+        assert value > true_throughput(paper, straight.trajectories, straight.schedule, straight.power_w)
+    assert starts[0][0] >= starts[1][0] and starts[2][0] >= starts[3][0]
+    assert visit_starts(fixed_wing, 2) == []  # fixed wings cannot hover
