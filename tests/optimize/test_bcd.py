@@ -200,3 +200,16 @@ def test_fixed_wings_keep_the_best_plan_of_the_straight_loiter_and_pursuit_start
     # the note prints 4 significant digits
     assert solution.throughput_bits_per_hz == pytest.approx(max(values), rel=1e-3)
     assert check_solution(solution, fixed_wing).feasible
+
+
+def test_a_large_fixed_wing_problem_runs_once_from_the_better_of_the_straight_and_loiter_starts(fixed_wing, monkeypatch):
+    from mavplan.optimize import bcd
+
+    monkeypatch.setattr(bcd, "MULTISTART_MAX_LINKS", 0)  # the paper's 80 links count as large: one run only
+    solution = bcd.run_scheme(fixed_wing, "joint", max_iterations=2)
+    assert not any(note.startswith("starts tried") for note in solution.notes)
+    straight, loiter = initial_point(fixed_wing), initial_point(fixed_wing, loiter_at_gts=True)
+    values = [true_throughput(fixed_wing, st.trajectories, st.schedule, st.power_w) for st in (straight, loiter)]
+    assert solution.history[0].throughput_bits_per_hz == pytest.approx(max(values), rel=1e-12)
+    assert any("loiter start" in note for note in solution.notes) == (values[1] > values[0])
+    assert constraint_violations(fixed_wing, solution.trajectories) == []
