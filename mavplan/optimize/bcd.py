@@ -17,7 +17,7 @@ import numpy as np
 
 from mavplan.errors import JobError
 from mavplan.optimize.feasibility import link_quality, true_throughput
-from mavplan.optimize.init import InitialPoint, initial_point, visit_starts
+from mavplan.optimize.init import InitialPoint, initial_point, loiter_starts, visit_starts
 from mavplan.optimize.schedule import schedule_and_power
 from mavplan.optimize.trajectory import TRUST_INITIAL_M, TrajectoryProblem
 from mavplan.scenario import Scenario
@@ -41,11 +41,14 @@ ONE_STEP_RETRIES = 3
 
 # Fixed wings (v_min > 0): the optimum flies over or circles near its terminals, which SCA cannot reach
 # from the straight line (every step is local).  Up to this many links (U * N) the joint scheme
-# also starts from the loiter and pursuit paths of mavplan.optimize.init and keeps the best plan
-# on the true objective.  Measured on missions/plane_sitl.yaml: straight 1189.6, loiter 1215.6,
-# pursuit 1214.3 bit/Hz.
+# also starts from the pursuit path and the LOITER_STARTS best-scored loiter placements of
+# mavplan.optimize.init and keeps the best plan on the true objective.  Measured on
+# missions/plane_sitl.yaml (bit/Hz): straight 1189.6, pursuit 1214.3; loiter polygon beside
+# (uav1, uav2) = (gt1, gt4) 1215.6 (loiter_path's own pick), (gt3, gt6) 1250.6, (gt3, gt4) 1259.3,
+# (gt1, gt6) 1209.9, (gt2, gt4) 1194.7, (gt2, gt6) 1185.9, (gt3, gt5) 1137.6, (gt1, gt5) 1092.3,
+# (gt2, gt5) 1074.3; the two best runs are the two best scores (729 and 725 of 520..729).
 MULTISTART_MAX_LINKS = 2000
-ALTERNATIVE_STARTS = ("loiter", "pursuit")
+LOITER_STARTS = 2
 VISIT_STARTS = 1
 
 
@@ -146,13 +149,13 @@ def _alternative_starts(s: Scenario) -> list[tuple[str, InitialPoint]]:
     """The other starts of the joint scheme: loiter and pursuit paths for fixed wings, visit paths for rotary wings."""
     out: list[tuple[str, InitialPoint]] = []
     if s.limits.v_min > 0:
-        for kind in ALTERNATIVE_STARTS:
-            try:
-                other_start = initial_point(s, loiter_at_gts=kind if kind == "pursuit" else True)
-            except JobError:
-                continue
-            if any("ground terminals" in note for note in other_start.notes):  # else no UAV got the alternative path
-                out.append((kind, other_start))
+        try:
+            pursuit = initial_point(s, loiter_at_gts="pursuit")
+            if any("ground terminals" in note for note in pursuit.notes):  # else no UAV got the alternative path
+                out.append(("pursuit", pursuit))
+        except JobError:
+            pass
+        out += [("loiter", start) for _, start in loiter_starts(s, LOITER_STARTS)]
     else:
         out += [("visit", start) for _, start in visit_starts(s, VISIT_STARTS)]
     return out

@@ -40,6 +40,7 @@ _SPLIT_SHARES = (0.5, 0.3, 0.7, 0.1, 0.9)
 _LOITER_SPEED_USE = 0.9  # the loiter start flies its line at this fraction of v_max
 _VISIT_SPEED_USE = 0.9  # the visit start flies its legs at this fraction of v_max
 _ASSOCIATION_CANDIDATES = 400  # associations scored for the visit starts
+_LOITER_CANDIDATES = 64  # loiter placements scored for the fixed-wing starts
 _PURSUIT_SPEEDS = 200  # speeds tried by the pursuit start  # share of the gap the raised UAV takes when both move
 
 
@@ -263,6 +264,54 @@ def pursuit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
         if not constraint_violations_single(s, path):
             return path
     return None
+
+
+def loiter_starts(s: Scenario, count: int) -> list[tuple[float, InitialPoint]]:
+    """The ``count`` best fixed-wing loiter starts over the choices of where each UAV loiters.
+
+    :func:`loiter_path` fits only a few closed polygons in the slots its line leaves spare (plane_sitl:
+    one), and which terminal gets one decides the local optimum SCA reaches from it.  Per UAV the
+    choices are each of its terminals (of the straight lines' association) alone and all of them
+    (loiter_path's own pick); over the UAVs every combination up to ``_LOITER_CANDIDATES``, a seeded
+    sample beyond.  Each is scored by its true objective after the exact schedule-and-power block
+    (no SCA solve) and starts from the association of :func:`initial_schedule` at ``P = p_mean``.
+    Returns ``(score bit/Hz, start)`` pairs, best first; empty for rotary wings.
+    """
+    from mavplan.optimize.feasibility import link_quality
+    from mavplan.optimize.schedule import schedule_and_power
+
+    if s.limits.v_min <= 0 or not s.n_gts or count <= 0:
+        return []
+    straight = initial_point(s)
+    own = [[int(k) for k in np.unique(straight.schedule[:, u]) if k != NO_GT] for u in range(s.n_uavs)]
+    options: list[list[tuple[tuple[int, ...], np.ndarray]]] = []
+    for u in range(s.n_uavs):
+        opts: list[tuple[tuple[int, ...], np.ndarray]] = []
+        for gts in [[g] for g in own[u]] + ([own[u]] if len(own[u]) > 1 else []):
+            path = loiter_path(s, u, gts)
+            if path is not None and not any(np.array_equal(path, other) for _, other in opts):
+                opts.append((tuple(gts), path))
+        options.append(opts or [((), straight.trajectories[u])])
+    combos = list(itertools.product(*(range(len(o)) for o in options)))
+    if len(combos) > _LOITER_CANDIDATES:
+        rng = np.random.default_rng(0)
+        combos = [combos[i] for i in sorted(rng.choice(len(combos), _LOITER_CANDIDATES, replace=False))]
+    p_mean = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
+    scored: list[tuple[float, InitialPoint]] = []
+    for combo in combos:
+        try:
+            q, notes = separate_paths(s, np.array([options[u][i][1] for u, i in enumerate(combo)]))
+        except JobError:
+            continue
+        if constraint_violations(s, q):
+            continue
+        schedule, assoc_notes = initial_schedule(s, q)
+        score = schedule_and_power(link_quality(s, q), schedule, p_mean, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s).throughput
+        where = ", ".join(f"{s.uav_names[u]}: {[s.gt_names[k] for k in options[u][i][0]]}" for u, i in enumerate(combo))
+        notes = [f"initial paths: loiter polygons beside the ground terminals ({where})", *notes, *assoc_notes]
+        scored.append((score, InitialPoint(q, schedule, p_mean.copy(), notes)))
+    scored.sort(key=lambda item: -item[0])
+    return scored[:count]
 
 
 def visit_path(s: Scenario, u: int, gts: list[int], descend: bool = True) -> np.ndarray | None:

@@ -141,3 +141,18 @@ def test_visit_starts_are_feasible_and_scored_by_their_true_objective(paper, fix
         assert value > true_throughput(paper, straight.trajectories, straight.schedule, straight.power_w)
     assert starts[0][0] >= starts[1][0] and starts[2][0] >= starts[3][0]
     assert visit_starts(fixed_wing, 2) == []  # fixed wings cannot hover
+
+
+def test_loiter_starts_place_the_polygons_beside_different_terminals_and_are_feasible(paper, fixed_wing):
+    from mavplan.optimize.init import loiter_starts
+
+    starts = loiter_starts(fixed_wing, 10)
+    assert len(starts) >= 2
+    assert [v for v, _ in starts] == sorted((v for v, _ in starts), reverse=True)
+    for _, start in starts:
+        assert constraint_violations(fixed_wing, start.trajectories) == []
+        assert np.all(np.linalg.norm(np.diff(start.trajectories, axis=1), axis=-1) >= fixed_wing.limits.v_min * fixed_wing.slot_s - 1e-6)
+        assert any(note.startswith("initial paths: loiter polygons beside") for note in start.notes)
+    paths = [start.trajectories for _, start in starts]
+    assert not any(np.array_equal(a, b) for i, a in enumerate(paths) for b in paths[i + 1 :])
+    assert loiter_starts(paper, 2) == []  # rotary wings hover instead (visit starts)
