@@ -53,11 +53,19 @@ def test_plan_prints_one_progress_line_per_bcd_iteration_with_throughput_change_
     result, out = planned
     history = json.loads((out / "solution.json").read_text())["history"]
     lines = [line for line in result.output.splitlines() if line.lstrip().startswith("iter ")]
-    assert len(lines) == len(history) >= 3
     pattern = re.compile(r"iter\s+(\d+)\s+throughput\s+([\d.]+) bit/Hz\s+change\s+(\S*)\s+sca\s+\d+\s+([\d.]+) s")
-    for line, record in zip(lines, history):
-        m = pattern.search(line)
-        assert m, line
+    matches = [pattern.search(line) for line in lines]
+    assert all(matches), lines
+    # joint runs from several starts, each printed from its iteration 0; the kept run's lines are the history
+    runs: list[list] = []
+    for m in matches:
+        if int(m.group(1)) == 0:
+            runs.append([])
+        runs[-1].append(m)
+    kept = [run for run in runs if len(run) == len(history)
+            and all(float(m.group(2)) == pytest.approx(r["throughput_bits_per_hz"], abs=1e-4) for m, r in zip(run, history))]
+    assert len(history) >= 3 and len(kept) == 1, lines
+    for m, record in zip(kept[0], history):
         assert int(m.group(1)) == record["iteration"]
         assert float(m.group(2)) == pytest.approx(record["throughput_bits_per_hz"], abs=1e-4)
         if record["iteration"] > 0:

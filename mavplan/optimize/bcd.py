@@ -81,7 +81,7 @@ def run_scheme(
         tried = [f"straight {best.value:.4g}"]
         for kind, other_start in _alternative_starts(s):
             problem.trust_m = TRUST_INITIAL_M
-            other = _run_from(s, scheme, other_start, problem, None, max_iterations, t_start)
+            other = _run_from(s, scheme, other_start, problem, on_iteration, max_iterations, t_start)
             tried.append(f"{kind} {other.value:.4g}")
             if other.value > best.value:
                 best = other
