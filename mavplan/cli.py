@@ -285,8 +285,10 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 
 @cli.command("fly")
 @click.argument("path", metavar="DIR", type=click.Path(path_type=Path))
-@click.option("--link", "links", metavar="NAME=URL", multiple=True,
-              help="The link of UAV NAME (pymavlink URL: tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, serial device); repeat per UAV. Default: the scenario's uavs[i].link.")
+@click.option("--link", "links", metavar="NAME=URL[@SYSID]", multiple=True,
+              help="The link of UAV NAME (pymavlink URL: tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, serial device), "
+                   "@SYSID its MAVLink system id (needed when several UAVs share one URL); repeat per UAV. "
+                   "Default: the scenario's uavs[i].link.")
 @click.option("--on-abort", type=click.Choice(["loiter", "rtl"]), default="loiter", show_default=True,
               help="What every vehicle is told on an alarm or Ctrl-C: loiter where it is, or return to launch.")
 @click.option("--signing-key", "signing_key", metavar="HEX|PASSPHRASE", help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as MAVProxy).")
@@ -325,7 +327,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
     for text in links:
         name, sep, url = text.partition("=")
         if not sep or not name or not url:
-            raise InputError(Problem("--link", text, "NAME=URL, e.g. uav1=tcp:127.0.0.1:5760"))
+            raise InputError(Problem("--link", text, "NAME=URL[@SYSID], e.g. uav1=tcp:127.0.0.1:5760"))
         link_map[name] = url
     wind = None
     if sim_wind is not None:

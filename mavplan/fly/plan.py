@@ -161,9 +161,10 @@ def load_fleet_plan(path: str | Path, *, links: dict[str, str] | None = None) ->
     for u, (name, mission) in enumerate(zip(scenario.uav_names, built)):
         target: LinkTarget | None = None
         if name in links:
-            target = LinkTarget(normalize_url(links[name], option=f"--link {name}"), None, None)
+            text, sysid = _split_sysid(links[name], name, problems)
+            target = LinkTarget(normalize_url(text, option=f"--link {name}"), sysid, None)
             known = scenario.uav_links[u]
-            if known is not None:
+            if known is not None and sysid is None:
                 target = LinkTarget(target.url, known.sysid, known.compid)
         elif scenario.uav_links[u] is not None:
             known = scenario.uav_links[u]
@@ -173,6 +174,38 @@ def load_fleet_plan(path: str | Path, *, links: dict[str, str] | None = None) ->
         uavs.append(UavPlan(name=name, index=u, trajectory=np.asarray(solution.trajectories[u], dtype=float),
                             slot_s=float(solution.slot_s), mission=mission,
                             home_enu=np.asarray(scenario.uav_homes[u], dtype=float), link=target))
+    problems += _shared_link_problems(uavs)
     if problems:
         raise InputError(problems)
     return FleetPlan(source=solution_path, scenario=scenario, solution=solution, uavs=uavs, firmware=firmware)
+
+
+def _split_sysid(text: str, name: str, problems: list[Problem]) -> tuple[str, int | None]:
+    """``URL@SYSID`` -> (URL, SYSID); a plain URL -> (URL, None)."""
+    url, at, sysid_text = text.rpartition("@")
+    if not at:
+        return text, None
+    if sysid_text.isdigit() and 1 <= int(sysid_text) <= 255:
+        return url, int(sysid_text)
+    problems.append(Problem(f"--link {name}", text, "URL or URL@SYSID with a MAVLink system id 1..255"))
+    return url, None
+
+
+def _shared_link_problems(uavs: list[UavPlan]) -> list[Problem]:
+    """UAVs reached on one link (one ground-station port for several vehicles) need distinct system ids."""
+    by_url: dict[str, list[UavPlan]] = {}
+    for u in uavs:
+        if u.link is not None:
+            by_url.setdefault(u.link.url, []).append(u)
+    problems = []
+    for url, sharing in by_url.items():
+        if len(sharing) < 2:
+            continue
+        sysids = [u.link.sysid for u in sharing if u.link is not None]
+        if None in sysids or len(set(sysids)) < len(sysids):
+            names = ", ".join(f"{u.name} (system {u.link.sysid if u.link else None})" for u in sharing)
+            problems.append(Problem(
+                "--link", f"{url} for {names}",
+                "a distinct system id per UAV on a shared link: --link NAME=URL@SYSID or uavs[i].link.sysid",
+            ))
+    return problems
