@@ -27,10 +27,14 @@ from mavplan.link.connection import mavlink, mavutil
 from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig, Rejection
 
 SPEEDUP = 20.0
+# The flight judged on its start and clock runs slower: the ground station's scheduling delays (wall
+# seconds on a busy machine) reach the vehicles' clocks multiplied by the speed-up (at 20x, 0.16 s of
+# wall delay made a 3.2 s start spread on a 2-core machine at load 6).
+JUDGED_SPEEDUP = 10.0
 
 
-def _configs(**kw):
-    return [MockVehicleConfig(sysid=i, fly=True, speedup=SPEEDUP, boot_offset_s=37.0 * i, **kw) for i in (1, 2)]
+def _configs(speedup: float = SPEEDUP, **kw):
+    return [MockVehicleConfig(sysid=i, fly=True, speedup=speedup, boot_offset_s=37.0 * i, **kw) for i in (1, 2)]
 
 
 def _as_a_background_script_starts_it() -> None:
@@ -45,12 +49,12 @@ def _fly(plane_sitl_dir, out, fleet, *extra):
                             preexec_fn=_as_a_background_script_starts_it)
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(360)
 def test_two_mock_planes_fly_the_plan_together_and_record_it(plane_sitl_dir, tmp_path):
     out = tmp_path / "flight"
-    with MockFleet(_configs()) as fleet:
+    with MockFleet(_configs(JUDGED_SPEEDUP)) as fleet:
         proc = _fly(plane_sitl_dir, out, fleet)
-        stdout, _ = proc.communicate(timeout=200)
+        stdout, _ = proc.communicate(timeout=300)
         modes = [v.flight().mode for v in fleet.vehicles]
     assert proc.returncode == 0, stdout[-3000:]
     report = json.loads((out / "flight.json").read_text())

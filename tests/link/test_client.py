@@ -803,7 +803,10 @@ def as_stored(items: dict[MissionType, list[MissionItem]]) -> dict[MissionType, 
 
 
 LOSSY = LinkFaults(loss=0.2, duplicate=0.1, reorder=0.1, reorder_hold_s=0.001)
-LOSSY_TIMING = Timing(ack_timeout=0.02, item_timeout=0.002, retries=30, vehicle_timeout=0.3, heartbeat_timeout=10.0)
+# Short waits keep 100 lossy uploads to seconds; the retry count and both ends' give-up time leave ~2 s for a
+# busy machine to reschedule either side (30 retries and 0.3 s lost 2 of 12 PX4 uploads on a 2-core machine at load 6).
+LOSSY_TIMING = Timing(ack_timeout=0.02, item_timeout=0.002, retries=100, vehicle_timeout=1.5, heartbeat_timeout=10.0)
+LOSSY_VEHICLE_TIMEOUT_S = 1.5
 
 
 @pytest.mark.parametrize(
@@ -826,7 +829,7 @@ def test_lossy_link_uploads_of_200_items_are_verified_or_fail_clearly_never_wron
     import multiprocessing
 
     configs = [mock_config(firmware, sysid=i + 1, faults_in=LOSSY, faults_out=LOSSY, seed=17 * i,
-                           retry_s=0.002, timeout_s=0.3) for i in range(n_vehicles)]
+                           retry_s=0.002, timeout_s=LOSSY_VEHICLE_TIMEOUT_S) for i in range(n_vehicles)]
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
     worker = ctx.Process(target=_fleet_worker, args=(configs, child), daemon=True)
