@@ -70,10 +70,10 @@ def initial_point(s: Scenario, loiter_at_gts: bool | str = False) -> InitialPoin
         paths.append(path)
         if note:
             notes.append(note)
-    trajectories, sep_notes = separate_paths(s, np.array(paths))
+    trajectories, sep_notes = feasible_paths(s, np.array(paths))
     notes += sep_notes
     problems = constraint_violations(s, trajectories)
-    if problems:
+    if problems:  # feasible_paths checks this already; a safety net, never an infeasible start
         raise JobError("cannot build a feasible initial point: " + "; ".join(problems))
     schedule, assoc_notes = initial_schedule(s, trajectories)
     notes += assoc_notes
@@ -286,6 +286,37 @@ def _jammer_clearance(s: Scenario, path: np.ndarray) -> float:
 
 
 # --------------------------------------------------------------------------- separation
+
+
+def feasible_paths(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """The initial trajectories (U, N+1, 3) m made feasible: vertical tents first, else feasibility restoration.
+
+    The tents (:func:`separate_paths`) keep the horizontal paths and are tried first;
+    when they cannot separate a pair (a band thinner than ``d_min``, the climb limit,
+    several UAVs meeting at one point) or another constraint is still broken (a path
+    through a jammer's margin), :func:`mavplan.optimize.restore.restore_feasibility`
+    moves the waypoints in all three dimensions until every true constraint holds,
+    or raises a JobError naming what is still violated.
+    """
+    paths = np.array(trajectories, dtype=float)
+    try:
+        q, notes = separate_paths(s, paths)
+    except JobError as exc:
+        q, notes, tried = paths, [], f"vertical tents failed: {exc}"
+    else:
+        problems = constraint_violations(s, q)
+        if not problems:
+            return q, notes
+        tried = "after vertical tents still " + "; ".join(problems)
+    from mavplan.optimize.restore import restore_feasibility
+
+    fixed = restore_feasibility(s, q, tried=tried)
+    notes.append(
+        f"initial paths restored to feasibility ({tried}): {fixed.steps} phase-1 SCA steps "
+        f"({fixed.accepted} accepted, {fixed.seconds:.2f} s) moved waypoints by up to "
+        f"{float(np.abs(fixed.trajectories - q).max()):.1f} m"
+    )
+    return fixed.trajectories, notes
 
 
 def separate_paths(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, list[str]]:
