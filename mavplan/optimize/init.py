@@ -312,7 +312,7 @@ def feasible_paths(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, l
 
     fixed = restore_feasibility(s, q, tried=tried)
     notes.append(
-        f"initial paths restored to feasibility ({tried}): {fixed.steps} phase-1 SCA steps "
+        f"initial paths restored to feasibility ({tried}): {fixed.steps} phase-1 SCA step(s) "
         f"({fixed.accepted} accepted, {fixed.seconds:.2f} s) moved waypoints by up to "
         f"{float(np.abs(fixed.trajectories - q).max()):.1f} m"
     )

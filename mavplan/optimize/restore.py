@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,6 +53,7 @@ INWARD_M = 1e-3  # the targets of C2, C6, C7, C9, C10 keep this far inside the t
 RESTORE_SEPARATION_FACTOR = 1.1  # C8 is restored to this multiple of d_min
 MAX_STEPS = 80  # phase-1 SCA steps before giving up
 TRUST_MIN_M = 1e-2
+KEEP_WEIGHT = 100.0  # merit weight of the families that hold at the start (those violated weigh 1)
 PULL = 1e-3  # weight of the squared move (solver units) that keeps the steps small
 _STALL_STEPS = 6  # give up after this many accepted steps that each lower the violation by < 1e-6 relative
 _DEGENERATE_M = 1e-6  # a closest approach shorter than this has no direction (m)
@@ -123,9 +125,10 @@ def row_violations(s: Scenario, q: np.ndarray, d_sep: float, inward: float) -> d
     return out
 
 
-def total_violation(s: Scenario, q: np.ndarray, d_sep: float, inward: float = INWARD_M) -> float:
-    """The sum (m) of every row's miss of its target: the merit the restoration lowers."""
-    return float(sum(float(v.sum()) for v in row_violations(s, q, d_sep, inward).values()))
+def total_violation(s: Scenario, q: np.ndarray, d_sep: float, weights: dict[str, float] | None = None, inward: float = INWARD_M) -> float:
+    """The weighted sum (m) of every row's miss of its target: the merit the restoration lowers."""
+    rows = row_violations(s, q, d_sep, inward)
+    return float(sum((weights or {}).get(f, 1.0) * float(v.sum()) for f, v in rows.items()))
 
 
 def describe_violations(s: Scenario, q: np.ndarray, limit: int = 3) -> list[str]:
@@ -195,7 +198,7 @@ def separation_directions(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- one convex step
 
 
-def _step(s: Scenario, q: np.ndarray, trust: float, d_sep: float, inward: float):
+def _step(s: Scenario, q: np.ndarray, trust: float, d_sep: float, inward: float, weights: dict[str, float]):
     """Solve one phase-1 subproblem around ``q``; the candidate (U, N+1, 3) m or None if the solve failed."""
     import cvxpy as cp  # lazily: only a start that needs restoring pays for it
 
@@ -214,23 +217,23 @@ def _step(s: Scenario, q: np.ndarray, trust: float, d_sep: float, inward: float)
     cons = [x[ends] == x_op[ends], cp.abs(x - x_op) <= trust / L]
     penalties: list[cp.Expression] = []
 
-    def slack(n: int) -> cp.Variable:
+    def slack(n: int, family: str) -> cp.Variable:
         v = cp.Variable(n, nonneg=True)
-        penalties.append(cp.sum(v))
+        penalties.append(weights.get(family, 1.0) * cp.sum(v))
         return v
 
     # C2 (exact) and C3 (exact)
-    cons.append(cp.norm(d, 2, axis=1) <= (lim.v_max * dt - inward) / L + slack(U * N))
-    cons.append(x[:, 2] >= lim.h_min / L - slack(U * N1))
-    cons.append(x[:, 2] <= lim.h_max / L + slack(U * N1))
+    cons.append(cp.norm(d, 2, axis=1) <= (lim.v_max * dt - inward) / L + slack(U * N, "C2"))
+    cons.append(x[:, 2] >= lim.h_min / L - slack(U * N1, "C3"))
+    cons.append(x[:, 2] <= lim.h_max / L + slack(U * N1, "C3"))
     # C9: the tangent of ||d|| at the op
     if lim.v_min > 0:
         vdir = sg.unit_rows(d_op)[0]
-        cons.append(cp.sum(cp.multiply(vdir, d), axis=1) >= (lim.v_min * dt + inward) / L - slack(U * N))
+        cons.append(cp.sum(cp.multiply(vdir, d), axis=1) >= (lim.v_min * dt + inward) / L - slack(U * N, "C9"))
     # C7: |d_z| <= tan(phi) h_op.h / |h_op|
     if lim.has_climb_limit:
         cdir = sg.climb_direction(d_op[:, :2], lim.climb_max_deg)
-        cons.append(cp.sum(cp.multiply(cdir, d[:, :2]), axis=1) - cp.abs(d[:, 2]) >= inward / L - slack(U * N))
+        cons.append(cp.sum(cp.multiply(cdir, d[:, :2]), axis=1) - cp.abs(d[:, 2]) >= inward / L - slack(U * N, "C7"))
     # C6: consecutive horizontal steps (n, n-1)
     if lim.has_turn_limit and N >= 2:
         steps = np.arange(U * N).reshape(U, N)
@@ -250,12 +253,12 @@ def _step(s: Scenario, q: np.ndarray, trust: float, d_sep: float, inward: float)
                     + tl.cos_alpha / 2 * cp.sum(cp.square(cp.multiply(np.sqrt(th), a[young])), axis=1)
                     + tl.cos_alpha / 2 * cp.sum(cp.square(cp.multiply(1 / np.sqrt(th), b[young])), axis=1)
                 )
-                cons.append(quad - dot_lin[young] <= length_unit * (slack(len(young)) - inward / L))
+                cons.append(quad - dot_lin[young] <= length_unit * (slack(len(young), "C6") - inward / L))
             if len(cone):
                 half = math.cos(math.radians(lim.turn_max_deg) / 2)
                 axis = tl.axis[cone]
                 for side in (a[cone], b[cone]):
-                    cons.append(cp.sum(cp.multiply(axis, side), axis=1) - half * cp.norm(side, 2, axis=1) >= -slack(len(cone)))
+                    cons.append(cp.sum(cp.multiply(axis, side), axis=1) - half * cp.norm(side, 2, axis=1) >= -slack(len(cone), "C6"))
         else:
             nu = -tl.cos_alpha
             xa = cp.sum(cp.multiply(tl.dir_a, a), axis=1)
@@ -263,8 +266,8 @@ def _step(s: Scenario, q: np.ndarray, trust: float, d_sep: float, inward: float)
             sig = tl.proj_sum / L
             prod_lb = (2 * cp.multiply(sig, xa + yb) - sig**2 - cp.square(xa - yb)) / 4
             margin = dot_lin - cp.sum(cp.square(a - b), axis=1) / 4 + nu * prod_lb
-            cons.append(margin >= length_unit * (inward / L - slack(len(ta))))
-            cons += [xa >= -slack(len(ta)), yb >= -slack(len(ta))]
+            cons.append(margin >= length_unit * (inward / L - slack(len(ta), "C6")))
+            cons += [xa >= -slack(len(ta), "C6"), yb >= -slack(len(ta), "C6")]
     reach = math.sqrt(3.0) * trust
     # C8: e.r >= d_sep at both ends of each segment that can come within d_sep inside the trust region
     if U > 1 and lim.d_min > 0:
@@ -278,7 +281,7 @@ def _step(s: Scenario, q: np.ndarray, trust: float, d_sep: float, inward: float)
             p, n = np.divmod(keep, N)
             ra = x[rows[iu[p], n]] - x[rows[iv[p], n]]
             rb = x[rows[iu[p], n + 1]] - x[rows[iv[p], n + 1]]
-            sl = slack(len(keep))
+            sl = slack(len(keep), "C8")
             cons.append(cp.sum(cp.multiply(e, ra), axis=1) >= d_sep / L - sl)
             cons.append(cp.sum(cp.multiply(e, rb), axis=1) >= d_sep / L - sl)
     # C10: the tangent of ||q - c_j|| where the margin is within reach
@@ -290,11 +293,13 @@ def _step(s: Scenario, q: np.ndarray, trust: float, d_sep: float, inward: float)
         if len(wp):
             e = sg.unit_rows(diff[wp, jam])[0]
             offset = (np.sum(e * s.jammer_positions[jam], axis=-1) + s.jammer_radii[jam] + lim.jammer_margin + inward) / L
-            cons.append(cp.sum(cp.multiply(e, x[wp]), axis=1) >= offset - slack(len(wp)))
+            cons.append(cp.sum(cp.multiply(e, x[wp]), axis=1) >= offset - slack(len(wp), "C10"))
     objective = cp.sum(cp.hstack(penalties)) * L + PULL * cp.sum_squares(x - x_op)
     problem = cp.Problem(cp.Minimize(objective), cons)
     try:
-        problem.solve(solver=cp.CLARABEL)
+        with warnings.catch_warnings():  # optimal_inaccurate: the candidate is judged on the true violation
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+            problem.solve(solver=cp.CLARABEL)
     except cp.error.SolverError:
         return None
     if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or x.value is None:
@@ -322,23 +327,28 @@ def _fallback_axes(h: np.ndarray, U: int, N: int) -> np.ndarray:
 def restore_feasibility(s: Scenario, trajectories: np.ndarray, max_steps: int = MAX_STEPS, tried: str = "") -> Restoration:
     """Trajectories meeting every true constraint, found by phase-1 SCA from ``trajectories`` (U, N+1, 3) m.
 
-    Raises :class:`~mavplan.errors.JobError` naming the constraints, UAVs and slots still
+    The families violated at the start are weighted 1 in the merit, the others
+    ``KEEP_WEIGHT`` (an exact penalty: what holds keeps holding unless only breaking it
+    helps), so a failure names the constraint that could not be met.  Raises
+    :class:`~mavplan.errors.JobError` naming the constraints, UAVs and slots still
     violated when no feasible point is reached (``tried`` says what came before, for the message).
     """
     t0 = time.perf_counter()
     lim = s.limits
     q = np.array(trajectories, dtype=float)
     d_sep = RESTORE_SEPARATION_FACTOR * lim.d_min
+    start_rows = row_violations(s, q, d_sep, INWARD_M)
+    weights = {f: (1.0 if float(v.max(initial=0.0)) > 0 else KEEP_WEIGHT) for f, v in start_rows.items()}
     trust = max(2.0 * d_sep, 0.5 * lim.v_max * s.slot_s, 10.0)
     trust_max = 4.0 * trust
-    merit = total_violation(s, q, d_sep)
+    merit = total_violation(s, q, d_sep, weights)
     before = merit
     history: list[float] = []
     steps = accepted = stalled = 0
     while steps < max_steps and merit > 1e-9 and trust >= TRUST_MIN_M:
         steps += 1
-        candidate = _step(s, q, trust, d_sep, INWARD_M)
-        new = math.inf if candidate is None else total_violation(s, candidate, d_sep)
+        candidate = _step(s, q, trust, d_sep, INWARD_M, weights)
+        new = math.inf if candidate is None else total_violation(s, candidate, d_sep, weights)
         if candidate is not None and new < merit:
             stalled = stalled + 1 if merit - new < 1e-6 * max(merit, 1.0) else 0
             q, merit = candidate, new
@@ -353,9 +363,10 @@ def restore_feasibility(s: Scenario, trajectories: np.ndarray, max_steps: int = 
     problems = constraint_violations(s, q)
     if problems:
         detail = describe_violations(s, q) or problems
+        first = sorted(f for f, w in weights.items() if w == 1.0)
         raise JobError(
             "cannot find a feasible initial point: " + "; ".join(detail) + f" ({tried + '; ' if tried else ''}"
             f"then {steps} steps of feasibility restoration, moving every waypoint horizontally and vertically "
-            f"to minimize the total violation, left {merit:.3g} m of it)"
+            f"to minimize the violation of {', '.join(first)} while keeping the others, left {merit:.3g} m of it)"
         )
     return Restoration(q, steps, accepted, seconds, before, history)
