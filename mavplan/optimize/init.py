@@ -10,6 +10,8 @@
   vertically by a tent: a plateau over the conflicting slots and linear ramps
   whose slope stays within the climb limit (C7) and the speed limit (C2); when
   neither UAV has the altitude margin alone, both move apart (one up, one down).
+  When no tent fits, or another constraint is still broken, the paths go to
+  :mod:`mavplan.optimize.restore` (phase-1 SCA: horizontal and vertical detours).
 * Association: ``scenario.initial_association`` (UAV -> ordered GTs, each GT
   served over an equal contiguous share of the slots) or, without one, each
   GT to the UAV whose path passes nearest, in the order the path passes them.

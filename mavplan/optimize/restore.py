@@ -42,7 +42,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mavplan import model
 from mavplan.errors import JobError
 from mavplan.optimize import surrogates as sg
 from mavplan.optimize.feasibility import constraint_violations
