@@ -116,6 +116,34 @@ def test_three_uavs_converging_on_one_point_are_restored():
     _assert_restored_horizontally(s)
 
 
+@pytest.mark.parametrize(
+    "limits, no_angles",
+    [
+        ({}, False),  # rotary wing (v_min = 0), turns <= 45 deg: Young's bound
+        ({"turn_max_deg": 120.0}, False),  # turns over 90 deg: the projection-product bound
+        ({}, True),  # no turn or climb limit
+        ({"v_min": 25.0}, False),  # fixed wing: the straight lines are too short, the loiter polygons cross
+    ],
+    ids=["rotary", "wide-turns", "no-angles", "loiter"],
+)
+def test_the_paper_scenario_at_one_altitude_is_restored_under_every_turn_model(paper, variant, limits, no_angles):
+    s = variant(paper, limits={"h_min": 200.0, "h_max": 200.0, **limits})
+    if no_angles:
+        s = s.without_angle_limits()
+    start = initial_point(s)
+    assert constraint_violations(s, start.trajectories) == []
+    assert any(note.startswith("initial paths restored to feasibility") for note in start.notes), start.notes
+    np.testing.assert_allclose(start.trajectories[..., 2], 200.0, atol=1e-9)
+
+
+def test_a_detour_under_a_tight_turn_limit_takes_several_monotone_steps():
+    s = _scenario(_doc(limits={"h_min": 120.0, "h_max": 120.0, "turn_max_deg": 0.5}))
+    fixed = restore_feasibility(s, _straight(s))
+    assert constraint_violations(s, fixed.trajectories) == []
+    assert np.all(np.diff([fixed.violation_before, *fixed.history]) < 0)
+    assert model.turn_angles_deg(fixed.trajectories).max() <= 0.5 + 1e-4
+
+
 def test_the_restoration_lowers_the_violation_monotonically_to_zero():
     s = _scenario(FLAT)
     straight = _straight(s)
