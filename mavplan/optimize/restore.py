@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mavplan import model
 from mavplan.errors import JobError
 from mavplan.optimize import surrogates as sg
 from mavplan.optimize.feasibility import constraint_violations
@@ -145,6 +146,7 @@ def describe_violations(s: Scenario, q: np.ndarray, limit: int = 3) -> list[str]
         "C10": "inside the jammer margin",
     }
     iu, iv = _pairs(s.n_uavs)
+    turns = model.turn_angles_deg(q)
     for family, v in rows.items():
         tol = 1e-5
         bad = np.argwhere(v > tol)
@@ -163,10 +165,12 @@ def describe_violations(s: Scenario, q: np.ndarray, limit: int = 3) -> list[str]
             elif family == "C3":
                 u, n = int(idx[0]), int(idx[1])
                 items.append(f"{names[u]} at waypoint {n} {miss:.2f} m outside [{lim.h_min:g}, {lim.h_max:g}] m")
+            elif family == "C6":
+                u, n = int(idx[0]), int(idx[1])
+                items.append(f"{names[u]} turns {float(turns[u, n]):.2f} deg after slot {n + 1} (alpha_max = {lim.turn_max_deg:g} deg)")
             else:
                 u, n = int(idx[0]), int(idx[1])
-                slot = n + 2 if family == "C6" else n + 1
-                items.append(f"{names[u]} in slot {slot} by {miss:.3g} m")
+                items.append(f"{names[u]} in slot {n + 1} by {miss:.3g} m")
         more = f" and {len(bad) - len(items)} more" if len(bad) > len(items) else ""
         out.append(f"{family} ({what.get(family, 'separation')}): " + "; ".join(items) + more)
     return out

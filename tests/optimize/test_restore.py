@@ -26,6 +26,7 @@ from mavplan.optimize.init import initial_point, separate_paths
 from mavplan.optimize.restore import (
     INWARD_M,
     RESTORE_SEPARATION_FACTOR,
+    describe_violations,
     restore_feasibility,
     row_violations,
     separation_directions,
@@ -168,6 +169,17 @@ def test_row_violations_agree_with_the_true_check_on_a_feasible_point(paper):
     assert constraint_violations(paper, q) == []
     rows = row_violations(paper, q, paper.limits.d_min, 0.0)
     assert max(float(v.max(initial=0.0)) for v in rows.values()) <= 1e-5
+
+
+def test_the_failure_description_names_the_family_the_uav_and_the_slot(paper):
+    q = initial_point(paper).trajectories.copy()
+    q[0, 10, :2] += [0.0, 20.0]  # a kink in uav1's path at waypoint 10: the sharpest turn is there, after slot 10
+    lines = describe_violations(paper, q)
+    turn = [line for line in lines if line.startswith("C6 (turn over alpha_max): uav1 turns ")]
+    assert turn and "after slot 10" in turn[0] and "alpha_max = 45 deg" in turn[0], lines
+    worst = float(model.turn_angles_deg(q)[0].max())
+    assert f"{worst:.2f} deg" in turn[0]
+    assert describe_violations(paper, initial_point(paper).trajectories) == []
 
 
 def test_a_pair_that_meets_exactly_is_pushed_apart_sideways():
