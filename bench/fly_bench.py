@@ -9,7 +9,11 @@ bench's own recording on each simulator's second port, on one timeline
 (see sitl_tests/harness.py ``judge``), from the start passes to the end.
 
     MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py [--speedup 5] [--cases still,wind] [--tune-guidance 11] [--json out.json]
+    MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py --scenario plane_sitl_wind --cases wind,still --modes "clock keeping"
     MAVPLAN_PX4=/path/to/px4 python bench/fly_bench.py --cases px4 [--px4-speed-factor 4]
+
+``--scenario NAME`` flies another ArduPlane scenario of missions/ (or a path),
+e.g. ``plane_sitl_wind`` (plane_sitl.yaml planned with ``vehicle.wind_max: 6``).
 
 Case ``px4``: missions/px4_sitl.yaml flown in PX4 SITL (SIH fixed wing, one
 instance per UAV, sitl_tests/px4_harness.py), still air only (SIH has no
@@ -56,6 +60,8 @@ def main() -> int:
     ap.add_argument("--modes", default="clock keeping,missions alone")
     ap.add_argument("--tune-guidance", type=float, default=None, metavar="SECONDS",
                     help="pass --tune-guidance SECONDS to mavplan fly (NAVL1_PERIOD for the flights)")
+    ap.add_argument("--scenario", default="plane_sitl", metavar="NAME|PATH",
+                    help="the ArduPlane cases' scenario: a name in missions/ or a YAML path (default plane_sitl)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--work", type=Path, default=None, help="keep plans, flights and simulator logs here")
     args = ap.parse_args()
@@ -76,9 +82,11 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="fly_bench_") as scratch:
         tmp = str(args.work.resolve()) if args.work else scratch
         plans = {}
+        plane_yaml = Path(args.scenario) if args.scenario.endswith((".yaml", ".yml")) else ROOT / f"missions/{args.scenario}.yaml"
         for scenario in {"px4_sitl" if c in PX4_CASES else "plane_sitl" for c in cases}:
             plans[scenario] = Path(tmp) / f"plan_{scenario}"
-            subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / f"missions/{scenario}.yaml"), "-o",
+            source = ROOT / "missions/px4_sitl.yaml" if scenario == "px4_sitl" else plane_yaml
+            subprocess.run([sys.executable, "-m", "mavplan", "plan", str(source), "-o",
                             str(plans[scenario]), "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
         for case in cases:
             for mode in args.modes.split(","):
@@ -110,7 +118,7 @@ def main() -> int:
                 for line in out_text.splitlines():
                     if "NAVL1_PERIOD" in line:
                         console.print("  " + line.strip(), highlight=False)
-    table = Table(title="mavplan fly in SITL (ArduPlane: missions/plane_sitl.yaml, px4: missions/px4_sitl.yaml "
+    table = Table(title=f"mavplan fly in SITL (ArduPlane: {plane_yaml.name}, px4: missions/px4_sitl.yaml "
                         "in PX4 SIH; bench's own recording)")
     for col in ("case", "mode", "UAV", "x-track med/p95/max m", "clock err med/p95 m", "arrival s",
                 "start spread s", "min sep m", "throughput flown/planned"):

@@ -80,6 +80,7 @@ def run_plan(
         f"{scenario.n_jammers} jammers, N = {scenario.n_slots} slots of {scenario.slot_s:g} s; scheme {scheme}"
     )
     solution = optimize(scenario, scheme, on_iteration=on_iteration)
+    solution.notes[:0] = scenario.notes  # derived settings first (vehicle.wind_max's ground-speed band)
     for note in solution.notes:
         console.print(f"  note: {note}")
 

@@ -123,6 +123,7 @@ class VehicleModel(_Strict):
     max_bank_deg: Annotated[float, Field(gt=0, lt=90)] = 45.0
     max_climb_rate: Annotated[float, Field(gt=0)] = 5.0
     groundspeed_ratio: Annotated[float, Field(ge=0.5, le=2.0)] = 1.0
+    wind_max: Annotated[float, Field(ge=0)] = 0.0
     takeoff_alt: Annotated[float, Field(gt=0)] = 60.0
     end: Literal["loiter", "rtl", "land"] = "loiter"
     home: Position = [0.0, 0.0, 0.0]
@@ -157,7 +158,13 @@ class ScenarioModel(_Strict):
 
 @dataclass(frozen=True)
 class Limits:
-    """Kinematic and safety limits (m, m/s, degrees)."""
+    """Kinematic and safety limits (m, m/s, degrees).
+
+    ``v_min`` / ``v_max`` are the ground-speed band every stage plans and checks
+    with (C9 / C2): the scenario's ``limits.v_min`` / ``limits.v_max``, narrowed
+    by :func:`speed_band` when ``vehicle.wind_max`` > 0.  ``v_min_set`` /
+    ``v_max_set`` keep the values as written (NaN: the same as the band).
+    """
 
     v_max: float
     v_min: float
@@ -167,6 +174,20 @@ class Limits:
     jammer_margin: float
     turn_max_deg: float
     climb_max_deg: float
+    v_min_set: float = math.nan
+    v_max_set: float = math.nan
+    wind_max: float = 0.0  # m/s, the wind the band leaves room for
+
+    def __post_init__(self) -> None:
+        if math.isnan(self.v_min_set):
+            object.__setattr__(self, "v_min_set", self.v_min)
+        if math.isnan(self.v_max_set):
+            object.__setattr__(self, "v_max_set", self.v_max)
+
+    @property
+    def narrowed_by_wind(self) -> bool:
+        """True when ``vehicle.wind_max`` narrowed the band the scenario wrote."""
+        return self.wind_max > 0 and (self.v_min != self.v_min_set or self.v_max != self.v_max_set)
 
     @property
     def has_turn_limit(self) -> bool:
@@ -212,6 +233,7 @@ class Vehicle:
     takeoff_alt: float
     end: str
     home_enu: np.ndarray  # (3,) m
+    wind_max: float = 0.0  # m/s: the strongest wind the plan must stay flyable in (vehicle.wind_max)
 
 
 @dataclass(frozen=True)
@@ -247,6 +269,17 @@ class Scenario:
     vehicle: Vehicle
     document: dict = field(repr=False, default_factory=dict)  # the validated YAML, for embedding
     uav_firmwares: tuple[str, ...] = ()  # per UAV: uavs[i].firmware, else vehicle.firmware (mixed fleets)
+
+    @property
+    def notes(self) -> list[str]:
+        """Derived settings worth telling the user (the wind-narrowed speed band), one sentence each."""
+        lim = self.limits
+        if not lim.narrowed_by_wind:
+            return []
+        return [f"vehicle.wind_max {lim.wind_max:g} m/s: planned ground speeds {lim.v_min:.2f}..{lim.v_max:.2f} m/s "
+                f"(limits.v_min..v_max {lim.v_min_set:g}..{lim.v_max_set:g} m/s), so that airspeeds "
+                f"{self.vehicle.airspeed_min:g}..{self.vehicle.airspeed_max:g} m/s fly them in any wind up to "
+                f"{lim.wind_max:g} m/s"]
 
     def firmware_of(self, u: int) -> str:
         """The firmware of UAV ``u`` ("ardupilot" or "px4")."""
@@ -393,12 +426,18 @@ def parse_scenario(document: Any, source: str | None = None) -> Scenario:
     if model.initial is not None and model.initial.association is not None:
         assoc = {k: tuple(v) for k, v in model.initial.association.items()}
     v = model.vehicle
+    band = speed_band(model.limits.v_min, model.limits.v_max, v.airspeed_min, v.airspeed_max, v.groundspeed_ratio,
+                      v.wind_max)
+    limits = Limits(**model.limits.model_dump(), v_min_set=model.limits.v_min, v_max_set=model.limits.v_max,
+                    wind_max=v.wind_max)
+    if v.wind_max > 0 and band[0] <= band[1]:
+        limits = replace(limits, v_min=band[0], v_max=band[1])
     scenario = Scenario(
         name=model.name,
         origin=origin,
         horizon_s=model.time.horizon,
         slot_s=model.time.slot,
-        limits=Limits(**model.limits.model_dump()),
+        limits=limits,
         radio=radio,
         uav_names=tuple(u.name for u in model.uavs),
         starts=_ro([_to_enu(u.start, origin) for u in model.uavs]),
@@ -425,6 +464,7 @@ def parse_scenario(document: Any, source: str | None = None) -> Scenario:
             takeoff_alt=v.takeoff_alt,
             end=v.end,
             home_enu=_ro(vehicle_home),
+            wind_max=v.wind_max,
         ),
         document=model.model_dump(mode="json"),
         uav_firmwares=tuple(u.firmware or v.firmware for u in model.uavs),
@@ -440,6 +480,37 @@ def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     document = read_yaml(p, argument="SCENARIO", what="scenario YAML file")
     return parse_scenario(document, source=str(p))
+
+
+# --------------------------------------------------------------------------- the ground-speed band
+
+
+def speed_band(v_min: float, v_max: float, airspeed_min: float, airspeed_max: float, ratio: float,
+               wind_max: float) -> tuple[float, float]:
+    """The ground speeds (m/s) a plane flies whatever the direction of a wind of up to ``wind_max`` m/s.
+
+    In still air the plane makes ``ratio * a`` over the ground at commanded
+    airspeed ``a`` (``vehicle.groundspeed_ratio``: the airspeed calibration).
+    A wind ``w`` adds to that vector: to make ground speed ``g`` along a
+    course, the air-relative speed (in the same ground units) must be
+    ``|g d - w|``, which lies between ``g - |w|`` (tailwind) and ``g + |w|``
+    (headwind).  So ``g`` is flyable in every direction iff
+    ``ratio * airspeed_min <= g - wind_max`` and ``g + wind_max <= ratio * airspeed_max``:
+
+        [max(v_min, ratio airspeed_min + wind_max), min(v_max, ratio airspeed_max - wind_max)]
+
+    With ``wind_max = 0`` the scenario's ``[v_min, v_max]`` is returned as written
+    (today's meaning: the airspeed limits do not narrow it).  The band may be
+    empty (low > high): :func:`physics_problems` reports that.
+    """
+    if wind_max <= 0:
+        return v_min, v_max
+    return max(v_min, ratio * airspeed_min + wind_max), min(v_max, ratio * airspeed_max - wind_max)
+
+
+def wind_max_allowed(v_min: float, v_max: float, airspeed_min: float, airspeed_max: float, ratio: float) -> float:
+    """The largest ``wind_max`` (m/s) for which :func:`speed_band` is not empty (may be negative: never)."""
+    return min(v_max - ratio * airspeed_min, ratio * airspeed_max - v_min, ratio * (airspeed_max - airspeed_min) / 2)
 
 
 # --------------------------------------------------------------------------- physics checks
@@ -461,6 +532,17 @@ def physics_problems(s: Scenario) -> list[Problem]:
     v = s.vehicle
     if v.airspeed_min > v.airspeed_max:
         out.append(Problem("vehicle.airspeed_min", v.airspeed_min, f"<= vehicle.airspeed_max={v.airspeed_max}"))
+    elif v.wind_max > 0 and lim.v_min_set <= lim.v_max_set:
+        lo, hi = speed_band(lim.v_min_set, lim.v_max_set, v.airspeed_min, v.airspeed_max, v.groundspeed_ratio, v.wind_max)
+        if lo > hi + 1e-9:
+            allowed = wind_max_allowed(lim.v_min_set, lim.v_max_set, v.airspeed_min, v.airspeed_max, v.groundspeed_ratio)
+            most = f"at most {allowed:.2f} m/s" if allowed > 0 else "0 (no wind margin fits these limits)"
+            out.append(Problem(
+                "vehicle.wind_max", v.wind_max,
+                f"{most}: the ground-speed band max(limits.v_min={lim.v_min_set:g}, "
+                f"airspeed_min*groundspeed_ratio+wind_max={v.airspeed_min * v.groundspeed_ratio + v.wind_max:.2f}) .. "
+                f"min(limits.v_max={lim.v_max_set:g}, airspeed_max*groundspeed_ratio-wind_max="
+                f"{v.airspeed_max * v.groundspeed_ratio - v.wind_max:.2f}) = {lo:.2f}..{hi:.2f} m/s is empty"))
 
     reach = lim.v_max * s.horizon_s
     for u in range(s.n_uavs):

@@ -60,6 +60,7 @@ class ArduPilot(Autopilot):
             m.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
             m.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
             m.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+            m.MAVLINK_MSG_ID_WIND: 1.0,  # the EKF's wind, against the plan's wind margin (mavplan.fly.wind)
         }
 
     def parameter_names(self) -> list[str]:

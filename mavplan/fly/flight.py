@@ -41,6 +41,7 @@ from mavplan.fly.record import TlogWriter, record_sent
 from mavplan.fly.safety import ACTIONS, Alarm, link_alarm, separation_alarm
 from mavplan.fly.sync import Candidate, HoldTracker, StartChoice, angle_of, choose_start
 from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
+from mavplan.fly.wind import WindReading, WindWatch, wind_margin
 from mavplan.link.client import Link, MissionClient, MissionError
 from mavplan.link.connection import mavlink
 
@@ -53,6 +54,8 @@ LAUNCH_CLEAR_D_MIN = 10.0
 GUIDANCE_PARAMETER = "NAVL1_PERIOD"
 #: States after which a vehicle is past its take-off (the separation watch covers it).
 AIRBORNE = {"to hold", "holding", "waiting release", "lead-in", "timed", "done"}
+#: States in which the wind is judged against the plan's margin (at the plan's height, before and during the timed part).
+WIND_JUDGED = {"holding", "waiting release", "lead-in", "timed"}
 
 
 @dataclass
@@ -101,6 +104,8 @@ class Flight:
         self.keepers: dict[str, ClockKeeper] = {}
         self.trackers: dict[str, HoldTracker] = {}
         self.ratios: dict[str, RatioEstimator] = {}
+        self.winds: dict[str, WindWatch] = {}
+        self._wind_seen: dict[str, tuple[int, int]] = {}  # vehicle -> (samples, wind reports) fed to its WindWatch
         self.preflight: dict[str, PreflightResult] = {}
         self.limits: dict[str, Limits] = {}
         self.clock = FleetClock()
@@ -185,6 +190,7 @@ class Flight:
             if res.ok:
                 assert res.limits is not None
                 self.limits[v.name] = res.limits
+                self.winds[v.name] = self._wind_watch(res.limits)
                 v.set_state("preflight ok")
                 self.say(f"{v.name}: preflight ok (home {res.home_offset_m:.1f} m from the plan's, "
                          f"upload verified after {res.upload_attempts} attempt(s))")
@@ -193,6 +199,46 @@ class Flight:
                 failed += [f"{v.name}: {p}" for p in res.problems]
         if failed:
             raise JobError("preflight failed, nothing armed: " + "; ".join(failed))
+
+    # ------------------------------------------------------------------ wind
+
+    def _wind_watch(self, lim: Limits) -> WindWatch:
+        """The wind watch of a vehicle with airspeed limits ``lim``: the plan's margin (mavplan.fly.wind)."""
+        sc = self.fleet.scenario  # type: ignore[attr-defined]
+        ratio = float(sc.vehicle.groundspeed_ratio)
+        margin = wind_margin(sc.limits.v_min, sc.limits.v_max, lim.airspeed_min, lim.airspeed_max, ratio)
+        return WindWatch(margin, float(getattr(sc.vehicle, "wind_max", 0.0)), ratio)
+
+    def _watch_wind(self) -> None:
+        """Feed each vehicle's new reports to its wind watch; say when the wind first exceeds the plan's margin."""
+        for v in self.vehicles:
+            watch = self.winds.get(v.name)
+            if watch is None:
+                continue
+            n_samples, n_reports = self._wind_seen.get(v.name, (0, 0))
+            samples, reports = v.samples[n_samples:], v.wind_reports[n_reports:]
+            self._wind_seen[v.name] = (n_samples + len(samples), n_reports + len(reports))
+            if v.state not in WIND_JUDGED:
+                continue
+            watch.arm()
+            for boot_s, east, north, source in reports:
+                self._wind_said(v, watch, watch.add_firmware(boot_s, east, north, source))
+            for smp in samples:
+                self._wind_said(v, watch, watch.add_position(smp.boot_s, float(smp.vel_enu[0]), float(smp.vel_enu[1]),
+                                                             smp.airspeed, smp.heading_deg))
+
+    def _wind_said(self, v: Vehicle, watch: WindWatch, reading: WindReading | None) -> None:
+        if reading is None:
+            return
+        plan = (f"vehicle.wind_max {watch.wind_max_m_s:g} m/s" if watch.wind_max_m_s > 0
+                else "planned without vehicle.wind_max")
+        text = (f"{v.name}: WIND {reading.speed_m_s:.1f} m/s from {reading.from_deg:.0f} deg ({reading.source}, "
+                f"{watch.window_s:g}-s average, while {v.state}) exceeds the plan's wind margin {watch.margin_m_s:.1f} m/s "
+                f"({plan}): its slow slots with a tailwind or fast ones into a headwind need airspeeds beyond "
+                f"the vehicle's limits, so the plan's clock may not hold; plan with vehicle.wind_max "
+                f">= {math.ceil(reading.speed_m_s):d} to fly in this wind")
+        v.log("wind", text)
+        self.say(text)
 
     # ------------------------------------------------------------------ per-vehicle pilot
 
@@ -526,6 +572,7 @@ class Flight:
                 try:
                     self._launch_turns()
                     self._safety()
+                    self._watch_wind()
                     self._try_start()
                     if all(v.state == "done" for v in self.vehicles):
                         self.phase = "done"
@@ -603,6 +650,7 @@ class Flight:
                 "speedup": v.clock.rate,
                 "parameters": self.preflight[v.name].parameters if v.name in self.preflight else {},
                 "tuned_for_flight": {k: self.opt.l1_period_s for k in self.tuned.get(v.name, {})},
+                "wind": self.winds[v.name].to_json() if v.name in self.winds else None,
                 "error": self.errors.get(v.name),
                 "track": {
                     "boot_s": [round(s.boot_s, 3) for s in samples],

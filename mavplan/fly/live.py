@@ -12,10 +12,11 @@ def _f(x, fmt: str) -> str:
 
 
 def fleet_table(flight) -> Table:
-    """Per UAV: state, mode, item, clock error (m, s), cross-track, airspeed cmd/actual, nearest UAV, link, progress."""
+    """Per UAV: state, mode, item, clock error (m, s), cross-track, airspeed cmd/actual, wind against the plan's
+    margin (m/s; ``!`` once stronger), nearest UAV, link, progress."""
     table = Table(title=f"mavplan fly {flight.fleet.source.parent.name}: {flight.phase}", expand=False)
     for col in ("UAV", "state", "mode", "item", "clock err m", "clock err s", "x-track m", "airspeed cmd/act",
-                "nearest m", "link", "progress"):
+                "wind/margin m/s", "nearest m", "link", "progress"):
         table.add_column(col, justify="right" if col not in ("UAV", "state", "mode") else "left")
     for v in flight.vehicles:
         st = flight.keepers[v.name].state if v.name in flight.keepers else None
@@ -27,10 +28,17 @@ def fleet_table(flight) -> Table:
         T = v.plan.horizon_s
         progress = "-" if tp is None else f"{min(max(tp, -999.0), T):.0f}/{T:.0f} s"
         cmd = _f(v.commanded_airspeed, ".1f")
+        watch = flight.winds.get(v.name)
+        wind = "-"
+        if watch is not None:
+            now = watch.current()
+            wind = f"{_f(now.speed_m_s if now else None, '.1f')}/{watch.margin_m_s:.1f}"
+            if watch.exceeded:
+                wind += " !"
         table.add_row(
             v.name, v.state, t.mode, _f(t.seq, "d"),
             _f(st.clock_error_m if st else None, ".0f"), _f(st.clock_error_s if st else None, "+.1f"),
-            _f(st.cross_track_m if st else None, ".0f"), f"{cmd}/{_f(t.airspeed, '.1f')}",
+            _f(st.cross_track_m if st else None, ".0f"), f"{cmd}/{_f(t.airspeed, '.1f')}", wind,
             _f(nearest, ".0f"), link, progress,
         )
     return table

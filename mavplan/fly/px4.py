@@ -116,6 +116,7 @@ class Px4(Autopilot):
             m.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
             m.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
             m.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+            m.MAVLINK_MSG_ID_WIND_COV: 1.0,  # the estimator's wind, against the plan's wind margin (mavplan.fly.wind)
         }
 
     def parameter_names(self) -> list[str]:

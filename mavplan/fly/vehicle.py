@@ -95,6 +95,7 @@ class Sample:
     airspeed: float
     seq: int
     commanded_airspeed: float | None
+    heading_deg: float | None = None  # VFR_HUD's, the latest before this report (the nose, not the course)
 
 
 @dataclass
@@ -122,6 +123,7 @@ class Telemetry:
     last_heard_wall: float | None = None
     last_position_wall: float | None = None
     messages: int = 0
+    wind_ne: tuple[float, float] | None = None  # the firmware's wind estimate, m/s the air moves toward (east, north)
 
 
 @dataclass
@@ -156,6 +158,8 @@ class Vehicle:
         self.samples: list[Sample] = []
         self.events: list[Event] = []
         self.status_texts: deque[str] = deque(maxlen=20)
+        #: the firmware's wind reports: (boot s, east m/s, north m/s the air moves toward, message name)
+        self.wind_reports: list[tuple[float, float, float, str]] = []
         self.state = "connected"
         self.commanded_airspeed: float | None = None
         self._acks: queue.Queue = queue.Queue()
@@ -230,7 +234,7 @@ class Vehicle:
             t.boot_s, t.enu, t.vel_enu, t.alt_rel_m = boot, enu, vel, msg.relative_alt * 1e-3
             t.last_position_wall = wall
             self.samples.append(Sample(boot, wall, enu, vel, t.airspeed if t.airspeed is not None else math.nan,
-                                       t.seq if t.seq is not None else -1, self.commanded_airspeed))
+                                       t.seq if t.seq is not None else -1, self.commanded_airspeed, t.heading_deg))
         elif kind == "HEARTBEAT":
             if msg.type == mavlink.MAV_TYPE_GCS:
                 return
@@ -241,6 +245,11 @@ class Vehicle:
             t.autopilot = msg.autopilot
         elif kind == "VFR_HUD":
             t.airspeed, t.groundspeed, t.heading_deg = float(msg.airspeed), float(msg.groundspeed), float(msg.heading)
+        elif kind == "WIND":  # ArduPilot: speed m/s, direction it comes FROM (deg)
+            d = math.radians(float(msg.direction))
+            self._wind(-float(msg.speed) * math.sin(d), -float(msg.speed) * math.cos(d), kind)
+        elif kind == "WIND_COV":  # PX4: wind_x north, wind_y east (m/s toward; NaN: no estimate)
+            self._wind(float(msg.wind_y), float(msg.wind_x), kind)
         elif kind == "MISSION_CURRENT":
             t.seq = int(msg.seq)
         elif kind == "NAV_CONTROLLER_OUTPUT":
@@ -260,6 +269,12 @@ class Vehicle:
             self._acks.put(msg)
         elif kind == "PARAM_VALUE":
             self._params.put(msg)
+
+    def _wind(self, east: float, north: float, source: str) -> None:
+        if not (math.isfinite(east) and math.isfinite(north)) or self.telemetry.boot_s is None:
+            return
+        self.telemetry.wind_ne = (east, north)
+        self.wind_reports.append((self.telemetry.boot_s, east, north, source))
 
     # -- commands
 
