@@ -17,11 +17,31 @@ since its own t0):
   would otherwise stay behind), clipped to ``v_min..v_max`` (the plan's range
   with a margin to catch up, set by the caller); the integral stops while a
   limit holds the command;
-* airspeed ``v / r`` with ``r`` the ground/air speed ratio *measured in
-  flight*: an exponential average (time constant ``ratio_tau_s``) of
-  ground speed / airspeed over the last seconds, so wind along the track and
-  the airframe's (or simulator's) airspeed calibration are both in it.  It
-  starts from what was measured on the hold circle, never from an assumption;
+* with ``smooth_s`` > 0 (what ``mavplan fly`` uses) the plan the keeper
+  follows is the planned arc length averaged over a window of ``smooth_s``
+  seconds centred on ``t`` (:meth:`ClockKeeper.reference`), and its speed
+  the planned speed averaged over the same window: a step of the plan's speed
+  by ``dv`` becomes a ramp over ``smooth_s`` seconds that starts half of it
+  early and ends half of it late, which an airframe that changes its speed at
+  only ``a`` m/s^2 follows when ``smooth_s >= dv / a`` (ArduPlane SITL: about
+  0.8 m/s^2 either way).  The ramp is the fastest change of the plan's
+  *position* such an airframe can keep: it leaves at most ``dv smooth_s / 8``
+  metres from the plan at the step, and none once past it (the same arc
+  length), where following the step itself overshoots by several times that.
+  The window shrinks to fit inside [0, T] (exactly the plan at t0 and T);
+* airspeed from the wind triangle when the wind is known (``wind_ne``, the
+  flight's average over 20 s, :mod:`mavplan.fly.wind`): the air must move
+  the UAV at ``|v d - w|`` with ``d`` the planned course a moment ahead and
+  ``w`` the wind, in the vehicle's still-air ground units, so the command is
+  ``|v d - w| / r0`` with ``r0`` the still-air ground/air ratio
+  (``vehicle.groundspeed_ratio``).  On a loiter in wind the tailwind and
+  headwind parts follow the course around the circle instead of lagging it.
+  Without a wind (or ``r0``): ``v / r`` with ``r`` the ground/air speed
+  ratio *measured in flight*: an exponential average (time constant
+  ``ratio_tau_s``) of ground speed / airspeed over the last seconds, so wind
+  along the track and the airframe's (or simulator's) airspeed calibration
+  are both in it.  It starts from what was measured on the hold circle,
+  never from an assumption;
 * clipped to the vehicle's AIRSPEED_MIN..MAX (and the scenario's airspeed
   limits), rounded to 0.1 m/s, and sent when it changes by ``min_change`` or
   every ``refresh_s`` (a mission DO_CHANGE_SPEED item may have overridden it).
@@ -77,8 +97,13 @@ class ClockKeeper:
 
     def __init__(self, plan: UavPlan, *, airspeed_min: float, airspeed_max: float, v_min: float, v_max: float,
                  tau_s: float = 6.0, lead_s: float = 6.0, integral_s: float = 40.0, min_change: float = 0.3,
-                 refresh_s: float = 2.0, ratio: RatioEstimator | None = None):
+                 refresh_s: float = 2.0, ratio: RatioEstimator | None = None, smooth_s: float = 0.0,
+                 still_ratio: float | None = None):
         self.plan = plan
+        self.smooth_s = smooth_s
+        self.still_ratio = still_ratio
+        #: the wind (east, north m/s the air moves toward), set by the flight as it measures it; None: unknown
+        self.wind_ne: tuple[float, float] | None = None
         self.airspeed_min, self.airspeed_max = airspeed_min, airspeed_max
         self.v_min, self.v_max = v_min, v_max
         self.tau_s, self.lead_s, self.integral_s = tau_s, lead_s, integral_s
@@ -122,6 +147,30 @@ class ClockKeeper:
             return v0 * u - (v0 - v_a) * u * u / (2 * tr), v0 - (v0 - v_a) * u / tr
         return v0 * tr - (v0 - v_a) * tr / 2 + v_a * (u - tr), v_a
 
+    def _window(self, t: float) -> float:
+        """The averaging window (s) at plan time ``t``: ``smooth_s``, shrunk to stay inside [0, T]."""
+        return max(0.0, min(self.smooth_s, 2.0 * t, 2.0 * (self.plan.horizon_s - t)))
+
+    def _ref_arc(self, t: float) -> float:
+        """The planned arc length (m) averaged over the window centred on ``t`` (the plan's where it is 0)."""
+        w = self._window(t)
+        if w < 1e-6:
+            return self.plan.arc_at(min(max(t, 0.0), self.plan.horizon_s))
+        return (self.plan.arc_integral(t + w / 2) - self.plan.arc_integral(t - w / 2)) / w
+
+    def reference(self, t: float) -> tuple[float, float]:
+        """(arc length m, speed m/s) of the plan the keeper follows at plan time ``t`` >= 0.
+
+        The planned arc length averaged over the window centred on ``t``
+        (:meth:`_window`), and its rate of change (the planned speed averaged
+        the same way, where the window is whole).  The plan itself with
+        ``smooth_s`` 0.
+        """
+        if self.smooth_s <= 0:
+            return self.plan.arc_at(t), self.plan.speed_at(t)
+        h = 0.25
+        return self._ref_arc(t), max(0.0, (self._ref_arc(t + h) - self._ref_arc(t - h)) / (2 * h))
+
     def remaining_lead_in_m(self, p, past_a: bool) -> float:
         """Distance (m) still to fly to q0: via A while A is ahead, else along A -> q0."""
         p = np.asarray(p, dtype=float)
@@ -148,21 +197,52 @@ class ClockKeeper:
         st.clock_error_s = st.along_error_m / max(v, 1e-3)
         return st
 
-    def update(self, boot_s: float, t: float, p, ground_speed: float, airspeed: float, *, past_a: bool = True) -> float | None:
-        """Measure, then return the airspeed to command now (None: nothing to send)."""
+    def airspeed_for(self, ground: float, t: float, ground_velocity=None) -> float | None:
+        """The airspeed (m/s) that makes ``ground`` m/s along the course in the known wind; None without one.
+
+        The course is the plan's 1 s ahead once timed (the command takes that
+        long to act), the UAV's own horizontal velocity in the lead-in.
+        """
+        if self.wind_ne is None or not self.still_ratio:
+            return None
+        if t >= 0:
+            d = self.plan.course_at(t + 1.0)
+        else:
+            if ground_velocity is None:
+                return None
+            d = np.array([ground_velocity[0], ground_velocity[1], 0.0], dtype=float)
+            n = float(np.linalg.norm(d))
+            if n < 3.0:
+                return None
+            d = d / n
+        w = np.array([self.wind_ne[0], self.wind_ne[1], 0.0])
+        return float(np.linalg.norm(ground * d - w)) / self.still_ratio
+
+    def update(self, boot_s: float, t: float, p, ground_speed: float, airspeed: float, *, past_a: bool = True,
+               ground_velocity=None) -> float | None:
+        """Measure, then return the airspeed to command now (None: nothing to send).
+
+        ``ground_velocity`` (ENU m/s, optional) gives the course in the lead-in for the wind triangle.
+        """
         self.ratio.add(boot_s, ground_speed, airspeed)
         st = self.measure(t, p, past_a=past_a)
         r = self.ratio.value or 1.0
         st.ratio = r
         ahead = t + self.lead_s
-        v_ff = self.plan.speed_at(ahead) if ahead >= 0 else self._lead_remaining(ahead)[1]
+        v_ff = self.reference(ahead)[1] if ahead >= 0 else self._lead_remaining(ahead)[1]
+        error = st.along_error_m
+        if t >= 0 and self.smooth_s > 0:
+            error += self.reference(t)[0] - self.plan.arc_at(t)  # behind the smoothed plan, not the plan itself
         dt = 0.0 if self._last_t is None else max(0.0, min(boot_s - self._last_t, 2.0))
         self._last_t = boot_s
-        raw = v_ff + (st.along_error_m + self._integral / self.integral_s) / self.tau_s
+        raw = v_ff + (error + self._integral / self.integral_s) / self.tau_s
         wanted = float(np.clip(raw, self.v_min, self.v_max))
-        unclipped = float(np.clip(wanted / r, self.airspeed_min, self.airspeed_max))
+        air = self.airspeed_for(wanted, t, ground_velocity)
+        if air is None:
+            air = wanted / r
+        unclipped = float(np.clip(air, self.airspeed_min, self.airspeed_max))
         if wanted == raw and self.airspeed_min < unclipped < self.airspeed_max:
-            self._integral += st.along_error_m * dt  # no wind-up while a limit holds the command
+            self._integral += error * dt  # no wind-up while a limit holds the command
         st.wanted_ground = wanted
         cmd = round(unclipped, 1)
         if self._last_sent is not None:

@@ -28,6 +28,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +49,11 @@ from mavplan.link.connection import mavlink
 #: Ground speeds the clock keeper may ask for, as fractions of the plan's v_min / v_max: room to catch
 #: up (the airspeed stays inside the vehicle's and the scenario's airspeed limits in any case).
 CATCH_UP_LOW, CATCH_UP_HIGH = 0.8, 1.2
+#: How fast a fixed wing changes its speed (m/s^2; ArduPlane SITL: about 0.8 either way under TECS): clock
+#: keeping follows the plan averaged over (v_max - v_min) / this seconds (mavplan.fly.clock, ``smooth_s``)
+SPEED_CHANGE_M_S2 = 0.8
+#: The longest such window (s) and how far ahead the speed is commanded (s; DO_CHANGE_SPEED takes that to act)
+SMOOTH_MAX_S, COMMAND_LEAD_S = 20.0, 3.0
 #: A vehicle launches when the one before it holds or is this many d_min from its home (shared homes).
 LAUNCH_CLEAR_D_MIN = 10.0
 #: The ArduPlane guidance parameter ``--tune-guidance`` sets for the flight (L1 period, s).
@@ -204,7 +210,7 @@ class Flight:
 
     def _wind_watch(self, lim: Limits) -> WindWatch:
         """The wind watch of a vehicle with airspeed limits ``lim``: the plan's margin (mavplan.fly.wind)."""
-        sc = self.fleet.scenario  # type: ignore[attr-defined]
+        sc: Any = self.fleet.scenario
         ratio = float(sc.vehicle.groundspeed_ratio)
         margin = wind_margin(sc.limits.v_min, sc.limits.v_max, lim.airspeed_min, lim.airspeed_max, ratio)
         return WindWatch(margin, float(getattr(sc.vehicle, "wind_max", 0.0)), ratio)
@@ -370,8 +376,12 @@ class Flight:
         rel = m.release
         lim = self.limits[v.name]
         sc = self.fleet.scenario.limits  # type: ignore[attr-defined]
+        smooth_s = min(SMOOTH_MAX_S, max(0.0, (sc.v_max - sc.v_min) / SPEED_CHANGE_M_S2))
         keeper = ClockKeeper(v.plan, airspeed_min=lim.airspeed_min, airspeed_max=lim.airspeed_max,
-                             v_min=CATCH_UP_LOW * sc.v_min, v_max=CATCH_UP_HIGH * sc.v_max, ratio=self.ratios[v.name])
+                             v_min=CATCH_UP_LOW * sc.v_min, v_max=CATCH_UP_HIGH * sc.v_max, ratio=self.ratios[v.name],
+                             lead_s=COMMAND_LEAD_S, smooth_s=smooth_s,
+                             still_ratio=float(self.fleet.scenario.vehicle.groundspeed_ratio))  # type: ignore[attr-defined]
+        watch = self.winds.get(v.name)
         self.keepers[v.name] = keeper
         t0 = self.clock.t0_boot[v.name]
         last_timed = m.timed_seqs[-1]
@@ -399,8 +409,10 @@ class Flight:
             ground = float(np.linalg.norm(s.vel_enu))
             if t >= 0 and v.state == "lead-in":
                 v.set_state("timed")
+            if watch is not None:
+                keeper.wind_ne = watch.estimate_ne
             if self.opt.clock_keeping or t < 0:
-                cmd = keeper.update(s.boot_s, t, s.enu, ground, s.airspeed, past_a=past_a)
+                cmd = keeper.update(s.boot_s, t, s.enu, ground, s.airspeed, past_a=past_a, ground_velocity=s.vel_enu)
                 if cmd is not None:
                     v.change_airspeed(cmd)
             else:

@@ -52,6 +52,7 @@ class UavPlan:
     def __post_init__(self) -> None:
         seg = np.linalg.norm(np.diff(self.trajectory, axis=0), axis=1)
         self._cum = np.concatenate([[0.0], np.cumsum(seg)])
+        self._arc_int = np.concatenate([[0.0], np.cumsum(self.slot_s * (self._cum[:-1] + seg / 2))])  # m s at n dt
 
     @property
     def horizon_s(self) -> float:
@@ -76,6 +77,23 @@ class UavPlan:
     def arc_at(self, t: float) -> float:
         """Planned arc length (m) reached at fleet time ``t``."""
         return float(np.interp(t / self.slot_s, np.arange(len(self._cum)), self._cum))
+
+    def arc_integral(self, t: float) -> float:
+        """``int_0^t s_plan(tau) dtau`` (m s), exact for the piecewise-linear arc; s is 0 before 0 and L after T."""
+        dt = self.slot_s
+        if t <= 0:
+            return 0.0
+        n_slots = len(self._cum) - 1
+        if t >= n_slots * dt:
+            return float(self._arc_int[-1] + self._cum[-1] * (t - n_slots * dt))
+        n = int(t // dt)
+        f = t / dt - n
+        seg_n = self._cum[n + 1] - self._cum[n]
+        return float(self._arc_int[n] + dt * (self._cum[n] * f + seg_n * f * f / 2))
+
+    def arcs_at(self, times) -> np.ndarray:
+        """:meth:`arc_at` for an array of fleet times (s), clamped to [0, T]."""
+        return np.interp(np.asarray(times, dtype=float) / self.slot_s, np.arange(len(self._cum)), self._cum)
 
     def speed_at(self, t: float) -> float:
         """Planned ground speed (m/s) of the slot flown at ``t`` (3-D, along the polyline)."""

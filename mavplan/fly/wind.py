@@ -71,6 +71,9 @@ class WindWatch:
         self.strongest: WindReading | None = None  # the strongest average seen since :meth:`arm`
         self.exceeded_at_boot_s: float | None = None
         self._armed = False
+        #: this module's own estimate (east, north m/s toward), averaged over a full-enough window; None before.
+        #: Clock keeping uses it: it is made with the same still-air ratio the airspeed commands are.
+        self.estimate_ne: tuple[float, float] | None = None
 
     def arm(self) -> None:
         """Start judging (from the hold on: the climb-out's wind at low height is not the plan's)."""
@@ -100,6 +103,10 @@ class WindWatch:
         h = math.radians(heading_deg)
         air = self.ratio * airspeed
         self._add(self._estimate, boot_s, vel_east - air * math.sin(h), vel_north - air * math.cos(h), self.window_s)
+        buf = self._estimate
+        if buf[-1][0] - buf[0][0] >= 0.5 * self.window_s:
+            n = len(buf)
+            self.estimate_ne = (sum(x[1] for x in buf) / n, sum(x[2] for x in buf) / n)
         return self._judge(boot_s) if self.source is None else None
 
     def current(self) -> WindReading | None:
