@@ -1,5 +1,9 @@
 """``mavplan fly`` on missions/plane_sitl.yaml's two UAVs in real ArduPlane SITL, still air and wind.
 
+The wind case flies missions/plane_sitl_wind.yaml: the same scenario planned
+with ``vehicle.wind_max: 6`` (ground speeds 16.66..25.98 m/s, which
+AIRSPEED_MIN..MAX fly in any 6 m/s wind), as a user should plan for wind.
+
 Needs ``MAVPLAN_ARDUPLANE`` (the arduplane binary; skipped with the reason
 without it).  Each test plans the scenario, starts one simulator per UAV
 (:mod:`sitl_tests.harness`: own directory, --wipe, the plan's home, speed-up
@@ -13,8 +17,13 @@ simulator's second port, not from the controller's estimates:
 * the bounds are the issue's targets with room for one run of a simulator
   under a loaded CI machine (the bench, bench/fly_bench.py, reports the
   figures against the targets themselves): start spread 2 s, cross-track p95
-  40 m, clock error p95 90 m, arrival within 5 s, separation never below
-  d_min, realized worst-case throughput within 15 % of the plan's.
+  40 m, clock error p95 60 m (measured on a loaded machine: 19 m in the
+  wind with the wind-margined plan, where the plan without the margin gave
+  58 m; the bench's target is 30 m), arrival within 5 s, separation never
+  below d_min, realized worst-case throughput within 15 % of the plan's;
+* the flight's wind record (flight.json ``wind``): ArduPlane's WIND message
+  heard, about the simulated wind, and within the plan's margin where the
+  plan was made for it.
 """
 
 from __future__ import annotations
@@ -29,7 +38,7 @@ from mavplan.fly.plan import load_fleet_plan
 from sitl_tests.harness import arduplane_paths, fly_and_judge
 
 ROOT = Path(__file__).resolve().parents[1]
-BOUNDS = {"start_spread_s": 2.0, "cross_track_p95_m": 40.0, "clock_error_p95_m": 90.0, "arrival_s": 5.0,
+BOUNDS = {"start_spread_s": 2.0, "cross_track_p95_m": 40.0, "clock_error_p95_m": 60.0, "arrival_s": 5.0,
           "throughput_rel": 0.15}
 
 
@@ -44,12 +53,21 @@ def arduplane():
     return paths
 
 
-@pytest.fixture(scope="module")
-def planned(tmp_path_factory):
-    out = tmp_path_factory.mktemp("plane_sitl")
-    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/plane_sitl.yaml"), "-o", str(out),
+def _plan(tmp_path_factory, name: str) -> Path:
+    out = tmp_path_factory.mktemp(name)
+    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / f"missions/{name}.yaml"), "-o", str(out),
                     "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
     return out
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    return _plan(tmp_path_factory, "plane_sitl")
+
+
+@pytest.fixture(scope="module")
+def planned_for_wind(tmp_path_factory):
+    return _plan(tmp_path_factory, "plane_sitl_wind")
 
 
 def check(ev: dict, fleet, label: str) -> None:
@@ -74,11 +92,18 @@ def test_fleet_flies_the_plan_on_its_clock_in_still_air(arduplane, planned, tmp_
     ev, report, _ = fly_and_judge(arduplane, planned, tmp_path, [])
     assert report["ok"] and all(v["state"] == "done" for v in report["vehicles"].values())
     check(ev, load_fleet_plan(planned), "still air")
+    for v in report["vehicles"].values():
+        wind = v["wind"]
+        assert wind["source"] == "WIND" and wind["strongest_m_s"] < 2.0 and not wind["exceeded"], wind
 
 
 @pytest.mark.timeout(900)
-def test_fleet_flies_the_plan_on_its_clock_in_a_crosswind(arduplane, planned, tmp_path):
-    # 6 m/s from the north, across the west-east legs, 1 m/s turbulence
-    ev, report, _ = fly_and_judge(arduplane, planned, tmp_path, ["--sim-wind", "6,0,1"])
+def test_fleet_flies_the_plan_on_its_clock_in_a_crosswind(arduplane, planned_for_wind, tmp_path):
+    # 6 m/s from the north, across the west-east legs, 1 m/s turbulence; the plan leaves room for 6 m/s
+    ev, report, _ = fly_and_judge(arduplane, planned_for_wind, tmp_path, ["--sim-wind", "6,0,1"])
     assert report["ok"]
-    check(ev, load_fleet_plan(planned), "wind 6 m/s from 0 deg, turbulence 1 m/s")
+    check(ev, load_fleet_plan(planned_for_wind), "wind 6 m/s from 0 deg, turbulence 1 m/s, plane_sitl_wind.yaml")
+    for v in report["vehicles"].values():
+        wind = v["wind"]
+        assert wind["source"] == "WIND" and wind["margin_m_s"] == pytest.approx(6.0, abs=0.01), wind
+        assert 4.5 <= wind["strongest_m_s"] <= 7.5, wind  # ArduPlane's EKF estimate of the simulated 6 m/s

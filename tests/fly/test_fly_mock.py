@@ -80,6 +80,31 @@ def test_two_mock_planes_fly_the_plan_together_and_record_it(plane_sitl_dir, tmp
 
 
 @pytest.mark.timeout(240)
+def test_a_wind_stronger_than_the_plans_margin_is_said_and_recorded(plane_sitl_dir, tmp_path):
+    """plane_sitl.yaml (no vehicle.wind_max) leaves 14 - 10 x 1.066 = 3.34 m/s of wind margin; the mock flies in 6 m/s.
+
+    The mock sends no WIND message, so the estimate (ground minus air velocity) is what is judged.
+    """
+    out = tmp_path / "flight"
+    with MockFleet(_configs()) as fleet:
+        proc = _fly(plane_sitl_dir, out, fleet, "--sim-wind", "6,0,0")
+        stdout, _ = proc.communicate(timeout=200)
+    assert proc.returncode == 0, stdout[-3000:]
+    report = json.loads((out / "flight.json").read_text())
+    for name, v in report["vehicles"].items():
+        wind = v["wind"]
+        assert wind["margin_m_s"] == pytest.approx(3.34, abs=0.01) and wind["plan_wind_max_m_s"] == 0.0
+        assert wind["exceeded"] and wind["source"] == "estimate", wind
+        # 6 m/s from the north, give or take the mock's own airspeed calibration against the plan's 1.066
+        assert 4.0 <= wind["strongest_m_s"] <= 8.5, wind
+        assert abs((wind["strongest_from_deg"] + 180.0) % 360.0 - 180.0) <= 30.0, wind
+        said = [e["text"] for e in report["events"] if e["text"].startswith(f"{name}: WIND ")]
+        assert len(said) == 1 and "exceeds the plan's wind margin 3.3 m/s" in said[0], said  # once
+        assert "planned without vehicle.wind_max" in said[0] and "plan with vehicle.wind_max >=" in said[0]
+        assert f"{name}: WIND " in stdout  # and printed (rich wraps the line at the terminal's width)
+
+
+@pytest.mark.timeout(240)
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_ctrl_c_puts_every_vehicle_in_loiter_and_names_their_states(plane_sitl_dir, tmp_path, signum):
     with MockFleet(_configs()) as fleet:
