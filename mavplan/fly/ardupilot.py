@@ -30,6 +30,11 @@ class ArduPilot(Autopilot):
     """ArduPlane (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_TYPE_FIXED_WING)."""
 
     firmware = Firmware.ARDUPILOT
+    #: ArduPlane SITL under TECS changes its airspeed at about 0.8 m/s^2 up and down (fly_bench flights); with the
+    #: averaged plan the look-ahead only covers DO_CHANGE_SPEED's reaction
+    speed_change_m_s2 = 0.8
+    command_lead_s = 3.0
+    airspeed_from_wind = True
 
     def mode_name(self, custom_mode: int, base_mode: int) -> str:
         if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

@@ -86,6 +86,16 @@ class Autopilot(ABC):
         same mission is uploaded again, and then refuses to arm: "Mission finished, landed")."""
         return False
 
+    # -- clock keeping (mavplan.fly.clock)
+
+    #: How fast the airframe changes its speed under this firmware (m/s^2), for the clock keeper's averaged
+    #: plan (``smooth_s`` = (v_max - v_min) / it); None: not measured, the plan is followed as it is.
+    speed_change_m_s2: float | None = None
+    #: How far ahead (s of the vehicle's time) the clock keeper commands the plan's speed.
+    command_lead_s: float = 6.0
+    #: True: airspeed commands from the wind triangle with the measured wind (else ground speed / measured ratio)
+    airspeed_from_wind: bool = False
+
     # -- telemetry
 
     @abstractmethod

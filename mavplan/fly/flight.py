@@ -49,11 +49,9 @@ from mavplan.link.connection import mavlink
 #: Ground speeds the clock keeper may ask for, as fractions of the plan's v_min / v_max: room to catch
 #: up (the airspeed stays inside the vehicle's and the scenario's airspeed limits in any case).
 CATCH_UP_LOW, CATCH_UP_HIGH = 0.8, 1.2
-#: How fast a fixed wing changes its speed (m/s^2; ArduPlane SITL: about 0.8 either way under TECS): clock
-#: keeping follows the plan averaged over (v_max - v_min) / this seconds (mavplan.fly.clock, ``smooth_s``)
-SPEED_CHANGE_M_S2 = 0.8
-#: The longest such window (s) and how far ahead the speed is commanded (s; DO_CHANGE_SPEED takes that to act)
-SMOOTH_MAX_S, COMMAND_LEAD_S = 20.0, 3.0
+#: The longest window (s) of the plan the clock keeper averages: (v_max - v_min) / the firmware adapter's
+#: ``speed_change_m_s2`` (ArduPlane: 0.8 m/s^2; mavplan.fly.clock, ``smooth_s``)
+SMOOTH_MAX_S = 20.0
 #: A vehicle launches when the one before it holds or is this many d_min from its home (shared homes).
 LAUNCH_CLEAR_D_MIN = 10.0
 #: The ArduPlane guidance parameter ``--tune-guidance`` sets for the flight (L1 period, s).
@@ -376,11 +374,13 @@ class Flight:
         rel = m.release
         lim = self.limits[v.name]
         sc = self.fleet.scenario.limits  # type: ignore[attr-defined]
-        smooth_s = min(SMOOTH_MAX_S, max(0.0, (sc.v_max - sc.v_min) / SPEED_CHANGE_M_S2))
+        rate = v.autopilot.speed_change_m_s2
+        smooth_s = 0.0 if not rate else min(SMOOTH_MAX_S, max(0.0, (sc.v_max - sc.v_min) / rate))
         keeper = ClockKeeper(v.plan, airspeed_min=lim.airspeed_min, airspeed_max=lim.airspeed_max,
                              v_min=CATCH_UP_LOW * sc.v_min, v_max=CATCH_UP_HIGH * sc.v_max, ratio=self.ratios[v.name],
-                             lead_s=COMMAND_LEAD_S, smooth_s=smooth_s,
-                             still_ratio=float(self.fleet.scenario.vehicle.groundspeed_ratio))  # type: ignore[attr-defined]
+                             lead_s=v.autopilot.command_lead_s, smooth_s=smooth_s,
+                             still_ratio=float(self.fleet.scenario.vehicle.groundspeed_ratio)  # type: ignore[attr-defined]
+                             if v.autopilot.airspeed_from_wind else None)
         watch = self.winds.get(v.name)
         self.keepers[v.name] = keeper
         t0 = self.clock.t0_boot[v.name]
