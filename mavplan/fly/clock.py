@@ -17,18 +17,19 @@ since its own t0):
   would otherwise stay behind), clipped to ``v_min..v_max`` (the plan's range
   with a margin to catch up, set by the caller); the integral stops while a
   limit holds the command;
-* with ``smooth_s`` > 0 (what ``mavplan fly`` uses) the plan the keeper
+* with ``smooth_s`` > 0 (``mavplan fly`` on ArduPlane; the firmware adapter's
+  ``speed_change_m_s2``) the plan the keeper
   follows is the planned arc length averaged over a window of ``smooth_s``
   seconds centred on ``t`` (:meth:`ClockKeeper.reference`), and its speed
   the planned speed averaged over the same window: a step of the plan's speed
   by ``dv`` becomes a ramp over ``smooth_s`` seconds that starts half of it
   early and ends half of it late, which an airframe that changes its speed at
   only ``a`` m/s^2 follows when ``smooth_s >= dv / a`` (ArduPlane SITL: about
-  0.8 m/s^2 either way).  The ramp is the fastest change of the plan's
-  *position* such an airframe can keep: it leaves at most ``dv smooth_s / 8``
-  metres from the plan at the step, and none once past it (the same arc
-  length), where following the step itself overshoots by several times that.
-  The window shrinks to fit inside [0, T] (exactly the plan at t0 and T);
+  0.8 m/s^2 either way).  The ramp leaves at most ``dv smooth_s / 8``
+  metres from the plan at the step and none once past it (the same arc
+  length); following the step itself, the airframe overshot by several times
+  that.  ``e`` and ``v_plan`` above are then taken against this averaged plan;
+  the window shrinks to fit inside [0, T] (exactly the plan at t0 and T);
 * airspeed from the wind triangle when the wind is known (``wind_ne``, the
   flight's average over 20 s, :mod:`mavplan.fly.wind`): the air must move
   the UAV at ``|v d - w|`` with ``d`` the planned course a moment ahead and
