@@ -53,15 +53,18 @@ import warnings
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from mavplan.optimize import conic
 from mavplan.optimize import surrogates as sg
-from mavplan.optimize.clarabel_fast import FastClarabel
 from mavplan.optimize.feasibility import constraint_violations
 from mavplan.scenario import Scenario
+
+if TYPE_CHECKING:
+    import cvxpy as cp
 
 SCALE_M = 100.0  # solver length unit (m)
 _LN2 = math.log(2.0)
@@ -87,6 +90,8 @@ DPP_MAX_PARAMETER_ENTRIES = 20_000
 # 1e-6 relative: a step is accepted on the true objective, so the last digits of the surrogate optimum
 # buy nothing (paper.yaml: 31 -> 27 interior-point iterations per solve).
 SOLVER_SETTINGS = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-6}
+OPTIMAL, OPTIMAL_INACCURATE = "optimal", "optimal_inaccurate"  # the statuses with a candidate (CVXPY's names)
+BACKENDS = ("clarabel", "cvxpy")
 
 
 @dataclass
@@ -107,7 +112,7 @@ class SolverStats:
     @property
     def failed_solves(self) -> int:
         """Solves that returned no usable candidate (status neither optimal nor optimal_inaccurate)."""
-        return sum(n for status, n in self.statuses.items() if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE))
+        return sum(n for status, n in self.statuses.items() if status not in (OPTIMAL, OPTIMAL_INACCURATE))
 
 
 @dataclass
@@ -163,6 +168,7 @@ class _Structure:
     cone_pairs: np.ndarray | None = None  # turning pairs with the cone fallback rows (None: all, as parameters)
 
 
+_NOT_PARAMETERS = {"young"}  # coefficient keys without a CVXPY parameter
 NEAR_REACH_FACTOR = 3.0  # on the large path a jammer farther than this many trust-region reaches gets the quadratic bound
 
 
@@ -204,9 +210,12 @@ class _LargeRate:
 class TrajectoryProblem:
     """The parametrised SCA subproblem of one scenario: :meth:`set_point`, :meth:`solve`, :meth:`improve`."""
 
-    def __init__(self, s: Scenario):
+    def __init__(self, s: Scenario, backend: str = "clarabel"):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
         t0 = time.perf_counter()
         self.s = s
+        self.backend = backend
         self.stats = SolverStats()
         U, N = s.n_uavs, s.n_slots
         self.U, self.N = U, N
@@ -219,6 +228,18 @@ class TrajectoryProblem:
             self.i_ref = s.radio.noise_w
         self.pairs = [(u, v) for u in range(U) for v in range(u + 1, U)]
         R, J = len(self.rate_jammers), s.n_jammers
+        # C6 turning pairs (step n, step n-1) for n = 2..N, rows u*(N-1) + (n-2)
+        step_rows = np.arange(M).reshape(U, N)
+        self.turn_a = step_rows[:, 1:].ravel()
+        self.turn_b = step_rows[:, :-1].ravel()
+        self.turn_mode: str | None = None
+        if s.limits.has_turn_limit and N >= 2:
+            self.turn_mode = "young" if math.cos(math.radians(s.limits.turn_max_deg)) >= 0 else "product"
+        self._program: conic.ConicProgram | None = None
+        if backend == "clarabel":
+            self.use_dpp = False
+            self.stats.setup_seconds += time.perf_counter() - t0
+            return
         every = np.arange(M)
         self.full = _Structure(
             links=every,
@@ -242,6 +263,10 @@ class TrajectoryProblem:
         With ``large`` (the re-canonicalizing path) the rate objective is the exponential-cone-free
         form of :class:`_LargeRate`, built from its constant coefficients.
         """
+        import cvxpy as cp
+
+        from mavplan.optimize.clarabel_fast import FastClarabel
+
         s, U, N, L = self.s, self.U, self.N, SCALE_M
         lim = s.limits
         self.structure = st
@@ -349,12 +374,8 @@ class TrajectoryProblem:
 
         # C6 turning, pairs (step n, step n-1) for n = 2..N, rows u*(N-1) + (n-2)
         dh = d_expr[:, :2]
-        step_rows = np.arange(U * N).reshape(U, N)
-        self.turn_a = step_rows[:, 1:].ravel()
-        self.turn_b = step_rows[:, :-1].ravel()
-        self.turn_mode = None
         cone_norms = None
-        if lim.has_turn_limit and N >= 2:
+        if self.turn_mode is not None:
             n_pairs = len(self.turn_a)
             a = steps.then(_selector(n_pairs, U * N, self.turn_a)).expr(x)[:, :2]
             b = steps.then(_selector(n_pairs, U * N, self.turn_b)).expr(x)[:, :2]
@@ -362,8 +383,7 @@ class TrajectoryProblem:
             self.p_s0sq = cp.Parameter(n_pairs, name="turn_sum_op_sq")
             dot_lin = (2 * cp.sum(cp.multiply(self.p_s0, a + b), axis=1) - self.p_s0sq) / 4
             cos_alpha = math.cos(math.radians(lim.turn_max_deg))
-            if cos_alpha >= 0:
-                self.turn_mode = "young"
+            if self.turn_mode == "young":
                 # ||a-b||^2/4 + (cos theta/2) ||a||^2 + (cos/(2 theta)) ||b||^2 <= dot_lin + relax
                 self.p_ra = cp.Parameter((n_pairs, 1), nonneg=True, name="young_a_sqrt")
                 self.p_rb = cp.Parameter((n_pairs, 1), nonneg=True, name="young_b_sqrt")
@@ -384,7 +404,6 @@ class TrajectoryProblem:
                     cone_b = add_norms(cp.multiply(self.p_kc, b_c))
                     cone_norms = (cone_a, cone_b, cp.sum(cp.multiply(self.p_axis, a_c), axis=1), cp.sum(cp.multiply(self.p_axis, b_c), axis=1))
             else:
-                self.turn_mode = "product"
                 nu = -cos_alpha
                 self.p_ea = cp.Parameter((n_pairs, 2), name="dir_a")
                 self.p_eb = cp.Parameter((n_pairs, 2), name="dir_b")
@@ -553,23 +572,32 @@ class TrajectoryProblem:
             q_served, gt, power, s.jammer_positions[jr], s.jammer_radii[jr], s.jammer_powers[jr], s.radio.beta0, s.radio.noise_w
         )
         large = None
+        t0 = time.perf_counter()
         if self.use_dpp:
             st = self.full
         else:
-            t0 = time.perf_counter()
             st, large = self._large_point(q, lin, weight, gt)
-            self._build(st, large)
-            self.stats.setup_seconds += time.perf_counter() - t0
+            if self.backend == "cvxpy":
+                self._build(st, large)
         self.large = large
+        self.structure = st
+        coef = self._constraint_coefficients(q, st)
+        if self.backend == "clarabel":
+            assert large is not None
+            self._program = conic.assemble(
+                s, q, self.trust_m, st, large, coef, self.turn_mode, (self.turn_a, self.turn_b), self.pairs, L, _INWARD_M
+            )
+            self.stats.setup_seconds += time.perf_counter() - t0
+            return
+        if not self.use_dpp:
+            self.stats.setup_seconds += time.perf_counter() - t0
         self.p_x0.value = q[:, 1:N].reshape(-1, 3) / L
         self.p_trust.value = self.trust_m / L
         if large is None:
             self._set_rate_parameters(st, lin, weight, gt)
-        if len(st.c10_link):
-            e, _ = sg.unit_rows(q_served[st.c10_link] - s.jammer_positions[st.c10_jam])
-            self.p_ej.value = e
-            self.p_ecj.value = np.sum(e * s.jammer_positions[st.c10_jam] / L, axis=-1) + s.jammer_radii[st.c10_jam] / L
-        self._set_constraint_parameters(q)
+        for key, value in coef.items():
+            if key not in _NOT_PARAMETERS:
+                getattr(self, "p_" + key).value = value
 
     def _set_rate_parameters(self, st: _Structure, lin: sg.RateLinearization, weight: np.ndarray, gt: np.ndarray) -> None:
         """The exact (log-sum-exp) rate surrogate's parameters on the DPP path."""
@@ -601,10 +629,19 @@ class TrajectoryProblem:
             self.p_ecjr.value = np.sum(e * s.jammer_positions[st.rate_jam] / L, axis=-1) + s.jammer_radii[st.rate_jam] / L
             self.p_cf.value = w
 
-    def _set_constraint_parameters(self, q: np.ndarray) -> None:
-        """Turning, climbing, minimum speed and separation surrogates around the op ``q``."""
+    def _constraint_coefficients(self, q: np.ndarray, st: _Structure) -> dict[str, np.ndarray]:
+        """Keep-out, turning, climbing, minimum speed and separation surrogates around the op ``q``.
+
+        Keyed by the reference backend's parameter names (``p_<key>``); ``young`` (the turning pairs
+        with usable steps) is for the direct backend only.
+        """
         s, U, N, L = self.s, self.U, self.N, SCALE_M
-        st = self.structure
+        out: dict[str, np.ndarray] = {}
+        if len(st.c10_link):
+            q_served = q[:, 1:].reshape(-1, 3)
+            e, _ = sg.unit_rows(q_served[st.c10_link] - s.jammer_positions[st.c10_jam])
+            out["ej"] = e
+            out["ecj"] = np.sum(e * s.jammer_positions[st.c10_jam] / L, axis=-1) + s.jammer_radii[st.c10_jam] / L
         steps = np.diff(q, axis=1).reshape(-1, 3)  # metres, row u*N + (n-1)
         h = steps[:, :2]
         if self.turn_mode is not None:
@@ -612,45 +649,81 @@ class TrajectoryProblem:
             if self.turn_mode == "young":
                 tl = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg, _fallback_axes(h, U, N))
                 young = tl.young
+                out["young"] = young
                 s0 = tl.sum_op / L
-                self.p_s0.value = s0
-                self.p_s0sq.value = np.sum(s0**2, axis=-1)
-                self.p_ra.value = np.sqrt(np.where(young, tl.cos_alpha * tl.theta / 2, 0.0))[:, None]
-                self.p_rb.value = np.sqrt(np.where(young, tl.cos_alpha / (2 * np.where(young, tl.theta, 1.0)), 0.0))[:, None]
-                self.p_relax.value = np.where(young, 0.0, 1.01 * (s.limits.v_max * s.slot_s / L) ** 2)
+                out["s0"] = s0
+                out["s0sq"] = np.sum(s0**2, axis=-1)
+                out["ra"] = np.sqrt(np.where(young, tl.cos_alpha * tl.theta / 2, 0.0))[:, None]
+                out["rb"] = np.sqrt(np.where(young, tl.cos_alpha / (2 * np.where(young, tl.theta, 1.0)), 0.0))[:, None]
+                out["relax"] = np.where(young, 0.0, 1.01 * (s.limits.v_max * s.slot_s / L) ** 2)
                 half = math.cos(math.radians(s.limits.turn_max_deg) / 2)
                 cp_idx = st.cone_pairs if st.cone_pairs is not None else np.arange(len(young))
                 if len(cp_idx):
-                    self.p_kc.value = np.where(young, 0.0, half)[cp_idx, None]
-                    self.p_axis.value = tl.axis[cp_idx]
+                    out["kc"] = np.where(young, 0.0, half)[cp_idx, None]
+                    out["axis"] = tl.axis[cp_idx]
             else:
                 tl = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg)
                 nu = -tl.cos_alpha
                 s0 = tl.sum_op / L
                 sig = tl.proj_sum / L
-                self.p_s0.value = s0
-                self.p_s0sq.value = np.sum(s0**2, axis=-1)
-                self.p_ea.value = tl.dir_a
-                self.p_eb.value = tl.dir_b
-                self.p_ea2.value = tl.dir_a * (nu * sig / 2)[:, None]
-                self.p_eb2.value = tl.dir_b * (nu * sig / 2)[:, None]
-                self.p_p0.value = nu * sig**2 / 4
+                out["s0"] = s0
+                out["s0sq"] = np.sum(s0**2, axis=-1)
+                out["ea"] = tl.dir_a
+                out["eb"] = tl.dir_b
+                out["ea2"] = tl.dir_a * (nu * sig / 2)[:, None]
+                out["eb2"] = tl.dir_b * (nu * sig / 2)[:, None]
+                out["p0"] = nu * sig**2 / 4
         if s.limits.has_climb_limit:
-            self.p_climb.value = sg.climb_direction(h, s.limits.climb_max_deg)
+            out["climb"] = sg.climb_direction(h, s.limits.climb_max_deg)
         if s.limits.v_min > 0:
-            self.p_vdir.value = sg.unit_rows(steps)[0]
+            out["vdir"] = sg.unit_rows(steps)[0]
         if len(st.sep_rows):
             iu = np.array([p[0] for p in self.pairs])
             iv = np.array([p[1] for p in self.pairs])
             rel = q[iu] - q[iv]  # (P, N+1, 3)
             dirs = sg.segment_separation_direction(rel[:, :-1].reshape(-1, 3), rel[:, 1:].reshape(-1, 3))
-            self.p_sep.value = dirs[st.sep_rows]
+            out["sep"] = dirs[st.sep_rows]
+        return out
 
     # ------------------------------------------------------------------ one solve
 
     def solve(self) -> StepResult:
-        """Solve the subproblem at the current parameters; the candidate trajectories or a failure status."""
+        """Solve the subproblem at the current op; the candidate trajectories or a failure status."""
         t0 = time.perf_counter()
+        if self.backend == "clarabel":
+            x, predicted, status, inside = self._solve_direct()
+        else:
+            x, predicted, status, inside = self._solve_cvxpy()
+        elapsed = time.perf_counter() - t0
+        self.stats.call_seconds += elapsed
+        self.stats.call_times.append(elapsed)
+        self.stats.solver_times.append(inside)
+        self.stats.solver_seconds += inside
+        self.stats.solves += 1
+        self.stats.statuses[status] += 1
+        if status not in (OPTIMAL, OPTIMAL_INACCURATE) or x is None or predicted is None:
+            return StepResult(status, None, None)
+        s, N = self.s, self.N
+        q = self.q_op.copy()
+        q[:, 1:N] = x.reshape(self.U, N - 1, 3) * SCALE_M
+        q[:, :, 2] = np.clip(q[:, :, 2], s.limits.h_min, s.limits.h_max)
+        return StepResult(status, q, predicted)
+
+    def _solve_direct(self) -> tuple[np.ndarray | None, float | None, str, float]:
+        """Clarabel on the assembled program: (interior waypoints in solver units, predicted bit/Hz, status, seconds inside)."""
+        if self._program is None:
+            raise RuntimeError("set_point() first")
+        try:
+            result = conic.solve(self._program, SOLVER_SETTINGS)
+        except Exception as exc:  # Clarabel rejected the data or gave up: no candidate, the iterate is kept
+            return None, None, f"solver_error: {str(exc)[:60]}", 0.0
+        self.last_conic = result
+        return result.x, result.predicted, result.status, result.seconds
+
+    def _solve_cvxpy(self) -> tuple[np.ndarray | None, float | None, str, float]:
+        """The reference backend: CVXPY's problem solved with Clarabel through FastClarabel."""
+        import cvxpy as cp
+
         inside_before = self._solver.seconds
         try:
             with warnings.catch_warnings():  # counted as status optimal_inaccurate; the candidate is checked below
@@ -659,20 +732,10 @@ class TrajectoryProblem:
             status = self.problem.status
         except cp.error.SolverError as exc:  # Clarabel gave up
             status = f"solver_error: {str(exc)[:60]}"
-        elapsed = time.perf_counter() - t0
-        self.stats.call_seconds += elapsed
-        self.stats.call_times.append(elapsed)
-        self.stats.solver_times.append(self._solver.seconds - inside_before)
-        self.stats.solves += 1
-        self.stats.solver_seconds = self._solver.seconds
-        self.stats.statuses[status] += 1
-        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.x.value is None:
-            return StepResult(status, None, None)
-        s, N = self.s, self.N
-        q = self.q_op.copy()
-        q[:, 1:N] = self.x.value.reshape(self.U, N - 1, 3) * SCALE_M
-        q[:, :, 2] = np.clip(q[:, :, 2], s.limits.h_min, s.limits.h_max)
-        return StepResult(status, q, float(self.problem.value))
+        inside = self._solver.seconds - inside_before
+        if status not in (OPTIMAL, OPTIMAL_INACCURATE) or self.x.value is None:
+            return None, None, status, inside
+        return np.asarray(self.x.value), float(self.problem.value), status, inside
 
     # ------------------------------------------------------------------ the SCA loop
 
