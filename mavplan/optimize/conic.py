@@ -44,14 +44,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import clarabel
 import numpy as np
 import scipy.sparse as sp
 
 if TYPE_CHECKING:
-    from mavplan.optimize.trajectory import _LargeRate, _Structure
+    from mavplan.optimize.trajectory import _ExactRate, _LargeRate, _Structure
     from mavplan.scenario import Scenario
 
 # Clarabel's statuses as the solver block names them (CVXPY's names where CVXPY has one).
@@ -174,6 +174,13 @@ class _Blocks:
 
     def soc(self, comps: list[_Aff]) -> None:
         """One second-order cone ``||(comps[1:])|| <= comps[0]`` per row."""
+        self._interleaved(comps, clarabel.SecondOrderConeT(len(comps)))
+
+    def exp(self, comps: list[_Aff]) -> None:
+        """One exponential cone ``comps[1] exp(comps[0] / comps[1]) <= comps[2]`` per row."""
+        self._interleaved(comps, clarabel.ExponentialConeT())
+
+    def _interleaved(self, comps: list[_Aff], cone) -> None:
         k, dim = len(comps[0].c), len(comps)
         if not k:
             return
@@ -185,7 +192,7 @@ class _Blocks:
             vals[:, j, : f.cols.shape[1]] = f.vals
         c = np.stack([f.c for f in comps], axis=1)
         self.parts.append(_Aff(cols.reshape(k * dim, width), vals.reshape(k * dim, width), c.ravel()))
-        self.cones.extend([clarabel.SecondOrderConeT(dim)] * k)
+        self.cones.extend([cone] * k)
 
     def rotated(self, lhs: list[_Aff], r: _Aff) -> None:
         """``||lhs||^2 <= r`` per row, as ``||(lhs, (r - 1)/2)|| <= (r + 1)/2``."""
@@ -201,7 +208,7 @@ def assemble(
     q_op: np.ndarray,
     trust_m: float,
     st: _Structure,
-    rate: _LargeRate,
+    rate: _LargeRate | _ExactRate,
     coef: dict[str, np.ndarray],
     turn_mode: str | None,
     turn_pairs: tuple[np.ndarray, np.ndarray],
@@ -219,8 +226,11 @@ def assemble(
     n_int = U * (N - 1)
     nx = 3 * n_int
     Ml, E = len(rate.links), len(rate.near_link)
-    col_s, col_r, col_y, col_w = nx, nx + Ml, nx + Ml + E, nx + Ml + 2 * E
-    n = nx + Ml + 3 * E
+    exact = not hasattr(rate, "far_link")
+    ex, lr = cast("_ExactRate", rate), cast("_LargeRate", rate)
+    col_s, col_r, col_y, col_w = nx, nx + Ml, nx + Ml + E, nx + Ml + 2 * E  # exact: y = log t, w = u
+    col_lse, col_u0 = nx + Ml + 3 * E, nx + 2 * Ml + 3 * E  # exact: the log-sum-exp's epigraph, noise term
+    n = nx + Ml + 3 * E + (2 * Ml if exact and E else 0)
 
     # waypoint w = u (N+1) + n -> variable row (or -1) and fixed position (solver units)
     wp = np.arange(U * N1).reshape(U, N1)
@@ -332,20 +342,33 @@ def assemble(
         t = _dot(xr, rate.near_e).shift(-rate.near_off)
         y = _unit(col_y + np.arange(E))
         w = _unit(col_w + np.arange(E))
-        blocks.soc([y + t, _const(E, 2.0), y - t])  # y t >= 1
-        blocks.soc([w.shift(1.0), y.scale(2.0), w.shift(-1.0)])  # w >= y^2
         qvec[col_r : col_r + E] = 1.0
-        qvec[col_w : col_w + E] = rate.coef_u
-    F = len(rate.far_link)
+        if not exact:
+            blocks.soc([y + t, _const(E, 2.0), y - t])  # y t >= 1
+            blocks.soc([w.shift(1.0), y.scale(2.0), w.shift(-1.0)])  # w >= y^2
+            qvec[col_w : col_w + E] = lr.coef_u
+        else:
+            # y <= log t; u_e >= exp(log_a - 2 y - z_l), u0_l >= exp(log_noise - z_l), sum u + u0 <= 1
+            R = E // Ml
+            link_of = np.repeat(np.arange(Ml), R)
+            z = _unit(col_lse + np.arange(Ml))
+            u0 = _unit(col_u0 + np.arange(Ml))
+            blocks.exp([y, _const(E, 1.0), t])
+            blocks.exp([y.scale(-2.0).shift(ex.log_a) - z.rows(link_of), _const(E, 1.0), w])
+            blocks.exp([z.scale(-1.0).shift(ex.log_noise), _const(Ml, 1.0), u0])
+            cols = np.hstack([(col_w + np.arange(E)).reshape(Ml, R), (col_u0 + np.arange(Ml))[:, None]])
+            blocks.nonneg(_Aff(cols, -np.ones(cols.shape), np.ones(Ml)))
+            qvec[col_lse : col_lse + Ml] = ex.weight
+    F = 0 if exact else len(lr.far_link)
     if F:
-        xf = served(rate.far_link)
+        xf = served(lr.far_link)
         # rows 3f + c of delta = S z + f0 - op (link-major, as far_G's blocks)
         Sm, f0 = _matrix(xf, n)
         perm = (np.arange(3)[None, :] * F + np.arange(F)[:, None]).ravel()  # coordinate-major -> link-major
         Sm, f0 = Sm[perm], f0[perm]
-        c0 = f0 - (rate.far_op / L).ravel()
-        g = rate.far_g.ravel()
-        K = (rate.far_G.T @ rate.far_G).tocsr()
+        c0 = f0 - (lr.far_op / L).ravel()
+        g = lr.far_g.ravel()
+        K = (lr.far_G.T @ lr.far_G).tocsr()
         qvec -= Sm.T @ g
         qvec += 2.0 * (Sm.T @ (K @ c0))
         offset += -float(g @ c0) + float(c0 @ (K @ c0))

@@ -85,6 +85,7 @@ LARGE_TRUST_MAX_M = 200.0
 # ``ignore_dpp=True`` takes 0.2 s.  Below this many parameter entries the compile-once DPP path is
 # faster (paper.yaml: ~2400 entries, 0.07 s once, then ~0.01 s per step instead of ~0.05 s).
 DPP_MAX_PARAMETER_ENTRIES = 20_000
+EXACT_RATE_MAX_LINKS = 400
 # Clarabel's stopping tolerances for the SCA subproblems.  Feasibility stays at its 1e-8 default (the
 # surrogate constraints keep _INWARD_M inside the true ones); the duality gap is loosened from 1e-8 to
 # 1e-6 relative: a step is accepted on the true objective, so the last digits of the surrogate optimum
@@ -207,6 +208,29 @@ class _LargeRate:
     far_G: sp.csr_matrix  # (3F, 3F) block-diagonal, G^T G = the quadratic's matrix
 
 
+@dataclass(frozen=True)
+class _ExactRate:
+    """The exact rate surrogate (MODEL.md, the log-sum-exp form of the compile-once path) for the direct backend.
+
+    Per scheduled link ``l`` (weight ``w``): ``-cd ||q - g|| - sum_j cr_j ||q - c_j||`` and
+    ``-w log(noise/i_ref + sum_j exp(log_a_j - 2 log t_j))`` with ``t_j`` the tangent distance,
+    every rate jammer of every link (pairs link-major, ``R`` per link).  Solver units, weights included.
+    """
+
+    links: np.ndarray  # (Ml,)
+    const: float
+    cd: np.ndarray  # (Ml,)
+    gt: np.ndarray  # (Ml, 3) m
+    near_link: np.ndarray  # (E,) = repeat(links, R)
+    cr: np.ndarray  # (E,)
+    near_c: np.ndarray  # (E, 3) m
+    near_e: np.ndarray  # (E, 3)
+    near_off: np.ndarray  # (E,)
+    log_a: np.ndarray  # (E,) log(A_j / SCALE_M^2 / i_ref)
+    weight: np.ndarray  # (Ml,) the log-sum-exp's coefficient
+    log_noise: float  # log(noise / i_ref)
+
+
 class TrajectoryProblem:
     """The parametrised SCA subproblem of one scenario: :meth:`set_point`, :meth:`solve`, :meth:`improve`."""
 
@@ -238,6 +262,7 @@ class TrajectoryProblem:
         self._program: conic.ConicProgram | None = None
         if backend == "clarabel":
             self.use_dpp = False
+            self.exact_rate = M <= EXACT_RATE_MAX_LINKS
             self.stats.setup_seconds += time.perf_counter() - t0
             return
         every = np.arange(M)
@@ -460,6 +485,36 @@ class TrajectoryProblem:
         self.problem = cp.Problem(cp.Maximize(objective), cons)
         self._solver = getattr(self, "_solver", None) or FastClarabel()
 
+    def _exact_rate(self, lin: sg.RateLinearization, weight: np.ndarray, gt: np.ndarray) -> _ExactRate:
+        """The exact (log-sum-exp) rate surrogate's coefficients for the direct backend (as :meth:`_set_rate_parameters`)."""
+        s, L = self.s, SCALE_M
+        jr = self.rate_jammers
+        R = len(jr)
+        links = np.nonzero(weight > 0)[0]
+        w = weight[links]
+        coef = lin.coef_rho[links]  # (Ml, R)
+        log_noise = math.log(s.radio.noise_w / self.i_ref)
+        const = lin.const[links] - coef @ s.jammer_radii[jr] - math.log(self.i_ref)
+        if R == 0:
+            const = const - log_noise
+        near_c = np.tile(s.jammer_positions[jr], (len(links), 1))
+        near_e = lin.e[links].reshape(-1, 3)
+        radii = np.tile(s.jammer_radii[jr], len(links))
+        return _ExactRate(
+            links=links,
+            const=float(np.sum(w * const)),
+            cd=w * (-lin.coef_d[links]) * L,
+            gt=gt[links],
+            near_link=np.repeat(links, R),
+            cr=(w[:, None] * (-coef) * L).ravel(),
+            near_c=near_c,
+            near_e=near_e,
+            near_off=np.sum(near_e * near_c / L, axis=-1) + radii / L,
+            log_a=np.tile(np.log(s.jammer_powers[jr] * s.radio.beta0 / L**2 / self.i_ref), len(links)),
+            weight=w,
+            log_noise=log_noise,
+        )
+
     def _large_point(self, q: np.ndarray, lin: sg.RateLinearization, weight: np.ndarray, gt: np.ndarray) -> tuple[_Structure, _LargeRate]:
         """The rows that can matter within the trust region around ``q`` and the exponential-cone-free
         rate surrogate of :class:`_LargeRate` (coefficients in solver units)."""
@@ -584,8 +639,11 @@ class TrajectoryProblem:
         coef = self._constraint_coefficients(q, st)
         if self.backend == "clarabel":
             assert large is not None
+            rate: _LargeRate | _ExactRate = large
+            if self.exact_rate:
+                rate = self._exact_rate(lin, weight, gt)
             self._program = conic.assemble(
-                s, q, self.trust_m, st, large, coef, self.turn_mode, (self.turn_a, self.turn_b), self.pairs, L, _INWARD_M
+                s, q, self.trust_m, st, rate, coef, self.turn_mode, (self.turn_a, self.turn_b), self.pairs, L, _INWARD_M
             )
             self.stats.setup_seconds += time.perf_counter() - t0
             return

@@ -136,21 +136,19 @@ def test_an_unknown_scheme_is_an_input_error(paper):
 
 
 def _clarabel_failing_after(monkeypatch, good_solves: int) -> None:
-    """Make Clarabel raise CVXPY's SolverError on every call after the first ``good_solves``."""
-    import cvxpy as cp
+    """Make the Clarabel call of the trajectory step raise on every call after the first ``good_solves``."""
+    from mavplan.optimize import conic
 
-    from mavplan.optimize.clarabel_fast import FastClarabel
-
-    real = FastClarabel.solve_via_data
+    real = conic.solve
     calls = {"n": 0}
 
-    def solve_via_data(self, *args, **kwargs):
+    def solve(*args, **kwargs):
         calls["n"] += 1
         if calls["n"] > good_solves:
-            raise cp.error.SolverError("Solver 'CLARABEL' failed. Try another solver.")
-        return real(self, *args, **kwargs)
+            raise ValueError("Clarabel failed")
+        return real(*args, **kwargs)
 
-    monkeypatch.setattr(FastClarabel, "solve_via_data", solve_via_data)
+    monkeypatch.setattr(conic, "solve", solve)
 
 
 def test_when_every_solve_fails_the_plan_keeps_the_feasible_start_and_does_not_claim_convergence(paper, monkeypatch):
