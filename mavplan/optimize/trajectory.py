@@ -68,7 +68,11 @@ if TYPE_CHECKING:
 
 SCALE_M = 100.0  # solver length unit (m)
 _LN2 = math.log(2.0)
-_INWARD_M = 2e-6  # the surrogate constraints keep this far inside the true ones (m), over solver tolerance
+# The surrogate constraints keep this far inside the true ones (m), over the solver tolerance: Clarabel's
+# feasibility tolerance is relative, and with the exact rate surrogate's exponential cones a 2e-6 m offset
+# was measured to leave C2 steps 1.3e-5 m long (missions/crossing.yaml, 400 m trust region), over the
+# acceptance tolerance of 1e-5 m; the candidate was then refused.
+_INWARD_M = 5e-5
 TRUST_INITIAL_M = 100.0
 TRUST_MAX_M = 400.0
 TRUST_MIN_M = 1e-2

@@ -1,4 +1,8 @@
-"""The CVXPY trajectory subproblem: DPP, built once, assembled from the tested surrogates, conservative."""
+"""The trajectory subproblem: assembled from the tested surrogates, conservative, tight at the op.
+
+The default (direct Clarabel) backend and the CVXPY reference backend (DPP, built once on small
+problems); tests/optimize/test_conic.py proves the two are the same problem.
+"""
 
 from __future__ import annotations
 
@@ -18,6 +22,12 @@ from mavplan.optimize.trajectory import TrajectoryProblem
 
 @pytest.fixture(scope="module")
 def paper_problem(paper):
+    start = initial_point(paper)
+    return TrajectoryProblem(paper, backend="cvxpy"), start
+
+
+@pytest.fixture(scope="module")
+def paper_direct(paper):
     start = initial_point(paper)
     return TrajectoryProblem(paper), start
 
@@ -46,12 +56,13 @@ def test_subproblem_is_dpp_and_is_compiled_once_for_all_sca_steps(paper_problem)
     assert problem.problem._cache.param_prog is compiled  # parameters changed, no recompilation
 
 
-def test_one_step_is_feasible_and_raises_the_true_objective_at_least_as_predicted(paper, paper_problem):
-    problem, start = paper_problem
+@pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
+def test_one_step_is_feasible_and_raises_the_true_objective_at_least_as_predicted(paper, paper_problem, paper_direct, backend):
+    problem, start = paper_direct if backend == "clarabel" else paper_problem
     problem.trust_m = 50.0
     problem.set_point(start.trajectories, start.schedule, start.power_w)
     result = problem.solve()
-    assert result.status == cp.OPTIMAL
+    assert result.status == "optimal"
     before = true_throughput(paper, start.trajectories, start.schedule, start.power_w)
     after = true_throughput(paper, result.trajectories, start.schedule, start.power_w)
     assert constraint_violations(paper, result.trajectories) == []
@@ -60,8 +71,9 @@ def test_one_step_is_feasible_and_raises_the_true_objective_at_least_as_predicte
     assert after > before + 1.0  # and the step is a real improvement (9.17 -> 10.42 bit/Hz in a 50 m box)
 
 
-def test_solver_objective_is_the_numpy_surrogate_at_the_solution(paper, paper_problem):
-    problem, start = paper_problem
+@pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
+def test_solver_objective_is_the_numpy_surrogate_at_the_solution(paper, paper_problem, paper_direct, backend):
+    problem, start = paper_direct if backend == "clarabel" else paper_problem
     problem.trust_m = 30.0
     problem.set_point(start.trajectories, start.schedule, start.power_w)
     result = problem.solve()
@@ -73,7 +85,7 @@ def test_fast_clarabel_formats_exactly_the_problem_cvxpy_would(paper, paper_prob
     problem, start = paper_problem
     problem.set_point(start.trajectories, start.schedule, start.power_w)
     fast, _, _ = problem.problem.get_problem_data(FastClarabel())
-    fresh = TrajectoryProblem(paper)
+    fresh = TrajectoryProblem(paper, backend="cvxpy")
     fresh.trust_m = problem.trust_m
     fresh.set_point(start.trajectories, start.schedule, start.power_w)
     reference, _, _ = fresh.problem.get_problem_data(cp.CLARABEL)
@@ -98,7 +110,7 @@ def _solver_objective_tolerance(status: str, value: float) -> float:
     settings = clarabel.DefaultSettings()
     for key, value in SOLVER_SETTINGS.items():
         setattr(settings, key, value)
-    if status == cp.OPTIMAL:
+    if status == "optimal":
         gap_abs, gap_rel = settings.tol_gap_abs, settings.tol_gap_rel
     else:
         gap_abs, gap_rel = settings.reduced_tol_gap_abs, settings.reduced_tol_gap_rel
@@ -118,14 +130,14 @@ def test_large_problems_are_rebuilt_without_exponential_cones_and_take_a_conserv
     monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", 0)
     start = initial_point(paper)
     before = true_throughput(paper, start.trajectories, start.schedule, start.power_w)
-    problem = TrajectoryProblem(paper)
+    problem = TrajectoryProblem(paper, backend="cvxpy")
     assert not problem.use_dpp
     problem.set_point(start.trajectories, start.schedule, start.power_w)
     data, _, _ = problem.problem.get_problem_data(cp.CLARABEL, ignore_dpp=True)
     assert data["dims"].exp == 0
     step = problem.solve()
     tol = _solver_objective_tolerance(step.status, step.predicted)
-    assert step.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+    assert step.status in ("optimal", "optimal_inaccurate")
     assert constraint_violations(paper, step.trajectories) == []
     after = true_throughput(paper, step.trajectories, start.schedule, start.power_w)
     exact = _numpy_surrogate_objective(paper, step.trajectories, start.trajectories, start.schedule, start.power_w)
@@ -169,20 +181,20 @@ def test_an_inaccurate_solve_is_counted_in_the_statuses_and_its_warning_not_prin
 
     def inaccurate_solve(*args, **kwargs):  # what CVXPY does when Clarabel stops at reduced accuracy
         value = real_solve(*args, **kwargs)
-        problem.problem._status = cp.OPTIMAL_INACCURATE
+        problem.problem._status = "optimal_inaccurate"
         warnings.warn("Solution may be inaccurate. Try another solver, adjusting the solver settings, "
                       "or solve with verbose=True for more information.", UserWarning, stacklevel=2)
         return value
 
     monkeypatch.setattr(problem.problem, "solve", inaccurate_solve)
-    before = problem.stats.statuses[cp.OPTIMAL_INACCURATE]
+    before = problem.stats.statuses["optimal_inaccurate"]
     problem.set_point(start.trajectories, start.schedule, start.power_w)
     with warnings.catch_warnings(record=True) as shown:
         warnings.simplefilter("always")
         result = problem.solve()
     assert [str(w.message) for w in shown] == []
-    assert result.status == cp.OPTIMAL_INACCURATE and result.trajectories is not None  # still a candidate, checked by improve
-    assert problem.stats.statuses[cp.OPTIMAL_INACCURATE] == before + 1
+    assert result.status == "optimal_inaccurate" and result.trajectories is not None  # still a candidate, checked by improve
+    assert problem.stats.statuses["optimal_inaccurate"] == before + 1
 
 
 @pytest.mark.parametrize(
@@ -190,14 +202,15 @@ def test_an_inaccurate_solve_is_counted_in_the_statuses_and_its_warning_not_prin
     [{"jammers": []}, {"limits": {"turn_max_deg": 120.0}}, {"limits": {"v_min": 20.0}}],
     ids=["no jammers", "turns over 90 deg", "fixed wing"],
 )
-def test_the_large_path_plans_feasibly_without_jammers_with_wide_turns_and_for_fixed_wings(paper, variant, monkeypatch, changes):
+@pytest.mark.parametrize("exact", [True, False], ids=["exact rate", "cone-free rate"])
+def test_the_direct_path_plans_feasibly_without_jammers_with_wide_turns_and_for_fixed_wings(paper, variant, monkeypatch, changes, exact):
     from mavplan.check import check_solution
     from mavplan.optimize import trajectory
     from mavplan.optimize.bcd import run_scheme
 
-    monkeypatch.setattr(trajectory, "DPP_MAX_PARAMETER_ENTRIES", 0)
+    monkeypatch.setattr(trajectory, "EXACT_RATE_MAX_LINKS", paper.n_uavs * paper.n_slots if exact else 0)
     s = variant(paper, **changes)
     solution = run_scheme(s, "joint", max_iterations=1)
-    assert set(solution.solver["statuses"]) <= {cp.OPTIMAL, cp.OPTIMAL_INACCURATE}
+    assert set(solution.solver["statuses"]) <= {"optimal", "optimal_inaccurate"}
     assert solution.throughput_bits_per_hz > solution.history[0].throughput_bits_per_hz
     assert check_solution(solution, s).feasible
