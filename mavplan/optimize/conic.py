@@ -145,8 +145,9 @@ class ConicProgram:
     A: sp.csc_matrix
     b: np.ndarray
     cones: list
-    offset: float  # the predicted objective (bit/Hz) is -(clarabel objective) - offset
+    offset: float  # the predicted objective (bit/Hz) is -(clarabel objective) / cost_scale - offset
     n_x: int  # leading entries of z that are the interior waypoints (solver units, row-major (U(N-1), 3))
+    cost_scale: float = 1.0  # P and q are multiplied by this (the duality gap's absolute tolerance too)
 
 
 @dataclass
@@ -154,6 +155,7 @@ class ConicResult:
     status: str
     x: np.ndarray | None  # (U(N-1), 3) interior waypoints (solver units), None without a usable solution
     predicted: float | None  # bit/Hz
+    objective: float  # Clarabel's objective in bit/Hz (without the offset): its duality gap is relative to this
     seconds: float  # wall time in Clarabel (setup + solve)
     solve_seconds: float  # Clarabel's own solve time (its ``solve_time``)
     iterations: int
@@ -375,7 +377,12 @@ def assemble(
         P = (2.0 * (Sm.T @ K @ Sm)).tocsc()
 
     A, bvec = blocks.matrices()
-    return ConicProgram(sp.triu(P, format="csc"), qvec, A, bvec, blocks.cones, offset, nx)
+    # The cone-free objective is a sum over links of ~w nats each (1e5 in total on missions/mission10min.yaml):
+    # divided by the total weight it is a mean rate of order one, which took Clarabel 10-15 % fewer
+    # iterations on every mission measured (mission10min 21 -> 18 at a 200 m trust region, swarm 19 -> 16);
+    # for the exact surrogate it did not help (plane_sitl 21 -> 29), so it keeps scale 1.
+    k = 1.0 if exact else 1.0 / max(lr.total_weight, 1e-12)
+    return ConicProgram(sp.triu(P, format="csc") * k, qvec * k, A, bvec, blocks.cones, offset, nx, k)
 
 
 def _fallback_axis(coef: dict[str, np.ndarray], st: _Structure, n_pairs: int) -> np.ndarray:
@@ -392,6 +399,7 @@ def solve(prog: ConicProgram, settings: dict) -> ConicResult:
     opts.verbose = False
     for key, value in settings.items():
         setattr(opts, key, value)
+    opts.tol_gap_abs *= prog.cost_scale  # the same absolute gap in bit/Hz
     t0 = time.perf_counter()
     solver = clarabel.DefaultSolver(prog.P, prog.q, prog.A, prog.b, prog.cones, opts)
     sol = solver.solve()
@@ -400,5 +408,6 @@ def solve(prog: ConicProgram, settings: dict) -> ConicResult:
     status = STATUS_NAMES.get(name, name.lower())
     usable = status in ("optimal", "optimal_inaccurate")
     x = np.asarray(sol.x)[: prog.n_x].reshape(-1, 3) if usable else None
-    predicted = -(float(sol.obj_val) + prog.offset) if usable else None
-    return ConicResult(status, x, predicted, seconds, float(sol.solve_time), int(sol.iterations))
+    predicted = -(float(sol.obj_val) / prog.cost_scale + prog.offset) if usable else None
+    objective = float(sol.obj_val) / prog.cost_scale
+    return ConicResult(status, x, predicted, objective, seconds, float(sol.solve_time), int(sol.iterations))

@@ -210,6 +210,7 @@ class _LargeRate:
     far_op: np.ndarray  # (F, 3) m, the op
     far_g: np.ndarray  # (F, 3) linear coefficient of dq
     far_G: sp.csr_matrix  # (3F, 3F) block-diagonal, G^T G = the quadratic's matrix
+    total_weight: float = 1.0  # sum of the links' weights (bits per nat of rate): the direct backend's cost scale
 
 
 @dataclass(frozen=True)
@@ -583,6 +584,7 @@ class TrajectoryProblem:
             far_op=qs[far_links],
             far_g=g[far_links],
             far_G=far_G,
+            total_weight=float(np.sum(w)),
         )
         if s.n_jammers:
             dist = np.linalg.norm(q_served[:, None] - s.jammer_positions[None], axis=-1) - s.jammer_radii[None]

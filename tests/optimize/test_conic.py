@@ -32,7 +32,8 @@ def gap_tolerance(status: str, value: float) -> float:
     """How far one reported optimum may lie from the true one: Clarabel's stopping gap for ``status``.
 
     Clarabel stops when ``|primal - dual| <= tol_gap_abs + tol_gap_rel * |objective|`` (the
-    reduced tolerances for an inaccurate solve); the optimum lies between the two.
+    reduced tolerances for an inaccurate solve); the optimum lies between the two.  ``objective``
+    is Clarabel's own, without the constant the program carries aside (``ConicResult.objective``).
     """
     settings = clarabel.DefaultSettings()
     for key, v in SOLVER_SETTINGS.items():
@@ -93,7 +94,9 @@ def test_the_direct_subproblem_has_the_cvxpy_reference_optimum_and_an_acceptable
     ref = _solve(reference, q, schedule, power, trust)
     got = _solve(direct, q, schedule, power, trust)
     assert ref.status == "optimal" and got.status in ("optimal", "optimal_inaccurate")
-    tol = gap_tolerance(ref.status, ref.predicted) + gap_tolerance(got.status, got.predicted)
+    # the reference's Clarabel objective splits off its constant as CVXPY does; bound it by the larger magnitude
+    size = max(abs(direct.last_conic.objective), abs(got.predicted))
+    tol = gap_tolerance(ref.status, size) + gap_tolerance(got.status, size)
     assert got.predicted == pytest.approx(ref.predicted, abs=tol)
     # the direct candidate: feasible for the true constraints, the surrogate a minorant, tight at the op
     assert constraint_violations(s, got.trajectories) == []
