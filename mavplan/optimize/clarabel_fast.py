@@ -1,5 +1,9 @@
 """Clarabel through CVXPY, with an O(nnz) restructuring of the parametrised cone program.
 
+Used only by the CVXPY reference backend of the trajectory step
+(``TrajectoryProblem(s, backend="cvxpy")``); the planning path assembles
+Clarabel's data directly (:mod:`mavplan.optimize.conic`).
+
 CVXPY's ``ConicSolver.format_constraints`` reorders the rows of the DPP problem
 data tensor by multiplying it, reshaped to ``(rows, (variables + 1) *
 (parameters + 1))`` columns, with sparse 0/1 spacing matrices.  SciPy's sparse

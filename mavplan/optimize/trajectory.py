@@ -1,22 +1,23 @@
-"""Trajectory step of Algorithm 1: successive convex approximation (SCA) with CVXPY + Clarabel.
+"""Trajectory step of Algorithm 1: successive convex approximation (SCA), each subproblem solved by Clarabel.
 
-Two paths, chosen by size:
+Two backends state the same convex subproblem (MODEL.md "The trajectory step"):
 
-* small problems (at most ``DPP_MAX_PARAMETER_ENTRIES`` parameter entries, e.g.
-  the paper's scenario): the convex subproblem (MODEL.md "The trajectory step")
-  is built **once** with ``cp.Parameter``s; it is DPP, so CVXPY compiles it
-  once and each SCA step only rewrites parameter values.  The schedule and
-  powers enter as nonnegative per-(UAV, slot) weights, so a new schedule needs
-  no rebuild either.  The rate surrogate is the exact log-sum-exp form below.
-* large problems (CVXPY's DPP compilation grows about quadratically): rebuilt
-  and canonicalized at every step with only the rows that can matter inside
-  the trust region (:class:`_Structure`) and a rate surrogate without
-  exponential cones (:class:`_LargeRate`): conservative and tight at the op
-  like the exact one, a little looser (the tangent of ``-log`` in the
-  interference), several times cheaper to solve.  mission10min (U x N = 4800):
-  one solve 8.0 -> 1.8 s of Clarabel CPU, KKT 850k -> 200k rows.
-Clarabel is called through :class:`~mavplan.optimize.clarabel_fast.FastClarabel`
-(CVXPY's interface with a linear-time restructuring of the compiled problem).
+* ``"clarabel"`` (the default, the planning path): :mod:`mavplan.optimize.conic`
+  assembles it at every step as Clarabel's ``P, q, A, b`` and cones with numpy
+  index maps, with only the rows that can matter inside the trust region
+  (:class:`_Structure`), and solves it with ``clarabel.DefaultSolver``.  No
+  CVXPY is imported.  Up to ``EXACT_RATE_MAX_LINKS`` links (U x N) the rate
+  surrogate is the exact log-sum-exp form below (exponential cones,
+  :class:`_ExactRate`); above, the exponential-cone-free :class:`_LargeRate`:
+  conservative and tight at the op like the exact one, a little looser (the
+  tangent of ``-log`` in the interference), several times cheaper to solve.
+* ``"cvxpy"`` (the reference, used by the tests to prove the direct one is the
+  same problem): CVXPY, imported lazily.  On small problems (at most
+  ``DPP_MAX_PARAMETER_ENTRIES`` parameter entries) it is built **once** with
+  ``cp.Parameter``s (DPP: each step rewrites parameter values) with the exact
+  surrogate; on large ones it is rebuilt per step with the rows of
+  :class:`_Structure` and :class:`_LargeRate`.  Clarabel is called through
+  :class:`~mavplan.optimize.clarabel_fast.FastClarabel`.
 
 Scaling: positions are in units of ``SCALE_M`` (100 m); the interference terms
 enter only through logarithms normalised by a reference interference, so the
@@ -40,7 +41,7 @@ Surrogates (coefficients from :mod:`mavplan.optimize.surrogates`):
   after failed ones.
 
 A step is accepted only if the solve status is optimal or optimal-inaccurate
-(a candidate is never trusted on its status alone) and the *true* objective
+(Clarabel's Solved / AlmostSolved; a candidate is never trusted on its status alone) and the *true* objective
 (mavplan.model) rises with every true constraint met; otherwise the previous
 iterate is kept and the trust region shrinks.
 """
@@ -89,6 +90,12 @@ LARGE_TRUST_MAX_M = 200.0
 # ``ignore_dpp=True`` takes 0.2 s.  Below this many parameter entries the compile-once DPP path is
 # faster (paper.yaml: ~2400 entries, 0.07 s once, then ~0.01 s per step instead of ~0.05 s).
 DPP_MAX_PARAMETER_ENTRIES = 20_000
+# The direct backend's exact (exponential-cone) rate surrogate up to this many links (U x N), the
+# cone-free one above.  Measured with the direct backend (whole plan, CPU s on a loaded 2-core machine):
+# paper.yaml exact 53.910 bit/Hz in 0.77 s, cone-free 53.891 in 0.55 s; plane_sitl.yaml exact 1215.56
+# in 4.0 s, cone-free 1224.51 in 3.6 s; the CVXPY path of before: 53.910 in 1.53 s, 1215.56 in 6.4 s.
+# Only the exact one keeps paper's figure.  One swarm.yaml solve (720 links): exact 1.42 s, 32
+# iterations, cone-free 0.38 s, 16.  400 splits missions/ as DPP_MAX_PARAMETER_ENTRIES did.
 EXACT_RATE_MAX_LINKS = 400
 # Clarabel's stopping tolerances for the SCA subproblems.  Feasibility stays at its 1e-8 default (the
 # surrogate constraints keep _INWARD_M inside the true ones); the duality gap is loosened from 1e-8 to
@@ -104,11 +111,11 @@ class SolverStats:
     """Accumulated solver figures for the ``solver`` block of a Solution."""
 
     solves: int = 0
-    solver_seconds: float = 0.0  # Clarabel's own solve time
-    call_seconds: float = 0.0  # wall time inside problem.solve (incl. CVXPY's parameter mapping)
-    setup_seconds: float = 0.0  # building the CVXPY problem
+    solver_seconds: float = 0.0  # wall time inside Clarabel (its setup and solve)
+    call_seconds: float = 0.0  # wall time inside solve() (the reference: incl. CVXPY's parameter mapping)
+    setup_seconds: float = 0.0  # building the subproblem (the direct rows, or the CVXPY problem)
     statuses: Counter = field(default_factory=Counter)
-    call_times: list[float] = field(default_factory=list)  # per solve: wall time in problem.solve (the first compiles)
+    call_times: list[float] = field(default_factory=list)  # per solve: wall time in solve() (the reference's first compiles)
     solver_times: list[float] = field(default_factory=list)  # per solve: time inside Clarabel
     # per SCA step: (trust region m, predicted gain, true gain, outcome) in bit/Hz; outcome is "accepted",
     # "worse" (true objective fell), "infeasible" (a true constraint broke), "stationary" or "failed"
