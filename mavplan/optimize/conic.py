@@ -26,7 +26,7 @@ Rows, in this order (each block one cone type, cones of one block equal):
   and for turns over 90 deg the projections ``x_a, y_b >= 0``;
 * second-order cones: C2 (dim 4 per step), the rate's link norms (dim 4) and
   near-jammer norms (dim 4), ``y t >= 1`` and ``w >= y^2`` (rotated, dim 3),
-  C6 Young (rotated, dim 8, pairs with usable steps), the C6 cone fallback
+  C6 Young (rotated, dim 6, pairs with usable steps), the C6 cone fallback
   (dim 3, two per pair with a zero-length step), or C6's product form (dim 5).
 
 The objective is the exponential-cone-free rate surrogate
@@ -306,9 +306,16 @@ def assemble(
         if turn_mode == "young":
             young = coef["young"]
             yi = np.nonzero(young)[0]
-            ra, rb = coef["ra"][:, 0], coef["rb"][:, 0]
-            lhs = [c.rows(yi) for c in half_diff]
-            lhs += [c.rows(yi).scale(ra[yi]) for c in a] + [c.rows(yi).scale(rb[yi]) for c in b]
+            # ||a - b||^2/4 + ra^2 ||a||^2 + rb^2 ||b||^2 = sum_c (a_c, b_c) M (a_c, b_c)' with
+            # M = [[1/4 + ra^2, -1/4], [-1/4, 1/4 + rb^2]] = R'R (Cholesky): 4 components, not 6
+            ra2, rb2 = coef["ra"][yi, 0] ** 2, coef["rb"][yi, 0] ** 2
+            r00 = np.sqrt(0.25 + ra2)
+            r01 = -0.25 / r00
+            r11 = np.sqrt(np.maximum(0.25 + rb2 - r01**2, 0.0))
+            lhs = []
+            for ac, bc in zip(a, b):
+                ay, by = ac.rows(yi), bc.rows(yi)
+                lhs += [ay.scale(r00) + by.scale(r01), by.scale(r11)]
             blocks.rotated(lhs, dot_lin.rows(yi))
             ci = np.nonzero(~young)[0]
             if len(ci):
