@@ -16,7 +16,11 @@ Variables ``z`` (solver units: positions / ``SCALE_M``):
   (``n = 1 .. N-1``) and coordinate ``c``; start and end points are constants;
 * ``s_l``: the epigraph of each scheduled link's distance norm;
 * ``r_e, y_e, w_e``: per near (link, jammer) pair, the epigraph of its distance
-  norm, ``y >= 1 / t`` and ``w >= y^2 >= 1 / t^2`` (``t`` the tangent distance).
+  norm, and with the cone-free rate ``y >= 1 / t``, ``w >= y^2 >= 1 / t^2``
+  (``t`` the tangent distance); with the exact rate ``y <= log t`` and
+  ``w >= exp(log A - 2 y - z_l)``;
+* exact rate only, per link: ``z_l`` (the log-sum-exp's epigraph) and ``u0_l >=
+  exp(log noise - z_l)``, with ``sum_e w_e + u0_l <= 1``.
 
 Rows, in this order (each block one cone type, cones of one block equal):
 
@@ -27,13 +31,18 @@ Rows, in this order (each block one cone type, cones of one block equal):
 * second-order cones: C2 (dim 4 per step), the rate's link norms (dim 4) and
   near-jammer norms (dim 4), ``y t >= 1`` and ``w >= y^2`` (rotated, dim 3),
   C6 Young (rotated, dim 6, pairs with usable steps), the C6 cone fallback
-  (dim 3, two per pair with a zero-length step), or C6's product form (dim 5).
+  (dim 3, two per pair with a zero-length step), or C6's product form (dim 5);
+* exponential cones (exact rate only): ``(y, 1, t)``, ``(log A - 2 y - z, 1, w)``,
+  ``(log noise - z, 1, u0)``, and the nonnegative row ``1 - sum w - u0``.
 
-The objective is the exponential-cone-free rate surrogate
-(:class:`~mavplan.optimize.trajectory._LargeRate`): the norms and ``w`` enter
-``q``; the far jammers' concave quadratic enters ``P`` as ``2 S'KS`` with ``S``
-the served points' rows of ``x`` and ``K`` the per-link 3x3 blocks.  The
-predicted surrogate value (bit/Hz) is ``-(1/2 z'Pz + q'z) - offset``.
+The objective (minimised: minus the surrogate) is the exact rate surrogate
+(:class:`~mavplan.optimize.trajectory._ExactRate`: the norms and ``weight z``
+enter ``q``) or the exponential-cone-free one
+(:class:`~mavplan.optimize.trajectory._LargeRate`: the norms and ``coef_u w``
+enter ``q``; the far jammers' concave quadratic enters ``P`` as ``2 S'KS`` with
+``S`` the served points' rows of ``x`` and ``K`` the per-link 3x3 blocks; ``P``
+and ``q`` are divided by the total link weight).  The predicted surrogate value
+(bit/Hz) is ``-(1/2 z'Pz + q'z) / cost_scale - offset``.
 
 Young rows of pairs without usable steps are left out: there the reference
 states ``||a - b||^2 / 4 <= 1.01 (v_max dt)^2``, which C2 already implies.
