@@ -91,11 +91,12 @@ LARGE_TRUST_MAX_M = 200.0
 # faster (paper.yaml: ~2400 entries, 0.07 s once, then ~0.01 s per step instead of ~0.05 s).
 DPP_MAX_PARAMETER_ENTRIES = 20_000
 # The direct backend's exact (exponential-cone) rate surrogate up to this many links (U x N), the
-# cone-free one above.  Measured with the direct backend (whole plan, CPU s on a loaded 2-core machine):
-# paper.yaml exact 53.910 bit/Hz in 0.77 s, cone-free 53.891 in 0.55 s; plane_sitl.yaml exact 1215.56
-# in 4.0 s, cone-free 1224.51 in 3.6 s; the CVXPY path of before: 53.910 in 1.53 s, 1215.56 in 6.4 s.
-# Only the exact one keeps paper's figure.  One swarm.yaml solve (720 links): exact 1.42 s, 32
-# iterations, cone-free 0.38 s, 16.  400 splits missions/ as DPP_MAX_PARAMETER_ENTRIES did.
+# cone-free one above.  Measured with the direct backend (whole plan: bit/Hz, solves, CPU s of the
+# optimizer on a loaded 2-core machine): paper.yaml exact 54.13, 18, 1.45 s; cone-free 53.89, 15,
+# 0.65 s; plane_sitl.yaml exact 1215.56, 38, 5.1 s; cone-free 1224.51, 53, 4.7 s; the CVXPY path of
+# before (exact, DPP): 53.91, 16, 1.50 s and 1215.56, 38, 7.9 s.  Only the exact one keeps paper's
+# figure.  One swarm.yaml solve (720 links): exact 1.42 s CPU, 32 iterations; cone-free 0.38 s, 16.
+# 400 splits missions/ as DPP_MAX_PARAMETER_ENTRIES did.
 EXACT_RATE_MAX_LINKS = 400
 # Clarabel's stopping tolerances for the SCA subproblems.  Feasibility stays at its 1e-8 default (the
 # surrogate constraints keep _INWARD_M inside the true ones); the duality gap is loosened from 1e-8 to
