@@ -59,6 +59,8 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from mavplan.optimize import surrogates as sg
+
 if TYPE_CHECKING:
     from mavplan.optimize.trajectory import _ExactRate, _LargeRate, _Structure
     from mavplan.scenario import Scenario
@@ -274,8 +276,9 @@ def assemble(
     x0 = q_op[:, 1:N].reshape(-1, 3) / L
     tr = trust_m / L
     lo, hi = x0 - tr, x0 + tr
-    lo[:, 2] = np.maximum(lo[:, 2], lim.h_min / L + inward)
-    hi[:, 2] = np.minimum(hi[:, 2], lim.h_max / L - inward)
+    inward_z = sg.altitude_inward(lim.h_min, lim.h_max, inward_m) / L  # a fixed altitude (h_min = h_max) stays feasible
+    lo[:, 2] = np.maximum(lo[:, 2], lim.h_min / L + inward_z)
+    hi[:, 2] = np.minimum(hi[:, 2], lim.h_max / L - inward_z)
     xs = _unit(np.arange(nx))
     blocks.nonneg(xs.shift(-lo.ravel()))
     blocks.nonneg(xs.scale(-1.0).shift(hi.ravel()))
@@ -289,7 +292,7 @@ def assemble(
     step_hi = (np.arange(U)[:, None] * N1 + np.arange(1, N1)[None]).ravel()
     d = sub(point(step_hi), point(step_hi - 1))
     if lim.has_climb_limit:
-        allowed = _dot(d[:2], coef["climb"]).shift(-inward)
+        allowed = _dot(d[:2], coef["climb"]).shift(-coef["climb_inward"])  # 0 where the op step has no direction
         blocks.nonneg(allowed - d[2])
         blocks.nonneg(allowed + d[2])
     if lim.v_min > 0:

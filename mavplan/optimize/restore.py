@@ -242,7 +242,7 @@ def _step(s: Scenario, q: np.ndarray, trust: float, d_sep: float, inward: float,
         steps = np.arange(U * N).reshape(U, N)
         ta, tb = steps[:, 1:].ravel(), steps[:, :-1].ravel()
         a, b = d[ta][:, :2], d[tb][:, :2]
-        tl = sg.turn_linearization(d_op[ta, :2], d_op[tb, :2], lim.turn_max_deg, _fallback_axes(d_op[:, :2], U, N))
+        tl = sg.turn_linearization(d_op[ta, :2], d_op[tb, :2], lim.turn_max_deg, sg.turn_fallback_axes(d_op[:, :2], U, N))
         s0 = tl.sum_op / L
         dot_lin = (2 * cp.sum(cp.multiply(s0, a + b), axis=1) - np.sum(s0**2, axis=-1)) / 4
         length_unit = lim.v_max * dt / L  # a C6 row's slack in m^2 / (v_max dt), as in row_violations
@@ -311,17 +311,6 @@ def _step(s: Scenario, q: np.ndarray, trust: float, d_sep: float, inward: float,
     out[:, 0], out[:, -1] = q[:, 0], q[:, -1]  # C1 exactly
     out[..., 2] = np.clip(out[..., 2], lim.h_min, lim.h_max)  # C3 exactly (solver residuals of ~1e-8 units)
     return out
-
-
-def _fallback_axes(h: np.ndarray, U: int, N: int) -> np.ndarray:
-    """Per turning pair, the latest usable horizontal step direction at or before it (else east)."""
-    unit, norm = sg.unit_rows(h, sg.TINY_STEP_M)
-    unit = unit.reshape(U, N, 2)
-    usable = (norm > sg.TINY_STEP_M).reshape(U, N)
-    idx = np.where(usable, np.arange(N)[None], -1)
-    last = np.maximum.accumulate(idx, axis=1)
-    out = np.where((last >= 0)[..., None], np.take_along_axis(unit, np.maximum(last, 0)[..., None], axis=1), [1.0, 0.0])
-    return out[:, 1:].reshape(-1, 2)
 
 
 # --------------------------------------------------------------------------- the loop

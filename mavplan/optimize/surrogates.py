@@ -184,6 +184,35 @@ def turn_surrogate_margin(a: np.ndarray, b: np.ndarray, lin: TurnLinearization) 
 # --------------------------------------------------------------------------- climbing, speed, separation, jammers
 
 
+def fallback_axes(h: np.ndarray, U: int, N: int) -> np.ndarray:
+    """Per step (U*N, 2), row u*N + (n-1): a horizontal direction for surrogates that need one.
+
+    The step's own direction where it is usable (longer than ``TINY_STEP_M``); else the latest
+    usable step's before it, else the next one's, else east (a UAV that never moves).
+    """
+    unit, norm = unit_rows(h, TINY_STEP_M)
+    unit = unit.reshape(U, N, 2)
+    usable = (norm > TINY_STEP_M).reshape(U, N)
+    idx = np.where(usable, np.arange(N)[None], -1)
+    last = np.maximum.accumulate(idx, axis=1)  # latest usable step index <= n
+    nxt = np.where(usable, np.arange(N)[None], N)
+    nxt = np.minimum.accumulate(nxt[:, ::-1], axis=1)[:, ::-1]  # earliest usable index >= n
+    choice = np.where(last >= 0, last, np.where(nxt < N, nxt, -1))
+    out = np.where((choice >= 0)[..., None], np.take_along_axis(unit, np.maximum(choice, 0)[..., None], axis=1), [1.0, 0.0])
+    return out.reshape(-1, 2)
+
+
+def turn_fallback_axes(h: np.ndarray, U: int, N: int) -> np.ndarray:
+    """Per turning pair (step n, step n-1), n = 2..N: :func:`fallback_axes` of step n."""
+    return fallback_axes(h, U, N).reshape(U, N, 2)[:, 1:].reshape(-1, 2)
+
+
+def altitude_inward(h_min: float, h_max: float, inward_m: float) -> float:
+    """How far (m) C3's surrogate keeps inside [h_min, h_max]: ``inward_m``, or half the band if it is
+    thinner (h_min = h_max: the altitude is fixed, not an empty set)."""
+    return min(inward_m, 0.5 * (h_max - h_min))
+
+
 def climb_direction(h_op: np.ndarray, phi_deg: float) -> np.ndarray:
     """``tan(phi) h_op / ||h_op||`` (M, 2); zero (forcing a level step) where the op step is ~vertical."""
     u, _ = unit_rows(h_op, TINY_STEP_M)

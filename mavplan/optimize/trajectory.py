@@ -344,7 +344,8 @@ class TrajectoryProblem:
         self.p_x0 = cp.Parameter((n_int, 3), name="x_op")
         self.p_trust = cp.Parameter(nonneg=True, name="trust")
         cons += [x - self.p_x0 <= self.p_trust, self.p_x0 - x <= self.p_trust]
-        cons += [x[:, 2] >= lim.h_min / L + inward, x[:, 2] <= lim.h_max / L - inward]
+        inward_z = sg.altitude_inward(lim.h_min, lim.h_max, _INWARD_M) / L
+        cons += [x[:, 2] >= lim.h_min / L + inward_z, x[:, 2] <= lim.h_max / L - inward_z]
 
         Ml = len(st.links)
         E = len(st.rate_link) if large is None else 0
@@ -475,7 +476,8 @@ class TrajectoryProblem:
         # C7 climbing
         if lim.has_climb_limit:
             self.p_climb = cp.Parameter((U * N, 2), name="climb_dir")
-            allowed = cp.sum(cp.multiply(self.p_climb, dh), axis=1) - inward
+            self.p_climb_inward = cp.Parameter(U * N, nonneg=True, name="climb_inward")
+            allowed = cp.sum(cp.multiply(self.p_climb, dh), axis=1) - self.p_climb_inward
             cons += [d_expr[:, 2] <= allowed, -d_expr[:, 2] <= allowed]
         # C9 minimum speed
         if lim.v_min > 0:
@@ -719,7 +721,7 @@ class TrajectoryProblem:
         if self.turn_mode is not None:
             a_op, b_op = h[self.turn_a], h[self.turn_b]
             if self.turn_mode == "young":
-                tl = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg, _fallback_axes(h, U, N))
+                tl = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg, sg.turn_fallback_axes(h, U, N))
                 young = tl.young
                 out["young"] = young
                 s0 = tl.sum_op / L
@@ -746,7 +748,12 @@ class TrajectoryProblem:
                 out["eb2"] = tl.dir_b * (nu * sig / 2)[:, None]
                 out["p0"] = nu * sig**2 / 4
         if s.limits.has_climb_limit:
-            out["climb"] = sg.climb_direction(h, s.limits.climb_max_deg)
+            # |d_z| <= tan(phi) e.h with e the op step's direction; a zero-length op step takes its
+            # neighbours' (sg.fallback_axes) and is not pulled inward: |d_z| <= -inward would make the
+            # op itself infeasible (a hovering UAV), and e.h <= ||h|| keeps the row conservative
+            usable = sg.unit_rows(h, sg.TINY_STEP_M)[1] > sg.TINY_STEP_M
+            out["climb"] = math.tan(math.radians(s.limits.climb_max_deg)) * sg.fallback_axes(h, U, N)
+            out["climb_inward"] = np.where(usable, _INWARD_M / SCALE_M, 0.0)
         if s.limits.v_min > 0:
             out["vdir"] = sg.unit_rows(steps)[0]
         if len(st.sep_rows):
@@ -858,17 +865,3 @@ class TrajectoryProblem:
                 self.trust_m = TRUST_MIN_M
                 break
         return q, value, taken
-
-
-def _fallback_axes(h: np.ndarray, U: int, N: int) -> np.ndarray:
-    """Per turning pair, the direction of the latest usable step at or before it (else the next one, else east)."""
-    unit, norm = sg.unit_rows(h, sg.TINY_STEP_M)
-    unit = unit.reshape(U, N, 2)
-    usable = (norm > sg.TINY_STEP_M).reshape(U, N)
-    idx = np.where(usable, np.arange(N)[None], -1)
-    last = np.maximum.accumulate(idx, axis=1)  # latest usable step index <= n
-    nxt = np.where(usable, np.arange(N)[None], N)
-    nxt = np.minimum.accumulate(nxt[:, ::-1], axis=1)[:, ::-1]  # earliest usable index >= n
-    choice = np.where(last >= 0, last, np.where(nxt < N, nxt, -1))
-    out = np.where((choice >= 0)[..., None], np.take_along_axis(unit, np.maximum(choice, 0)[..., None], axis=1), [1.0, 0.0])
-    return out[:, 1:].reshape(-1, 2)  # pair (n, n-1) for n = 2..N uses step n's history

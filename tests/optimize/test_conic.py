@@ -56,11 +56,13 @@ def _hovering(s, q):
 
 CASES = {
     "paper (rotary wing, v_min 0)": ("paper.yaml", {}, False),
-    # (with a climb limit a zero-length op step allows no climb at all: |dz| <= -inward, both backends infeasible)
-    "paper, hovering op (cone fallback)": ("paper.yaml", {"climb_max_deg": 90.0}, True),
+    # C7 at a zero-length op step reads |dz| <= 0 (not pulled inward, which would be infeasible)
+    "paper, hovering op (cone fallback)": ("paper.yaml", {}, True),
     "paper, turns up to 120 deg (product form)": ("paper.yaml", {"turn_max_deg": 120.0}, False),
     "plane_sitl": ("plane_sitl.yaml", {}, False),
     "crossing": ("crossing.yaml", {}, False),
+    # C3 with h_min = h_max: the altitude is fixed (C3 not pulled inward past the band's middle)
+    "crossing at one fixed altitude": ("crossing.yaml", {"h_min": 120.0, "h_max": 120.0}, False),
 }
 
 
