@@ -28,7 +28,7 @@ from mavplan.solution import IterationRecord, Solution
 # local optimum.  Measured on missions/paper.yaml (bit/Hz, joint / no angle): 1 step 53.3 / 53.7,
 # 2: 54.1 / 54.1, 3: 54.2 / 54.2, 5: 54.1 / 54.1, 10: 53.9 / 53.9.  scenario.solver.sca_steps stays the cap.
 JOINT_SCA_STEPS = 3
-# On the large (re-canonicalizing) path a fixed wing's SCA steps are each bounded by the surrogates'
+# Above MULTISTART_MAX_LINKS links a fixed wing's SCA steps are each bounded by the surrogates'
 # geometry, so every step gains about as much as the last, and the schedule and powers (milliseconds per
 # slot) are refreshed after every step.  Measured on missions/mission10min.yaml (bit/Hz after SCA solves):
 # 3 steps per iteration 19535.5 after 39 solves (14 iterations); 1 step: 18441 after 14, 19145 after 20,
@@ -191,7 +191,7 @@ def _run_from(
             def objective(traj, schedule=schedule, power=power):
                 return true_throughput(s, traj, schedule, power)
 
-            joint_steps = JOINT_SCA_STEPS if problem.use_dpp else LARGE_JOINT_SCA_STEPS
+            joint_steps = JOINT_SCA_STEPS if s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS else LARGE_JOINT_SCA_STEPS
             steps_cap = s.solver.sca_steps if scheme != "joint" else min(s.solver.sca_steps, joint_steps)
             q, value, taken = problem.improve(q, schedule, power, objective, steps_cap, s.solver.tolerance)
             if scheme == "joint":

@@ -1,22 +1,23 @@
-"""Trajectory step of Algorithm 1: successive convex approximation (SCA) with CVXPY + Clarabel.
+"""Trajectory step of Algorithm 1: successive convex approximation (SCA), each subproblem solved by Clarabel.
 
-Two paths, chosen by size:
+Two backends state the same convex subproblem (MODEL.md "The trajectory step"):
 
-* small problems (at most ``DPP_MAX_PARAMETER_ENTRIES`` parameter entries, e.g.
-  the paper's scenario): the convex subproblem (MODEL.md "The trajectory step")
-  is built **once** with ``cp.Parameter``s; it is DPP, so CVXPY compiles it
-  once and each SCA step only rewrites parameter values.  The schedule and
-  powers enter as nonnegative per-(UAV, slot) weights, so a new schedule needs
-  no rebuild either.  The rate surrogate is the exact log-sum-exp form below.
-* large problems (CVXPY's DPP compilation grows about quadratically): rebuilt
-  and canonicalized at every step with only the rows that can matter inside
-  the trust region (:class:`_Structure`) and a rate surrogate without
-  exponential cones (:class:`_LargeRate`): conservative and tight at the op
-  like the exact one, a little looser (the tangent of ``-log`` in the
-  interference), several times cheaper to solve.  mission10min (U x N = 4800):
-  one solve 8.0 -> 1.8 s of Clarabel CPU, KKT 850k -> 200k rows.
-Clarabel is called through :class:`~mavplan.optimize.clarabel_fast.FastClarabel`
-(CVXPY's interface with a linear-time restructuring of the compiled problem).
+* ``"clarabel"`` (the default, the planning path): :mod:`mavplan.optimize.conic`
+  assembles it at every step as Clarabel's ``P, q, A, b`` and cones with numpy
+  index maps, with only the rows that can matter inside the trust region
+  (:class:`_Structure`), and solves it with ``clarabel.DefaultSolver``.  No
+  CVXPY is imported.  Up to ``EXACT_RATE_MAX_LINKS`` links (U x N) the rate
+  surrogate is the exact log-sum-exp form below (exponential cones,
+  :class:`_ExactRate`); above, the exponential-cone-free :class:`_LargeRate`:
+  conservative and tight at the op like the exact one, a little looser (the
+  tangent of ``-log`` in the interference), several times cheaper to solve.
+* ``"cvxpy"`` (the reference, used by the tests to prove the direct one is the
+  same problem): CVXPY, imported lazily.  On small problems (at most
+  ``DPP_MAX_PARAMETER_ENTRIES`` parameter entries) it is built **once** with
+  ``cp.Parameter``s (DPP: each step rewrites parameter values) with the exact
+  surrogate; on large ones it is rebuilt per step with the rows of
+  :class:`_Structure` and :class:`_LargeRate`.  Clarabel is called through
+  :class:`~mavplan.optimize.clarabel_fast.FastClarabel`.
 
 Scaling: positions are in units of ``SCALE_M`` (100 m); the interference terms
 enter only through logarithms normalised by a reference interference, so the
@@ -40,7 +41,7 @@ Surrogates (coefficients from :mod:`mavplan.optimize.surrogates`):
   after failed ones.
 
 A step is accepted only if the solve status is optimal or optimal-inaccurate
-(a candidate is never trusted on its status alone) and the *true* objective
+(Clarabel's Solved / AlmostSolved; a candidate is never trusted on its status alone) and the *true* objective
 (mavplan.model) rises with every true constraint met; otherwise the previous
 iterate is kept and the trust region shrinks.
 """
@@ -53,19 +54,26 @@ import warnings
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from mavplan.optimize import conic
 from mavplan.optimize import surrogates as sg
-from mavplan.optimize.clarabel_fast import FastClarabel
 from mavplan.optimize.feasibility import constraint_violations
 from mavplan.scenario import Scenario
 
+if TYPE_CHECKING:
+    import cvxpy as cp
+
 SCALE_M = 100.0  # solver length unit (m)
 _LN2 = math.log(2.0)
-_INWARD_M = 2e-6  # the surrogate constraints keep this far inside the true ones (m), over solver tolerance
+# The surrogate constraints keep this far inside the true ones (m), over the solver tolerance: Clarabel's
+# feasibility tolerance is relative, and with the exact rate surrogate's exponential cones a 2e-6 m offset
+# was measured to leave C2 steps 1.3e-5 m long (missions/crossing.yaml, 400 m trust region), over the
+# acceptance tolerance of 1e-5 m; the candidate was then refused.
+_INWARD_M = 5e-5
 TRUST_INITIAL_M = 100.0
 TRUST_MAX_M = 400.0
 TRUST_MIN_M = 1e-2
@@ -82,11 +90,21 @@ LARGE_TRUST_MAX_M = 200.0
 # ``ignore_dpp=True`` takes 0.2 s.  Below this many parameter entries the compile-once DPP path is
 # faster (paper.yaml: ~2400 entries, 0.07 s once, then ~0.01 s per step instead of ~0.05 s).
 DPP_MAX_PARAMETER_ENTRIES = 20_000
+# The direct backend's exact (exponential-cone) rate surrogate up to this many links (U x N), the
+# cone-free one above.  Measured with the direct backend (whole plan: bit/Hz, solves, CPU s of the
+# optimizer on a loaded 2-core machine): paper.yaml exact 54.13, 18, 1.45 s; cone-free 53.89, 15,
+# 0.65 s; plane_sitl.yaml exact 1215.56, 38, 5.1 s; cone-free 1224.51, 53, 4.7 s; the CVXPY path of
+# before (exact, DPP): 53.91, 16, 1.50 s and 1215.56, 38, 7.9 s.  Only the exact one keeps paper's
+# figure.  One swarm.yaml solve (720 links): exact 1.42 s CPU, 32 iterations; cone-free 0.38 s, 16.
+# 400 splits missions/ as DPP_MAX_PARAMETER_ENTRIES did.
+EXACT_RATE_MAX_LINKS = 400
 # Clarabel's stopping tolerances for the SCA subproblems.  Feasibility stays at its 1e-8 default (the
 # surrogate constraints keep _INWARD_M inside the true ones); the duality gap is loosened from 1e-8 to
 # 1e-6 relative: a step is accepted on the true objective, so the last digits of the surrogate optimum
 # buy nothing (paper.yaml: 31 -> 27 interior-point iterations per solve).
 SOLVER_SETTINGS = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-6}
+OPTIMAL, OPTIMAL_INACCURATE = "optimal", "optimal_inaccurate"  # the statuses with a candidate (CVXPY's names)
+BACKENDS = ("clarabel", "cvxpy")
 
 
 @dataclass
@@ -94,11 +112,11 @@ class SolverStats:
     """Accumulated solver figures for the ``solver`` block of a Solution."""
 
     solves: int = 0
-    solver_seconds: float = 0.0  # Clarabel's own solve time
-    call_seconds: float = 0.0  # wall time inside problem.solve (incl. CVXPY's parameter mapping)
-    setup_seconds: float = 0.0  # building the CVXPY problem
+    solver_seconds: float = 0.0  # wall time inside Clarabel (its setup and solve)
+    call_seconds: float = 0.0  # wall time inside solve() (the reference: incl. CVXPY's parameter mapping)
+    setup_seconds: float = 0.0  # building the subproblem (the direct rows, or the CVXPY problem)
     statuses: Counter = field(default_factory=Counter)
-    call_times: list[float] = field(default_factory=list)  # per solve: wall time in problem.solve (the first compiles)
+    call_times: list[float] = field(default_factory=list)  # per solve: wall time in solve() (the reference's first compiles)
     solver_times: list[float] = field(default_factory=list)  # per solve: time inside Clarabel
     # per SCA step: (trust region m, predicted gain, true gain, outcome) in bit/Hz; outcome is "accepted",
     # "worse" (true objective fell), "infeasible" (a true constraint broke), "stationary" or "failed"
@@ -107,7 +125,7 @@ class SolverStats:
     @property
     def failed_solves(self) -> int:
         """Solves that returned no usable candidate (status neither optimal nor optimal_inaccurate)."""
-        return sum(n for status, n in self.statuses.items() if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE))
+        return sum(n for status, n in self.statuses.items() if status not in (OPTIMAL, OPTIMAL_INACCURATE))
 
 
 @dataclass
@@ -163,6 +181,7 @@ class _Structure:
     cone_pairs: np.ndarray | None = None  # turning pairs with the cone fallback rows (None: all, as parameters)
 
 
+_NOT_PARAMETERS = {"young"}  # coefficient keys without a CVXPY parameter
 NEAR_REACH_FACTOR = 3.0  # on the large path a jammer farther than this many trust-region reaches gets the quadratic bound
 
 
@@ -199,14 +218,41 @@ class _LargeRate:
     far_op: np.ndarray  # (F, 3) m, the op
     far_g: np.ndarray  # (F, 3) linear coefficient of dq
     far_G: sp.csr_matrix  # (3F, 3F) block-diagonal, G^T G = the quadratic's matrix
+    total_weight: float = 1.0  # sum of the links' weights (bits per nat of rate): the direct backend's cost scale
+
+
+@dataclass(frozen=True)
+class _ExactRate:
+    """The exact rate surrogate (MODEL.md, the log-sum-exp form of the compile-once path) for the direct backend.
+
+    Per scheduled link ``l`` (weight ``w``): ``-cd ||q - g|| - sum_j cr_j ||q - c_j||`` and
+    ``-w log(noise/i_ref + sum_j exp(log_a_j - 2 log t_j))`` with ``t_j`` the tangent distance,
+    every rate jammer of every link (pairs link-major, ``R`` per link).  Solver units, weights included.
+    """
+
+    links: np.ndarray  # (Ml,)
+    const: float
+    cd: np.ndarray  # (Ml,)
+    gt: np.ndarray  # (Ml, 3) m
+    near_link: np.ndarray  # (E,) = repeat(links, R)
+    cr: np.ndarray  # (E,)
+    near_c: np.ndarray  # (E, 3) m
+    near_e: np.ndarray  # (E, 3)
+    near_off: np.ndarray  # (E,)
+    log_a: np.ndarray  # (E,) log(A_j / SCALE_M^2 / i_ref)
+    weight: np.ndarray  # (Ml,) the log-sum-exp's coefficient
+    log_noise: float  # log(noise / i_ref)
 
 
 class TrajectoryProblem:
     """The parametrised SCA subproblem of one scenario: :meth:`set_point`, :meth:`solve`, :meth:`improve`."""
 
-    def __init__(self, s: Scenario):
+    def __init__(self, s: Scenario, backend: str = "clarabel"):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
         t0 = time.perf_counter()
         self.s = s
+        self.backend = backend
         self.stats = SolverStats()
         U, N = s.n_uavs, s.n_slots
         self.U, self.N = U, N
@@ -219,6 +265,19 @@ class TrajectoryProblem:
             self.i_ref = s.radio.noise_w
         self.pairs = [(u, v) for u in range(U) for v in range(u + 1, U)]
         R, J = len(self.rate_jammers), s.n_jammers
+        # C6 turning pairs (step n, step n-1) for n = 2..N, rows u*(N-1) + (n-2)
+        step_rows = np.arange(M).reshape(U, N)
+        self.turn_a = step_rows[:, 1:].ravel()
+        self.turn_b = step_rows[:, :-1].ravel()
+        self.turn_mode: str | None = None
+        if s.limits.has_turn_limit and N >= 2:
+            self.turn_mode = "young" if math.cos(math.radians(s.limits.turn_max_deg)) >= 0 else "product"
+        self._program: conic.ConicProgram | None = None
+        if backend == "clarabel":
+            self.use_dpp = False
+            self.exact_rate = M <= EXACT_RATE_MAX_LINKS
+            self.stats.setup_seconds += time.perf_counter() - t0
+            return
         every = np.arange(M)
         self.full = _Structure(
             links=every,
@@ -242,6 +301,10 @@ class TrajectoryProblem:
         With ``large`` (the re-canonicalizing path) the rate objective is the exponential-cone-free
         form of :class:`_LargeRate`, built from its constant coefficients.
         """
+        import cvxpy as cp
+
+        from mavplan.optimize.clarabel_fast import FastClarabel
+
         s, U, N, L = self.s, self.U, self.N, SCALE_M
         lim = s.limits
         self.structure = st
@@ -281,7 +344,8 @@ class TrajectoryProblem:
         self.p_x0 = cp.Parameter((n_int, 3), name="x_op")
         self.p_trust = cp.Parameter(nonneg=True, name="trust")
         cons += [x - self.p_x0 <= self.p_trust, self.p_x0 - x <= self.p_trust]
-        cons += [x[:, 2] >= lim.h_min / L + inward, x[:, 2] <= lim.h_max / L - inward]
+        inward_z = sg.altitude_inward(lim.h_min, lim.h_max, _INWARD_M) / L
+        cons += [x[:, 2] >= lim.h_min / L + inward_z, x[:, 2] <= lim.h_max / L - inward_z]
 
         Ml = len(st.links)
         E = len(st.rate_link) if large is None else 0
@@ -349,12 +413,8 @@ class TrajectoryProblem:
 
         # C6 turning, pairs (step n, step n-1) for n = 2..N, rows u*(N-1) + (n-2)
         dh = d_expr[:, :2]
-        step_rows = np.arange(U * N).reshape(U, N)
-        self.turn_a = step_rows[:, 1:].ravel()
-        self.turn_b = step_rows[:, :-1].ravel()
-        self.turn_mode = None
         cone_norms = None
-        if lim.has_turn_limit and N >= 2:
+        if self.turn_mode is not None:
             n_pairs = len(self.turn_a)
             a = steps.then(_selector(n_pairs, U * N, self.turn_a)).expr(x)[:, :2]
             b = steps.then(_selector(n_pairs, U * N, self.turn_b)).expr(x)[:, :2]
@@ -362,8 +422,7 @@ class TrajectoryProblem:
             self.p_s0sq = cp.Parameter(n_pairs, name="turn_sum_op_sq")
             dot_lin = (2 * cp.sum(cp.multiply(self.p_s0, a + b), axis=1) - self.p_s0sq) / 4
             cos_alpha = math.cos(math.radians(lim.turn_max_deg))
-            if cos_alpha >= 0:
-                self.turn_mode = "young"
+            if self.turn_mode == "young":
                 # ||a-b||^2/4 + (cos theta/2) ||a||^2 + (cos/(2 theta)) ||b||^2 <= dot_lin + relax
                 self.p_ra = cp.Parameter((n_pairs, 1), nonneg=True, name="young_a_sqrt")
                 self.p_rb = cp.Parameter((n_pairs, 1), nonneg=True, name="young_b_sqrt")
@@ -384,7 +443,6 @@ class TrajectoryProblem:
                     cone_b = add_norms(cp.multiply(self.p_kc, b_c))
                     cone_norms = (cone_a, cone_b, cp.sum(cp.multiply(self.p_axis, a_c), axis=1), cp.sum(cp.multiply(self.p_axis, b_c), axis=1))
             else:
-                self.turn_mode = "product"
                 nu = -cos_alpha
                 self.p_ea = cp.Parameter((n_pairs, 2), name="dir_a")
                 self.p_eb = cp.Parameter((n_pairs, 2), name="dir_b")
@@ -418,7 +476,8 @@ class TrajectoryProblem:
         # C7 climbing
         if lim.has_climb_limit:
             self.p_climb = cp.Parameter((U * N, 2), name="climb_dir")
-            allowed = cp.sum(cp.multiply(self.p_climb, dh), axis=1) - inward
+            self.p_climb_inward = cp.Parameter(U * N, nonneg=True, name="climb_inward")
+            allowed = cp.sum(cp.multiply(self.p_climb, dh), axis=1) - self.p_climb_inward
             cons += [d_expr[:, 2] <= allowed, -d_expr[:, 2] <= allowed]
         # C9 minimum speed
         if lim.v_min > 0:
@@ -440,6 +499,36 @@ class TrajectoryProblem:
 
         self.problem = cp.Problem(cp.Maximize(objective), cons)
         self._solver = getattr(self, "_solver", None) or FastClarabel()
+
+    def _exact_rate(self, lin: sg.RateLinearization, weight: np.ndarray, gt: np.ndarray) -> _ExactRate:
+        """The exact (log-sum-exp) rate surrogate's coefficients for the direct backend (as :meth:`_set_rate_parameters`)."""
+        s, L = self.s, SCALE_M
+        jr = self.rate_jammers
+        R = len(jr)
+        links = np.nonzero(weight > 0)[0]
+        w = weight[links]
+        coef = lin.coef_rho[links]  # (Ml, R)
+        log_noise = math.log(s.radio.noise_w / self.i_ref)
+        const = lin.const[links] - coef @ s.jammer_radii[jr] - math.log(self.i_ref)
+        if R == 0:
+            const = const - log_noise
+        near_c = np.tile(s.jammer_positions[jr], (len(links), 1))
+        near_e = lin.e[links].reshape(-1, 3)
+        radii = np.tile(s.jammer_radii[jr], len(links))
+        return _ExactRate(
+            links=links,
+            const=float(np.sum(w * const)),
+            cd=w * (-lin.coef_d[links]) * L,
+            gt=gt[links],
+            near_link=np.repeat(links, R),
+            cr=(w[:, None] * (-coef) * L).ravel(),
+            near_c=near_c,
+            near_e=near_e,
+            near_off=np.sum(near_e * near_c / L, axis=-1) + radii / L,
+            log_a=np.tile(np.log(s.jammer_powers[jr] * s.radio.beta0 / L**2 / self.i_ref), len(links)),
+            weight=w,
+            log_noise=log_noise,
+        )
 
     def _large_point(self, q: np.ndarray, lin: sg.RateLinearization, weight: np.ndarray, gt: np.ndarray) -> tuple[_Structure, _LargeRate]:
         """The rows that can matter within the trust region around ``q`` and the exponential-cone-free
@@ -505,6 +594,7 @@ class TrajectoryProblem:
             far_op=qs[far_links],
             far_g=g[far_links],
             far_G=far_G,
+            total_weight=float(np.sum(w)),
         )
         if s.n_jammers:
             dist = np.linalg.norm(q_served[:, None] - s.jammer_positions[None], axis=-1) - s.jammer_radii[None]
@@ -553,23 +643,35 @@ class TrajectoryProblem:
             q_served, gt, power, s.jammer_positions[jr], s.jammer_radii[jr], s.jammer_powers[jr], s.radio.beta0, s.radio.noise_w
         )
         large = None
+        t0 = time.perf_counter()
         if self.use_dpp:
             st = self.full
         else:
-            t0 = time.perf_counter()
             st, large = self._large_point(q, lin, weight, gt)
-            self._build(st, large)
-            self.stats.setup_seconds += time.perf_counter() - t0
+            if self.backend == "cvxpy":
+                self._build(st, large)
         self.large = large
+        self.structure = st
+        coef = self._constraint_coefficients(q, st)
+        if self.backend == "clarabel":
+            assert large is not None
+            rate: _LargeRate | _ExactRate = large
+            if self.exact_rate:
+                rate = self._exact_rate(lin, weight, gt)
+            self._program = conic.assemble(
+                s, q, self.trust_m, st, rate, coef, self.turn_mode, (self.turn_a, self.turn_b), self.pairs, L, _INWARD_M
+            )
+            self.stats.setup_seconds += time.perf_counter() - t0
+            return
+        if not self.use_dpp:
+            self.stats.setup_seconds += time.perf_counter() - t0
         self.p_x0.value = q[:, 1:N].reshape(-1, 3) / L
         self.p_trust.value = self.trust_m / L
         if large is None:
             self._set_rate_parameters(st, lin, weight, gt)
-        if len(st.c10_link):
-            e, _ = sg.unit_rows(q_served[st.c10_link] - s.jammer_positions[st.c10_jam])
-            self.p_ej.value = e
-            self.p_ecj.value = np.sum(e * s.jammer_positions[st.c10_jam] / L, axis=-1) + s.jammer_radii[st.c10_jam] / L
-        self._set_constraint_parameters(q)
+        for key, value in coef.items():
+            if key not in _NOT_PARAMETERS:
+                getattr(self, "p_" + key).value = value
 
     def _set_rate_parameters(self, st: _Structure, lin: sg.RateLinearization, weight: np.ndarray, gt: np.ndarray) -> None:
         """The exact (log-sum-exp) rate surrogate's parameters on the DPP path."""
@@ -601,56 +703,106 @@ class TrajectoryProblem:
             self.p_ecjr.value = np.sum(e * s.jammer_positions[st.rate_jam] / L, axis=-1) + s.jammer_radii[st.rate_jam] / L
             self.p_cf.value = w
 
-    def _set_constraint_parameters(self, q: np.ndarray) -> None:
-        """Turning, climbing, minimum speed and separation surrogates around the op ``q``."""
+    def _constraint_coefficients(self, q: np.ndarray, st: _Structure) -> dict[str, np.ndarray]:
+        """Keep-out, turning, climbing, minimum speed and separation surrogates around the op ``q``.
+
+        Keyed by the reference backend's parameter names (``p_<key>``); ``young`` (the turning pairs
+        with usable steps) is for the direct backend only.
+        """
         s, U, N, L = self.s, self.U, self.N, SCALE_M
-        st = self.structure
+        out: dict[str, np.ndarray] = {}
+        if len(st.c10_link):
+            q_served = q[:, 1:].reshape(-1, 3)
+            e, _ = sg.unit_rows(q_served[st.c10_link] - s.jammer_positions[st.c10_jam])
+            out["ej"] = e
+            out["ecj"] = np.sum(e * s.jammer_positions[st.c10_jam] / L, axis=-1) + s.jammer_radii[st.c10_jam] / L
         steps = np.diff(q, axis=1).reshape(-1, 3)  # metres, row u*N + (n-1)
         h = steps[:, :2]
         if self.turn_mode is not None:
             a_op, b_op = h[self.turn_a], h[self.turn_b]
             if self.turn_mode == "young":
-                tl = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg, _fallback_axes(h, U, N))
+                tl = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg, sg.turn_fallback_axes(h, U, N))
                 young = tl.young
+                out["young"] = young
                 s0 = tl.sum_op / L
-                self.p_s0.value = s0
-                self.p_s0sq.value = np.sum(s0**2, axis=-1)
-                self.p_ra.value = np.sqrt(np.where(young, tl.cos_alpha * tl.theta / 2, 0.0))[:, None]
-                self.p_rb.value = np.sqrt(np.where(young, tl.cos_alpha / (2 * np.where(young, tl.theta, 1.0)), 0.0))[:, None]
-                self.p_relax.value = np.where(young, 0.0, 1.01 * (s.limits.v_max * s.slot_s / L) ** 2)
+                out["s0"] = s0
+                out["s0sq"] = np.sum(s0**2, axis=-1)
+                out["ra"] = np.sqrt(np.where(young, tl.cos_alpha * tl.theta / 2, 0.0))[:, None]
+                out["rb"] = np.sqrt(np.where(young, tl.cos_alpha / (2 * np.where(young, tl.theta, 1.0)), 0.0))[:, None]
+                out["relax"] = np.where(young, 0.0, 1.01 * (s.limits.v_max * s.slot_s / L) ** 2)
                 half = math.cos(math.radians(s.limits.turn_max_deg) / 2)
                 cp_idx = st.cone_pairs if st.cone_pairs is not None else np.arange(len(young))
                 if len(cp_idx):
-                    self.p_kc.value = np.where(young, 0.0, half)[cp_idx, None]
-                    self.p_axis.value = tl.axis[cp_idx]
+                    out["kc"] = np.where(young, 0.0, half)[cp_idx, None]
+                    out["axis"] = tl.axis[cp_idx]
             else:
                 tl = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg)
                 nu = -tl.cos_alpha
                 s0 = tl.sum_op / L
                 sig = tl.proj_sum / L
-                self.p_s0.value = s0
-                self.p_s0sq.value = np.sum(s0**2, axis=-1)
-                self.p_ea.value = tl.dir_a
-                self.p_eb.value = tl.dir_b
-                self.p_ea2.value = tl.dir_a * (nu * sig / 2)[:, None]
-                self.p_eb2.value = tl.dir_b * (nu * sig / 2)[:, None]
-                self.p_p0.value = nu * sig**2 / 4
+                out["s0"] = s0
+                out["s0sq"] = np.sum(s0**2, axis=-1)
+                out["ea"] = tl.dir_a
+                out["eb"] = tl.dir_b
+                out["ea2"] = tl.dir_a * (nu * sig / 2)[:, None]
+                out["eb2"] = tl.dir_b * (nu * sig / 2)[:, None]
+                out["p0"] = nu * sig**2 / 4
         if s.limits.has_climb_limit:
-            self.p_climb.value = sg.climb_direction(h, s.limits.climb_max_deg)
+            # |d_z| <= tan(phi) e.h with e the op step's direction; a zero-length op step takes its
+            # neighbours' (sg.fallback_axes) and is not pulled inward: |d_z| <= -inward would make the
+            # op itself infeasible (a hovering UAV), and e.h <= ||h|| keeps the row conservative
+            usable = sg.unit_rows(h, sg.TINY_STEP_M)[1] > sg.TINY_STEP_M
+            out["climb"] = math.tan(math.radians(s.limits.climb_max_deg)) * sg.fallback_axes(h, U, N)
+            out["climb_inward"] = np.where(usable, _INWARD_M / SCALE_M, 0.0)
         if s.limits.v_min > 0:
-            self.p_vdir.value = sg.unit_rows(steps)[0]
+            out["vdir"] = sg.unit_rows(steps)[0]
         if len(st.sep_rows):
             iu = np.array([p[0] for p in self.pairs])
             iv = np.array([p[1] for p in self.pairs])
             rel = q[iu] - q[iv]  # (P, N+1, 3)
             dirs = sg.segment_separation_direction(rel[:, :-1].reshape(-1, 3), rel[:, 1:].reshape(-1, 3))
-            self.p_sep.value = dirs[st.sep_rows]
+            out["sep"] = dirs[st.sep_rows]
+        return out
 
     # ------------------------------------------------------------------ one solve
 
     def solve(self) -> StepResult:
-        """Solve the subproblem at the current parameters; the candidate trajectories or a failure status."""
+        """Solve the subproblem at the current op; the candidate trajectories or a failure status."""
         t0 = time.perf_counter()
+        if self.backend == "clarabel":
+            x, predicted, status, inside = self._solve_direct()
+        else:
+            x, predicted, status, inside = self._solve_cvxpy()
+        elapsed = time.perf_counter() - t0
+        self.stats.call_seconds += elapsed
+        self.stats.call_times.append(elapsed)
+        self.stats.solver_times.append(inside)
+        self.stats.solver_seconds += inside
+        self.stats.solves += 1
+        self.stats.statuses[status] += 1
+        if status not in (OPTIMAL, OPTIMAL_INACCURATE) or x is None or predicted is None:
+            return StepResult(status, None, None)
+        s, N = self.s, self.N
+        q = self.q_op.copy()
+        q[:, 1:N] = x.reshape(self.U, N - 1, 3) * SCALE_M
+        q[:, :, 2] = np.clip(q[:, :, 2], s.limits.h_min, s.limits.h_max)
+        return StepResult(status, q, predicted)
+
+    def _solve_direct(self) -> tuple[np.ndarray | None, float | None, str, float]:
+        """Clarabel on the assembled program: (interior waypoints in solver units, predicted bit/Hz, status, seconds inside)."""
+        if self._program is None:
+            raise RuntimeError("set_point() first")
+        try:
+            result = conic.solve(self._program, SOLVER_SETTINGS)
+        except Exception as exc:  # Clarabel rejected the data or gave up: no candidate, the iterate is kept
+            return None, None, f"solver_error: {str(exc)[:60]}", 0.0
+        self.last_conic = result
+        return result.x, result.predicted, result.status, result.seconds
+
+    def _solve_cvxpy(self) -> tuple[np.ndarray | None, float | None, str, float]:
+        """The reference backend: CVXPY's problem solved with Clarabel through FastClarabel."""
+        import cvxpy as cp
+
         inside_before = self._solver.seconds
         try:
             with warnings.catch_warnings():  # counted as status optimal_inaccurate; the candidate is checked below
@@ -659,20 +811,10 @@ class TrajectoryProblem:
             status = self.problem.status
         except cp.error.SolverError as exc:  # Clarabel gave up
             status = f"solver_error: {str(exc)[:60]}"
-        elapsed = time.perf_counter() - t0
-        self.stats.call_seconds += elapsed
-        self.stats.call_times.append(elapsed)
-        self.stats.solver_times.append(self._solver.seconds - inside_before)
-        self.stats.solves += 1
-        self.stats.solver_seconds = self._solver.seconds
-        self.stats.statuses[status] += 1
-        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.x.value is None:
-            return StepResult(status, None, None)
-        s, N = self.s, self.N
-        q = self.q_op.copy()
-        q[:, 1:N] = self.x.value.reshape(self.U, N - 1, 3) * SCALE_M
-        q[:, :, 2] = np.clip(q[:, :, 2], s.limits.h_min, s.limits.h_max)
-        return StepResult(status, q, float(self.problem.value))
+        inside = self._solver.seconds - inside_before
+        if status not in (OPTIMAL, OPTIMAL_INACCURATE) or self.x.value is None:
+            return None, None, status, inside
+        return np.asarray(self.x.value), float(self.problem.value), status, inside
 
     # ------------------------------------------------------------------ the SCA loop
 
@@ -723,17 +865,3 @@ class TrajectoryProblem:
                 self.trust_m = TRUST_MIN_M
                 break
         return q, value, taken
-
-
-def _fallback_axes(h: np.ndarray, U: int, N: int) -> np.ndarray:
-    """Per turning pair, the direction of the latest usable step at or before it (else the next one, else east)."""
-    unit, norm = sg.unit_rows(h, sg.TINY_STEP_M)
-    unit = unit.reshape(U, N, 2)
-    usable = (norm > sg.TINY_STEP_M).reshape(U, N)
-    idx = np.where(usable, np.arange(N)[None], -1)
-    last = np.maximum.accumulate(idx, axis=1)  # latest usable step index <= n
-    nxt = np.where(usable, np.arange(N)[None], N)
-    nxt = np.minimum.accumulate(nxt[:, ::-1], axis=1)[:, ::-1]  # earliest usable index >= n
-    choice = np.where(last >= 0, last, np.where(nxt < N, nxt, -1))
-    out = np.where((choice >= 0)[..., None], np.take_along_axis(unit, np.maximum(choice, 0)[..., None], axis=1), [1.0, 0.0])
-    return out[:, 1:].reshape(-1, 2)  # pair (n, n-1) for n = 2..N uses step n's history

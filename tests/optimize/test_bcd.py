@@ -105,8 +105,15 @@ def test_uavs_descend_to_h_min_over_their_ground_terminals(plans):
 def test_angle_limits_smooth_the_paths(plans):
     # steps shorter than the checker's 1e-3 m length tolerance (solver noise in a hover) have no direction
     joint = model.turn_angles_deg(plans["joint"][1].trajectories, min_step_m=1e-3).max()
-    free = model.turn_angles_deg(plans["no-angle"][1].trajectories, min_step_m=1e-3).max()
-    assert joint <= 45.0 + 1e-4 < free
+    assert joint <= 45.0 + 1e-4
+    # without the limits the path turns sharply, here across its stops: the heading change between
+    # consecutive steps of at least 1 m (hovers skipped)
+    free = 0.0
+    for path in plans["no-angle"][1].trajectories:
+        h = np.diff(path, axis=0)[:, :2]
+        h = h[np.linalg.norm(h, axis=-1) >= 1.0]
+        free = max(free, float(model.turn_angles_deg(np.cumsum(h, axis=0)[None]).max()))
+    assert free > 45.0
 
 
 def test_solution_reports_solver_figures_notes_and_the_scenario(plans, paper):
@@ -142,21 +149,19 @@ def test_an_unknown_scheme_is_an_input_error(paper):
 
 
 def _clarabel_failing_after(monkeypatch, good_solves: int) -> None:
-    """Make Clarabel raise CVXPY's SolverError on every call after the first ``good_solves``."""
-    import cvxpy as cp
+    """Make the Clarabel call of the trajectory step raise on every call after the first ``good_solves``."""
+    from mavplan.optimize import conic
 
-    from mavplan.optimize.clarabel_fast import FastClarabel
-
-    real = FastClarabel.solve_via_data
+    real = conic.solve
     calls = {"n": 0}
 
-    def solve_via_data(self, *args, **kwargs):
+    def solve(*args, **kwargs):
         calls["n"] += 1
         if calls["n"] > good_solves:
-            raise cp.error.SolverError("Solver 'CLARABEL' failed. Try another solver.")
-        return real(self, *args, **kwargs)
+            raise ValueError("Clarabel failed")
+        return real(*args, **kwargs)
 
-    monkeypatch.setattr(FastClarabel, "solve_via_data", solve_via_data)
+    monkeypatch.setattr(conic, "solve", solve)
 
 
 def test_when_every_solve_fails_the_plan_keeps_the_feasible_start_and_does_not_claim_convergence(paper, monkeypatch):
