@@ -97,8 +97,10 @@ def _stages(scenario: str, out: str, spawned: float) -> None:
     scen = stage("scenario load", scenario_imports, lambda p: p.prepare_scenario(Path(scenario)))
 
     def optimizer_imports():
-        from mavplan.optimize import optimize
-        from mavplan.optimize import bcd  # noqa: F401  (the solver stack: the first solve would import it)
+        from mavplan.optimize import (
+            bcd,  # noqa: F401  (the solver stack: the first solve would import it)
+            optimize,
+        )
         return optimize
 
     sol = stage("optimizer", optimizer_imports, lambda optimize: optimize(scen, "joint"))

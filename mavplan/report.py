@@ -40,11 +40,11 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
-from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan import model
 from mavplan.fileio import write_bytes
 from mavplan.geodesy import enu_points_to_geodetic, geodetic_to_enu
+from mavplan.mission import mavlink_ids as mavlink
 from mavplan.scenario import Scenario
 from mavplan.solution import Solution
 

@@ -153,10 +153,10 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.errors import InputError, JobError, Problem
 from mavplan.geodesy import GeodeticOrigin, enu_points_to_geodetic, relative_altitude
+from mavplan.mission import mavlink_ids as mavlink
 from mavplan.mission.fence import FenceDecision, FlownGeometry, jammer_fence, rally_at
 from mavplan.mission.flyability import (
     FlyabilityReport,

@@ -25,9 +25,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.geodesy import GeodeticOrigin, enu_points_to_geodetic, relative_altitude
+from mavplan.mission import mavlink_ids as mavlink
 from mavplan.mission.items import Firmware, MissionItem, MissionType, deg_to_e7
 from mavplan.mission.simplify import point_segment_distances
 

@@ -40,12 +40,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 from pyproj import Geod
 
 from mavplan.errors import InputError, Problem
 from mavplan.fileio import write_json
 from mavplan.geodesy import GeodeticOrigin, enu_points_to_geodetic, geodetic_to_enu
+from mavplan.mission import mavlink_ids as mavlink
 from mavplan.mission.items import MissionItem, VehiclePlan
 
 _GEOD = Geod(ellps="WGS84")

@@ -1,8 +1,9 @@
 """One typed model of MAVLink's MISSION_ITEM_INT, and a UAV's plan of three lists.
 
-Commands, frames and mission types come from pymavlink's generated enums
-(``mavlink.MAV_CMD_NAV_WAYPOINT``...), never bare numbers, so a reader can look
-each one up in common.xml.
+Commands, frames and mission types are MAVLink's enum names
+(``mavlink.MAV_CMD_NAV_WAYPOINT``..., from :mod:`mavplan.mission.mavlink_ids`,
+checked against pymavlink's generated enums), never bare numbers, so a reader
+can look each one up in common.xml.
 
 Conventions (MAVLink common.xml, MISSION_ITEM_INT):
 
@@ -18,7 +19,7 @@ import math
 from dataclasses import dataclass, field, replace
 from enum import Enum, StrEnum
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavplan.mission import mavlink_ids as mavlink
 
 
 class Firmware(StrEnum):
@@ -112,12 +113,10 @@ class MissionItem:
 
     def command_name(self) -> str:
         """``MAV_CMD_NAV_WAYPOINT`` etc., for messages and reports."""
-        entry = mavlink.enums["MAV_CMD"].get(self.command)
-        return entry.name if entry else f"MAV_CMD({self.command})"
+        return mavlink.enum_entry_name("MAV_CMD", self.command) or f"MAV_CMD({self.command})"
 
     def frame_name(self) -> str:
-        entry = mavlink.enums["MAV_FRAME"].get(self.frame)
-        return entry.name if entry else f"MAV_FRAME({self.frame})"
+        return mavlink.enum_entry_name("MAV_FRAME", self.frame) or f"MAV_FRAME({self.frame})"
 
     def same_as(self, other: MissionItem, *, param_rel: float = 1e-6, z_abs: float = 0.01) -> bool:
         """Whether ``other`` is this item up to storage rounding (NaN equals NaN)."""

@@ -68,10 +68,9 @@ from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from mavplan.errors import InputError, Problem
 from mavplan.fileio import write_json
+from mavplan.mission import mavlink_ids as mavlink
 from mavplan.mission.items import (
     Firmware,
     MissionItem,

@@ -35,10 +35,9 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from mavplan.errors import JobError
 from mavplan.geodesy import GeodeticOrigin, geodetic_to_enu
+from mavplan.mission import mavlink_ids as mavlink
 
 #: The PX4 parameters the judgement reads (``mavplan fly`` requests each with PARAM_REQUEST_READ).
 PX4_PARAMETERS = (

@@ -43,10 +43,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from mavplan.errors import InputError, Problem
 from mavplan.fileio import write_text
+from mavplan.mission import mavlink_ids as mavlink
 from mavplan.mission.items import Firmware, MissionItem, VehiclePlan, deg_to_e7, e7_to_deg
 from mavplan.mission.plan_file import from_file_frame, to_file_frame
 
