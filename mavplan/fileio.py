@@ -69,7 +69,17 @@ def read_yaml(path: str | os.PathLike, *, argument: str, what: str) -> Any:
     if not p.is_file():
         raise InputError(Problem(argument, str(path), f"an existing {what}"))
     try:
-        return yaml.safe_load(p.read_text(encoding="utf-8"))
+        text = p.read_text(encoding="utf-8")
+        # libyaml's parser when PyYAML has it (about 8x faster, same documents: the constructor
+        # and resolver are PyYAML's own); a text it rejects is parsed again by the pure-Python
+        # SafeLoader, whose error (line, column, problem) is the one reported.
+        fast = getattr(yaml, "CSafeLoader", None)
+        if fast is not None:
+            try:
+                return yaml.load(text, Loader=fast)  # noqa: S506  (CSafeLoader: safe constructors only)
+            except yaml.YAMLError:
+                pass
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"

@@ -2,8 +2,12 @@
 
 A scenario is read in two passes:
 
-1. the *schema* (pydantic models below) checks keys, types, ranges and NaN,
-   and reports every problem at once with its key path (``uavs[1].start``);
+1. the *schema* (pydantic models in :mod:`mavplan.scenario_schema`) checks
+   keys, types, ranges and NaN, and reports every problem at once with its key
+   path (``uavs[1].start``).  A plain-Python fast path (``_FAST`` below)
+   accepts the documents it is sure the schema accepts, with the schema's
+   normalized result, so a valid file loads without importing pydantic; any
+   other document goes to the schema, which accepts it or names its problems;
 2. the *physics* check rejects fixed data that already break a constraint of
    MODEL.md (an end point out of reach in ``v_max T``, starts closer than
    ``d_min``, a start inside a jammer's uncertainty region...), before any solve.
@@ -17,139 +21,232 @@ from __future__ import annotations
 
 import copy
 import math
+import re
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from mavplan.errors import InputError, Problem
 from mavplan.fileio import read_yaml
 from mavplan.geodesy import GeodeticOrigin, geodetic_to_enu
 
-# --------------------------------------------------------------------------- schema
+# --------------------------------------------------------------------------- the schema's fast path
+
+_SCHEMA_MODELS = (
+    "GeoPosition", "OriginModel", "TimeModel", "LimitsModel", "RadioModel", "LinkModel", "UavModel",
+    "GroundTerminalModel", "JammerModel", "InitialModel", "SolverModel", "VehicleModel", "ScenarioModel",
+)
 
 
-class _Strict(BaseModel):
-    # strict: a string "60" or a boolean is a wrong type, not a number (ints still pass as floats)
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, strict=True)
+def __getattr__(name: str):
+    """The pydantic models (``mavplan.scenario.ScenarioModel``...) live in :mod:`mavplan.scenario_schema`, imported on use."""
+    if name in _SCHEMA_MODELS:
+        from mavplan import scenario_schema
+
+        return getattr(scenario_schema, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-class GeoPosition(_Strict):
-    """A geodetic position; ``alt`` is height above the origin's ellipsoidal height (m)."""
-
-    lat: Annotated[float, Field(ge=-90, le=90)]
-    lon: Annotated[float, Field(ge=-180, le=180)]
-    alt: float = 0.0
+class _NotSure(Exception):
+    """The fast path cannot vouch for this value: the pydantic schema decides (and words any problem)."""
 
 
-Position = Annotated[list[float], Field(min_length=3, max_length=3)] | GeoPosition
+_Check = Callable[[Any], Any]
+_REQUIRED = object()
+_MAX_EXACT_INT = 2**53  # larger ints are left to the schema (float conversion may round)
 
 
-class OriginModel(_Strict):
-    lat: Annotated[float, Field(ge=-90, le=90)]
-    lon: Annotated[float, Field(ge=-180, le=180)]
-    alt_amsl: float = 0.0
+def _number(value: Any) -> float:
+    """A strict finite number, as the schema's ``float`` stores it (ints become floats; bools are not numbers)."""
+    if type(value) is float:
+        if math.isfinite(value):
+            return value
+    elif type(value) is int and abs(value) <= _MAX_EXACT_INT:
+        return float(value)
+    raise _NotSure
 
 
-class TimeModel(_Strict):
-    horizon: Annotated[float, Field(gt=0)]
-    slot: Annotated[float, Field(gt=0)]
+def _float(*, ge: float | None = None, gt: float | None = None, le: float | None = None, lt: float | None = None) -> _Check:
+    def check(value: Any) -> float:
+        x = _number(value)
+        if (ge is not None and not x >= ge) or (gt is not None and not x > gt) or (
+                le is not None and not x <= le) or (lt is not None and not x < lt):
+            raise _NotSure
+        return x
+    return check
 
 
-class LimitsModel(_Strict):
-    v_max: Annotated[float, Field(gt=0)]
-    v_min: Annotated[float, Field(ge=0)] = 0.0
-    h_min: float
-    h_max: float
-    d_min: Annotated[float, Field(ge=0)] = 0.0
-    jammer_margin: Annotated[float, Field(ge=0)] = 0.0
-    turn_max_deg: Annotated[float, Field(gt=0, le=180)] = 180.0
-    climb_max_deg: Annotated[float, Field(gt=0, le=90)] = 90.0
+def _int(*, ge: int, le: int) -> _Check:
+    def check(value: Any) -> int:
+        if type(value) is not int or not ge <= value <= le:
+            raise _NotSure
+        return value
+    return check
 
 
-class RadioModel(_Strict):
-    p_mean: Annotated[float, Field(gt=0)]
-    p_peak: Annotated[float, Field(gt=0)]
-    noise_dbm_per_hz: float
-    bandwidth_hz: Annotated[float, Field(gt=0)] = 1.0
-    beta0_db: float
+def _str(*, min_length: int = 0, pattern: str | None = None) -> _Check:
+    compiled = re.compile(pattern) if pattern is not None else None
+
+    def check(value: Any) -> str:
+        if type(value) is not str or len(value) < min_length or (compiled is not None and not compiled.fullmatch(value)):
+            raise _NotSure
+        return value
+    return check
 
 
-class LinkModel(_Strict):
-    url: str
-    sysid: Annotated[int, Field(ge=1, le=255)] = 1
-    compid: Annotated[int, Field(ge=0, le=255)] = 1
+def _literal(*allowed: str | int) -> _Check:
+    def check(value: Any) -> str | int:
+        if type(value) not in (str, int) or value not in allowed:
+            raise _NotSure
+        return value
+    return check
 
 
-class UavModel(_Strict):
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
-    start: Position
-    end: Position
-    link: LinkModel | None = None
-    home: Position | None = None
-    firmware: Literal["ardupilot", "px4"] | None = None  # this UAV's, when it differs from vehicle.firmware
+def _optional(inner: _Check) -> _Check:
+    return lambda value: None if value is None else inner(value)
 
 
-class GroundTerminalModel(_Strict):
-    name: Annotated[str, Field(min_length=1)]
-    position: Position
-
-
-class JammerModel(_Strict):
-    name: Annotated[str, Field(min_length=1)]
-    position: Position
-    radius: Annotated[float, Field(ge=0)]
-    power: Annotated[float, Field(ge=0)]
-
-
-class InitialModel(_Strict):
-    association: dict[str, list[str]] | None = None
-
-
-class SolverModel(_Strict):
-    tolerance: Annotated[float, Field(gt=0, lt=1)] = 1e-3
-    max_iterations: Annotated[int, Field(ge=1, le=1000)] = 30
-    sca_steps: Annotated[int, Field(ge=1, le=100)] = 10
-
-
-class VehicleModel(_Strict):
-    firmware: Literal["ardupilot", "px4"] = "ardupilot"
-    type: Literal["plane"] = "plane"
-    cruise_speed: Annotated[float, Field(gt=0)] = 22.0
-    airspeed_min: Annotated[float, Field(gt=0)] = 10.0
-    airspeed_max: Annotated[float, Field(gt=0)] = 30.0
-    max_bank_deg: Annotated[float, Field(gt=0, lt=90)] = 45.0
-    max_climb_rate: Annotated[float, Field(gt=0)] = 5.0
-    groundspeed_ratio: Annotated[float, Field(ge=0.5, le=2.0)] = 1.0
-    takeoff_alt: Annotated[float, Field(gt=0)] = 60.0
-    end: Literal["loiter", "rtl", "land"] = "loiter"
-    home: Position = [0.0, 0.0, 0.0]
-
-
-class ScenarioModel(_Strict):
-    version: Literal[1]
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
-    origin: OriginModel = OriginModel(lat=-35.363261, lon=149.165230, alt_amsl=584.0)
-    time: TimeModel
-    limits: LimitsModel
-    radio: RadioModel
-    uavs: Annotated[list[UavModel], Field(min_length=1)]
-    ground_terminals: Annotated[list[GroundTerminalModel], Field(min_length=1)]
-    jammers: list[JammerModel] = []
-    initial: InitialModel | None = None
-    solver: SolverModel = SolverModel()
-    vehicle: VehicleModel = VehicleModel()
-
-    @field_validator("uavs", "ground_terminals", "jammers")
-    @classmethod
-    def _unique_names(cls, items):
-        names = [item.name for item in items]
-        duplicates = sorted({n for n in names if names.count(n) > 1})
-        if duplicates:
-            raise ValueError(f"names must be unique; repeated: {', '.join(duplicates)}")
+def _list(inner: _Check, *, min_length: int = 0, unique_names: bool = False) -> _Check:
+    def check(value: Any) -> list:
+        if type(value) is not list or len(value) < min_length:
+            raise _NotSure
+        items = [inner(v) for v in value]
+        if unique_names and len({item["name"] for item in items}) != len(items):
+            raise _NotSure
         return items
+    return check
+
+
+def _str_lists(value: Any) -> dict[str, list[str]]:
+    if type(value) is not dict:
+        raise _NotSure
+    out = {}
+    for key, names in value.items():
+        if type(key) is not str or type(names) is not list or any(type(n) is not str for n in names):
+            raise _NotSure
+        out[key] = list(names)
+    return out
+
+
+def _model(**fields: tuple[_Check, Any]) -> _Check:
+    """A mapping with exactly these keys (extra ones refused), in this order, defaults filled (deep copies)."""
+    def check(value: Any) -> dict:
+        if type(value) is not dict or not set(value) <= set(fields):
+            raise _NotSure
+        out = {}
+        for name, (inner, default) in fields.items():
+            if name in value:
+                out[name] = inner(value[name])
+            elif default is _REQUIRED:
+                raise _NotSure
+            else:
+                out[name] = copy.deepcopy(default)
+        return out
+    return check
+
+
+_GEO = _model(lat=(_float(ge=-90, le=90), _REQUIRED), lon=(_float(ge=-180, le=180), _REQUIRED), alt=(_float(), 0.0))
+
+
+def _position(value: Any) -> list[float] | dict:
+    """``[x, y, z]`` metres or ``{lat, lon, alt}``, as the schema's union stores either."""
+    if type(value) is list:
+        if len(value) != 3:
+            raise _NotSure
+        return [_number(v) for v in value]
+    return _GEO(value)
+
+
+_FIRMWARE = _literal("ardupilot", "px4")
+_NAME = _str(min_length=1, pattern=r"[A-Za-z0-9_.-]+")
+_VEHICLE = _model(
+    firmware=(_FIRMWARE, "ardupilot"),
+    type=(_literal("plane"), "plane"),
+    cruise_speed=(_float(gt=0), 22.0),
+    airspeed_min=(_float(gt=0), 10.0),
+    airspeed_max=(_float(gt=0), 30.0),
+    max_bank_deg=(_float(gt=0, lt=90), 45.0),
+    max_climb_rate=(_float(gt=0), 5.0),
+    groundspeed_ratio=(_float(ge=0.5, le=2.0), 1.0),
+    takeoff_alt=(_float(gt=0), 60.0),
+    end=(_literal("loiter", "rtl", "land"), "loiter"),
+    home=(_position, [0.0, 0.0, 0.0]),
+)
+_SOLVER = _model(
+    tolerance=(_float(gt=0, lt=1), 1e-3),
+    max_iterations=(_int(ge=1, le=1000), 30),
+    sca_steps=(_int(ge=1, le=100), 10),
+)
+#: mavplan.scenario_schema.ScenarioModel as plain checks: same keys, order, constraints and defaults
+#: (tests/test_scenario_fast.py compares the two field by field and on mutated documents).
+_FAST = _model(
+    version=(_literal(1), _REQUIRED),
+    name=(_NAME, _REQUIRED),
+    origin=(_model(lat=(_float(ge=-90, le=90), _REQUIRED), lon=(_float(ge=-180, le=180), _REQUIRED),
+                   alt_amsl=(_float(), 0.0)),
+            {"lat": -35.363261, "lon": 149.165230, "alt_amsl": 584.0}),
+    time=(_model(horizon=(_float(gt=0), _REQUIRED), slot=(_float(gt=0), _REQUIRED)), _REQUIRED),
+    limits=(_model(
+        v_max=(_float(gt=0), _REQUIRED),
+        v_min=(_float(ge=0), 0.0),
+        h_min=(_float(), _REQUIRED),
+        h_max=(_float(), _REQUIRED),
+        d_min=(_float(ge=0), 0.0),
+        jammer_margin=(_float(ge=0), 0.0),
+        turn_max_deg=(_float(gt=0, le=180), 180.0),
+        climb_max_deg=(_float(gt=0, le=90), 90.0),
+    ), _REQUIRED),
+    radio=(_model(
+        p_mean=(_float(gt=0), _REQUIRED),
+        p_peak=(_float(gt=0), _REQUIRED),
+        noise_dbm_per_hz=(_float(), _REQUIRED),
+        bandwidth_hz=(_float(gt=0), 1.0),
+        beta0_db=(_float(), _REQUIRED),
+    ), _REQUIRED),
+    uavs=(_list(_model(
+        name=(_NAME, _REQUIRED),
+        start=(_position, _REQUIRED),
+        end=(_position, _REQUIRED),
+        link=(_optional(_model(url=(_str(), _REQUIRED), sysid=(_int(ge=1, le=255), 1), compid=(_int(ge=0, le=255), 1))), None),
+        home=(_optional(_position), None),
+        firmware=(_optional(_FIRMWARE), None),
+    ), min_length=1, unique_names=True), _REQUIRED),
+    ground_terminals=(_list(_model(name=(_str(min_length=1), _REQUIRED), position=(_position, _REQUIRED)),
+                            min_length=1, unique_names=True), _REQUIRED),
+    jammers=(_list(_model(
+        name=(_str(min_length=1), _REQUIRED),
+        position=(_position, _REQUIRED),
+        radius=(_float(ge=0), _REQUIRED),
+        power=(_float(ge=0), _REQUIRED),
+    ), unique_names=True), []),
+    initial=(_optional(_model(association=(_optional(_str_lists), None))), None),
+    solver=(_SOLVER, _SOLVER({})),
+    vehicle=(_VEHICLE, _VEHICLE({})),
+)
+
+
+def normalized_document(document: dict) -> dict:
+    """The schema's normalized form of ``document`` (defaults filled, numbers as floats); raises InputError.
+
+    The fast path answers when it can vouch for the document; otherwise the
+    pydantic schema validates it (same result for a valid document, its
+    problems for a bad one).
+    """
+    try:
+        return _FAST(document)
+    except _NotSure:
+        pass
+    from pydantic import ValidationError
+
+    from mavplan.scenario_schema import schema_problems, validate_document
+
+    try:
+        return validate_document(document)
+    except ValidationError as exc:
+        raise InputError(schema_problems(exc)) from None
 
 
 # --------------------------------------------------------------------------- the loaded scenario
@@ -307,65 +404,10 @@ def _ro(a) -> np.ndarray:
 # --------------------------------------------------------------------------- loading
 
 
-_BRANCH_TAGS = ("list[float]", "GeoPosition")
-
-
-def _path_of(loc: tuple) -> str:
-    """pydantic's error location -> ``uavs[1].start``; union-branch tags are dropped."""
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif part in _BRANCH_TAGS:
-            continue
-        else:
-            out += ("." if out else "") + str(part)
-    return out
-
-
-def _schema_problems(error: ValidationError) -> list[Problem]:
-    """One Problem per schema error, with the two branches of a position merged sensibly."""
-    problems: list[Problem] = []
-    wrong_shape: dict[str, Any] = {}
-    for err in error.errors(include_url=False):
-        path = _path_of(err["loc"])
-        branch = next((t for t in err["loc"] if t in _BRANCH_TAGS), None)
-        if branch is not None and err["type"] in ("list_type", "model_type", "dict_type", "model_attributes_type"):
-            wrong_shape[path] = err.get("input")  # this branch does not apply to the value's shape
-            continue
-        msg = err["msg"]
-        value = err.get("input")
-        if err["type"] == "extra_forbidden":
-            msg = "no such key (unknown keys are not allowed)"
-        elif err["type"] == "missing":
-            msg, value = "this required key to be present", None
-        elif err["type"] == "finite_number":
-            msg = "a finite number (NaN and infinity are not allowed)"
-        elif err["type"] in ("too_short", "too_long") and branch == "list[float]":
-            msg = "a position [x, y, z] of three numbers (m) or {lat, lon, alt}"
-        elif err["type"] == "too_short" and isinstance(value, list):
-            msg = f"a list of at least {err.get('ctx', {}).get('min_length', 1)} item(s)"
-        else:
-            msg = _plain(msg)
-        problems.append(Problem(path, value, msg))
-    reported = {p.path for p in problems}
-    for path, value in wrong_shape.items():
-        if not any(r == path or r.startswith(path + "[") or r.startswith(path + ".") for r in reported):
-            problems.append(Problem(path, value, "a position [x, y, z] in metres or {lat, lon, alt}"))
-    return problems
-
-
-def _plain(msg: str) -> str:
-    """pydantic's 'Input should be a valid number' -> 'a valid number' (the line already says 'expected')."""
-    for prefix in ("Value error, ", "Input should be "):
-        if msg.startswith(prefix):
-            msg = msg[len(prefix):]
-    return msg
-
-
-def _to_enu(pos, origin: GeodeticOrigin) -> np.ndarray:
-    if isinstance(pos, GeoPosition):
-        e, n, u = geodetic_to_enu(pos.lat, pos.lon, origin.height_m + pos.alt, origin)
+def _to_enu(pos: list[float] | dict, origin: GeodeticOrigin) -> np.ndarray:
+    """A normalized position (``[x, y, z]`` m, or ``{lat, lon, alt}``) -> ENU metres."""
+    if isinstance(pos, dict):
+        e, n, u = geodetic_to_enu(pos["lat"], pos["lon"], origin.height_m + pos["alt"], origin)
         return np.array([float(e), float(n), float(u)])
     return np.array(pos, dtype=float)
 
@@ -375,59 +417,61 @@ def parse_scenario(document: Any, source: str | None = None) -> Scenario:
     if not isinstance(document, dict):
         raise InputError(Problem("", type(document).__name__, "a mapping with version, name, time, ..."), source)
     try:
-        model = ScenarioModel.model_validate(document)
-    except ValidationError as exc:
-        raise InputError(_schema_problems(exc), source) from None
+        doc = normalized_document(document)
+    except InputError as exc:
+        raise InputError(exc.problems, source) from None
 
-    origin = GeodeticOrigin(model.origin.lat, model.origin.lon, model.origin.alt_amsl)
-    vehicle_home = _to_enu(model.vehicle.home, origin)
-    r = model.radio
+    o = doc["origin"]
+    origin = GeodeticOrigin(o["lat"], o["lon"], o["alt_amsl"])
+    v = doc["vehicle"]
+    vehicle_home = _to_enu(v["home"], origin)
+    r = doc["radio"]
     radio = Radio(
-        p_mean_w=r.p_mean,
-        p_peak_w=r.p_peak,
-        noise_w=10 ** ((r.noise_dbm_per_hz - 30.0) / 10.0) * r.bandwidth_hz,
-        beta0=10 ** (r.beta0_db / 10.0),
-        bandwidth_hz=r.bandwidth_hz,
+        p_mean_w=r["p_mean"],
+        p_peak_w=r["p_peak"],
+        noise_w=10 ** ((r["noise_dbm_per_hz"] - 30.0) / 10.0) * r["bandwidth_hz"],
+        beta0=10 ** (r["beta0_db"] / 10.0),
+        bandwidth_hz=r["bandwidth_hz"],
     )
     assoc = None
-    if model.initial is not None and model.initial.association is not None:
-        assoc = {k: tuple(v) for k, v in model.initial.association.items()}
-    v = model.vehicle
+    if doc["initial"] is not None and doc["initial"]["association"] is not None:
+        assoc = {k: tuple(names) for k, names in doc["initial"]["association"].items()}
+    uavs, gts, jammers = doc["uavs"], doc["ground_terminals"], doc["jammers"]
     scenario = Scenario(
-        name=model.name,
+        name=doc["name"],
         origin=origin,
-        horizon_s=model.time.horizon,
-        slot_s=model.time.slot,
-        limits=Limits(**model.limits.model_dump()),
+        horizon_s=doc["time"]["horizon"],
+        slot_s=doc["time"]["slot"],
+        limits=Limits(**doc["limits"]),
         radio=radio,
-        uav_names=tuple(u.name for u in model.uavs),
-        starts=_ro([_to_enu(u.start, origin) for u in model.uavs]),
-        ends=_ro([_to_enu(u.end, origin) for u in model.uavs]),
-        uav_links=tuple(Link(u.link.url, u.link.sysid, u.link.compid) if u.link else None for u in model.uavs),
-        uav_homes=_ro([_to_enu(u.home, origin) if u.home is not None else vehicle_home for u in model.uavs]),
-        gt_names=tuple(g.name for g in model.ground_terminals),
-        gt_positions=_ro([_to_enu(g.position, origin) for g in model.ground_terminals]),
-        jammer_names=tuple(j.name for j in model.jammers),
-        jammer_positions=_ro(np.array([_to_enu(j.position, origin) for j in model.jammers]).reshape(-1, 3)),
-        jammer_radii=_ro([j.radius for j in model.jammers]),
-        jammer_powers=_ro([j.power for j in model.jammers]),
+        uav_names=tuple(u["name"] for u in uavs),
+        starts=_ro([_to_enu(u["start"], origin) for u in uavs]),
+        ends=_ro([_to_enu(u["end"], origin) for u in uavs]),
+        uav_links=tuple(Link(u["link"]["url"], u["link"]["sysid"], u["link"]["compid"]) if u["link"] else None for u in uavs),
+        uav_homes=_ro([_to_enu(u["home"], origin) if u["home"] is not None else vehicle_home for u in uavs]),
+        gt_names=tuple(g["name"] for g in gts),
+        gt_positions=_ro([_to_enu(g["position"], origin) for g in gts]),
+        jammer_names=tuple(j["name"] for j in jammers),
+        jammer_positions=_ro(np.array([_to_enu(j["position"], origin) for j in jammers]).reshape(-1, 3)),
+        jammer_radii=_ro([j["radius"] for j in jammers]),
+        jammer_powers=_ro([j["power"] for j in jammers]),
         initial_association=assoc,
-        solver=SolverSettings(**model.solver.model_dump()),
+        solver=SolverSettings(**doc["solver"]),
         vehicle=Vehicle(
-            firmware=v.firmware,
-            type=v.type,
-            cruise_speed=v.cruise_speed,
-            airspeed_min=v.airspeed_min,
-            airspeed_max=v.airspeed_max,
-            max_bank_deg=v.max_bank_deg,
-            max_climb_rate=v.max_climb_rate,
-            groundspeed_ratio=v.groundspeed_ratio,
-            takeoff_alt=v.takeoff_alt,
-            end=v.end,
+            firmware=v["firmware"],
+            type=v["type"],
+            cruise_speed=v["cruise_speed"],
+            airspeed_min=v["airspeed_min"],
+            airspeed_max=v["airspeed_max"],
+            max_bank_deg=v["max_bank_deg"],
+            max_climb_rate=v["max_climb_rate"],
+            groundspeed_ratio=v["groundspeed_ratio"],
+            takeoff_alt=v["takeoff_alt"],
+            end=v["end"],
             home_enu=_ro(vehicle_home),
         ),
-        document=model.model_dump(mode="json"),
-        uav_firmwares=tuple(u.firmware or v.firmware for u in model.uavs),
+        document=doc,
+        uav_firmwares=tuple(u["firmware"] or v["firmware"] for u in uavs),
     )
     problems = physics_problems(scenario)
     if problems:

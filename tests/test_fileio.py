@@ -30,3 +30,37 @@ def test_nan_is_refused_in_json(tmp_path):
     with pytest.raises(ValueError):
         write_json(tmp_path / "x.json", {"p": float("nan")})
     assert not (tmp_path / "x.json").exists()
+
+
+def test_read_yaml_gives_the_pure_python_loaders_documents():
+    """libyaml's parser (used when PyYAML has it) yields exactly SafeLoader's document for every example file."""
+    from pathlib import Path
+
+    import yaml
+
+    from mavplan.fileio import read_yaml
+
+    files = sorted((Path(__file__).resolve().parents[1] / "missions").glob("*.yaml"))
+    assert files
+    for path in files:
+        expected = yaml.load(path.read_text(encoding="utf-8"), Loader=yaml.SafeLoader)
+        assert read_yaml(path, argument="SCENARIO", what="scenario") == expected, path.name
+
+
+def test_read_yaml_error_names_line_and_column(tmp_path):
+    """Bad YAML: the pure-Python SafeLoader's line, column and problem, whichever parser ran first."""
+    import yaml
+
+    from mavplan.errors import InputError
+    from mavplan.fileio import read_yaml
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nlimits: {v_max: 1\nuavs: [\n", encoding="utf-8")
+    with pytest.raises(yaml.YAMLError) as pure:
+        yaml.load(bad.read_text(encoding="utf-8"), Loader=yaml.SafeLoader)
+    mark = pure.value.problem_mark
+    with pytest.raises(InputError) as err:
+        read_yaml(bad, argument="SCENARIO", what="scenario")
+    text = err.value.render()
+    assert f"line {mark.line + 1}, column {mark.column + 1}" in text
+    assert pure.value.problem in text
