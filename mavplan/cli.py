@@ -14,15 +14,40 @@ import contextlib
 import math
 import signal
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import click
-from rich.console import Console
-from rich.markup import escape
 
 from mavplan.errors import InputError, JobError
 
-console = Console(stderr=False, highlight=False)
-err_console = Console(stderr=True, highlight=False)
+if TYPE_CHECKING:
+    from rich.console import Console
+
+
+class _LazyConsole:
+    """A rich ``Console`` made on first use: importing rich costs ~50 ms, which ``--help`` and bad usage do without."""
+
+    def __init__(self, **options: Any) -> None:
+        self._options = options
+        self._console: Console | None = None
+
+    def __getattr__(self, name: str) -> Any:
+        if self._console is None:
+            from rich.console import Console
+
+            self._console = Console(**self._options)
+        return getattr(self._console, name)
+
+
+console = cast("Console", _LazyConsole(stderr=False, highlight=False))
+err_console = cast("Console", _LazyConsole(stderr=True, highlight=False))
+
+
+def escape(text: str) -> str:
+    """rich's markup escape (rich imported on use)."""
+    from rich.markup import escape as rich_escape
+
+    return rich_escape(text)
 
 
 class _Group(click.Group):

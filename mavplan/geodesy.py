@@ -17,9 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from pyproj import Transformer
-from pyproj.enums import TransformDirection
+
+if TYPE_CHECKING:
+    from pyproj import Transformer
 
 
 @dataclass(frozen=True)
@@ -33,6 +36,9 @@ class GeodeticOrigin:
 
 @lru_cache(maxsize=64)
 def _pipeline(lat0: float, lon0: float, h0: float) -> Transformer:
+    """The PROJ pipeline of one origin, built once per process (pyproj is imported on first use, ~0.1 s)."""
+    from pyproj import Transformer
+
     return Transformer.from_pipeline(
         "+proj=pipeline "
         "+step +proj=axisswap +order=2,1 "  # lat, lon order in and out
@@ -59,6 +65,8 @@ def enu_to_geodetic(
     east_m, north_m, up_m, origin: GeodeticOrigin
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """East, north, up (m) around ``origin`` -> latitude, longitude (deg), ellipsoidal height (m)."""
+    from pyproj.enums import TransformDirection
+
     t = _pipeline(origin.lat_deg, origin.lon_deg, origin.height_m)
     lat, lon, h = t.transform(
         np.asarray(east_m, dtype=float),

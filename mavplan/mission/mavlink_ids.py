@@ -10,8 +10,8 @@ generated dialect, so a name here always means what it means there.
 Modules import this one as ``mavlink`` and read ``mavlink.MAV_CMD_NAV_WAYPOINT``
 exactly as they would the dialect.
 
-:func:`enum_entry_name` (names for messages and reports) reads pymavlink's
-enum tables, imported only when a name is asked for.
+:func:`enum_entry_name` (names for messages and reports) names this table's
+values itself and reads pymavlink's enum tables for any other value.
 """
 
 from __future__ import annotations
@@ -58,7 +58,14 @@ SPEED_TYPE_AIRSPEED = 0
 
 
 def enum_entry_name(enum: str, value: int) -> str | None:
-    """The common.xml name of ``value`` in enum ``enum`` (``"MAV_CMD"``, 16 -> ``"MAV_CMD_NAV_WAYPOINT"``), None if unknown."""
+    """The common.xml name of ``value`` in enum ``enum`` (``"MAV_CMD"``, 16 -> ``"MAV_CMD_NAV_WAYPOINT"``), None if unknown.
+
+    Values of this table are named from it; any other value from pymavlink's
+    enum tables (imported then).
+    """
+    for name, known in globals().items():
+        if known == value and name.startswith(enum + "_") and name.isupper() and type(known) is int:
+            return name
     from pymavlink.dialects.v20 import common
 
     entry = common.enums[enum].get(value)

@@ -46,3 +46,11 @@ def test_names_for_messages():
     assert mavlink_ids.enum_entry_name("MAV_CMD", mavlink_ids.MAV_CMD_NAV_WAYPOINT) == "MAV_CMD_NAV_WAYPOINT"
     assert mavlink_ids.enum_entry_name("MAV_FRAME", 6) == "MAV_FRAME_GLOBAL_RELATIVE_ALT_INT"
     assert mavlink_ids.enum_entry_name("MAV_CMD", 65000) is None
+
+
+def test_every_table_value_is_named_as_pymavlink_names_it():
+    for enum in ("MAV_CMD", "MAV_FRAME"):
+        for value, entry in common.enums[enum].items():
+            if entry.name.endswith("_ENUM_END"):
+                continue
+            assert mavlink_ids.enum_entry_name(enum, value) == entry.name
