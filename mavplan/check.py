@@ -156,6 +156,9 @@ class CheckReport:
     tolerances: Tolerances
     monte_carlo: MonteCarloSummary | None = None
     notes: list[str] = field(default_factory=list)
+    #: the worst-case rate (bit/s/Hz) of each UAV's scheduled link per slot, (N, U), as recomputed here
+    #: (None when the schedule names no valid GT); not part of ``to_json``: the schedule table reuses it
+    slot_rates: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def feasible(self) -> bool:
@@ -297,11 +300,12 @@ def check_solution(
     _check_power(solution, scenario, tol, f)
     _check_separation(q, scenario, solution, tol, f)
     _check_keep_out(q, scenario, solution, tol, f)
-    recomputed = _check_throughput(q, solution, scenario, tol, f)
+    recomputed, rates = _check_throughput(q, solution, scenario, tol, f)
     mc = None
     if monte_carlo > 0 and recomputed is not None:  # None: a SCHEDULE violation, no rate to realize
         mc = _monte_carlo(q, solution, scenario, monte_carlo, seed, tol, f)
-    return CheckReport(f.violations, sorted(f.margins, key=_constraint_order), recomputed, solution.throughput_bits_per_hz, tol, mc, f.notes)
+    return CheckReport(f.violations, sorted(f.margins, key=_constraint_order), recomputed, solution.throughput_bits_per_hz, tol, mc, f.notes,
+                       slot_rates=rates)
 
 
 def _constraint_order(m: Margin) -> int:
@@ -534,12 +538,17 @@ def worst_case_rates(q: np.ndarray, schedule: np.ndarray, power_w: np.ndarray, s
     return model.slot_rates(quality, schedule, power_w)
 
 
-def _check_throughput(q: np.ndarray, sol: Solution, s: Scenario, tol: Tolerances, f: _Findings) -> float | None:
-    """THROUGHPUT: the worst case recomputed from Q, B, P equals the reported one (relative tolerance)."""
+def _check_throughput(q: np.ndarray, sol: Solution, s: Scenario, tol: Tolerances,
+                      f: _Findings) -> tuple[float | None, np.ndarray | None]:
+    """THROUGHPUT: the worst case recomputed from Q, B, P equals the reported one (relative tolerance).
+
+    Returns the recomputed throughput (bit/Hz) and the per-slot worst-case rates (N, U) it sums.
+    """
     sched = np.asarray(sol.schedule)
     if np.any((sched != model.NO_GT) & ((sched < 0) | (sched >= s.n_gts))):
-        return None  # a SCHEDULE violation is already reported; the rate of a non-GT is undefined
-    recomputed = model.throughput(worst_case_rates(q, sched, np.asarray(sol.power_w, dtype=float), s), s.slot_s)
+        return None, None  # a SCHEDULE violation is already reported; the rate of a non-GT is undefined
+    rates = worst_case_rates(q, sched, np.asarray(sol.power_w, dtype=float), s)
+    recomputed = model.throughput(rates, s.slot_s)
     reported = sol.throughput_bits_per_hz
     scale = max(abs(recomputed), abs(reported), 1e-12)
     rel = abs(recomputed - reported) / scale
@@ -549,12 +558,20 @@ def _check_throughput(q: np.ndarray, sol: Solution, s: Scenario, tol: Tolerances
         f.add(constraint="THROUGHPUT", message=f"reported worst-case throughput {reported:.9g} bit/Hz, recomputed {recomputed:.9g} bit/Hz "
                                                f"(relative difference {rel:.3g} > {tol.relative:g})",
               value=reported, limit=recomputed, tolerance=tol.relative)
-    return recomputed
+    return recomputed, rates
+
+
+_MC_ELEMENTS = 2**22  # numbers per temporary (draws x links x jammers x 3) array of the Monte Carlo: 32 MiB
 
 
 def _monte_carlo(q: np.ndarray, sol: Solution, s: Scenario, draws: int, seed: int, tol: Tolerances, f: _Findings,
-                 chunk: int = 128) -> MonteCarloSummary:
-    """Realized throughput for ``draws`` random actual jammer positions; none may fall below the reported worst case."""
+                 chunk: int | None = None) -> MonteCarloSummary:
+    """Realized throughput for ``draws`` random actual jammer positions; none may fall below the reported worst case.
+
+    Vectorized over draws, scheduled links and jammers at once, ``chunk`` draws at a
+    time (default: as many as keep each temporary array within ``_MC_ELEMENTS``
+    numbers); each draw's sum does not depend on the chunking.
+    """
     rng = np.random.default_rng(seed)
     positions = sample_jammer_positions(s, draws, rng)  # (M, J, 3)
     sched = np.asarray(sol.schedule)
@@ -564,6 +581,8 @@ def _monte_carlo(q: np.ndarray, sol: Solution, s: Scenario, draws: int, seed: in
     p = np.asarray(sol.power_w, dtype=float)[k_idx, n_idx]
     uav_pos = served[u_idx, n_idx]  # (L, 3) the scheduled links' UAV positions
     signal = p * model.gt_gain(uav_pos, s.gt_positions[k_idx], s.radio.beta0)  # (L,) W
+    if chunk is None:
+        chunk = max(1, _MC_ELEMENTS // max(1, 3 * len(signal) * s.n_jammers))
     realized = np.empty(draws)
     for start in range(0, draws, chunk):
         pos = positions[start:start + chunk]  # (m, J, 3)

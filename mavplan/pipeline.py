@@ -102,7 +102,7 @@ def run_plan(
     if missions:
         from mavplan.mission.export import export_solution
 
-        exported = export_solution(solution, scenario, firmware=firmware, out_dir=out_dir)
+        exported = export_solution(solution, scenario, firmware=firmware, out_dir=out_dir, slot_rates=report.slot_rates)
         result.files.extend(exported.files)
         built = exported.missions
         if exported.notes:
@@ -114,7 +114,7 @@ def run_plan(
     else:
         from mavplan.mission.schedule_csv import write_schedule_csv
 
-        result.files.append(write_schedule_csv(solution, scenario, out_dir / "schedule.csv"))
+        result.files.append(write_schedule_csv(solution, scenario, out_dir / "schedule.csv", rates=report.slot_rates))
     if figures:
         from mavplan.report import write_figures
 

@@ -613,3 +613,14 @@ def test_the_optimized_paper_joint_solution_passes_the_checker(paper, paper_join
     assert report.monte_carlo.below_worst_case == 0
     # MODEL.md: real jammer positions realize 7-20 % more than the guaranteed worst case on this scenario
     assert 1.0 < report.monte_carlo.mean_ratio < 1.3
+
+
+def test_monte_carlo_figures_do_not_depend_on_the_chunking(paper, initial):
+    """One vectorized pass or many small chunks: the same draws realize the same throughputs (summary equal)."""
+    from mavplan.check import _Findings, _monte_carlo
+
+    solution = make_solution(paper, *initial)
+    q = np.asarray(solution.trajectories, dtype=float)
+    whole = _monte_carlo(q, solution, paper, 300, 3, Tolerances(), _Findings())
+    pieces = _monte_carlo(q, solution, paper, 300, 3, Tolerances(), _Findings(), chunk=7)
+    assert whole == pieces

@@ -109,6 +109,7 @@ def export_solution(
     groundspeed_ratio: float | None = None,
     strict: bool = False,
     acceptance_radius_m: float | None = None,
+    slot_rates=None,
 ) -> ExportResult:
     """Build the missions of ``solution`` for ``firmware`` and write the chosen ``formats`` into ``out_dir``.
 
@@ -120,6 +121,9 @@ def export_solution(
     ``acceptance_radius_m`` (m) is how far before a waypoint the vehicle counts it reached:
     ArduPilot's NAV_WAYPOINT param2 (default 0, its own turn anticipation), PX4's switch distance NAV_ACC_RAD (default
     :data:`mavplan.mission.builder.PX4_SWITCH_DISTANCE_M`, 40 m; give the vehicle's value).
+
+    ``slot_rates`` (N, U) bit/s/Hz: the checker's worst-case rates of this solution
+    (``CheckReport.slot_rates``) for ``schedule.csv``, so they are not computed twice; None computes them.
     """
     from mavplan.mission.builder import build_vehicle_plans
 
@@ -150,7 +154,7 @@ def export_solution(
         pending.append((out / "mission.geojson", _json_text(document)))
     if "csv" in chosen:
         slot_seqs = {m.name: list(m.slot_to_seq) for m in missions}
-        pending.append((out / "schedule.csv", schedule_csv_text(schedule_rows(solution, scenario, slot_seqs))))
+        pending.append((out / "schedule.csv", schedule_csv_text(schedule_rows(solution, scenario, slot_seqs, rates=slot_rates))))
         pending.append((out / "power.csv", power_csv_text(solution)))
     pending.append((out / "flyability.txt", "\n\n".join(m.flyability.render() for m in missions) + "\n"))
     pending.append((out / "flyability.json", _json_text(_flyability_json(missions))))

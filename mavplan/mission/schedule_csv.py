@@ -70,12 +70,21 @@ class ScheduleRow:
     z_m: float
 
 
-def schedule_rows(solution, scenario, slot_seqs: Mapping[str, Sequence[int | None]] | None = None) -> list[ScheduleRow]:
-    """The table's rows, slot-major; ``slot_seqs[uav][n-1]`` is the mission seq flown in slot n."""
-    from mavplan.check import worst_case_rates  # the model's worst case, as the checker computes it
+def schedule_rows(solution, scenario, slot_seqs: Mapping[str, Sequence[int | None]] | None = None,
+                  rates: np.ndarray | None = None) -> list[ScheduleRow]:
+    """The table's rows, slot-major; ``slot_seqs[uav][n-1]`` is the mission seq flown in slot n.
 
+    ``rates`` (N, U) bit/s/Hz are the worst-case rates of the scheduled links when the
+    checker has already computed them for this solution (``CheckReport.slot_rates``);
+    otherwise they are computed here, the same way.
+    """
     q = np.asarray(solution.trajectories, dtype=float)
-    rates = worst_case_rates(q, solution.schedule, solution.power_w, scenario)
+    if rates is None:  # the model's worst case, as the checker computes it
+        from mavplan.check import worst_case_rates
+
+        rates = worst_case_rates(q, solution.schedule, solution.power_w, scenario)
+    if np.shape(rates) != np.shape(solution.schedule):
+        raise ValueError(f"rates of shape {np.shape(rates)} for a schedule of shape {np.shape(solution.schedule)}")
     dt = float(solution.slot_s)
     rows: list[ScheduleRow] = []
     for n in range(1, solution.n_slots + 1):
@@ -125,10 +134,11 @@ def schedule_csv_text(rows: Sequence[ScheduleRow]) -> str:
 
 
 def write_schedule_csv(
-    solution, scenario, path: str | Path, slot_seqs: Mapping[str, Sequence[int | None]] | None = None
+    solution, scenario, path: str | Path, slot_seqs: Mapping[str, Sequence[int | None]] | None = None,
+    rates: np.ndarray | None = None,
 ) -> Path:
-    """Write ``schedule.csv`` atomically."""
-    return write_text(path, schedule_csv_text(schedule_rows(solution, scenario, slot_seqs)))
+    """Write ``schedule.csv`` atomically (``rates``: as for :func:`schedule_rows`)."""
+    return write_text(path, schedule_csv_text(schedule_rows(solution, scenario, slot_seqs, rates=rates)))
 
 
 def power_csv_text(solution) -> str:

@@ -94,3 +94,22 @@ def test_reader_names_the_line_and_column_of_a_bad_cell(paper_solution, paper_sc
     with pytest.raises(InputError) as err:
         read_schedule_csv(path)
     assert [p.path for p in err.value.problems] == ["line 4 rate_bits_per_s_per_hz"]
+
+
+def test_the_checkers_rates_give_the_same_table_without_recomputing(paper_solution, paper_scenario, monkeypatch):
+    """``mavplan plan`` hands the checker's worst-case rates to the table: same text, no second computation."""
+    import mavplan.check
+    from mavplan.check import check_solution
+    from mavplan.mission.schedule_csv import schedule_csv_text
+
+    report = check_solution(paper_solution, paper_scenario)
+    assert report.slot_rates is not None and report.slot_rates.shape == paper_solution.schedule.shape
+    computed = schedule_csv_text(schedule_rows(paper_solution, paper_scenario))
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("worst-case rates computed a second time")
+
+    monkeypatch.setattr(mavplan.check, "worst_case_rates", refuse)
+    assert schedule_csv_text(schedule_rows(paper_solution, paper_scenario, rates=report.slot_rates)) == computed
+    with pytest.raises(ValueError, match="shape"):
+        schedule_rows(paper_solution, paper_scenario, rates=report.slot_rates[:-1])
