@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -41,6 +41,22 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     with atomic_open(path, "w", encoding="utf-8", newline="") as handle:
         handle.write(text)
     return Path(path)
+
+
+def write_texts(files: Sequence[tuple[str | os.PathLike, str]]) -> list[Path]:
+    """Write several ``(path, text)`` files, each atomically as :func:`write_text` does, at once.
+
+    The files are written by a few threads, so their fsyncs (each a disk flush,
+    ~1-10 ms on a busy disk) overlap instead of queueing.  Returns the paths in
+    the given order; the first failure (in that order) is raised once all are done.
+    """
+    if len(files) < 2:
+        return [write_text(path, text) for path, text in files]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=min(8, len(files)), thread_name_prefix="mavplan-write") as pool:
+        futures = [pool.submit(write_text, path, text) for path, text in files]
+    return [future.result() for future in futures]
 
 
 def write_json(path: str | os.PathLike, data: Any) -> Path:

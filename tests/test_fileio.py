@@ -64,3 +64,24 @@ def test_read_yaml_error_names_line_and_column(tmp_path):
     text = err.value.render()
     assert f"line {mark.line + 1}, column {mark.column + 1}" in text
     assert pure.value.problem in text
+
+
+def test_write_texts_writes_each_file_atomically_in_order(tmp_path):
+    from mavplan.fileio import write_texts
+
+    files = [(tmp_path / f"sub{i % 2}" / f"f{i}.txt", f"text {i}\n" * (i + 1)) for i in range(7)]
+    assert write_texts(files) == [p for p, _ in files]
+    for path, text in files:
+        assert path.read_text() == text
+    assert not [p for p in tmp_path.rglob(".*.tmp")]
+
+
+def test_write_texts_raises_the_first_failure_and_writes_the_rest(tmp_path):
+    from mavplan.fileio import write_texts
+
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("x")
+    files = [(tmp_path / "a.txt", "a"), (blocker / "b.txt", "b"), (tmp_path / "c.txt", "c")]
+    with pytest.raises(OSError):
+        write_texts(files)
+    assert (tmp_path / "a.txt").read_text() == "a" and (tmp_path / "c.txt").read_text() == "c"

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mavplan.errors import InputError, JobError, Problem
-from mavplan.fileio import write_text
+from mavplan.fileio import write_texts
 from mavplan.mission.geojson import geojson_document
 from mavplan.mission.items import Firmware
 from mavplan.mission.plan_file import plan_document
@@ -160,7 +160,6 @@ def export_solution(
     pending.append((out / "flyability.json", _json_text(_flyability_json(missions))))
 
     result = ExportResult(out_dir=out, firmware=fw, missions=missions)
-    for path, text in pending:
-        result.files.append(write_text(path, text))
+    result.files.extend(write_texts(pending))
     result.notes = [f"{m.name}: {note}" for m in missions for note in m.notes] + geo_notes
     return result
