@@ -5,6 +5,8 @@ for ``missions/paper.yaml`` on the project's 2-core machine)::
 
     python bench/cli_bench.py                       # missions/paper.yaml, 5 runs
     python bench/cli_bench.py missions/crossing.yaml --runs 9
+    git archive main mavplan | tar -x -C /tmp/base    # another tree's code, same session:
+    python bench/cli_bench.py --tree /tmp/base          # (its mavplan/ on PYTHONPATH)
 
 1. The whole command, each run a fresh process (``python -m mavplan plan ...``
    into a temporary directory): median, min and max wall seconds over
@@ -18,6 +20,12 @@ for ``missions/paper.yaml`` on the project's 2-core machine)::
    (solution.json and the mission files), the summary table.  The stages' sum
    is close to, not exactly, the command's wall (click's parsing, the
    per-iteration lines and the process exit are outside every stage).
+
+Bytecode: an installed mavplan (``pip install``) has its modules compiled;
+an editable checkout under ``PYTHONDONTWRITEBYTECODE=1`` recompiles every
+mavplan module on every run (~0.1 s of CPU).  The bench compiles mavplan's
+bytecode first (``compileall``, into the gitignored ``__pycache__``), as an
+install would; ``--no-compile`` measures the checkout as it is.
 
 The machine may be shared: the load average is printed before and after;
 compare CPU seconds across runs when it is loaded.
@@ -48,7 +56,12 @@ def _child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def whole_command(scenario: Path, runs: int) -> dict:
+def _env(tree: Path) -> dict[str, str]:
+    """The environment of a child: ``tree``'s mavplan first on the path."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+
+def whole_command(scenario: Path, runs: int, tree: Path) -> dict:
     """``runs`` fresh ``mavplan plan SCENARIO --no-figures`` processes: wall, CPU, optimizer wall."""
     walls, cpus, optimizer = [], [], []
     for _ in range(runs):
@@ -57,7 +70,7 @@ def whole_command(scenario: Path, runs: int) -> dict:
             t0 = time.perf_counter()
             done = subprocess.run(
                 [sys.executable, "-m", "mavplan", "plan", str(scenario), "--no-figures", "-o", out],
-                cwd=ROOT, capture_output=True, text=True,
+                cwd=ROOT, capture_output=True, text=True, env=_env(tree),
             )
             walls.append(time.perf_counter() - t0)
             cpus.append(_child_cpu() - cpu0)
@@ -144,12 +157,12 @@ def _stages(scenario: str, out: str, spawned: float) -> None:
     print(json.dumps({"rows": rows, "optimizer_wall": sol.solver.get("wall_seconds"), "modules": len(sys.modules)}))
 
 
-def breakdown(scenario: Path) -> dict:
+def breakdown(scenario: Path, tree: Path) -> dict:
     with tempfile.TemporaryDirectory(prefix="cli-bench-") as out:
         t0 = time.perf_counter()
         done = subprocess.run(
             [sys.executable, str(Path(__file__).resolve()), "--child", str(scenario), out, repr(time.time())],
-            cwd=ROOT, capture_output=True, text=True,
+            cwd=ROOT, capture_output=True, text=True, env=_env(tree),
         )
         wall = time.perf_counter() - t0
     if done.returncode != 0:
@@ -163,16 +176,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", default="missions/paper.yaml")
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--tree", type=Path, default=ROOT, help="the directory holding the mavplan/ package to run")
+    parser.add_argument("--no-compile", action="store_true", help="do not compile mavplan's bytecode first")
     parser.add_argument("--child", nargs=3, metavar=("SCENARIO", "OUT", "SPAWNED"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        sys.path.insert(0, str(ROOT))
         _stages(args.child[0], args.child[1], float(args.child[2]))
         return
 
     scenario = (ROOT / args.scenario) if not Path(args.scenario).is_absolute() else Path(args.scenario)
-    print(f"mavplan plan {args.scenario} --no-figures; {os.cpu_count()} cores; load average before: {_load()}")
-    whole = whole_command(scenario, args.runs)
+    if not args.no_compile:
+        import compileall
+
+        compileall.compile_dir(args.tree.resolve() / "mavplan", quiet=1)
+    print(f"mavplan plan {args.scenario} --no-figures ({args.tree.resolve()}/mavplan); {os.cpu_count()} cores; "
+          f"load average before: {_load()}")
+    print(f"bytecode: {'as the checkout has it' if args.no_compile else 'mavplan compiled first'}; "
+          f"PYTHONDONTWRITEBYTECODE={os.environ.get('PYTHONDONTWRITEBYTECODE', '')!r}")
+    whole = whole_command(scenario, args.runs, args.tree.resolve())
     med = statistics.median
     print(f"\nwhole command, {args.runs} fresh processes:")
     print(f"  wall s      median {med(whole['walls']):.3f}  min {min(whole['walls']):.3f}  max {max(whole['walls']):.3f}")
@@ -180,7 +201,7 @@ def main() -> None:
     print(f"  optimizer   median {med(whole['optimizer']):.3f} s wall (solution.json solver.wall_seconds)")
     print(f"  wall - optimizer   median {med(whole['rest']):.3f} s")
 
-    data = breakdown(scenario)
+    data = breakdown(scenario, args.tree.resolve())
     print(f"\nbreakdown, one fresh process ({data['wall']:.3f} s wall, {data['modules']} modules loaded):")
     print(f"  {'':38s} {'--------- wall s ---------':>28s}   {'--------- CPU s ----------':>28s}")
     print(f"  {'stage':38s} {'imports':>8s} {'work':>8s} {'sum':>8s}   {'imports':>8s} {'work':>8s} {'sum':>8s}")
