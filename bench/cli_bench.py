@@ -20,6 +20,9 @@ for ``missions/paper.yaml`` on the project's 2-core machine)::
    (solution.json and the mission files), the summary table.  The stages' sum
    is close to, not exactly, the command's wall (click's parsing, the
    per-iteration lines and the process exit are outside every stage).
+3. Imports by package: the command once more under ``python -X importtime``,
+   each module's own import time summed by top-level package (numpy, scipy,
+   cvxpy, pyproj, rich, mavplan...): what each dependency costs the command.
 
 Bytecode: an installed mavplan (``pip install``) has its modules compiled;
 an editable checkout under ``PYTHONDONTWRITEBYTECODE=1`` recompiles every
@@ -172,6 +175,27 @@ def breakdown(scenario: Path, tree: Path) -> dict:
     return data
 
 
+def imports_by_package(scenario: Path, tree: Path) -> tuple[dict[str, float], int]:
+    """Own import seconds per top-level package of one ``mavplan plan`` run (``-X importtime``)."""
+    with tempfile.TemporaryDirectory(prefix="cli-bench-") as out:
+        done = subprocess.run(
+            [sys.executable, "-X", "importtime", "-m", "mavplan", "plan", str(scenario), "--no-figures", "-o", out],
+            cwd=ROOT, capture_output=True, text=True, env=_env(tree),
+        )
+    if done.returncode != 0:
+        raise SystemExit(f"importtime run failed ({done.returncode}):\n{done.stderr[-2000:]}")
+    totals: dict[str, float] = {}
+    count = 0
+    for line in done.stderr.splitlines():
+        if not line.startswith("import time:") or "self [us]" in line:
+            continue
+        own, _cumulative, name = line[len("import time:"):].split("|", 2)
+        package = name.strip().split(".")[0]
+        totals[package] = totals.get(package, 0.0) + int(own) / 1e6
+        count += 1
+    return totals, count
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", default="missions/paper.yaml")
@@ -212,6 +236,15 @@ def main() -> None:
         print(f"  {name:38s} {wi:8.3f} {ww:8.3f} {wi + ww:8.3f}   {ci:8.3f} {cw:8.3f} {ci + cw:8.3f}")
     wi, ww, ci, cw = totals
     print(f"  {'total':38s} {wi:8.3f} {ww:8.3f} {wi + ww:8.3f}   {ci:8.3f} {cw:8.3f} {ci + cw:8.3f}")
+    totals, count = imports_by_package(scenario, args.tree.resolve())
+    stdlib = sum(v for k, v in totals.items() if k in sys.stdlib_module_names or k.startswith("_"))
+    rows = sorted(((k, v) for k, v in totals.items() if not (k in sys.stdlib_module_names or k.startswith("_"))),
+                  key=lambda kv: -kv[1])
+    print(f"\nimports by package, one more run under -X importtime ({count} modules; own time, s):")
+    for name, seconds in rows[:14]:
+        print(f"  {name:24s} {seconds:7.3f}")
+    print(f"  {'(standard library)':24s} {stdlib:7.3f}")
+    print(f"  {'total':24s} {sum(totals.values()):7.3f}")
     print(f"\nload average after: {_load()}")
 
 
