@@ -14,7 +14,7 @@ import contextlib
 import math
 import signal
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING
 
 import click
 
@@ -24,23 +24,25 @@ if TYPE_CHECKING:
     from rich.console import Console
 
 
-class _LazyConsole:
-    """A rich ``Console`` made on first use: importing rich costs ~50 ms, which ``--help`` and bad usage do without."""
-
-    def __init__(self, **options: Any) -> None:
-        self._options = options
-        self._console: Console | None = None
-
-    def __getattr__(self, name: str) -> Any:
-        if self._console is None:
-            from rich.console import Console
-
-            self._console = Console(**self._options)
-        return getattr(self._console, name)
+_CONSOLES: dict[bool, Console] = {}
 
 
-console = cast("Console", _LazyConsole(stderr=False, highlight=False))
-err_console = cast("Console", _LazyConsole(stderr=True, highlight=False))
+def _console(stderr: bool = False) -> Console:
+    """The rich ``Console`` of stdout (or stderr), made on first use.
+
+    rich costs ~50 ms to import, which ``--help`` and bad usage do without;
+    every command that prints gets the same Console for the process's life.
+    """
+    made = _CONSOLES.get(stderr)
+    if made is None:
+        from rich.console import Console
+
+        made = _CONSOLES[stderr] = Console(stderr=stderr, highlight=False)
+    return made
+
+
+def _err_console() -> Console:
+    return _console(stderr=True)
 
 
 def escape(text: str) -> str:
@@ -61,10 +63,10 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except InputError as exc:
             for line in exc.render().splitlines():
-                err_console.print(f"[red]error:[/red] {escape(line)}", markup=True, highlight=False, soft_wrap=True)
+                _err_console().print(f"[red]error:[/red] {escape(line)}", markup=True, highlight=False, soft_wrap=True)
             ctx.exit(2)
         except JobError as exc:
-            err_console.print(f"[red]failed:[/red] {escape(str(exc))}", markup=True, highlight=False, soft_wrap=True)
+            _err_console().print(f"[red]failed:[/red] {escape(str(exc))}", markup=True, highlight=False, soft_wrap=True)
             ctx.exit(1)
 
 
@@ -105,7 +107,7 @@ def _output_errors_as_job_errors():
 
 def _print_iteration(record) -> None:
     change = "" if record.relative_change is None else f"{record.relative_change:+.2e}"
-    console.print(
+    _console().print(
         f"  iter {record.iteration:>3}  throughput {record.throughput_bits_per_hz:10.4f} bit/Hz"
         f"  change {change:>10}  sca {record.sca_steps:>3}  {record.seconds:7.2f} s"
     )
@@ -145,7 +147,7 @@ def plan(scenario_file: Path, out_dir: Path | None, scheme: str, radius_scale: f
             figures=not no_figures,
             missions=not no_missions,
             upload_mock=upload_mock,
-            console=console,
+            console=_console(),
             on_iteration=_print_iteration,
         )
 
@@ -177,7 +179,7 @@ def check_command(solution_path, monte_carlo, seed, as_json) -> None:
     if as_json:
         click.echo(_json.dumps(report.to_json(), indent=2))
     else:
-        console.print(report.render())
+        _console().print(report.render())
     if not report.feasible:
         click.get_current_context().exit(1)
 
@@ -237,11 +239,11 @@ def export_command(solution_path: Path, formats: tuple[str, ...], firmware: str 
     for m in result.missions:
         table.add_row(m.name, str(len(m.plan.mission)), str(len(m.plan.fence)), str(len(m.plan.rally)),
                       str(len(m.timed_seqs)), f"{m.max_deviation_m:.2f}", str(len(m.flyability.flagged_legs)))
-    console.print(table)
+    _console().print(table)
     for note in result.notes:
-        console.print(f"  note: {note}")
+        _console().print(f"  note: {note}")
     for path in result.files:
-        console.print(f"  wrote {path}")
+        _console().print(f"  wrote {path}")
 
 
 # --------------------------------------------------------------------------- upload
@@ -300,7 +302,7 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
     plans = load_plans(path, waypoints_firmware=firmware)
     targets = targets_for(plans, url=url, baud=baud, sysid=sysid, scenario=scenario.targets)
     results = upload_plans(
-        plans, targets, signing_key=key, timeout=timeout, retries=retries, progress=True, dry_run=dry_run, console=console
+        plans, targets, signing_key=key, timeout=timeout, retries=retries, progress=True, dry_run=dry_run, console=_console()
     )
     require_verified(results)
 
@@ -369,22 +371,22 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
                          home_tolerance_m=home_tolerance_m, link_timeout_s=link_timeout_s,
                          heartbeat_timeout_s=heartbeat_timeout_s, live=not no_live, figures=not no_figures, wind=wind,
                          l1_period_s=l1_period_s)
-    flight = Flight(fleet, options, console=console)
+    flight = Flight(fleet, options, console=_console())
     result = flight.fly()
     ev = result.summary.get("evaluation", {})
     for name, r in ev.get("uavs", {}).items():
         xt, ce = r["cross_track_m"], r["clock_error_m"]
         arr = r["arrival_error_s"]
-        console.print(f"{name}: cross-track p95 {_num(xt['p95'])} m, clock error p95 {_num(ce['p95'])} m, "
+        _console().print(f"{name}: cross-track p95 {_num(xt['p95'])} m, clock error p95 {_num(ce['p95'])} m, "
                       f"arrival {_num(arr, '+.1f')} s", highlight=False)
     if ev:
-        console.print(f"start spread {_num(ev.get('start_spread_s'), '.2f')} s, min separation "
+        _console().print(f"start spread {_num(ev.get('start_spread_s'), '.2f')} s, min separation "
                       f"{_num(ev.get('min_separation_m'))} m (d_min {ev.get('d_min_m'):g}), worst-case throughput "
                       f"{_num(ev.get('throughput_realized_bits_per_hz'), '.3f')} flown vs "
                       f"{_num(ev.get('throughput_planned_bits_per_hz'), '.3f')} planned bit/Hz", highlight=False)
-    console.print(f"outputs: {out}", highlight=False)
+    _console().print(f"outputs: {out}", highlight=False)
     for name, state in result.states.items():
-        console.print(f"  {name}: {state}", highlight=False)
+        _console().print(f"  {name}: {state}", highlight=False)
     if not result.ok:
         raise JobError(f"flight aborted: {result.reason}; " + ", ".join(f"{n}: {s}" for n, s in result.states.items()))
 
@@ -615,8 +617,8 @@ def report_command(solution_path: Path, out_dir: Path | None, firmware: str | No
     with _output_errors_as_job_errors():
         paths = write_figures(solution, scenario, out_dir, missions=missions)
     for path in paths:
-        console.print(f"  wrote {path}")
-    console.print(f"{len(paths)} figures in {out_dir}")
+        _console().print(f"  wrote {path}")
+    _console().print(f"{len(paths)} figures in {out_dir}")
 
 
 # --------------------------------------------------------------------------- sweep
@@ -651,7 +653,7 @@ def sweep_command(sweep_file: Path, out_dir: Path | None, scheduler: str | None,
         raise InputError(Problem("--workers", workers, "no --workers with --scheduler (the cluster has its own)"))
     spec = load_sweep(sweep_file)
     out_dir = out_dir if out_dir is not None else Path("out") / "sweeps" / spec.name
-    console.print(
+    _console().print(
         f"[bold]sweep {spec.name}[/bold]: {len(spec.points())} points "
         f"({len(spec.variants)} variants x {len(spec.points()) // len(spec.variants)} grid points), "
         f"base {spec.base_path}"
@@ -660,15 +662,15 @@ def sweep_command(sweep_file: Path, out_dir: Path | None, scheduler: str | None,
         outcome = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, limit=limit,
                             retry_failed=retry_failed, fresh=fresh, progress=not no_progress)
     missing = outcome.total - len([p for p in spec.points() if p.point_id in outcome.rows])
-    console.print(
+    _console().print(
         f"{len(outcome.executed)} points run now, {outcome.already_done} already done, "
         f"{len(outcome.failed)} failed, {missing} not run yet"
     )
-    console.print(f"  results {outcome.csv_path}")
-    console.print(f"  figure  {outcome.figure_path}")
+    _console().print(f"  results {outcome.csv_path}")
+    _console().print(f"  figure  {outcome.figure_path}")
     for point_id in outcome.failed:
         row = outcome.rows[point_id]
-        err_console.print(f"  point {point_id} ({row['variant']}): {row['error']}", highlight=False, markup=False)
+        _err_console().print(f"  point {point_id} ({row['variant']}): {row['error']}", highlight=False, markup=False)
     if outcome.failed:
         raise JobError(f"{len(outcome.failed)} of {outcome.total} points failed (see the error column of {outcome.csv_path})")
 
