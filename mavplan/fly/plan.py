@@ -52,6 +52,7 @@ class UavPlan:
     def __post_init__(self) -> None:
         seg = np.linalg.norm(np.diff(self.trajectory, axis=0), axis=1)
         self._cum = np.concatenate([[0.0], np.cumsum(seg)])
+        self._arc_int = np.concatenate([[0.0], np.cumsum(self.slot_s * (self._cum[:-1] + seg / 2))])  # m s at n dt
 
     @property
     def horizon_s(self) -> float:
@@ -76,6 +77,23 @@ class UavPlan:
     def arc_at(self, t: float) -> float:
         """Planned arc length (m) reached at fleet time ``t``."""
         return float(np.interp(t / self.slot_s, np.arange(len(self._cum)), self._cum))
+
+    def arc_integral(self, t: float) -> float:
+        """``int_0^t s_plan(tau) dtau`` (m s), exact for the piecewise-linear arc; s is 0 before 0 and L after T."""
+        dt = self.slot_s
+        if t <= 0:
+            return 0.0
+        n_slots = len(self._cum) - 1
+        if t >= n_slots * dt:
+            return float(self._arc_int[-1] + self._cum[-1] * (t - n_slots * dt))
+        n = int(t // dt)
+        f = t / dt - n
+        seg_n = self._cum[n + 1] - self._cum[n]
+        return float(self._arc_int[n] + dt * (self._cum[n] * f + seg_n * f * f / 2))
+
+    def arcs_at(self, times) -> np.ndarray:
+        """:meth:`arc_at` for an array of fleet times (s), clamped to [0, T]."""
+        return np.interp(np.asarray(times, dtype=float) / self.slot_s, np.arange(len(self._cum)), self._cum)
 
     def speed_at(self, t: float) -> float:
         """Planned ground speed (m/s) of the slot flown at ``t`` (3-D, along the polyline)."""
@@ -161,9 +179,10 @@ def load_fleet_plan(path: str | Path, *, links: dict[str, str] | None = None) ->
     for u, (name, mission) in enumerate(zip(scenario.uav_names, built)):
         target: LinkTarget | None = None
         if name in links:
-            target = LinkTarget(normalize_url(links[name], option=f"--link {name}"), None, None)
+            text, sysid = _split_sysid(links[name], name, problems)
+            target = LinkTarget(normalize_url(text, option=f"--link {name}"), sysid, None)
             known = scenario.uav_links[u]
-            if known is not None:
+            if known is not None and sysid is None:
                 target = LinkTarget(target.url, known.sysid, known.compid)
         elif scenario.uav_links[u] is not None:
             known = scenario.uav_links[u]
@@ -173,6 +192,38 @@ def load_fleet_plan(path: str | Path, *, links: dict[str, str] | None = None) ->
         uavs.append(UavPlan(name=name, index=u, trajectory=np.asarray(solution.trajectories[u], dtype=float),
                             slot_s=float(solution.slot_s), mission=mission,
                             home_enu=np.asarray(scenario.uav_homes[u], dtype=float), link=target))
+    problems += _shared_link_problems(uavs)
     if problems:
         raise InputError(problems)
     return FleetPlan(source=solution_path, scenario=scenario, solution=solution, uavs=uavs, firmware=firmware)
+
+
+def _split_sysid(text: str, name: str, problems: list[Problem]) -> tuple[str, int | None]:
+    """``URL@SYSID`` -> (URL, SYSID); a plain URL -> (URL, None)."""
+    url, at, sysid_text = text.rpartition("@")
+    if not at:
+        return text, None
+    if sysid_text.isdigit() and 1 <= int(sysid_text) <= 255:
+        return url, int(sysid_text)
+    problems.append(Problem(f"--link {name}", text, "URL or URL@SYSID with a MAVLink system id 1..255"))
+    return url, None
+
+
+def _shared_link_problems(uavs: list[UavPlan]) -> list[Problem]:
+    """UAVs reached on one link (one ground-station port for several vehicles) need distinct system ids."""
+    by_url: dict[str, list[UavPlan]] = {}
+    for u in uavs:
+        if u.link is not None:
+            by_url.setdefault(u.link.url, []).append(u)
+    problems = []
+    for url, sharing in by_url.items():
+        if len(sharing) < 2:
+            continue
+        sysids = [u.link.sysid for u in sharing if u.link is not None]
+        if None in sysids or len(set(sysids)) < len(sysids):
+            names = ", ".join(f"{u.name} (system {u.link.sysid if u.link else None})" for u in sharing)
+            problems.append(Problem(
+                "--link", f"{url} for {names}",
+                "a distinct system id per UAV on a shared link: --link NAME=URL@SYSID or uavs[i].link.sysid",
+            ))
+    return problems

@@ -27,10 +27,14 @@ from mavplan.link.connection import mavlink, mavutil
 from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig, Rejection
 
 SPEEDUP = 20.0
+# The flight judged on its start and clock runs slower: the ground station's scheduling delays (wall
+# seconds on a busy machine) reach the vehicles' clocks multiplied by the speed-up (at 20x, 0.16 s of
+# wall delay made a 3.2 s start spread on a 2-core machine at load 6).
+JUDGED_SPEEDUP = 10.0
 
 
-def _configs(**kw):
-    return [MockVehicleConfig(sysid=i, fly=True, speedup=SPEEDUP, boot_offset_s=37.0 * i, **kw) for i in (1, 2)]
+def _configs(speedup: float = SPEEDUP, **kw):
+    return [MockVehicleConfig(sysid=i, fly=True, speedup=speedup, boot_offset_s=37.0 * i, **kw) for i in (1, 2)]
 
 
 def _as_a_background_script_starts_it() -> None:
@@ -45,12 +49,12 @@ def _fly(plane_sitl_dir, out, fleet, *extra):
                             preexec_fn=_as_a_background_script_starts_it)
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(360)
 def test_two_mock_planes_fly_the_plan_together_and_record_it(plane_sitl_dir, tmp_path):
     out = tmp_path / "flight"
-    with MockFleet(_configs()) as fleet:
+    with MockFleet(_configs(JUDGED_SPEEDUP)) as fleet:
         proc = _fly(plane_sitl_dir, out, fleet)
-        stdout, _ = proc.communicate(timeout=200)
+        stdout, _ = proc.communicate(timeout=300)
         modes = [v.flight().mode for v in fleet.vehicles]
     assert proc.returncode == 0, stdout[-3000:]
     report = json.loads((out / "flight.json").read_text())
@@ -77,6 +81,31 @@ def test_two_mock_planes_fly_the_plan_together_and_record_it(plane_sitl_dir, tmp
     assert {"GLOBAL_POSITION_INT", "HEARTBEAT", "MISSION_ITEM_INT", "COMMAND_LONG"} <= kinds
     assert speeds >= 5
     assert (out / "flight_track.png").stat().st_size > 0 and (out / "flight_clock.png").stat().st_size > 0
+
+
+@pytest.mark.timeout(240)
+def test_a_wind_stronger_than_the_plans_margin_is_said_and_recorded(plane_sitl_dir, tmp_path):
+    """plane_sitl.yaml (no vehicle.wind_max) leaves 14 - 10 x 1.066 = 3.34 m/s of wind margin; the mock flies in 6 m/s.
+
+    The mock sends no WIND message, so the estimate (ground minus air velocity) is what is judged.
+    """
+    out = tmp_path / "flight"
+    with MockFleet(_configs()) as fleet:
+        proc = _fly(plane_sitl_dir, out, fleet, "--sim-wind", "6,0,0")
+        stdout, _ = proc.communicate(timeout=200)
+    assert proc.returncode == 0, stdout[-3000:]
+    report = json.loads((out / "flight.json").read_text())
+    for name, v in report["vehicles"].items():
+        wind = v["wind"]
+        assert wind["margin_m_s"] == pytest.approx(3.34, abs=0.01) and wind["plan_wind_max_m_s"] == 0.0
+        assert wind["exceeded"] and wind["source"] == "estimate", wind
+        # 6 m/s from the north, give or take the mock's own airspeed calibration against the plan's 1.066
+        assert 4.0 <= wind["strongest_m_s"] <= 8.5, wind
+        assert abs((wind["strongest_from_deg"] + 180.0) % 360.0 - 180.0) <= 30.0, wind
+        said = [e["text"] for e in report["events"] if e["text"].startswith(f"{name}: WIND ")]
+        assert len(said) == 1 and "exceeds the plan's wind margin 3.3 m/s" in said[0], said  # once
+        assert "planned without vehicle.wind_max" in said[0] and "plan with vehicle.wind_max >=" in said[0]
+        assert f"{name}: WIND " in stdout  # and printed (rich wraps the line at the terminal's width)
 
 
 @pytest.mark.timeout(240)
