@@ -17,7 +17,8 @@ for ``missions/paper.yaml`` on the project's 2-core machine)::
    :func:`mavplan.pipeline.run_plan` one by one (same calls, same order),
    timing each stage's first imports apart from its work: interpreter start,
    the command line (click, rich), scenario load, optimizer, checker, export
-   (solution.json and the mission files), the summary table.  The stages' sum
+   (solution.json and the mission files), the summary table ("interpreter
+   start" also holds this script's own few standard-library imports).  The stages' sum
    is close to, not exactly, the command's wall (click's parsing, the
    per-iteration lines and the process exit are outside every stage).
 3. Imports by package: the command once more under ``python -X importtime``,
