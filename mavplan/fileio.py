@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -43,6 +43,22 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     return Path(path)
 
 
+def write_texts(files: Sequence[tuple[str | os.PathLike, str]]) -> list[Path]:
+    """Write several ``(path, text)`` files, each atomically as :func:`write_text` does, at once.
+
+    The files are written by a few threads, so their fsyncs (each a disk flush,
+    ~1-10 ms on a busy disk) overlap instead of queueing.  Returns the paths in
+    the given order; the first failure (in that order) is raised once all are done.
+    """
+    if len(files) < 2:
+        return [write_text(path, text) for path, text in files]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=min(8, len(files)), thread_name_prefix="mavplan-write") as pool:
+        futures = [pool.submit(write_text, path, text) for path, text in files]
+    return [future.result() for future in futures]
+
+
 def write_json(path: str | os.PathLike, data: Any) -> Path:
     """Write ``data`` as indented JSON atomically; NaN is refused (it is not JSON)."""
     return write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
@@ -69,7 +85,17 @@ def read_yaml(path: str | os.PathLike, *, argument: str, what: str) -> Any:
     if not p.is_file():
         raise InputError(Problem(argument, str(path), f"an existing {what}"))
     try:
-        return yaml.safe_load(p.read_text(encoding="utf-8"))
+        text = p.read_text(encoding="utf-8")
+        # libyaml's parser when PyYAML has it (about 8x faster, same documents: the constructor
+        # and resolver are PyYAML's own); a text it rejects is parsed again by the pure-Python
+        # SafeLoader, whose error (line, column, problem) is the one reported.
+        fast = getattr(yaml, "CSafeLoader", None)
+        if fast is not None:
+            try:
+                return yaml.load(text, Loader=fast)  # noqa: S506  (CSafeLoader: safe constructors only)
+            except yaml.YAMLError:
+                pass
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
