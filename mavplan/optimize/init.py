@@ -41,9 +41,15 @@ _FALLBACK_FACTOR = 1.05  # when 1.25 d_min does not fit the altitude band, separ
 _SPLIT_SHARES = (0.5, 0.3, 0.7, 0.1, 0.9)
 _LOITER_SPEED_USE = 0.9  # the loiter start flies its line at this fraction of v_max
 _VISIT_SPEED_USE = 0.9  # the visit start flies its legs at this fraction of v_max
-_ASSOCIATION_CANDIDATES = 400  # associations scored for the visit starts
-_LOITER_CANDIDATES = 64  # loiter placements scored for the fixed-wing starts
-_PURSUIT_SPEEDS = 200  # speeds tried by the pursuit start  # share of the gap the raised UAV takes when both move
+_ASSOCIATION_CANDIDATES = 400  # associations scored for the visit starts (at most)
+_LOITER_CANDIDATES = 64  # loiter placements scored for the fixed-wing starts (at most)
+# Scoring a start (the exact schedule-and-power block) costs about linearly in U x N, so the candidates
+# scored per altitude profile are capped at this many UAV-slots in all: the paper's 120 associations
+# (U x N = 80) and plane_sitl's 64 placements (160) are all scored; generated lanes of 2 x 150 took
+# 13.5 s scoring 120 associations twice against 2.4 s for their 11 SCA solves.
+_SCORING_BUDGET_UAV_SLOTS = 12_000
+_MIN_CANDIDATES = 8
+_PURSUIT_SPEEDS = 200  # speeds tried by the pursuit start
 
 
 @dataclass
@@ -295,9 +301,10 @@ def loiter_starts(s: Scenario, count: int) -> list[tuple[float, InitialPoint]]:
                 opts.append((tuple(gts), path))
         options.append(opts or [((), straight.trajectories[u])])
     combos = list(itertools.product(*(range(len(o)) for o in options)))
-    if len(combos) > _LOITER_CANDIDATES:
+    limit = _scoring_limit(s, _LOITER_CANDIDATES)
+    if len(combos) > limit:
         rng = np.random.default_rng(0)
-        combos = [combos[i] for i in sorted(rng.choice(len(combos), _LOITER_CANDIDATES, replace=False))]
+        combos = [combos[i] for i in sorted(rng.choice(len(combos), limit, replace=False))]
     p_mean = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
     scored: list[tuple[float, InitialPoint]] = []
     for combo in combos:
@@ -363,6 +370,11 @@ def visit_path(s: Scenario, u: int, gts: list[int], descend: bool = True) -> np.
     return None if constraint_violations_single(s, path) else path
 
 
+def _scoring_limit(s: Scenario, most: int) -> int:
+    """How many candidate starts to score: at most ``most``, within ``_SCORING_BUDGET_UAV_SLOTS``."""
+    return max(_MIN_CANDIDATES, min(most, _SCORING_BUDGET_UAV_SLOTS // (s.n_uavs * s.n_slots)))
+
+
 def association_candidates(s: Scenario, limit: int = _ASSOCIATION_CANDIDATES) -> list[tuple[tuple[int, ...], ...]]:
     """Associations to try as starts: per UAV an ordered tuple of ground terminals, each terminal to one UAV.
 
@@ -403,7 +415,7 @@ def visit_starts(s: Scenario, count: int) -> list[tuple[float, InitialPoint]]:
     for descend in (True, False):
         scored: list[tuple[float, InitialPoint]] = []
         cache: dict[tuple[int, tuple[int, ...]], np.ndarray | None] = {}
-        for cand in association_candidates(s):
+        for cand in association_candidates(s, _scoring_limit(s, _ASSOCIATION_CANDIDATES)):
             paths = []
             for u, gts in enumerate(cand):
                 if (u, gts) not in cache:
