@@ -99,6 +99,8 @@ def run_plan(
         )
 
     result.files.append(write_solution(solution, out_dir / "solution.json"))
+    # an earlier run's diagnosis beside a good plan would say the directory holds a failure
+    (out_dir / "solution.infeasible.json").unlink(missing_ok=True)
     built = None
     if missions:
         from mavplan.mission.export import export_solution
@@ -112,6 +114,8 @@ def run_plan(
                 console.print(f"  mission note: {note}")
             if len(exported.notes) > MISSION_NOTES_SHOWN:
                 console.print(f"  ... {len(exported.notes) - MISSION_NOTES_SHOWN} more mission notes in {out_dir / 'mission_notes.txt'}")
+        else:
+            (out_dir / "mission_notes.txt").unlink(missing_ok=True)  # an earlier run's notes are not this mission's
     else:
         from mavplan.mission.schedule_csv import write_schedule_csv
 

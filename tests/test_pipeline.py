@@ -119,6 +119,41 @@ def test_an_infeasible_rerun_keeps_the_earlier_good_plan_and_says_so(tmp_path, m
     assert "the solution.json already there is from an earlier run, left as it was" in result.output
 
 
+def test_a_feasible_rerun_removes_the_earlier_runs_diagnosis(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    with monkeypatch.context() as m:
+        m.setattr(mavplan.optimize, "optimize", lambda scenario, scheme, **kw: _crossing_plan(scenario))
+        failed = CliRunner().invoke(cli, ["plan", str(PAPER), "-o", str(out), "--no-figures", "--monte-carlo", "0"])
+    assert failed.exit_code == 1 and (out / "solution.infeasible.json").exists()
+    good = CliRunner().invoke(cli, ["plan", str(PAPER), "-o", str(out), "--scheme", "no-opt", "--no-figures", "--monte-carlo", "0"])
+    assert good.exit_code == 0, good.output
+    assert json.loads((out / "solution.json").read_text())["check"]["feasible"] is True
+    assert not (out / "solution.infeasible.json").exists()
+
+
+def test_mission_notes_of_an_earlier_run_do_not_outlive_a_run_without_notes(tmp_path, monkeypatch):
+    import mavplan.mission.export as export
+
+    out = tmp_path / "out"
+    args = ["plan", str(PAPER), "-o", str(out), "--scheme", "no-opt", "--no-figures", "--monte-carlo", "0"]
+    first = CliRunner().invoke(cli, args)
+    assert first.exit_code == 0, first.output
+    assert (out / "mission_notes.txt").read_text().strip()  # the paper's 60 m/s legs are clamped: there are notes
+
+    real_export = export.export_solution
+
+    def without_notes(*a, **kw):
+        result = real_export(*a, **kw)
+        result.notes = []
+        return result
+
+    monkeypatch.setattr(export, "export_solution", without_notes)
+    second = CliRunner().invoke(cli, args)
+    assert second.exit_code == 0, second.output
+    assert not (out / "mission_notes.txt").exists()
+    assert (out / "uav1.plan").exists()
+
+
 def _must_not_solve(*args, **kwargs):
     raise AssertionError("the optimizer ran on a scenario that should have been rejected")
 
