@@ -8,7 +8,7 @@ the synchronized start is kept)}.  Every figure is measured from the
 bench's own recording on each simulator's second port, on one timeline
 (see sitl_tests/harness.py ``judge``), from the start passes to the end.
 
-    MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py [--speedup 5] [--cases still,wind] [--tune-guidance 11] [--json out.json]
+    MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py [--speedup 5] [--cases still,wind] [--tune-guidance 9] [--json out.json]
     MAVPLAN_ARDUPLANE=/path/to/arduplane python bench/fly_bench.py --scenario plane_sitl_wind --cases wind,still --modes "clock keeping"
     MAVPLAN_PX4=/path/to/px4 python bench/fly_bench.py --cases px4 [--px4-speed-factor 4]
 

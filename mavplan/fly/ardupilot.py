@@ -23,7 +23,7 @@ _NUMBER = {name: number for number, name in MODES.items()}
 
 
 #: The NAVL1_PERIOD (s) at or below which the preflight gives no advice (what bench/fly_bench.py measured).
-L1_PERIOD_ADVICE_S = 11.0
+L1_PERIOD_ADVICE_S = 9.0
 
 
 class ArduPilot(Autopilot):
@@ -103,7 +103,7 @@ class ArduPilot(Autopilot):
         if period is not None and period > L1_PERIOD_ADVICE_S + 1e-6:
             verdict.notes.append(
                 f"NAVL1_PERIOD = {period:g} s: the plan's tight turns are overshot with a slow L1 loop (SITL, 80 m turns: "
-                f"cross-track p95 ~20 m at 15 s, ~11 m at {L1_PERIOD_ADVICE_S:g} s); --tune-guidance {L1_PERIOD_ADVICE_S:g} "
+                f"cross-track p95 ~20 m at 15 s, 11-12 m at {L1_PERIOD_ADVICE_S:g} s); --tune-guidance {L1_PERIOD_ADVICE_S:g} "
                 "sets it for this flight only, if your airframe's tuning allows"
             )
         hold = mission.release

@@ -162,7 +162,7 @@ def test_ardupilot_refuses_a_mission_whose_speeds_the_vehicle_would_refuse(fleet
     assert ap.mode_name(10, 1) == "AUTO" and ap.set_mode("LOITER").params[1] == 12
     slow = ap.judge_parameters({"AIRSPEED_MIN": 10, "AIRSPEED_MAX": 30, "NAVL1_PERIOD": 15}, u.mission, vs)
     assert slow.problems == [] and any("--tune-guidance" in n for n in slow.notes)  # advice, never a refusal
-    assert not any("NAVL1_PERIOD" in n for n in ap.judge_parameters({"AIRSPEED_MIN": 10, "AIRSPEED_MAX": 30, "NAVL1_PERIOD": 11},
+    assert not any("NAVL1_PERIOD" in n for n in ap.judge_parameters({"AIRSPEED_MIN": 10, "AIRSPEED_MAX": 30, "NAVL1_PERIOD": 9},
                                                                       u.mission, vs).notes)
 
 
