@@ -58,6 +58,10 @@ LAUNCH_CLEAR_D_MIN = 10.0
 GUIDANCE_PARAMETER = "NAVL1_PERIOD"
 #: States after which a vehicle is past its take-off (the separation watch covers it).
 AIRBORNE = {"to hold", "holding", "waiting release", "lead-in", "timed", "done"}
+#: Vehicle seconds recorded after a UAV leaves its last timed item before it is done: it leaves it
+#: at the firmware's switch distance (PX4: NAV_ACC_RAD, 40 m) before the pass through q_N that its
+#: arrival is measured at.
+END_RECORD_S = 5.0
 #: States in which the wind is judged against the plan's margin (at the plan's height, before and during the timed part).
 WIND_JUDGED = {"holding", "waiting release", "lead-in", "timed"}
 
@@ -255,6 +259,12 @@ class Flight:
                 raise CommandFailed(f"{v.name}: {what} not reached within {timeout_s:g} s")
             time.sleep(0.05)
 
+    def _record_end(self, v: Vehicle, from_boot_s: float) -> None:
+        """Keep recording ``END_RECORD_S`` of the vehicle's time after ``from_boot_s`` before the flight is judged."""
+        deadline = time.monotonic() + 5.0 + END_RECORD_S / max(v.clock.rate, 1e-3)
+        while v.samples[-1].boot_s < from_boot_s + END_RECORD_S and time.monotonic() < deadline and not self.abort.is_set():
+            time.sleep(0.05)
+
     def _arm(self, v: Vehicle) -> None:
         v.set_state("arming")
         deadline = time.monotonic() + self.opt.arm_timeout_s
@@ -422,10 +432,11 @@ class Flight:
                     v.change_airspeed(float(m.speed.commands[0].airspeed_m_s))
                     handed_over = True
             if t >= T and ((s.seq or 0) > last_timed or t >= T + 30.0):
-                v.set_state("done")
                 if self.opt.clock_keeping:
                     end_speed = [it.param2 for it in m.plan.mission if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED][-1]
                     v.change_airspeed(float(end_speed))
+                self._record_end(v, s.boot_s)
+                v.set_state("done")
                 return
 
     # ------------------------------------------------------------------ fleet level
@@ -638,8 +649,9 @@ class Flight:
         for v in self.vehicles:
             if v.name not in self.clock.t0_boot or not v.samples:
                 continue
-            t = np.array([s.boot_s for s in v.samples]) - self.clock.t0_boot[v.name]
-            out[v.name] = (t, np.array([s.enu for s in v.samples]))
+            samples = list(v.samples)  # the reader thread may still append
+            t = np.array([s.boot_s for s in samples]) - self.clock.t0_boot[v.name]
+            out[v.name] = (t, np.array([s.enu for s in samples]))
         return out
 
     def summarize(self) -> dict:
@@ -650,7 +662,7 @@ class Flight:
         flown = evaluation.pop("flown", None)
         vehicles = {}
         for v in self.vehicles:
-            samples = v.samples
+            samples = list(v.samples)  # one snapshot: every column of the track the same length
             t0 = self.clock.t0_boot.get(v.name)
             vehicles[v.name] = {
                 "state": v.state,

@@ -65,7 +65,9 @@ def test_two_mock_planes_fly_the_plan_together_and_record_it(plane_sitl_dir, tmp
     assert ev["min_separation_m"] >= ev["d_min_m"]
     for r in ev["uavs"].values():
         assert r["clock_error_m"]["p95"] <= 80.0, r
-        assert abs(r["arrival_error_s"]) <= 5.0, r
+        assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= 5.0, r
+    for v in report["vehicles"].values():
+        assert len({len(column) for column in v["track"].values()}) == 1  # one sample per row
     planned, realized = ev["throughput_planned_bits_per_hz"], ev["throughput_realized_bits_per_hz"]
     assert abs(realized - planned) <= 0.15 * planned
     # the two vehicles' t0 lie on their own boot clocks, 37 s apart like the clocks themselves
