@@ -108,8 +108,8 @@ def _output_errors_as_job_errors():
 def _print_iteration(record) -> None:
     change = "" if record.relative_change is None else f"{record.relative_change:+.2e}"
     _console().print(
-        f"  iter {record.iteration:>3}  throughput {record.throughput_bits_per_hz:10.4f} bit/Hz"
-        f"  change {change:>10}  sca {record.sca_steps:>3}  {record.seconds:7.2f} s"
+        f"  iter {record.iteration:>3} {record.start:<8.8} {record.throughput_bits_per_hz:10.4f} bit/Hz"
+        f"  change {change:>9}  sca {record.sca_steps:>2} {record.seconds:6.2f} s"
     )
 
 

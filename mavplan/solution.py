@@ -32,6 +32,7 @@ class IterationRecord:
     seconds: float  # wall time since the start of the solve
     relative_change: float | None = None
     sca_steps: int = 0
+    start: str = ""  # which start of the optimizer's race the record belongs to (shown, not written)
 
     def to_json(self) -> dict:
         d = {"iteration": self.iteration, "throughput_bits_per_hz": self.throughput_bits_per_hz, "seconds": self.seconds}

@@ -52,25 +52,24 @@ def test_plan_exits_0_and_writes_a_checked_solution_and_the_schedule(planned):
 def test_plan_prints_one_progress_line_per_bcd_iteration_with_throughput_change_and_time(planned):
     result, out = planned
     history = json.loads((out / "solution.json").read_text())["history"]
+    pattern = re.compile(r"^\s*iter\s+(\d+)\s+(\S+)\s+([\d.]+) bit/Hz\s+change\s+(\S*)\s+sca\s+\d+\s+([\d.]+) s$")
     lines = [line for line in result.output.splitlines() if line.lstrip().startswith("iter ")]
-    pattern = re.compile(r"iter\s+(\d+)\s+throughput\s+([\d.]+) bit/Hz\s+change\s+(\S*)\s+sca\s+\d+\s+([\d.]+) s")
     matches = [pattern.search(line) for line in lines]
-    assert all(matches), lines
-    # joint runs from several starts, each printed from its iteration 0; the kept run's lines are the history
-    runs: list[list] = []
+    assert lines and all(matches), lines
+    # joint races several starts, each line labelled with its start; the kept start's lines are the history
+    runs: dict[str, list] = {}
     for m in matches:
-        if int(m.group(1)) == 0:
-            runs.append([])
-        runs[-1].append(m)
-    kept = [run for run in runs if len(run) == len(history)
-            and all(float(m.group(2)) == pytest.approx(r["throughput_bits_per_hz"], abs=1e-4) for m, r in zip(run, history))]
+        runs.setdefault(m.group(2), []).append(m)
+    assert len(runs) >= 2 and all(int(run[0].group(1)) == 0 for run in runs.values())
+    kept = [run for run in runs.values() if len(run) == len(history)
+            and all(float(m.group(3)) == pytest.approx(r["throughput_bits_per_hz"], abs=1e-4) for m, r in zip(run, history))]
     assert len(history) >= 3 and len(kept) == 1, lines
     for m, record in zip(kept[0], history):
         assert int(m.group(1)) == record["iteration"]
-        assert float(m.group(2)) == pytest.approx(record["throughput_bits_per_hz"], abs=1e-4)
+        assert float(m.group(3)) == pytest.approx(record["throughput_bits_per_hz"], abs=1e-4)
         if record["iteration"] > 0:
-            assert float(m.group(3)) == pytest.approx(record["relative_change"], rel=1e-2)
-        assert float(m.group(4)) == pytest.approx(record["seconds"], abs=0.01)
+            assert float(m.group(4)) == pytest.approx(record["relative_change"], rel=1e-2)
+        assert float(m.group(5)) == pytest.approx(record["seconds"], abs=0.01)
 
 
 def test_plan_ends_with_a_summary_table_and_prints_no_warning(planned):

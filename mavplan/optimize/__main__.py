@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def progress(record):
             change = "" if record.relative_change is None else f"  change {record.relative_change:+.2e}"
-            print(f"iteration {record.iteration:3d}  {record.throughput_bits_per_hz:10.4f} bit/Hz{change}  "
+            print(f"{record.start:<9.9} iteration {record.iteration:3d}  {record.throughput_bits_per_hz:10.4f} bit/Hz{change}  "
                   f"SCA steps {record.sca_steps:2d}  {record.seconds:7.2f} s", flush=True)
 
         solution = optimize(scenario, args.scheme, on_iteration=progress)

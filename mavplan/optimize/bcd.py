@@ -9,9 +9,10 @@ falls below ``scenario.solver.tolerance``.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from mavplan.errors import JobError
 from mavplan.optimize.feasibility import link_quality, true_throughput
 from mavplan.optimize.init import InitialPoint, initial_point, loiter_starts, visit_starts
 from mavplan.optimize.schedule import schedule_and_power
-from mavplan.optimize.trajectory import TRUST_INITIAL_M, TrajectoryProblem
+from mavplan.optimize.trajectory import TRUST_INITIAL_M, SolverStats, TrajectoryProblem
 from mavplan.scenario import Scenario
 from mavplan.solution import IterationRecord, Solution
 
@@ -50,17 +51,15 @@ ONE_STEP_RETRIES = 3
 MULTISTART_MAX_LINKS = 2000
 LOITER_STARTS = 2
 VISIT_STARTS = 1
-
-
-@dataclass
-class _Run:
-    q: np.ndarray
-    schedule: np.ndarray
-    power: np.ndarray
-    value: float
-    history: list[IterationRecord]
-    notes: list[str]
-    converged: bool
+# The starts race: all advance one BCD iteration at a time, and after round r a start more than
+# RACE_MARGIN / r below the leader (relative, true objective) is dropped; the survivors run to
+# convergence.  Measured (bit/Hz after 1 / 2 iterations, final): on missions/paper.yaml the straight start
+# is at 33.7 / 50.3 (final 54.1) while the two visit starts are at 58.1 and 58.0 after one (final 58.1 and
+# 58.2): dropped after one round, 33 SCA solves become 13, the same plan.  On swarm.yaml the start that
+# wins (1438 after one round, final 1783.6) is 6.6 % behind the pursuit start after one (1540, final
+# below 1700): a 5 % margin lost it (1780.6), 10 % keeps it (89 solves become 73).  With 10 % every
+# scenario of missions/ keeps the plan it had when every start ran to the end.
+RACE_MARGIN = 0.10
 
 
 def run_scheme(
@@ -72,30 +71,29 @@ def run_scheme(
     """Plan ``s`` with ``scheme`` ("joint": Algorithm 1; "only-traj": trajectory only; "no-opt": the initial point)."""
     t_start = time.perf_counter()
     start = initial_point(s)
-    problem = TrajectoryProblem(s) if scheme != "no-opt" else None
+    problem = TrajectoryProblem(s) if scheme != "no-opt" else None  # the straight start's; each start has its own
     large = s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS
     if scheme == "joint" and large and s.limits.v_min > 0:
         start = _better_start(s, start)
-    best = _run_from(s, scheme, start, problem, on_iteration, max_iterations, t_start)
+    limit = s.solver.max_iterations if max_iterations is None else max_iterations
+    runs = [_Descent(s, scheme, "straight", start, problem, t_start)]
     if scheme == "joint" and problem is not None and not large:
-        tried = [f"straight {best.value:.4g}"]
-        for kind, other_start in _alternative_starts(s):
-            problem.trust_m = TRUST_INITIAL_M
-            other = _run_from(s, scheme, other_start, problem, on_iteration, max_iterations, t_start)
-            tried.append(f"{kind} {other.value:.4g}")
-            if other.value > best.value:
-                best = other
-        if len(tried) > 1:
-            best.notes.append("starts tried (bit/Hz): " + ", ".join(tried) + "; the best is kept")
+        alternatives = _alternative_starts(s)
+        kinds = [kind for kind, _ in alternatives]
+        for i, (kind, other) in enumerate(alternatives):
+            label = f"{kind}{kinds[: i + 1].count(kind)}" if kinds.count(kind) > 1 else kind
+            runs.append(_Descent(s, scheme, label, other, TrajectoryProblem(s), t_start))
+    best = _race(runs, limit, on_iteration)
+    if len(runs) > 1:
+        tried = ", ".join(f"{r.kind} {r.value:.4g}" + ("" if r.done else f" (dropped after {r.iteration})") for r in runs)
+        best.notes.append(f"starts tried (bit/Hz): {tried}; the best is kept")
     q, schedule, power = best.q, best.schedule, best.power
     history, notes, converged = best.history, best.notes, best.converged
-    if problem is not None:
-        failed = problem.stats.failed_solves
-        if failed:
-            statuses = ", ".join(f"{k} x{n}" for k, n in sorted(problem.stats.statuses.items()))
-            notes.append(f"{failed} of {problem.stats.solves} SCA solves failed ({statuses}); each kept the previous feasible iterate")
+    stats = _merged_stats([run.problem.stats for run in runs if run.problem is not None]) if problem is not None else None
+    if stats is not None and stats.failed_solves:
+        statuses = ", ".join(f"{k} x{n}" for k, n in sorted(stats.statuses.items()))
+        notes.append(f"{stats.failed_solves} of {stats.solves} SCA solves failed ({statuses}); each kept the previous feasible iterate")
     wall = time.perf_counter() - t_start
-    stats = problem.stats if problem is not None else None
     solver = {
         "name": "CLARABEL",
         "seconds": stats.solver_seconds if stats else 0.0,
@@ -161,67 +159,158 @@ def _alternative_starts(s: Scenario) -> list[tuple[str, InitialPoint]]:
     return out
 
 
-def _run_from(
-    s: Scenario,
-    scheme: str,
-    start: InitialPoint,
-    problem: TrajectoryProblem | None,
-    on_iteration: Callable[[IterationRecord], None] | None,
-    max_iterations: int | None,
-    t_start: float,
-) -> _Run:
-    """Algorithm 1 (or the benchmark scheme) from ``start``; the history's seconds count from ``t_start``."""
-    q, schedule, power = start.trajectories, start.schedule, start.power_w
-    value = true_throughput(s, q, schedule, power)
-    history = [IterationRecord(0, value, time.perf_counter() - t_start, None, 0)]
-    if on_iteration:
-        on_iteration(history[0])
-    notes = list(start.notes)
-    converged = True
-    if problem is not None:
-        converged = False
-        stalled = None
-        change = 0.0
-        retries = 0
-        limit = s.solver.max_iterations if max_iterations is None else max_iterations
-        for it in range(1, limit + 1):
-            previous = value
-            failed_before = problem.stats.failed_solves
+def _race(runs: list[_Descent], limit: int, on_iteration: Callable[[IterationRecord], None] | None = None) -> _Descent:
+    """Advance the starts in rounds of one BCD iteration, dropping the laggards (RACE_MARGIN); the best finished run.
 
-            def objective(traj, schedule=schedule, power=power):
-                return true_throughput(s, traj, schedule, power)
-
-            joint_steps = JOINT_SCA_STEPS if s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS else LARGE_JOINT_SCA_STEPS
-            steps_cap = s.solver.sca_steps if scheme != "joint" else min(s.solver.sca_steps, joint_steps)
-            q, value, taken = problem.improve(q, schedule, power, objective, steps_cap, s.solver.tolerance)
-            if scheme == "joint":
-                update = schedule_and_power(
-                    link_quality(s, q), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s
-                )
-                if update.throughput >= value:
-                    schedule, power, value = update.schedule, update.power_w, update.throughput
-            change = (value - previous) / max(abs(previous), 1e-12)
-            record = IterationRecord(it, value, time.perf_counter() - t_start, change, taken)
-            history.append(record)
-            if on_iteration:
-                on_iteration(record)
-            rejected = taken == 1 and problem.stats.steps and problem.stats.steps[-1][3] in ("worse", "infeasible")
-            if change < s.solver.tolerance and rejected and retries < ONE_STEP_RETRIES:
-                retries += 1  # a one-step iteration whose step was rejected: the trust region shrank, try again
-                continue
-            retries = 0
-            if change < s.solver.tolerance:
-                if taken and problem.stats.failed_solves - failed_before == taken and value == previous:
-                    stalled = it  # no progress because the solver failed, not because the plan converged
-                else:
-                    converged = True
+    The starts of a round run in parallel threads, one per core (Clarabel releases the GIL while it
+    solves; each start has its own trajectory problem, so the result does not depend on the threads).
+    ``on_iteration`` gets every record, each round's in the order of ``runs``.
+    """
+    for run in runs:
+        _report(run, 0, on_iteration)
+    alive = list(runs)
+    workers = min(len(runs), _cores())
+    pool = ThreadPoolExecutor(workers) if workers > 1 else None
+    try:
+        for round_ in range(1, limit + 1):
+            seen = [len(run.history) for run in alive]
+            if pool is not None and len(alive) > 1:
+                list(pool.map(lambda run: run.advance(limit), alive))
+            else:
+                for run in alive:
+                    run.advance(limit)
+            for run, before in zip(alive, seen, strict=True):
+                _report(run, before, on_iteration)
+            alive = _survivors(runs, alive, round_)
+            if not alive:
                 break
-        if stalled is not None:
-            notes.append(f"stopped at BCD iteration {stalled}: every SCA solve of it failed; the last feasible iterate is kept")
-        elif not converged:
-            notes.append(f"stopped after {limit} BCD iterations; the last relative change was {change:.2e} (tolerance {s.solver.tolerance:g})")
-        if scheme == "only-traj":
-            notes.append("only-traj: trajectories optimized; the initial association and P = p_mean kept")
-    else:
-        notes.append("no-opt: the initial trajectories, association and P = p_mean, not optimized")
-    return _Run(q, schedule, power, value, history, notes, converged)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    for run in alive:  # the iteration limit ends a run too
+        run.finish(limit)
+    return max((run for run in runs if run.done), key=lambda run: run.value)
+
+
+def _survivors(runs: list[_Descent], alive: list[_Descent], round_: int) -> list[_Descent]:
+    """The runs of ``alive`` still to advance after round ``round_``: not done, and within the race's margin of the leader."""
+    leader = max(run.value for run in runs if run.done or run in alive)
+    margin = RACE_MARGIN / round_
+    return [run for run in alive if not run.done and (len(alive) == 1 or run.value >= leader - margin * abs(leader))]
+
+
+def _report(run: _Descent, first: int, on_iteration: Callable[[IterationRecord], None] | None) -> None:
+    if on_iteration is not None:
+        for record in run.history[first:]:
+            on_iteration(record)
+
+
+def _cores() -> int:
+    """The CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _merged_stats(parts: list[SolverStats]) -> SolverStats:
+    """The solver figures of several trajectory problems (one per start) as one."""
+    merged = SolverStats()
+    for part in parts:
+        merged.solves += part.solves
+        merged.solver_seconds += part.solver_seconds
+        merged.call_seconds += part.call_seconds
+        merged.setup_seconds += part.setup_seconds
+        merged.statuses.update(part.statuses)
+        merged.call_times += part.call_times
+        merged.solver_times += part.solver_times
+        merged.steps += part.steps
+    return merged
+
+
+class _Descent:
+    """Algorithm 1 (or a benchmark scheme) from one start, one BCD iteration per :meth:`advance`.
+
+    Each descent has its own :class:`TrajectoryProblem` (so the starts can run in parallel) and trust region.  The
+    history's seconds count from ``t_start``.  ``done``: converged, stalled or at the iteration limit
+    (dropped runs of the race are not done and never kept).
+    """
+
+    def __init__(
+        self,
+        s: Scenario,
+        scheme: str,
+        kind: str,
+        start: InitialPoint,
+        problem: TrajectoryProblem | None,
+        t_start: float,
+    ) -> None:
+        self.s, self.scheme, self.kind, self.problem = s, scheme, kind, problem
+        self.t_start = t_start
+        self.q, self.schedule, self.power = start.trajectories, start.schedule, start.power_w
+        self.value = true_throughput(s, self.q, self.schedule, self.power)
+        self.history = [IterationRecord(0, self.value, time.perf_counter() - t_start, None, 0, kind)]
+        self.notes = list(start.notes)
+        self.trust_m = TRUST_INITIAL_M
+        self.iteration = 0
+        self.retries = 0
+        self.change = 0.0
+        self.stalled: int | None = None
+        self.converged = problem is None
+        self.done = problem is None
+        if problem is None:
+            self.notes.append("no-opt: the initial trajectories, association and P = p_mean, not optimized")
+
+    def advance(self, limit: int) -> None:
+        """One BCD iteration: the trajectory block (SCA steps), then for "joint" the schedule-and-power block."""
+        problem, s = self.problem, self.s
+        if self.done or problem is None:
+            return
+        self.iteration += 1
+        previous = self.value
+        failed_before = problem.stats.failed_solves
+        schedule, power = self.schedule, self.power
+
+        def objective(traj: np.ndarray) -> float:
+            return true_throughput(s, traj, schedule, power)
+
+        joint_steps = JOINT_SCA_STEPS if s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS else LARGE_JOINT_SCA_STEPS
+        steps_cap = s.solver.sca_steps if self.scheme != "joint" else min(s.solver.sca_steps, joint_steps)
+        problem.trust_m = self.trust_m
+        self.q, self.value, taken = problem.improve(self.q, schedule, power, objective, steps_cap, s.solver.tolerance)
+        self.trust_m = problem.trust_m
+        if self.scheme == "joint":
+            update = schedule_and_power(link_quality(s, self.q), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
+            if update.throughput >= self.value:
+                self.schedule, self.power, self.value = update.schedule, update.power_w, update.throughput
+        self.change = (self.value - previous) / max(abs(previous), 1e-12)
+        record = IterationRecord(self.iteration, self.value, time.perf_counter() - self.t_start, self.change, taken, self.kind)
+        self.history.append(record)
+        rejected = taken == 1 and problem.stats.steps and problem.stats.steps[-1][3] in ("worse", "infeasible")
+        if self.change < s.solver.tolerance and rejected and self.retries < ONE_STEP_RETRIES:
+            self.retries += 1  # a one-step iteration whose step was rejected: the trust region shrank, try again
+        else:
+            self.retries = 0
+            if self.change < s.solver.tolerance:
+                if taken and problem.stats.failed_solves - failed_before == taken and self.value == previous:
+                    self.stalled = self.iteration  # no progress because the solver failed, not because the plan converged
+                else:
+                    self.converged = True
+                self.finish(limit)
+                return
+        if self.iteration >= limit:
+            self.finish(limit)
+
+    def finish(self, limit: int) -> None:
+        """End the run where it stands, with the note that says why it stopped."""
+        if self.done:
+            return
+        self.done = True
+        if self.stalled is not None:
+            self.notes.append(f"stopped at BCD iteration {self.stalled}: every SCA solve of it failed; the last feasible iterate is kept")
+        elif not self.converged:
+            self.notes.append(
+                f"stopped after {limit} BCD iterations; the last relative change was {self.change:.2e} (tolerance {self.s.solver.tolerance:g})"
+            )
+        if self.scheme == "only-traj":
+            self.notes.append("only-traj: trajectories optimized; the initial association and P = p_mean kept")

@@ -14,42 +14,47 @@ from __future__ import annotations
 
 import numpy as np
 
-_BISECTION_STEPS = 200  # halves the bracket to machine precision for any realistic level
-
 
 def capped_water_filling(gains: np.ndarray, p_peak: float, p_mean: float) -> tuple[np.ndarray, np.ndarray]:
     """Optimal powers ``(K, N)`` W and water levels ``(K,)`` W (``inf`` where the budget does not bind).
 
     ``gains`` is ``(K, N)``: SINR per watt of GT ``k``'s scheduled link in slot ``n``, 0 if unscheduled.
-    The result never exceeds the budget ``N p_mean`` per GT (the level is bracketed from below).
+    The level is exact, not searched: a GT's energy ``E(mu) = sum_n clip(mu - 1/a[n], 0, p_peak)`` is
+    piecewise linear in ``mu`` with breakpoints at ``1/a[n]`` and ``1/a[n] + p_peak``, so the level is
+    interpolated on the segment where ``E`` crosses the budget.  The result never exceeds the budget
+    ``N p_mean`` per GT (it is scaled down by rounding's worth where it would).
     """
     gains = np.asarray(gains, dtype=float)
     n_gts, n_slots = gains.shape
     budget = n_slots * p_mean
     active = gains > 0
-    with np.errstate(divide="ignore"):
-        floor = np.where(active, 1.0 / np.where(active, gains, 1.0), np.inf)  # 1/a, inf where unscheduled
     power = np.zeros_like(gains)
     levels = np.full(n_gts, np.inf)
     fits = active.sum(axis=1) * p_peak <= budget
     power[fits] = np.where(active[fits], p_peak, 0.0)
-    bind = np.nonzero(~fits)[0]
-    if bind.size:
-        fl = floor[bind]
-        finite = np.where(np.isfinite(fl), fl, 0.0)
-        lo = np.zeros(bind.size)
-        hi = finite.max(axis=1) + p_peak  # every active slot at p_peak: energy > budget
-        for _ in range(_BISECTION_STEPS):
-            mid = 0.5 * (lo + hi)
-            energy = np.clip(mid[:, None] - fl, 0.0, p_peak).sum(axis=1)
-            over = energy > budget
-            hi = np.where(over, mid, hi)
-            lo = np.where(over, lo, mid)
-            if np.all(hi - lo <= 1e-15 * np.maximum(hi, 1e-300)):
-                break
-        power[bind] = np.clip(lo[:, None] - fl, 0.0, p_peak)
-        levels[bind] = lo
+    for k in np.nonzero(~fits)[0]:
+        floors = np.sort(1.0 / gains[k, active[k]])  # 1/a of the scheduled slots, W
+        level = _water_level(floors, p_peak, budget)
+        power[k] = np.where(active[k], np.clip(level - 1.0 / np.where(active[k], gains[k], 1.0), 0.0, p_peak), 0.0)
+        spent = power[k].sum()
+        if spent > budget:
+            power[k] *= budget / spent * (1.0 - 1e-12)
+        levels[k] = level
     return power, levels
+
+
+def _water_level(floors: np.ndarray, p_peak: float, budget: float) -> float:
+    """The level ``mu`` (W) with ``sum clip(mu - floors, 0, p_peak) = budget``; ``floors`` sorted, and at full power they overspend."""
+    if budget <= 0.0:
+        return float(floors[0])
+    cumulative = np.concatenate(([0.0], np.cumsum(floors)))
+    breakpoints = np.sort(np.concatenate((floors, floors + p_peak)))
+    below = np.searchsorted(floors, breakpoints, side="left")  # slots with 1/a < mu: filling or full
+    full = np.searchsorted(floors + p_peak, breakpoints, side="right")  # slots with 1/a + p_peak <= mu: full
+    energy = p_peak * full + (below - full) * breakpoints - (cumulative[below] - cumulative[full])
+    b = int(np.argmax(energy >= budget))  # energy at the last breakpoint is the overspending full power
+    e0, e1, m0, m1 = energy[b - 1], energy[b], breakpoints[b - 1], breakpoints[b]
+    return float(m0 + (budget - e0) * (m1 - m0) / (e1 - e0))
 
 
 def potential_power(gains: np.ndarray, levels: np.ndarray, p_peak: float) -> np.ndarray:

@@ -15,19 +15,35 @@ result is never worse than the paper's B-step followed by its P-step.
 
 from __future__ import annotations
 
+import functools
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from mavplan.model import NO_GT, slot_rates, throughput
 from mavplan.optimize.power import capped_water_filling, potential_power
+
+# Up to this many (slot, partial assignment, UAV) entries the per-slot assignment is an exhaustive
+# vectorized search over the partial assignments (2 UAVs and 4 terminals: 21 of them), else SciPy's
+# Hungarian method slot by slot.  Both are exact; the search is about 20x faster on missions/paper.yaml.
+_EXHAUSTIVE_MAX_ENTRIES = 2_000_000
 
 
 def assign_slots(rates: np.ndarray) -> np.ndarray:
     """Per-slot maximum-rate assignment. ``rates`` (N, U, K) bit/s/Hz -> schedule (N, U) GT index or -1."""
     rates = np.asarray(rates, dtype=float)
-    n_slots, n_uavs, _ = rates.shape
+    n_slots, n_uavs, n_gts = rates.shape
+    combos = _partial_assignments(n_uavs, n_gts) if n_uavs * (n_gts + 1) ** n_uavs * n_slots <= _EXHAUSTIVE_MAX_ENTRIES else None
+    if combos is not None:
+        padded = np.concatenate((rates, np.zeros((n_slots, n_uavs, 1))), axis=2)  # GT index -1 -> the zero column
+        best = padded[:, np.arange(n_uavs), combos].sum(axis=2).argmax(axis=1)  # (N,)
+        schedule = combos[best].copy()
+        schedule[np.take_along_axis(rates, np.maximum(schedule, 0)[..., None], axis=2)[..., 0] <= 0] = NO_GT
+        return schedule
+    # the larger fleets only: SciPy's optimize takes 0.3 s to import
+    from scipy.optimize import linear_sum_assignment
+
     schedule = np.full((n_slots, n_uavs), NO_GT, dtype=int)
     for n in range(n_slots):
         r = rates[n]
@@ -37,6 +53,13 @@ def assign_slots(rates: np.ndarray) -> np.ndarray:
         keep = r[rows, cols] > 0
         schedule[n, rows[keep]] = cols[keep]
     return schedule
+
+
+@functools.lru_cache(maxsize=16)
+def _partial_assignments(n_uavs: int, n_gts: int) -> np.ndarray:
+    """Every way for ``n_uavs`` UAVs to hear at most one GT each, no GT twice (C4): ``(M, U)``, -1 for none."""
+    rows = [c for c in itertools.product(range(-1, n_gts), repeat=n_uavs) if len({k for k in c if k >= 0}) == sum(k >= 0 for k in c)]
+    return np.array(rows, dtype=int)
 
 
 def scheduled_gains(quality: np.ndarray, schedule: np.ndarray) -> np.ndarray:

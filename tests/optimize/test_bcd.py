@@ -200,10 +200,11 @@ def test_fixed_wings_keep_the_best_plan_of_the_straight_loiter_and_pursuit_start
 
     solution = run_scheme(fixed_wing, "joint")
     note = next(n for n in solution.notes if n.startswith("starts tried"))
-    values = [float(v) for v in re.findall(r"(?:straight|loiter|pursuit) ([0-9.eE+-]+)", note)]
-    assert len(values) >= 2 and note.startswith("starts tried (bit/Hz): straight")
-    # the note prints 4 significant digits
-    assert solution.throughput_bits_per_hz == pytest.approx(max(values), rel=1e-3)
+    tried = re.findall(r"(straight|loiter\d*|pursuit) ([0-9.eE+-]+)( \(dropped after \d+\))?", note)
+    assert len(tried) >= 3 and note.startswith("starts tried (bit/Hz): straight")
+    finished = [float(value) for _, value, dropped in tried if not dropped]
+    # the note prints 4 significant digits; a dropped start is never the one kept
+    assert solution.throughput_bits_per_hz == pytest.approx(max(finished), rel=1e-3)
     assert check_solution(solution, fixed_wing).feasible
 
 
@@ -218,3 +219,60 @@ def test_a_large_fixed_wing_problem_runs_once_from_the_better_of_the_straight_an
     assert solution.history[0].throughput_bits_per_hz == pytest.approx(max(values), rel=1e-12)
     assert any("loiter start" in note for note in solution.notes) == (values[1] > values[0])
     assert constraint_violations(fixed_wing, solution.trajectories) == []
+
+
+class _ScriptedRun:
+    """A stand-in for one start of the race: its value after each BCD iteration is given."""
+
+    def __init__(self, kind: str, values: list[float]):
+        self.kind, self.values, self.iteration, self.done = kind, values, 0, False
+        self.value = values[0]
+        self.history = [values[0]]
+
+    def advance(self, limit: int) -> None:
+        self.iteration += 1
+        self.value = self.values[min(self.iteration, len(self.values) - 1)]
+        self.history.append(self.value)
+        if self.iteration >= len(self.values) - 1 or self.iteration >= limit:
+            self.done = True
+
+    def finish(self, limit: int) -> None:
+        self.done = True
+
+
+def test_the_race_drops_a_start_far_behind_the_leader_and_keeps_the_best_finisher():
+    from mavplan.optimize.bcd import RACE_MARGIN, _race
+
+    far_behind = _ScriptedRun("straight", [9.0, 33.7, 50.3, 53.0, 99.0])  # would win late: the race gives that up
+    leader = _ScriptedRun("visit1", [51.2, 58.1, 58.14])
+    close = _ScriptedRun("visit2", [33.3, 58.1 * (1 - RACE_MARGIN / 2), 58.2, 58.25])
+    best = _race([far_behind, leader, close], limit=30)
+    assert far_behind.iteration == 1 and not far_behind.done  # dropped after round 1
+    assert leader.done and close.done
+    assert best is close
+
+
+def test_the_race_runs_every_start_to_the_iteration_limit_when_none_falls_behind():
+    from mavplan.optimize.bcd import _race
+
+    runs = [_ScriptedRun("a", [1.0] + [10.0 + i for i in range(50)]), _ScriptedRun("b", [1.0] + [10.0 + i for i in range(50)])]
+    best = _race(runs, limit=4)
+    assert all(run.done and run.iteration == 4 for run in runs)
+    assert best.value == 13.0
+
+
+def test_the_race_reports_every_start_in_order_and_its_threads_do_not_change_the_plan(paper, monkeypatch):
+    from mavplan.optimize import bcd
+
+    plans = {}
+    for cores in (1, 2):
+        monkeypatch.setattr(bcd, "_cores", lambda cores=cores: cores)
+        records = []
+        plans[cores] = (bcd.run_scheme(paper, "joint", on_iteration=records.append), records)
+    (one, seen_one), (two, seen_two) = plans[1], plans[2]
+    assert np.array_equal(one.trajectories, two.trajectories) and np.array_equal(one.schedule, two.schedule)
+    assert one.throughput_bits_per_hz == two.throughput_bits_per_hz
+    assert [(r.start, r.iteration, r.throughput_bits_per_hz) for r in seen_one] == [(r.start, r.iteration, r.throughput_bits_per_hz) for r in seen_two]
+    assert one.solver["solves"] == two.solver["solves"] == sum(r.sca_steps for r in seen_two)
+    starts = {r.start for r in seen_two}
+    assert len(starts) >= 2 and [r.iteration for r in seen_two[: len(starts)]] == [0] * len(starts)
