@@ -156,7 +156,7 @@ def _print_summary(console: Console, result: PlanResult, wall_s: float) -> None:
     table.add_row("BCD iterations", str(max((h.iteration for h in sol.history), default=0)))
     table.add_row("converged", str(sol.converged))
     table.add_row("SCA solves", str(sol.solver.get("solves", "-")))
-    table.add_row("solver seconds / wall", f"{sol.solver.get('seconds', 0.0):.2f} / {wall_s:.2f} s")
+    table.add_row("solver seconds (all starts) / wall", f"{sol.solver.get('seconds', 0.0):.2f} / {wall_s:.2f} s")
     table.add_row("feasible (independent check)", "yes" if report.feasible else "NO")
     table.add_row("output", str(result.out_dir))
     console.print(table)

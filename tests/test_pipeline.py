@@ -78,7 +78,7 @@ def test_plan_ends_with_a_summary_table_and_prints_no_warning(planned):
     text = result.output
     assert f"{solution['throughput_bits_per_hz']:.4f} bit/Hz" in text.split("worst-case throughput")[-1]
     for row in ("recomputed by the checker", "Monte Carlo realized min / mean", "BCD iterations", "converged",
-                "SCA solves", "solver seconds / wall", "feasible (independent check)"):
+                "SCA solves", "solver seconds (all starts) / wall", "feasible (independent check)"):
         assert row in text, row
     assert "Warning" not in text and "Traceback" not in text
 

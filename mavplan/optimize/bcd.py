@@ -77,13 +77,16 @@ def run_scheme(
         start = _better_start(s, start)
     limit = s.solver.max_iterations if max_iterations is None else max_iterations
     runs = [_Descent(s, scheme, "straight", start, problem, t_start)]
-    if scheme == "joint" and problem is not None and not large:
-        alternatives = _alternative_starts(s)
-        kinds = [kind for kind, _ in alternatives]
-        for i, (kind, other) in enumerate(alternatives):
-            label = f"{kind}{kinds[: i + 1].count(kind)}" if kinds.count(kind) > 1 else kind
-            runs.append(_Descent(s, scheme, label, other, TrajectoryProblem(s), t_start))
-    best = _race(runs, limit, on_iteration)
+    with ThreadPoolExecutor(_cores()) as pool:
+        if scheme == "joint" and problem is not None and not large:
+            first_round = pool.submit(runs[0].advance, limit)  # while the other starts are built and scored
+            alternatives = _alternative_starts(s)
+            kinds = [kind for kind, _ in alternatives]
+            for i, (kind, other) in enumerate(alternatives):
+                label = f"{kind}{kinds[: i + 1].count(kind)}" if kinds.count(kind) > 1 else kind
+                runs.append(_Descent(s, scheme, label, other, TrajectoryProblem(s), t_start))
+            first_round.result()
+        best = _race(runs, limit, on_iteration, pool)
     if len(runs) > 1:
         tried = ", ".join(f"{r.kind} {r.value:.4g}" + ("" if r.done else f" (dropped after {r.iteration})") for r in runs)
         best.notes.append(f"starts tried (bit/Hz): {tried}; the best is kept")
@@ -159,34 +162,35 @@ def _alternative_starts(s: Scenario) -> list[tuple[str, InitialPoint]]:
     return out
 
 
-def _race(runs: list[_Descent], limit: int, on_iteration: Callable[[IterationRecord], None] | None = None) -> _Descent:
+def _race(
+    runs: list[_Descent],
+    limit: int,
+    on_iteration: Callable[[IterationRecord], None] | None = None,
+    pool: ThreadPoolExecutor | None = None,
+) -> _Descent:
     """Advance the starts in rounds of one BCD iteration, dropping the laggards (RACE_MARGIN); the best finished run.
 
-    The starts of a round run in parallel threads, one per core (Clarabel releases the GIL while it
-    solves; each start has its own trajectory problem, so the result does not depend on the threads).
-    ``on_iteration`` gets every record, each round's in the order of ``runs``.
+    Round ``r`` brings every run still in the race to iteration ``r`` (one that is there already waits).
+    With a ``pool`` (one thread per core) the starts of a round run in parallel: Clarabel releases
+    the GIL while it solves, and each start has its own trajectory problem, so the result does not
+    depend on the threads.  ``on_iteration`` gets every record, each round's in the order of ``runs``.
     """
     for run in runs:
         _report(run, 0, on_iteration)
     alive = list(runs)
-    workers = min(len(runs), _cores())
-    pool = ThreadPoolExecutor(workers) if workers > 1 else None
-    try:
-        for round_ in range(1, limit + 1):
-            seen = [len(run.history) for run in alive]
-            if pool is not None and len(alive) > 1:
-                list(pool.map(lambda run: run.advance(limit), alive))
-            else:
-                for run in alive:
-                    run.advance(limit)
-            for run, before in zip(alive, seen, strict=True):
-                _report(run, before, on_iteration)
-            alive = _survivors(runs, alive, round_)
-            if not alive:
-                break
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    for round_ in range(1, limit + 1):
+        seen = [len(run.history) for run in alive]
+        behind = [run for run in alive if run.iteration < round_]
+        if pool is not None and len(behind) > 1:
+            list(pool.map(lambda run: run.advance(limit), behind))
+        else:
+            for run in behind:
+                run.advance(limit)
+        for run, before in zip(alive, seen, strict=True):
+            _report(run, before, on_iteration)
+        alive = _survivors(runs, alive, round_)
+        if not alive:
+            break
     for run in alive:  # the iteration limit ends a run too
         run.finish(limit)
     return max((run for run in runs if run.done), key=lambda run: run.value)

@@ -32,14 +32,17 @@ def capped_water_filling(gains: np.ndarray, p_peak: float, p_mean: float) -> tup
     levels = np.full(n_gts, np.inf)
     fits = active.sum(axis=1) * p_peak <= budget
     power[fits] = np.where(active[fits], p_peak, 0.0)
-    for k in np.nonzero(~fits)[0]:
-        floors = np.sort(1.0 / gains[k, active[k]])  # 1/a of the scheduled slots, W
-        level = _water_level(floors, p_peak, budget)
-        power[k] = np.where(active[k], np.clip(level - 1.0 / np.where(active[k], gains[k], 1.0), 0.0, p_peak), 0.0)
-        spent = power[k].sum()
-        if spent > budget:
-            power[k] *= budget / spent * (1.0 - 1e-12)
-        levels[k] = level
+    bind = np.nonzero(~fits)[0]
+    if bind.size:
+        with np.errstate(divide="ignore"):
+            floors = np.where(active[bind], 1.0 / np.where(active[bind], gains[bind], 1.0), np.inf)  # 1/a, W
+        for row, k in enumerate(bind):
+            levels[k] = _water_level(np.sort(floors[row][active[k]]), p_peak, budget)
+        filled = np.clip(levels[bind, None] - floors, 0.0, p_peak)  # 0 where unscheduled (floor inf)
+        spent = filled.sum(axis=1)
+        over = spent > budget
+        filled[over] *= (budget / spent[over] * (1.0 - 1e-12))[:, None]
+        power[bind] = filled
     return power, levels
 
 

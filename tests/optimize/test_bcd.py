@@ -122,7 +122,9 @@ def test_solution_reports_solver_figures_notes_and_the_scenario(plans, paper):
     assert solver["name"] == "CLARABEL"
     assert solver["solves"] >= sum(h.sca_steps for h in solution.history)  # the kept run's, plus the other starts'
     assert any(note.startswith("starts tried") for note in solution.notes)
-    assert 0 < solver["seconds"] < solver["wall_seconds"]
+    from mavplan.optimize.bcd import _cores
+
+    assert 0 < solver["seconds"] < solver["wall_seconds"] * _cores()  # summed over the starts, which run in parallel
     assert solver["statuses"].get("optimal", 0) >= 1
     assert any(note.startswith("initial paths") for note in solution.notes)
     assert solution.scenario_document == paper.document
@@ -274,5 +276,7 @@ def test_the_race_reports_every_start_in_order_and_its_threads_do_not_change_the
     assert one.throughput_bits_per_hz == two.throughput_bits_per_hz
     assert [(r.start, r.iteration, r.throughput_bits_per_hz) for r in seen_one] == [(r.start, r.iteration, r.throughput_bits_per_hz) for r in seen_two]
     assert one.solver["solves"] == two.solver["solves"] == sum(r.sca_steps for r in seen_two)
-    starts = {r.start for r in seen_two}
-    assert len(starts) >= 2 and [r.iteration for r in seen_two[: len(starts)]] == [0] * len(starts)
+    first_seen: dict[str, int] = {}
+    for r in seen_two:
+        first_seen.setdefault(r.start, r.iteration)
+    assert len(first_seen) >= 2 and set(first_seen.values()) == {0}  # each start reported from its iteration 0
