@@ -23,6 +23,7 @@ and the figures (:mod:`mavplan.fly.figures`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -261,9 +262,9 @@ class Flight:
 
     def _record_end(self, v: Vehicle, from_boot_s: float) -> None:
         """Keep recording ``END_RECORD_S`` of the vehicle's time after ``from_boot_s`` before the flight is judged."""
-        deadline = time.monotonic() + 5.0 + END_RECORD_S / max(v.clock.rate, 1e-3)
-        while v.samples[-1].boot_s < from_boot_s + END_RECORD_S and time.monotonic() < deadline and not self.abort.is_set():
-            time.sleep(0.05)
+        timeout_s = 5.0 + END_RECORD_S / max(v.clock.rate, 1e-3)
+        with contextlib.suppress(CommandFailed, _Aborted):  # a short record is judged as it is
+            self._wait(lambda: v.samples[-1].boot_s >= from_boot_s + END_RECORD_S, timeout_s, "the end of the record", v)
 
     def _arm(self, v: Vehicle) -> None:
         v.set_state("arming")
@@ -643,26 +644,35 @@ class Flight:
 
     # ------------------------------------------------------------------ outputs
 
-    def tracks(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """Each started vehicle's reports on the plan's clock (its own seconds since its t0)."""
+    def tracks(self, snapshots: dict[str, list] | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Each started vehicle's reports on the plan's clock (its own seconds since its t0).
+
+        ``snapshots``: each vehicle's samples as already copied (the reader threads keep appending);
+        copied now when not given.
+        """
+        snapshots = snapshots if snapshots is not None else self._snapshots()
         out = {}
         for v in self.vehicles:
-            if v.name not in self.clock.t0_boot or not v.samples:
+            samples = snapshots.get(v.name, [])
+            if v.name not in self.clock.t0_boot or not samples:
                 continue
-            samples = list(v.samples)  # the reader thread may still append
             t = np.array([s.boot_s for s in samples]) - self.clock.t0_boot[v.name]
             out[v.name] = (t, np.array([s.enu for s in samples]))
         return out
 
+    def _snapshots(self) -> dict[str, list]:
+        return {v.name: list(v.samples) for v in self.vehicles}
+
     def summarize(self) -> dict:
         from mavplan.fileio import write_json
 
-        tracks = self.tracks()
+        snapshots = self._snapshots()  # one copy: the evaluation and every column of the track see the same samples
+        tracks = self.tracks(snapshots)
         evaluation = evaluate_fleet(self.fleet, tracks) if tracks else {}
         flown = evaluation.pop("flown", None)
         vehicles = {}
         for v in self.vehicles:
-            samples = list(v.samples)  # one snapshot: every column of the track the same length
+            samples = snapshots[v.name]
             t0 = self.clock.t0_boot.get(v.name)
             vehicles[v.name] = {
                 "state": v.state,
