@@ -204,6 +204,7 @@ def _survivors(runs: list[_Descent], alive: list[_Descent], round_: int) -> list
 
 
 def _report(run: _Descent, first: int, on_iteration: Callable[[IterationRecord], None] | None) -> None:
+    """Hand ``run``'s history records from index ``first`` on to ``on_iteration`` (in the caller's thread)."""
     if on_iteration is not None:
         for record in run.history[first:]:
             on_iteration(record)
