@@ -20,7 +20,7 @@ from mavplan.errors import JobError
 from mavplan.optimize.feasibility import link_quality, true_throughput
 from mavplan.optimize.init import InitialPoint, initial_point, loiter_starts, visit_starts
 from mavplan.optimize.schedule import schedule_and_power
-from mavplan.optimize.trajectory import TRUST_INITIAL_M, SolverStats, TrajectoryProblem
+from mavplan.optimize.trajectory import SolverStats, TrajectoryProblem
 from mavplan.scenario import Scenario
 from mavplan.solution import IterationRecord, Solution
 
@@ -92,7 +92,7 @@ def run_scheme(
         best.notes.append(f"starts tried (bit/Hz): {tried}; the best is kept")
     q, schedule, power = best.q, best.schedule, best.power
     history, notes, converged = best.history, best.notes, best.converged
-    stats = _merged_stats([run.problem.stats for run in runs if run.problem is not None]) if problem is not None else None
+    stats = SolverStats.combined([run.problem.stats for run in runs if run.problem is not None]) if problem is not None else None
     if stats is not None and stats.failed_solves:
         statuses = ", ".join(f"{k} x{n}" for k, n in sorted(stats.statuses.items()))
         notes.append(f"{stats.failed_solves} of {stats.solves} SCA solves failed ({statuses}); each kept the previous feasible iterate")
@@ -218,25 +218,11 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def _merged_stats(parts: list[SolverStats]) -> SolverStats:
-    """The solver figures of several trajectory problems (one per start) as one."""
-    merged = SolverStats()
-    for part in parts:
-        merged.solves += part.solves
-        merged.solver_seconds += part.solver_seconds
-        merged.call_seconds += part.call_seconds
-        merged.setup_seconds += part.setup_seconds
-        merged.statuses.update(part.statuses)
-        merged.call_times += part.call_times
-        merged.solver_times += part.solver_times
-        merged.steps += part.steps
-    return merged
-
-
 class _Descent:
     """Algorithm 1 (or a benchmark scheme) from one start, one BCD iteration per :meth:`advance`.
 
-    Each descent has its own :class:`TrajectoryProblem` (so the starts can run in parallel) and trust region.  The
+    Each descent has its own :class:`TrajectoryProblem`, and with it its own trust region, so the starts can run
+    in parallel.  The
     history's seconds count from ``t_start``.  ``done``: converged, stalled or at the iteration limit
     (dropped runs of the race are not done and never kept).
     """
@@ -256,7 +242,6 @@ class _Descent:
         self.value = true_throughput(s, self.q, self.schedule, self.power)
         self.history = [IterationRecord(0, self.value, time.perf_counter() - t_start, None, 0, kind)]
         self.notes = list(start.notes)
-        self.trust_m = TRUST_INITIAL_M
         self.iteration = 0
         self.retries = 0
         self.change = 0.0
@@ -281,9 +266,7 @@ class _Descent:
 
         joint_steps = JOINT_SCA_STEPS if s.n_uavs * s.n_slots <= MULTISTART_MAX_LINKS else LARGE_JOINT_SCA_STEPS
         steps_cap = s.solver.sca_steps if self.scheme != "joint" else min(s.solver.sca_steps, joint_steps)
-        problem.trust_m = self.trust_m
         self.q, self.value, taken = problem.improve(self.q, schedule, power, objective, steps_cap, s.solver.tolerance)
-        self.trust_m = problem.trust_m
         if self.scheme == "joint":
             update = schedule_and_power(link_quality(s, self.q), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
             if update.throughput >= self.value:

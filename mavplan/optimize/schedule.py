@@ -59,7 +59,9 @@ def assign_slots(rates: np.ndarray) -> np.ndarray:
 def _partial_assignments(n_uavs: int, n_gts: int) -> np.ndarray:
     """Every way for ``n_uavs`` UAVs to hear at most one GT each, no GT twice (C4): ``(M, U)``, -1 for none."""
     rows = [c for c in itertools.product(range(-1, n_gts), repeat=n_uavs) if len({k for k in c if k >= 0}) == sum(k >= 0 for k in c)]
-    return np.array(rows, dtype=int)
+    combos = np.array(rows, dtype=int)
+    combos.setflags(write=False)  # shared by every call through the cache
+    return combos
 
 
 def scheduled_gains(quality: np.ndarray, schedule: np.ndarray) -> np.ndarray:

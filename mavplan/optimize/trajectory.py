@@ -53,7 +53,7 @@ import time
 import warnings
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -126,6 +126,22 @@ class SolverStats:
     def failed_solves(self) -> int:
         """Solves that returned no usable candidate (status neither optimal nor optimal_inaccurate)."""
         return sum(n for status, n in self.statuses.items() if status not in (OPTIMAL, OPTIMAL_INACCURATE))
+
+    @classmethod
+    def combined(cls, parts: list[SolverStats]) -> SolverStats:
+        """The figures of several problems (one per start of the optimizer's race) as one: counts and seconds
+        summed, statuses counted together, the per-solve and per-step lists joined in ``parts``' order."""
+        out = cls()
+        for part in parts:
+            for f in fields(cls):
+                mine, theirs = getattr(out, f.name), getattr(part, f.name)
+                if isinstance(mine, Counter):
+                    mine.update(theirs)
+                elif isinstance(mine, list):
+                    mine.extend(theirs)
+                else:
+                    setattr(out, f.name, mine + theirs)
+        return out
 
 
 @dataclass
