@@ -16,7 +16,9 @@ Tables:
 2. the paper's benchmark schemes on ``missions/paper.yaml`` against MODEL.md's
    reference figures;
 3. scaling: generated lanes (``scaling_scenario``) over N in {150, 300, 600,
-   1200} and U in {2, 4, 8}, at most ``--table-iterations`` BCD iterations.
+   1200} and U in {2, 4, 8}, at most ``--table-iterations`` BCD iterations;
+4. terminals: the same lanes at N = 600, U = 4 with 2, 4, 8 and 16 GTs per
+   lane (K = 8 to 64).
 
 Every case runs in a fresh child process (spawn), so its wall time includes
 building the CVXPY problems but not importing cvxpy, and its peak memory
@@ -98,8 +100,9 @@ def run_case(kind, arg, scheme, options=None) -> dict:
     return result
 
 
-def scaling_scenario(n_slots: int, n_uavs: int):
-    """U parallel west-east lanes 300 m apart, 2 GTs per lane, 2 jammers, 0.5 s slots, paper's radio and limits."""
+def scaling_scenario(n_slots: int, n_uavs: int, gts_per_lane: int = 2):
+    """U parallel west-east lanes 300 m apart, ``gts_per_lane`` GTs along each lane (alternately 80 m north and
+    south of it), 2 jammers, 0.5 s slots, paper's radio and limits."""
     from mavplan.scenario import parse_scenario
 
     slot = 0.5
@@ -107,12 +110,13 @@ def scaling_scenario(n_slots: int, n_uavs: int):
     length = 20.0 * horizon  # 20 m/s straight-line speed
     lanes = [300.0 * (i - (n_uavs - 1) / 2) for i in range(n_uavs)]
     gts = []
-    for i, y in enumerate(lanes):
-        gts.append({"name": f"gt{2 * i + 1}", "position": [length / 3, y + 80.0, 0.0]})
-        gts.append({"name": f"gt{2 * i + 2}", "position": [2 * length / 3, y - 80.0, 0.0]})
+    for y in lanes:
+        for j in range(gts_per_lane):
+            side = 80.0 if j % 2 == 0 else -80.0
+            gts.append({"name": f"gt{len(gts) + 1}", "position": [length * (j + 1) / (gts_per_lane + 1), y + side, 0.0]})
     doc = {
         "version": 1,
-        "name": f"scale-N{n_slots}-U{n_uavs}",
+        "name": f"scale-N{n_slots}-U{n_uavs}-K{n_uavs * gts_per_lane}",
         "time": {"horizon": horizon, "slot": slot},
         "limits": {"v_max": 60.0, "v_min": 0.0, "h_min": 100.0, "h_max": 200.0, "d_min": 10.0, "turn_max_deg": 45.0, "climb_max_deg": 45.0},
         "radio": {"p_mean": 0.2, "p_peak": 0.5, "noise_dbm_per_hz": -169.0, "beta0_db": -30.0},
@@ -153,6 +157,7 @@ def main() -> None:
     parser.add_argument("--skip-missions", action="store_true")
     parser.add_argument("--skip-paper-schemes", action="store_true")
     parser.add_argument("--skip-scaling", action="store_true")
+    parser.add_argument("--skip-terminals", action="store_true", help="skip the table over the number of ground terminals")
     parser.add_argument("--only", nargs="*", help="scenario names of missions/ to run (default: all)")
     parser.add_argument("--table-iterations", type=int, default=2, help="BCD iteration cap for the scaling table")
     args = parser.parse_args()
@@ -206,6 +211,18 @@ def main() -> None:
                     f"{_flag(r['feasible']):>4s}",
                     flush=True,
                 )
+        print(_load())
+    if not args.skip_terminals:
+        print(f"\nterminals (generated lanes, N = 600, U = 4, K = 4 x GTs per lane, at most {args.table_iterations} BCD iterations)")
+        print(f"{'K':>4s} {'solves':>6s} {'wall s':>7s} {'CPU s':>7s} {'CPU/solve':>9s} {'peak MiB':>8s} {'bit/Hz':>17s} feas")
+        for per_lane in (2, 4, 8, 16):
+            r = run_case("gen", (600, 4, per_lane), "joint", {"max_iterations": args.table_iterations})
+            per = r["cpu"] / max(r["solves"], 1)
+            print(
+                f"{4 * per_lane:4d} {r['solves']:6d} {r['wall']:7.2f} {r['cpu']:7.2f} {per:9.3f} {r['peak_mib']:8.0f} "
+                f"{r['initial']:8.1f}->{r['throughput']:8.1f} {_flag(r['feasible']):>4s}",
+                flush=True,
+            )
         print(_load())
 
 
