@@ -332,7 +332,7 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
               help="Where the tlogs, flight.json and figures go (default: DIR/flight).")
 @click.option("--tune-guidance", "l1_period_s", type=click.FloatRange(min=5.0, max=30.0), default=None, metavar="SECONDS",
               help="ArduPlane only: set NAVL1_PERIOD to SECONDS on every vehicle for this flight (a shorter L1 period "
-                   "follows the plan's turns closer; 11 is what the SITL bench measured) and restore each vehicle's own value after.")
+                   "follows the plan's turns closer; the preflight advises 9, the SITL bench's best) and restore each vehicle's own value after.")
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
