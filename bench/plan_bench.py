@@ -199,27 +199,28 @@ def main() -> None:
         print(f"(importing cvxpy + mavplan in a fresh process: {r['import_s']:.2f} s, not in wall)")
     if not args.skip_scaling:
         print(f"\nscaling (generated lanes, joint, at most {args.table_iterations} BCD iterations)")
-        print(f"{'N':>5s} {'U':>2s} {'U*N':>6s} {'solves':>6s} {'wall s':>7s} {'CPU s':>7s} {'CPU/solve':>9s} "
-              f"{'CPU/(solve*UN) us':>17s} {'peak MiB':>8s} {'bit/Hz':>17s} feas")
+        # above 2000 UAV-slots a solve is one UAV's (mavplan.optimize.blocks): CPU per iteration is the figure to compare
+        print(f"{'N':>5s} {'U':>2s} {'U*N':>6s} {'iters':>5s} {'solves':>6s} {'wall s':>7s} {'CPU s':>7s} {'CPU/iter':>8s} "
+              f"{'CPU/(iter*UN) us':>16s} {'peak MiB':>8s} {'bit/Hz':>17s} feas")
         for n_uavs in (2, 4, 8):
             for n_slots in (150, 300, 600, 1200):
                 r = run_case("gen", (n_slots, n_uavs), "joint", {"max_iterations": args.table_iterations})
-                per = r["cpu"] / max(r["solves"], 1)
+                per = r["cpu"] / max(r["iterations"], 1)
                 print(
-                    f"{n_slots:5d} {n_uavs:2d} {r['links']:6d} {r['solves']:6d} {r['wall']:7.2f} {r['cpu']:7.2f} {per:9.3f} "
-                    f"{1e6 * per / r['links']:17.1f} {r['peak_mib']:8.0f} {r['initial']:8.1f}->{r['throughput']:8.1f} "
+                    f"{n_slots:5d} {n_uavs:2d} {r['links']:6d} {r['iterations']:5d} {r['solves']:6d} {r['wall']:7.2f} {r['cpu']:7.2f} "
+                    f"{per:8.3f} {1e6 * per / r['links']:16.1f} {r['peak_mib']:8.0f} {r['initial']:8.1f}->{r['throughput']:8.1f} "
                     f"{_flag(r['feasible']):>4s}",
                     flush=True,
                 )
         print(_load())
     if not args.skip_terminals:
         print(f"\nterminals (generated lanes, N = 600, U = 4, K = 4 x GTs per lane, at most {args.table_iterations} BCD iterations)")
-        print(f"{'K':>4s} {'solves':>6s} {'wall s':>7s} {'CPU s':>7s} {'CPU/solve':>9s} {'peak MiB':>8s} {'bit/Hz':>17s} feas")
+        print(f"{'K':>4s} {'iters':>5s} {'solves':>6s} {'wall s':>7s} {'CPU s':>7s} {'CPU/iter':>8s} {'peak MiB':>8s} {'bit/Hz':>17s} feas")
         for per_lane in (2, 4, 8, 16):
             r = run_case("gen", (600, 4, per_lane), "joint", {"max_iterations": args.table_iterations})
-            per = r["cpu"] / max(r["solves"], 1)
+            per = r["cpu"] / max(r["iterations"], 1)
             print(
-                f"{4 * per_lane:4d} {r['solves']:6d} {r['wall']:7.2f} {r['cpu']:7.2f} {per:9.3f} {r['peak_mib']:8.0f} "
+                f"{4 * per_lane:4d} {r['iterations']:5d} {r['solves']:6d} {r['wall']:7.2f} {r['cpu']:7.2f} {per:8.3f} {r['peak_mib']:8.0f} "
                 f"{r['initial']:8.1f}->{r['throughput']:8.1f} {_flag(r['feasible']):>4s}",
                 flush=True,
             )

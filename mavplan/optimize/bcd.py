@@ -17,6 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from mavplan.errors import JobError
+from mavplan.optimize.blocks import BlockTrajectory, uav_blocks
 from mavplan.optimize.feasibility import link_quality, true_throughput
 from mavplan.optimize.init import InitialPoint, initial_point, loiter_starts, visit_starts
 from mavplan.optimize.schedule import schedule_and_power
@@ -71,13 +72,16 @@ def run_scheme(
     """Plan ``s`` with ``scheme`` ("joint": Algorithm 1; "only-traj": trajectory only; "no-opt": the initial point)."""
     t_start = time.perf_counter()
     start = initial_point(s)
-    problem = TrajectoryProblem(s) if scheme != "no-opt" else None  # the straight start's; each start has its own
     large = s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS
     if scheme == "joint" and large and s.limits.v_min > 0:
         start = _better_start(s, start)
     limit = s.solver.max_iterations if max_iterations is None else max_iterations
-    runs = [_Descent(s, scheme, "straight", start, problem, t_start)]
     with ThreadPoolExecutor(_cores()) as pool:
+        problem: TrajectoryProblem | BlockTrajectory | None = None  # the straight start's; each start has its own
+        if scheme != "no-opt":
+            blocks = uav_blocks(s) if large else []
+            problem = BlockTrajectory(s, blocks, pool) if len(blocks) > 1 else TrajectoryProblem(s)
+        runs = [_Descent(s, scheme, "straight", start, problem, t_start)]
         if scheme == "joint" and problem is not None and not large:
             first_round = pool.submit(runs[0].advance, limit)  # while the other starts are built and scored
             alternatives = _alternative_starts(s)
@@ -87,6 +91,9 @@ def run_scheme(
                 runs.append(_Descent(s, scheme, label, other, TrajectoryProblem(s), t_start))
             first_round.result()
         best = _race(runs, limit, on_iteration, pool)
+    if isinstance(problem, BlockTrajectory):
+        best.notes.append(f"trajectory step per UAV ({len(problem.blocks)} blocks), solved {min(_cores(), len(problem.blocks))} "
+                          "at a time with the separation between UAVs kept exact")
     if len(runs) > 1:
         tried = ", ".join(f"{r.kind} {r.value:.4g}" + ("" if r.done else f" (dropped after {r.iteration})") for r in runs)
         best.notes.append(f"starts tried (bit/Hz): {tried}; the best is kept")
@@ -233,7 +240,7 @@ class _Descent:
         scheme: str,
         kind: str,
         start: InitialPoint,
-        problem: TrajectoryProblem | None,
+        problem: TrajectoryProblem | BlockTrajectory | None,
         t_start: float,
     ) -> None:
         self.s, self.scheme, self.kind, self.problem = s, scheme, kind, problem
@@ -258,7 +265,6 @@ class _Descent:
             return
         self.iteration += 1
         previous = self.value
-        failed_before = problem.stats.failed_solves
         schedule, power = self.schedule, self.power
 
         def objective(traj: np.ndarray) -> float:
@@ -274,13 +280,12 @@ class _Descent:
         self.change = (self.value - previous) / max(abs(previous), 1e-12)
         record = IterationRecord(self.iteration, self.value, time.perf_counter() - self.t_start, self.change, taken, self.kind)
         self.history.append(record)
-        rejected = taken == 1 and problem.stats.steps and problem.stats.steps[-1][3] in ("worse", "infeasible")
-        if self.change < s.solver.tolerance and rejected and self.retries < ONE_STEP_RETRIES:
+        if self.change < s.solver.tolerance and problem.last_call_rejected() and self.retries < ONE_STEP_RETRIES:
             self.retries += 1  # a one-step iteration whose step was rejected: the trust region shrank, try again
         else:
             self.retries = 0
             if self.change < s.solver.tolerance:
-                if taken and problem.stats.failed_solves - failed_before == taken and self.value == previous:
+                if problem.last_call_failed() and self.value == previous:
                     self.stalled = self.iteration  # no progress because the solver failed, not because the plan converged
                 else:
                     self.converged = True

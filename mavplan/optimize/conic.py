@@ -306,6 +306,9 @@ def assemble(
         for end in (0, 1):
             rel = sub(point(iu * N1 + k + end), point(iv * N1 + k + end))
             blocks.nonneg(_dot(rel, coef["sep"]).shift(-dmin))
+    ext = st.external
+    if ext is not None and len(ext.waypoints):  # C8 halves against UAVs of other blocks: e.q >= b
+        blocks.nonneg(_dot(point(ext.waypoints), ext.directions).shift(-ext.bounds))
 
     # C6 turning: a = h[step n], b = h[step n-1]
     if turn_mode is not None:

@@ -171,6 +171,19 @@ def _selector(n_rows: int, n_cols: int, cols: np.ndarray) -> sp.csr_matrix:
 
 
 @dataclass(frozen=True)
+class ExternalSeparation:
+    """Separation rows against UAVs outside this problem (:mod:`mavplan.optimize.blocks`): ``e.q >= b``.
+
+    ``waypoints`` are this problem's waypoint indices ``u (N+1) + n`` (interior ones only), ``directions``
+    (S, 3) unit vectors, ``bounds`` (S,) in solver units (``SCALE_M``).
+    """
+
+    waypoints: np.ndarray
+    directions: np.ndarray
+    bounds: np.ndarray
+
+
+@dataclass(frozen=True)
 class _Structure:
     """Which surrogate rows the subproblem holds (all of them on the compile-once DPP path).
 
@@ -195,6 +208,7 @@ class _Structure:
     c10_jam: np.ndarray  # (E10,) jammer of each C10 row
     sep_rows: np.ndarray  # (S,) rows of the pair-segment list kept for C8
     cone_pairs: np.ndarray | None = None  # turning pairs with the cone fallback rows (None: all, as parameters)
+    external: ExternalSeparation | None = None  # C8 halves against UAVs of other blocks (direct backend only)
 
 
 _NOT_PARAMETERS = {"young"}  # coefficient keys without a CVXPY parameter
@@ -263,7 +277,8 @@ class _ExactRate:
 class TrajectoryProblem:
     """The parametrised SCA subproblem of one scenario: :meth:`set_point`, :meth:`solve`, :meth:`improve`."""
 
-    def __init__(self, s: Scenario, backend: str = "clarabel"):
+    def __init__(self, s: Scenario, backend: str = "clarabel", exact_rate: bool | None = None):
+        """``exact_rate``: the exact rate surrogate (None: up to ``EXACT_RATE_MAX_LINKS`` links; direct backend only)."""
         if backend not in BACKENDS:
             raise ValueError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
         t0 = time.perf_counter()
@@ -274,6 +289,8 @@ class TrajectoryProblem:
         self.U, self.N = U, N
         M = U * N
         self.trust_m = TRUST_INITIAL_M
+        self.external: ExternalSeparation | None = None  # set by mavplan.optimize.blocks before improve()
+        self._last_call = (0, "", 0)  # the last improve(): (solves, last step's outcome, failed solves)
         self.rate_jammers = np.nonzero(s.jammer_powers > 0)[0]
         if len(self.rate_jammers):
             self.i_ref = float((s.jammer_powers[self.rate_jammers] * s.radio.beta0 / SCALE_M**2).sum())
@@ -291,7 +308,7 @@ class TrajectoryProblem:
         self._program: conic.ConicProgram | None = None
         if backend == "clarabel":
             self.use_dpp = False
-            self.exact_rate = M <= EXACT_RATE_MAX_LINKS
+            self.exact_rate = M <= EXACT_RATE_MAX_LINKS if exact_rate is None else exact_rate
             self.stats.setup_seconds += time.perf_counter() - t0
             return
         every = np.arange(M)
@@ -633,7 +650,9 @@ class TrajectoryProblem:
             a_op, b_op = h[step_rows[:, 1:].ravel()], h[step_rows[:, :-1].ravel()]
             young = sg.turn_linearization(a_op, b_op, s.limits.turn_max_deg).young
             cone_pairs = np.nonzero(~young)[0]
-        structure = _Structure(links, empty, empty, np.zeros(len(links)), c10_link, c10_jam, sep_rows, cone_pairs)
+        if self.external is not None and self.backend != "clarabel":
+            raise NotImplementedError("external separation rows (per-UAV blocks) are assembled by the direct backend only")
+        structure = _Structure(links, empty, empty, np.zeros(len(links)), c10_link, c10_jam, sep_rows, cone_pairs, self.external)
         return structure, large
 
     # ------------------------------------------------------------------ parameters
@@ -851,6 +870,7 @@ class TrajectoryProblem:
         """
         q = np.asarray(trajectories, dtype=float)
         value = objective(q)
+        solves_before, failed_before = self.stats.solves, self.stats.failed_solves
         taken = 0
         for _ in range(max_steps):
             self.set_point(q, schedule, power_w)
@@ -880,4 +900,17 @@ class TrajectoryProblem:
             if self.trust_m < TRUST_MIN_M:
                 self.trust_m = TRUST_MIN_M
                 break
+        last = self.stats.steps[-1][3] if self.stats.steps else ""
+        self._last_call = (self.stats.solves - solves_before, last, self.stats.failed_solves - failed_before)
         return q, value, taken
+
+    def last_call_rejected(self) -> bool:
+        """The last :meth:`improve` made one SCA step, and the true objective or constraints refused it."""
+        solves, outcome, _ = self._last_call
+        return solves == 1 and outcome in ("worse", "infeasible")
+
+    def last_call_failed(self) -> bool:
+        """Every solve of the last :meth:`improve` failed (no usable candidate)."""
+        solves, _, failed = self._last_call
+        return solves > 0 and failed == solves
+

@@ -505,6 +505,12 @@ class Autopilot:
             dt_total -= dt
             self._sim += dt
             self._fly(dt)
+            if dt_total > 1e-9:  # catching up after a stall: each stream still reports at its own rate
+                self._send_streams(wall_now - dt_total / self.clock.speedup, send_mission_current)
+        self._send_streams(wall_now, send_mission_current)
+
+    def _send_streams(self, wall_now: float, send_mission_current: Callable[[], None]) -> None:
+        """Send every stream due at the sim time of wall time ``wall_now``."""
         sim = self.clock.at(wall_now)
         for name, st in self.streams.items():
             if st.interval is None or sim < st.due:
