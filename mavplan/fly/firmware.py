@@ -112,6 +112,11 @@ class Autopilot(ABC):
     def judge_parameters(self, values: dict[str, float], mission, vehicle_settings) -> ParameterVerdict:
         """Compare the parameters with what ``mission`` (a BuiltMission) commands; problems stop the flight."""
 
+    def rebuild_options(self, values: dict[str, float], mission) -> dict[str, float]:
+        """Mission-builder options that make ``mission`` match the vehicle's parameters ``values``, where it
+        was built for other values the builder can follow (empty: fly it as built)."""
+        return {}
+
     def booting(self, status_text: str) -> bool:
         """True when a refusal text means "not ready yet" (retry), not "refused" (stop)."""
         return False

@@ -46,6 +46,7 @@ from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
 from mavplan.fly.wind import WindReading, WindWatch, wind_margin
 from mavplan.link.client import Link, MissionClient, MissionError
 from mavplan.link.connection import mavlink
+from mavplan.mission.builder import BuiltMission, build_vehicle_plans
 
 #: Ground speeds the clock keeper may ask for, as fractions of the plan's v_min / v_max: room to catch
 #: up (the airspeed stays inside the vehicle's and the scenario's airspeed limits in any case).
@@ -172,15 +173,23 @@ class Flight:
         for url, link in self.links.items():
             record_sent(link, {v.sysid: self.tlogs[v.name] for v in self.vehicles if v.plan.link and v.plan.link.url == url})
 
+    def _rebuilt(self, v: Vehicle, options: dict[str, Any]) -> BuiltMission:
+        """``v``'s mission built again from the plan with mission-builder ``options`` (the vehicle's parameters)."""
+        fleet = self.fleet
+        return build_vehicle_plans(fleet.solution, fleet.scenario, None, **options)[v.plan.index]
+
     def run_preflight(self) -> None:
         self.phase = "preflight"
         vs = self.fleet.scenario.vehicle  # type: ignore[attr-defined]
 
         def one(v: Vehicle) -> None:
+            def rebuild(options: dict[str, float]) -> BuiltMission:
+                return self._rebuilt(v, options)
+
             try:
                 self.preflight[v.name] = run_preflight(v, self.clients[v.name], v.plan.mission, vs,
                                                        home_tolerance_m=self.opt.home_tolerance_m,
-                                                       boot_wait_s=self.opt.boot_wait_s)
+                                                       boot_wait_s=self.opt.boot_wait_s, rebuild=rebuild)
             except Exception as exc:  # a vehicle's failure is reported, never a traceback
                 self.preflight[v.name] = PreflightResult(v.name, problems=[f"{type(exc).__name__}: {exc}"])
 

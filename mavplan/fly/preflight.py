@@ -21,6 +21,7 @@ with exit 1 before any vehicle is armed):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +30,7 @@ from mavplan.fly.firmware import Limits
 from mavplan.fly.vehicle import Vehicle
 from mavplan.link.client import MissionClient, MissionError, Timing
 from mavplan.link.connection import mavlink
+from mavplan.mission.builder import BuiltMission
 from mavplan.mission.items import MissionType
 
 
@@ -62,8 +64,14 @@ def looks_booting(error: str, system_status: int | None, boot_s: float | None) -
 
 
 def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_settings, *, home_tolerance_m: float,
-                  gps_wait_s: float = 60.0, boot_wait_s: float = 60.0, boot_retry_s: float = 3.0) -> PreflightResult:
-    """Run the checks of the module docstring on ``vehicle``; never raises for a vehicle's failure."""
+                  gps_wait_s: float = 60.0, boot_wait_s: float = 60.0, boot_retry_s: float = 3.0,
+                  rebuild: Callable[[dict[str, float]], BuiltMission] | None = None) -> PreflightResult:
+    """Run the checks of the module docstring on ``vehicle``; never raises for a vehicle's failure.
+
+    ``rebuild(options)`` builds this UAV's mission again with mission-builder options: where the
+    vehicle's parameters ask for it (:meth:`~mavplan.fly.firmware.Autopilot.rebuild_options`, PX4's
+    NAV_ACC_RAD) the rebuilt mission replaces ``vehicle.plan.mission`` before it is judged and uploaded.
+    """
     res = PreflightResult(vehicle.name)
     t = vehicle.telemetry
     ap = vehicle.autopilot
@@ -95,7 +103,14 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
         )
         return res
 
-    verdict = ap.judge_parameters(vehicle.read_parameters(ap.parameter_names()), mission, vehicle_settings)
+    values = vehicle.read_parameters(ap.parameter_names())
+    options = ap.rebuild_options(values, mission) if rebuild is not None else {}
+    if options and rebuild is not None:
+        mission = rebuild(options)
+        vehicle.plan.mission = mission
+        said = ", ".join(f"{key} {value:g}" for key, value in options.items())
+        res.notes.append(f"mission rebuilt for the vehicle's parameters ({said}), then judged and uploaded")
+    verdict = ap.judge_parameters(values, mission, vehicle_settings)
     res.parameters, res.limits = verdict.values, verdict.limits
     res.notes += verdict.notes
     if verdict.problems:

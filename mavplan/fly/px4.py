@@ -44,7 +44,12 @@ import struct
 from mavplan.fly.firmware import Autopilot, Command, Limits, ParameterVerdict
 from mavplan.link.connection import mavlink
 from mavplan.mission.items import Firmware
-from mavplan.mission.preflight import PX4_PARAMETERS, px4_mission_problems, switch_distance_of
+from mavplan.mission.preflight import (
+    PX4_PARAMETERS,
+    SWITCH_DISTANCE_TOLERANCE_M,
+    px4_mission_problems,
+    switch_distance_of,
+)
 
 #: PX4 main modes (px4_custom_mode.h, PX4_CUSTOM_MAIN_MODE_*).
 MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
@@ -141,6 +146,14 @@ class Px4(Autopilot):
             roll_limit_deg=decoded.get("FW_R_LIM"),
         )
         return verdict
+
+    def rebuild_options(self, values: dict[str, float], mission) -> dict[str, float]:
+        """PX4 switches waypoints at NAV_ACC_RAD whatever the item says: a mission built for another switch
+        distance is rebuilt for the vehicle's (its speed commands then trigger that far early)."""
+        acc, built_for = values.get("NAV_ACC_RAD"), switch_distance_of(mission)
+        if acc is None or built_for is None or abs(float(acc) - built_for) <= SWITCH_DISTANCE_TOLERANCE_M:
+            return {}
+        return {"switch_distance_m": float(acc)}
 
     def booting(self, status_text: str) -> bool:
         text = status_text.lower()

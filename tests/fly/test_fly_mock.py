@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -198,3 +199,40 @@ def test_tune_guidance_sets_the_l1_period_for_the_flight_and_restores_the_users_
             sent.append(("arm", None))
     first_arm = sent.index(("arm", None))
     assert ("set", 11.0) in sent[:first_arm] and sent[-1] == ("set", 15.0), sent
+
+
+@pytest.fixture(scope="module")
+def px4_sitl_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("px4_sitl")
+    root = Path(__file__).resolve().parents[2]
+    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(root / "missions/px4_sitl.yaml"), "-o", str(out),
+                    "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
+    return out
+
+
+def _waypoint_acceptance(items) -> set[float]:
+    return {round(float(it.param2), 3) for it in items if it.command == mavlink.MAV_CMD_NAV_WAYPOINT}
+
+
+def test_a_px4_with_another_nav_acc_rad_gets_its_mission_rebuilt_for_it(px4_sitl_dir, tmp_path):
+    """PX4 switches waypoints at NAV_ACC_RAD whatever the item says, so fly builds that UAV's mission for the vehicle's value."""
+    fleet_plan = load_fleet_plan(px4_sitl_dir)
+    assert [_waypoint_acceptance(u.mission.plan.mission) for u in fleet_plan.uavs] == [{40.0}, {40.0}]  # built for 40 m
+    cfgs = [MockVehicleConfig(sysid=u.link.sysid, firmware="px4", fly=True, speedup=4.0, home=u.mission.plan.home_lat_lon_alt,
+                              params={"NAV_ACC_RAD": 60.0} if i == 0 else {})
+            for i, u in enumerate(fleet_plan.uavs)]
+    with MockFleet(cfgs) as fleet:
+        for u, url in zip(fleet_plan.uavs, fleet.urls):
+            u.link = type(u.link)(url, u.link.sysid, u.link.compid)  # type: ignore[union-attr, misc]
+        flight = Flight(fleet_plan, FlyOptions(out_dir=tmp_path / "f", live=False, figures=False))
+        try:
+            flight.connect()
+            flight.run_preflight()
+        finally:
+            flight._close()
+        uploaded = [v.items() for v in fleet.vehicles]  # what each vehicle stores
+    assert all(r.ok for r in flight.preflight.values()), {n: r.problems for n, r in flight.preflight.items()}
+    assert any("mission rebuilt" in note and "switch_distance_m 60" in note for note in flight.preflight["uav1"].notes)
+    assert not any("mission rebuilt" in note for note in flight.preflight["uav2"].notes)
+    assert _waypoint_acceptance(fleet_plan.uavs[0].mission.plan.mission) == {60.0}  # what the flight then flies
+    assert _waypoint_acceptance(uploaded[0]) == {60.0} and _waypoint_acceptance(uploaded[1]) == {40.0}

@@ -88,3 +88,12 @@ def test_judge_parameters_refuses_a_vehicle_slower_than_the_plan():
     verdict = Px4().judge_parameters(dict(SIH_READ, FW_AIRSPD_MAX=14.0), mission, scenario.vehicle)
     assert verdict.limits is None
     assert any(p.startswith("FW_AIRSPD_MAX = 14, the mission needs airspeed 15.0 m/s") for p in verdict.problems), verdict.problems
+
+
+def test_a_mission_built_for_another_switch_distance_is_rebuilt_for_the_vehicles_nav_acc_rad():
+    scenario, mission = _px4_mission()  # built for 40 m
+    assert Px4().rebuild_options(SIH_READ, mission) == {}
+    assert Px4().rebuild_options(SIH_READ | {"NAV_ACC_RAD": 40.6}, mission) == {}  # within the 1 m tolerance
+    assert Px4().rebuild_options(SIH_READ | {"NAV_ACC_RAD": 60.0}, mission) == {"switch_distance_m": 60.0}
+    assert Px4().judge_parameters(SIH_READ | {"NAV_ACC_RAD": 60.0}, mission, scenario.vehicle).problems  # as built: refused
+    assert autopilot_for(Firmware.ARDUPILOT).rebuild_options({"WP_RADIUS": 90.0}, mission) == {}
