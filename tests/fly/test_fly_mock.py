@@ -153,20 +153,26 @@ def test_preflight_refuses_a_vehicle_whose_airspeed_range_the_mission_exceeds(pl
     assert armed == [False, False]
 
 
+def _preflight_only(fleet_plan, fleet, tmp_path) -> Flight:
+    """Connect ``fleet_plan``'s UAVs to the mock ``fleet`` and run the preflight alone (nothing armed)."""
+    for u, url in zip(fleet_plan.uavs, fleet.urls):
+        u.link = type(u.link)(url, u.link.sysid, u.link.compid)  # type: ignore[union-attr, misc]
+    flight = Flight(fleet_plan, FlyOptions(out_dir=tmp_path / "f", live=False, figures=False))
+    try:
+        flight.connect()
+        flight.run_preflight()
+    finally:
+        flight._close()
+    return flight
+
+
 def test_upload_to_a_booting_vehicle_is_retried_until_it_takes(plane_sitl_dir, tmp_path):
     fleet_plan = load_fleet_plan(plane_sitl_dir)
     cfgs = [MockVehicleConfig(sysid=i, fly=True, speedup=4.0,
                               reject=Rejection(mavlink.MAV_MISSION_NO_SPACE, times=2) if i == 1 else None)
             for i in (1, 2)]
     with MockFleet(cfgs) as fleet:
-        for u, url in zip(fleet_plan.uavs, fleet.urls):
-            u.link = type(u.link)(url, u.link.sysid, u.link.compid)  # type: ignore[union-attr, misc]
-        flight = Flight(fleet_plan, FlyOptions(out_dir=tmp_path / "f", live=False, figures=False))
-        try:
-            flight.connect()
-            flight.run_preflight()
-        finally:
-            flight._close()
+        flight = _preflight_only(fleet_plan, fleet, tmp_path)
     # (a refused MISSION_COUNT may be answered twice within one upload: the client re-sends it)
     assert flight.preflight["uav1"].upload_attempts >= 2
     assert any("still booting" in e.text for e in flight.vehicles[0].events)
@@ -222,14 +228,7 @@ def test_a_px4_with_another_nav_acc_rad_gets_its_mission_rebuilt_for_it(px4_sitl
                               params={"NAV_ACC_RAD": 60.0} if i == 0 else {})
             for i, u in enumerate(fleet_plan.uavs)]
     with MockFleet(cfgs) as fleet:
-        for u, url in zip(fleet_plan.uavs, fleet.urls):
-            u.link = type(u.link)(url, u.link.sysid, u.link.compid)  # type: ignore[union-attr, misc]
-        flight = Flight(fleet_plan, FlyOptions(out_dir=tmp_path / "f", live=False, figures=False))
-        try:
-            flight.connect()
-            flight.run_preflight()
-        finally:
-            flight._close()
+        flight = _preflight_only(fleet_plan, fleet, tmp_path)
         uploaded = [v.items() for v in fleet.vehicles]  # what each vehicle stores
     assert all(r.ok for r in flight.preflight.values()), {n: r.problems for n, r in flight.preflight.items()}
     assert any("mission rebuilt" in note and "switch_distance_m 60" in note for note in flight.preflight["uav1"].notes)
