@@ -39,6 +39,7 @@ import numpy as np
 from mavplan.optimize import surrogates as sg
 from mavplan.optimize.feasibility import constraint_violations, true_throughput
 from mavplan.optimize.trajectory import (
+    _INWARD_M,  # the full problem's inward margin (m): each half of a C8 row takes half of it
     EXACT_RATE_MAX_LINKS,
     LARGE_TRUST_MAX_M,
     SCALE_M,
@@ -48,9 +49,6 @@ from mavplan.optimize.trajectory import (
     TrajectoryProblem,
 )
 from mavplan.scenario import Scenario
-
-#: Half the inward margin of the full problem's C8 row goes to each half (metres).
-_INWARD_M = 5e-5
 
 
 def uav_blocks(s: Scenario) -> list[np.ndarray]:
