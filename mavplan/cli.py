@@ -326,6 +326,24 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
               help="Seconds a vehicle may stay silent before the flight is aborted.")
 @click.option("--heartbeat-timeout", "heartbeat_timeout_s", type=click.FloatRange(min=0.5), default=60.0, show_default=True,
               help="Seconds to wait for each vehicle's first heartbeat.")
+@click.option("--boot-wait", "boot_wait_s", type=click.FloatRange(min=1.0), default=60.0, show_default=True,
+              help="Wall seconds to wait for each vehicle's GPS fix and home, and for a booting vehicle's mission storage.")
+@click.option("--arm-timeout", "arm_timeout_s", type=click.FloatRange(min=1.0), default=180.0, show_default=True,
+              help="Vehicle seconds to wait for arming to be accepted (refusals retried and shown).")
+@click.option("--launch-timeout", "launch_timeout_s", type=click.FloatRange(min=1.0), default=900.0, show_default=True,
+              help="Vehicle seconds a vehicle waits for its launch turn (the one before it holding or clear of its home).")
+@click.option("--takeoff-timeout", "takeoff_timeout_s", type=click.FloatRange(min=1.0), default=240.0, show_default=True,
+              help="Vehicle seconds from AUTO until the mission's hold item is current.")
+@click.option("--hold-timeout", "hold_timeout_s", type=click.FloatRange(min=1.0), default=300.0, show_default=True,
+              help="Vehicle seconds from the hold item until the vehicle is holding (on its circle and settled).")
+@click.option("--start-timeout", "start_timeout_s", type=click.FloatRange(min=1.0), default=600.0, show_default=True,
+              help="Vehicle seconds from every vehicle holding until a synchronized start is chosen.")
+@click.option("--end-timeout", "end_timeout_s", type=click.FloatRange(min=1.0), default=60.0, show_default=True,
+              help="Vehicle seconds from the plan's end T until each vehicle has passed its last timed item.")
+@click.option("--home-alt-warn", "home_alt_warn_m", type=click.FloatRange(min=0.0), default=10.0, show_default=True,
+              help="The preflight notes a vehicle whose home altitude is more than this (m) from the plan's.")
+@click.option("--home-alt-max", "home_alt_max_m", type=click.FloatRange(min=0.0), default=100.0, show_default=True,
+              help="The preflight refuses a vehicle whose home altitude is more than this (m) from the plan's.")
 @click.option("--sim-wind", "sim_wind", metavar="SPEED,FROM_DEG,TURB", default=None,
               help="Simulators only: set SIM_WIND_SPD/DIR/TURB on each vehicle before take-off (m/s, deg, m/s).")
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
@@ -336,12 +354,16 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
-                heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
+                heartbeat_timeout_s, boot_wait_s, arm_timeout_s, launch_timeout_s, takeoff_timeout_s, hold_timeout_s,
+                start_timeout_s, end_timeout_s, home_alt_warn_m, home_alt_max_m,
+                sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
     Preflight, launch, synchronized start from the holds, clock keeping by
-    airspeed, separation and link watch.  Exit 0 flown, 1 aborted or failed
-    (each vehicle's state printed), 2 bad input.
+    airspeed, separation and link watch.  Every wait is bounded and said (a
+    line when it starts and every 10 s); on a time-out every vehicle gets the
+    --on-abort action.  Exit 0 flown, 1 aborted or failed (each vehicle's
+    state printed), 2 bad input.
     """
     _interrupt_on_sigint_and_sigterm()
     from mavplan.errors import Problem
@@ -371,8 +393,11 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
     ensure_writable_dir(out, option="--out")
     options = FlyOptions(out_dir=out, on_abort=on_abort, signing_key=key, clock_keeping=not no_clock_keeping,
                          home_tolerance_m=home_tolerance_m, link_timeout_s=link_timeout_s,
-                         heartbeat_timeout_s=heartbeat_timeout_s, live=not no_live, figures=not no_figures, wind=wind,
-                         l1_period_s=l1_period_s)
+                         heartbeat_timeout_s=heartbeat_timeout_s, boot_wait_s=boot_wait_s, arm_timeout_s=arm_timeout_s,
+                         launch_timeout_s=launch_timeout_s, takeoff_timeout_s=takeoff_timeout_s,
+                         hold_timeout_s=hold_timeout_s, start_timeout_s=start_timeout_s, end_timeout_s=end_timeout_s,
+                         home_alt_warn_m=home_alt_warn_m, home_alt_max_m=home_alt_max_m,
+                         live=not no_live, figures=not no_figures, wind=wind, l1_period_s=l1_period_s)
     flight = Flight(fleet, options, console=_console())
     result = flight.fly()
     ev = result.summary.get("evaluation", {})

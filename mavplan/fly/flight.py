@@ -43,6 +43,7 @@ from mavplan.fly.record import TlogWriter, record_sent
 from mavplan.fly.safety import ACTIONS, Alarm, link_alarm, separation_alarm
 from mavplan.fly.sync import Candidate, HoldTracker, StartChoice, angle_of, choose_start
 from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
+from mavplan.fly.waits import Wait, WaitAborted, WaitBoard, Waiting, WaitTimeout
 from mavplan.fly.wind import WindReading, WindWatch, wind_margin
 from mavplan.link.client import Link, MissionClient, MissionError
 from mavplan.link.connection import mavlink
@@ -66,11 +67,18 @@ AIRBORNE = {"to hold", "holding", "waiting release", "lead-in", "timed", "done"}
 END_RECORD_S = 5.0
 #: States in which the wind is judged against the plan's margin (at the plan's height, before and during the timed part).
 WIND_JUDGED = {"holding", "waiting release", "lead-in", "timed"}
+#: Vehicle seconds a release may come after the instant the start chose for it before the wait gives up.
+RELEASE_SLACK_S = 30.0
 
 
 @dataclass
 class FlyOptions:
-    """Options of ``mavplan fly`` (times in wall seconds unless named *_boot)."""
+    """Options of ``mavplan fly`` (times in wall seconds unless named *_boot or said to be vehicle seconds).
+
+    The waits' bounds (mavplan.fly.waits; defaults in docs/cli.md): ``heartbeat_timeout_s`` and
+    ``boot_wait_s`` in wall seconds (before a vehicle's clock is known), the others in the vehicle's
+    own seconds (a SITL at speed-up S gets them S times faster in wall time).
+    """
 
     out_dir: Path
     on_abort: str = "loiter"
@@ -80,7 +88,14 @@ class FlyOptions:
     link_timeout_s: float = 5.0
     heartbeat_timeout_s: float = 60.0
     boot_wait_s: float = 60.0
-    arm_timeout_s: float = 180.0
+    arm_timeout_s: float = 180.0  # vehicle s: arming accepted (refusals retried and shown)
+    launch_timeout_s: float = 900.0  # vehicle s: this vehicle's launch turn (the one before it holds or is clear)
+    takeoff_timeout_s: float = 240.0  # vehicle s: from AUTO until the mission's hold item is current
+    hold_timeout_s: float = 300.0  # vehicle s: from the hold item until holding (on the circle and settled)
+    start_timeout_s: float = 600.0  # vehicle s: from every vehicle holding until a start is chosen (the hook: _start_wait)
+    end_timeout_s: float = 60.0  # vehicle s: from T until the last timed item is passed
+    home_alt_warn_m: float = 10.0  # the preflight notes a home altitude this far (m) from the plan's
+    home_alt_max_m: float = 100.0  # and refuses one farther
     separation_horizon_s: float = 5.0
     hold_settle_boot_s: float = 25.0
     live: bool = True
@@ -133,6 +148,8 @@ class Flight:
         self.events: list[dict] = []
         self._threads: list[threading.Thread] = []
         self._order: list[Vehicle] = []
+        self.board = WaitBoard(self.say, self.states_text, abort=self.abort)
+        self._start_waiting: Waiting | None = None
 
     # ------------------------------------------------------------------ helpers
 
@@ -143,6 +160,14 @@ class Flight:
 
     def _vehicle(self, name: str) -> Vehicle:
         return next(v for v in self.vehicles if v.name == name)
+
+    def states_text(self) -> str:
+        """Every vehicle's state, mode, arming and item, in one line (what a time-out names)."""
+        return "; ".join(v.describe() for v in self.vehicles)
+
+    def _vehicle_wait(self, v: Vehicle, what: str, bound_s: float, option: str | None, sees) -> Wait:
+        """A wait of ``v`` bounded in its own seconds (wall seconds x its measured speed-up)."""
+        return Wait(f"{v.name} {what}", bound_s, "vehicle", sees=sees, option=option, rate=lambda: v.clock.rate)
 
     # ------------------------------------------------------------------ connect + preflight
 
@@ -159,10 +184,7 @@ class Flight:
             assert u.link is not None
             link = self.links[u.link.url]
             client = MissionClient(link, target_system=u.link.sysid, target_component=u.link.compid)
-            try:
-                info = client.wait_heartbeat(self.opt.heartbeat_timeout_s)
-            except MissionError as exc:
-                raise JobError(f"{u.name}: {exc}") from None
+            info = self._heartbeat(u.name, u.link.url, client)
             tlog = TlogWriter(self.opt.out_dir / f"{u.name}.tlog")
             self.tlogs[u.name] = tlog
             v = Vehicle(u, link, autopilot_for(u.mission.firmware), self.fleet.origin, sysid=info.system_id, compid=info.component_id, tlog=tlog)
@@ -172,6 +194,27 @@ class Flight:
             self.say(f"{u.name}: {info.autopilot_name} system {info.system_id} on {u.link.url}")
         for url, link in self.links.items():
             record_sent(link, {v.sysid: self.tlogs[v.name] for v in self.vehicles if v.plan.link and v.plan.link.url == url})
+
+    def _heartbeat(self, name: str, url: str, client: MissionClient):
+        """The first heartbeat of UAV ``name`` (a wait of ``--heartbeat-timeout`` wall seconds); JobError without."""
+        got: dict[str, Any] = {"seen": "no heartbeat yet"}
+        slice_s = 1.0
+
+        def heard() -> bool:
+            try:
+                got["info"] = client.wait_heartbeat(slice_s)
+                return True
+            except MissionError as exc:
+                got["seen"] = str(exc).replace(f" within {slice_s:g} s", "")
+                return False
+
+        wait = Wait(f"{name}'s heartbeat on {url}", self.opt.heartbeat_timeout_s, "wall",
+                    sees=lambda: got["seen"], option="--heartbeat-timeout")
+        try:
+            self.board.wait(wait, heard, poll_s=0.0)
+        except WaitTimeout as exc:
+            raise JobError(f"{name}: {exc}") from None
+        return got["info"]
 
     def _rebuilt(self, v: Vehicle, options: dict[str, Any]) -> BuiltMission:
         """``v``'s mission built again from the plan with mission-builder ``options`` (the vehicle's parameters)."""
@@ -189,7 +232,10 @@ class Flight:
             try:
                 self.preflight[v.name] = run_preflight(v, self.clients[v.name], v.plan.mission, vs,
                                                        home_tolerance_m=self.opt.home_tolerance_m,
-                                                       boot_wait_s=self.opt.boot_wait_s, rebuild=rebuild)
+                                                       gps_wait_s=self.opt.boot_wait_s, boot_wait_s=self.opt.boot_wait_s,
+                                                       rebuild=rebuild, board=self.board,
+                                                       home_alt_warn_m=self.opt.home_alt_warn_m,
+                                                       home_alt_max_m=self.opt.home_alt_max_m)
             except Exception as exc:  # a vehicle's failure is reported, never a traceback
                 self.preflight[v.name] = PreflightResult(v.name, problems=[f"{type(exc).__name__}: {exc}"])
 
@@ -210,7 +256,8 @@ class Flight:
                 self.limits[v.name] = res.limits
                 self.winds[v.name] = self._wind_watch(res.limits)
                 v.set_state("preflight ok")
-                self.say(f"{v.name}: preflight ok (home {res.home_offset_m:.1f} m from the plan's, "
+                self.say(f"{v.name}: preflight ok (home {res.home_offset_m:.1f} m from the plan's, altitude "
+                         f"{res.home_alt_offset_m:+.1f} m; heights judged {v.height_frame}; "
                          f"upload verified after {res.upload_attempts} attempt(s))")
             else:
                 v.set_state("preflight failed")
@@ -260,39 +307,49 @@ class Flight:
 
     # ------------------------------------------------------------------ per-vehicle pilot
 
-    def _wait(self, predicate, timeout_s: float, what: str, v: Vehicle) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not predicate():
-            if self.abort.is_set():
-                raise _Aborted()
-            if time.monotonic() > deadline:
-                raise CommandFailed(f"{v.name}: {what} not reached within {timeout_s:g} s")
-            time.sleep(0.05)
+    def _wait(self, wait: Wait, done) -> None:
+        """Wait on the board (a line at the start and every 10 s; WaitTimeout past the bound)."""
+        try:
+            self.board.wait(wait, done)
+        except WaitAborted:
+            raise _Aborted() from None
 
     def _record_end(self, v: Vehicle, from_boot_s: float) -> None:
         """Keep recording ``END_RECORD_S`` of the vehicle's time after ``from_boot_s`` before the flight is judged."""
-        timeout_s = 5.0 + END_RECORD_S / max(v.clock.rate, 1e-3)
-        with contextlib.suppress(CommandFailed, _Aborted):  # a short record is judged as it is
-            self._wait(lambda: v.samples[-1].boot_s >= from_boot_s + END_RECORD_S, timeout_s, "the end of the record", v)
+        wait = self._vehicle_wait(v, "recording the end", END_RECORD_S + 5.0, None,
+                                  lambda: f"{v.samples[-1].boot_s - from_boot_s:.1f} of {END_RECORD_S:g} s recorded")
+        wait.announce = False  # a few seconds
+        with contextlib.suppress(WaitTimeout, _Aborted):  # a short record is judged as it is
+            self._wait(wait, lambda: v.samples[-1].boot_s >= from_boot_s + END_RECORD_S)
 
     def _arm(self, v: Vehicle) -> None:
         v.set_state("arming")
-        deadline = time.monotonic() + self.opt.arm_timeout_s
-        shown = ""
-        while not v.telemetry.armed:
-            if self.abort.is_set():
-                raise _Aborted()
-            if time.monotonic() > deadline:
-                raise CommandFailed(f"{v.name}: arming refused for {self.opt.arm_timeout_s:g} s: {shown or 'no reason given'}")
-            result = v.command(v.autopilot.arm(), timeout_s=2.0, retries=1)
-            if result == mavlink.MAV_RESULT_ACCEPTED:
-                self._wait(lambda: v.telemetry.armed, 5.0, "armed heartbeat", v)
-                break
-            texts = [t for t in list(v.status_texts) if "arm" in t.lower()]
-            if texts and texts[-1] != shown:
-                shown = texts[-1]
-                self.say(f"{v.name}: arming refused: {shown} (retrying)")
-            time.sleep(1.0)
+        seen: dict[str, Any] = {"shown": "", "tries": 0}
+
+        def sees() -> str:
+            refused = f", refused: {seen['shown']}" if seen["shown"] else (", refused without a reason" if seen["tries"] else "")
+            return f"{'armed' if v.telemetry.armed else 'disarmed'} in {v.telemetry.mode}{refused} ({seen['tries']} tries)"
+
+        waiting = self.board.open(self._vehicle_wait(v, "armed", self.opt.arm_timeout_s, "--arm-timeout", sees))
+        try:
+            while not v.telemetry.armed:
+                waiting.tick()
+                seen["tries"] += 1
+                result = v.command(v.autopilot.arm(), timeout_s=2.0, retries=1)
+                if result == mavlink.MAV_RESULT_ACCEPTED:
+                    echo = self._vehicle_wait(v, "armed in its heartbeat", 5.0 * max(v.clock.rate, 1.0), None, sees)
+                    echo.announce = False  # 5 wall seconds
+                    self._wait(echo, lambda: v.telemetry.armed)
+                    break
+                texts = [t for t in list(v.status_texts) if "arm" in t.lower()]
+                if texts and texts[-1] != seen["shown"]:
+                    seen["shown"] = texts[-1]
+                    self.say(f"{v.name}: arming refused: {seen['shown']} (retrying)")
+                time.sleep(1.0)
+        except WaitAborted:
+            raise _Aborted() from None
+        finally:
+            waiting.close()
         self.say(f"{v.name}: armed")
 
     def _mode(self, v: Vehicle, mode: str, attempts: int = 5) -> None:
@@ -308,9 +365,9 @@ class Flight:
     def _pilot(self, v: Vehicle) -> None:
         try:
             self._fly(v)
-        except _Aborted:
+        except (_Aborted, WaitAborted):
             pass
-        except (CommandFailed, MissionError) as exc:
+        except (CommandFailed, MissionError, WaitTimeout) as exc:
             self.errors[v.name] = str(exc)
             self.trigger(Alarm(str(exc), (v.name,)))
         except Exception as exc:  # pragma: no cover - reported, and the fleet is made safe
@@ -320,7 +377,8 @@ class Flight:
     def _fly(self, v: Vehicle) -> None:
         m = v.plan.mission
         rel = m.release
-        self._wait(lambda: self.launch_go[v.name].is_set(), self.opt.max_wall_s, "launch turn", v)
+        self._wait(self._vehicle_wait(v, "launch turn", self.opt.launch_timeout_s, "--launch-timeout",
+                                      lambda: self._launch_sees(v)), self.launch_go[v.name].is_set)
         if self.opt.wind is not None:
             spd, frm, turb = self.opt.wind
             for name, value in (("SIM_WIND_SPD", spd), ("SIM_WIND_DIR", frm), ("SIM_WIND_TURB", turb)):
@@ -336,7 +394,15 @@ class Flight:
         self._mode(v, "AUTO")
         v.set_state("takeoff")
         self.say(f"{v.name}: AUTO, taking off")
-        self._wait(lambda: (v.telemetry.seq or 0) >= rel.hold_seq, self.opt.max_wall_s, "hold item", v)
+        def climb_sees() -> str:
+            t = v.telemetry
+            height = f"{t.enu[2]:.0f} m" if t.enu is not None else "no position"
+            return (f"item {t.seq} of hold item {rel.hold_seq}, {t.mode}, height {height} "
+                    f"(hold {float(rel.hold_centre_enu[2]):.0f} m)")
+
+        self._wait(self._vehicle_wait(v, "past its take-off to the hold item", self.opt.takeoff_timeout_s,
+                                      "--takeoff-timeout", climb_sees),
+                   lambda: (v.telemetry.seq or 0) >= rel.hold_seq)
         v.set_state("to hold")
         tracker = HoldTracker(rel.hold_centre_enu)
         self.trackers[v.name] = tracker
@@ -345,9 +411,23 @@ class Flight:
         n_seen = len(v.samples)
         settled_since: float | None = None
         alt = float(rel.hold_centre_enu[2])
+
+        def hold_sees() -> str:
+            s = v.samples[-1] if v.samples else None
+            if s is None:
+                return "no position"
+            r = float(np.linalg.norm((s.enu - rel.hold_centre_enu)[:2]))
+            on = 0.0 if settled_since is None else s.boot_s - settled_since
+            return (f"r {r:.0f} m (hold {rel.hold_radius_m:.0f} m, +-{0.35 * rel.hold_radius_m:.0f}), height "
+                    f"{s.enu[2]:.0f} m (hold {alt:.0f} m, +-10, {v.height_frame}), "
+                    f"on the circle {on:.0f} of {self.opt.hold_settle_boot_s:g} s")
+
+        waiting = self.board.open(self._vehicle_wait(v, "holding", self.opt.hold_timeout_s, "--hold-timeout", hold_sees))
         while True:
-            if self.abort.is_set():
-                raise _Aborted()
+            try:
+                waiting.tick()
+            except WaitAborted:
+                raise _Aborted() from None
             if len(v.samples) == n_seen:
                 time.sleep(0.02)
                 continue
@@ -365,6 +445,7 @@ class Flight:
             n_seen = len(v.samples)
             if settled_since is not None and v.samples[-1].boot_s - settled_since >= self.opt.hold_settle_boot_s:
                 break
+        waiting.close()
         v.set_state("holding")
         self.say(f"{v.name}: holding (radius {tracker.radius:.0f} m, {2 * math.pi / abs(tracker.omega):.1f} s per circle, "
                  f"ground/air speed ratio {ratio.value:.3f})")
@@ -381,7 +462,10 @@ class Flight:
         # send the release a little early: the command's trip and the firmware's reaction (vehicle seconds)
         # (released before the tangent point it only keeps turning a little longer; after it, it must turn back)
         latency_boot = 1.0 + 0.15 * v.clock.rate
-        self._wait(lambda: v.now_boot_s() >= release_at - latency_boot, self.opt.max_wall_s, "release time", v)
+        bound = max(0.0, release_at - v.now_boot_s()) + RELEASE_SLACK_S
+        self._wait(self._vehicle_wait(v, "release", bound, None,
+                                      lambda: f"release in {release_at - latency_boot - v.now_boot_s():.1f} s (vehicle time)"),
+                   lambda: v.now_boot_s() >= release_at - latency_boot)
         client = self.clients[v.name]
         n_before = len(v.samples)
         client.set_current(rel.release_seq)
@@ -405,15 +489,23 @@ class Flight:
         self.keepers[v.name] = keeper
         t0 = self.clock.t0_boot[v.name]
         last_timed = m.timed_seqs[-1]
-        self._wait(lambda: len(v.samples) > n_before, 10.0, "a position after the release", v)
+        first = Wait(f"{v.name} position after the release", 10.0, "wall", option=None,
+                     sees=lambda: f"silent for {v.silent_for_s():.1f} s", announce=False)
+        self._wait(first, lambda: len(v.samples) > n_before)
         s0 = v.samples[-1]
         keeper.set_lead_in(s0.boot_s - t0, keeper.remaining_lead_in_m(s0.enu, past_a=False))
         n_seen = len(v.samples)
         handed_over = False
         T = v.plan.horizon_s
+        end: Waiting | None = None  # open from T on: the last timed item is passed within --end-timeout
         while True:
             if self.abort.is_set():
                 raise _Aborted()
+            if end is not None:
+                try:
+                    end.tick()
+                except WaitAborted:
+                    raise _Aborted() from None
             if len(v.samples) == n_seen:
                 time.sleep(0.02)
                 continue
@@ -441,7 +533,13 @@ class Flight:
                 if not handed_over:  # missions alone: back to the mission's speed of the first block
                     v.change_airspeed(float(m.speed.commands[0].airspeed_m_s))
                     handed_over = True
-            if t >= T and ((s.seq or 0) > last_timed or t >= T + 30.0):
+            if t >= T and end is None:
+                end = self.board.open(self._vehicle_wait(
+                    v, f"past its last timed item {last_timed}", self.opt.end_timeout_s, "--end-timeout",
+                    lambda t_end=t0 + T: f"item {v.telemetry.seq}, {v.now_boot_s() - t_end:.0f} s after T"))
+            if t >= T and (s.seq or 0) > last_timed:
+                assert end is not None
+                end.close()
                 if self.opt.clock_keeping:
                     end_speed = [it.param2 for it in m.plan.mission if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED][-1]
                     v.change_airspeed(float(end_speed))
@@ -537,6 +635,59 @@ class Flight:
                     go.set()
             return
 
+    def _launch_sees(self, v: Vehicle) -> str:
+        """What ``v``'s launch turn waits on: the vehicle before it in the launch order."""
+        i = next((k for k, o in enumerate(self._order) if o is v), 0)
+        if i == 0:
+            return "first in the launch order"
+        prev = self._order[i - 1]
+        enu = prev.telemetry.enu
+        d = "no position" if enu is None else f"{float(np.linalg.norm((enu - v.plan.home_enu)[:2])):.0f} m"
+        return (f"{prev.name} before it is {prev.state}, {d} from this home "
+                f"(clear when holding or at {LAUNCH_CLEAR_D_MIN * self.fleet.d_min:.0f} m)")
+
+    def _start_wait(self) -> Wait:
+        """The wait for a synchronized start, opened once every vehicle holds.
+
+        The hook for the start's bound: ``--start-timeout`` vehicle seconds of the fastest vehicle
+        clock (the start search itself is mavplan.fly.sync's); what it sees is :meth:`_start_sees`.
+        """
+        fastest = max(self.vehicles, key=lambda v: v.clock.rate)
+        return Wait("a synchronized start", self.opt.start_timeout_s, "vehicle", sees=self._start_sees,
+                    option="--start-timeout", rate=lambda: fastest.clock.rate)
+
+    def _start_sees(self) -> str:
+        """Each holding vehicle's circle and its next release pass, in its own seconds."""
+        parts = []
+        for v in self.vehicles:
+            tr = self.trackers.get(v.name)
+            if tr is None or v.state != "holding" or tr.omega == 0:
+                parts.append(f"{v.name} {v.state}")
+                continue
+            rel = v.plan.mission.release
+            passes = tr.passes(angle_of(rel.release_point_enu, rel.hold_centre_enu), 1)
+            nxt = f", next release pass in {passes[0] - v.now_boot_s():.1f} s" if passes else ""
+            parts.append(f"{v.name} holding at r {tr.radius:.0f} m, {2 * math.pi / abs(tr.omega):.1f} s per circle{nxt}")
+        return "; ".join(parts) + "; no start feasible for every UAV yet"
+
+    def _watch_start(self) -> None:
+        """Keep the start wait: open once all hold, ticked until the start is chosen (time-out: an alarm)."""
+        if self.start_set.is_set():
+            if self._start_waiting is not None:
+                self._start_waiting.close()
+                self._start_waiting = None
+            return
+        if self._start_waiting is None:
+            if not self.vehicles or not all(v.state == "holding" for v in self.vehicles):
+                return
+            self._start_waiting = self.board.open(self._start_wait())
+        try:
+            self._start_waiting.tick()
+        except WaitTimeout as exc:
+            self.trigger(Alarm(str(exc), tuple(v.name for v in self.vehicles)))
+        except WaitAborted:
+            pass
+
     def _try_start(self) -> None:
         if self.start_set.is_set() or not all(v.state == "holding" for v in self.vehicles):
             return
@@ -587,6 +738,8 @@ class Flight:
         self.say("launch order: " + ", ".join(v.name for v in self._order))
         for v in self.vehicles:
             self.launch_go[v.name] = threading.Event()
+        self.launch_go[self._order[0].name].set()  # the first launches at once
+        for v in self.vehicles:
             th = threading.Thread(target=self._pilot, args=(v,), name=f"pilot {v.name}", daemon=True)
             self._threads.append(th)
             th.start()
@@ -607,6 +760,7 @@ class Flight:
                     self._safety()
                     self._watch_wind()
                     self._try_start()
+                    self._watch_start()
                     if all(v.state == "done" for v in self.vehicles):
                         self.phase = "done"
                         break

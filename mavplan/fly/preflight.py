@@ -7,7 +7,11 @@ with exit 1 before any vehicle is armed):
 2. GPS: a 3-D fix (GPS_RAW_INT fix_type >= 3) within ``gps_wait_s``;
 3. home: HOME_POSITION within ``home_tolerance_m`` (horizontal) of the plan's
    home, since every mission item's relative altitude and the hold are laid
-   out around it;
+   out around it; its altitude's offset from the plan's home altitude is
+   reported (``home_alt_offset_m``, + above), noted beyond ``home_alt_warn_m``
+   and refused beyond ``home_alt_max_m`` (a relative-altitude mission flies
+   its heights above the vehicle's home, and the flight judges them there:
+   mavplan.fly.vehicle);
 4. parameters: the adapter reads those that decide whether the mission is
    flyable and judges them against what the mission commands
    (:meth:`~mavplan.fly.firmware.Autopilot.judge_parameters`);
@@ -16,6 +20,9 @@ with exit 1 before any vehicle is armed):
    (ArduPlane SITL answers MAV_MISSION_NO_SPACE for its first seconds, before
    its storage is up) is retried every ``boot_retry_s`` for up to
    ``boot_wait_s`` wall seconds; any other failure is final.
+
+Both waits (GPS and home, a booting vehicle's storage) run on a
+:class:`~mavplan.fly.waits.WaitBoard`: said when they start and every 10 s.
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ import numpy as np
 
 from mavplan.fly.firmware import Limits
 from mavplan.fly.vehicle import Vehicle
+from mavplan.fly.waits import Wait, WaitBoard, Waiting, WaitTimeout
 from mavplan.link.client import MissionClient, MissionError, Timing
 from mavplan.link.connection import mavlink
 from mavplan.mission.builder import BuiltMission
@@ -44,6 +52,7 @@ class PreflightResult:
     parameters: dict[str, float] = field(default_factory=dict)
     limits: Limits | None = None
     home_offset_m: float | None = None
+    home_alt_offset_m: float | None = None  # the vehicle's home altitude minus the plan's (m)
     upload_attempts: int = 0
 
     @property
@@ -65,7 +74,9 @@ def looks_booting(error: str, system_status: int | None, boot_s: float | None) -
 
 def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_settings, *, home_tolerance_m: float,
                   gps_wait_s: float = 60.0, boot_wait_s: float = 60.0, boot_retry_s: float = 3.0,
-                  rebuild: Callable[[dict[str, float]], BuiltMission] | None = None) -> PreflightResult:
+                  rebuild: Callable[[dict[str, float]], BuiltMission] | None = None,
+                  board: WaitBoard | None = None, home_alt_warn_m: float = 10.0,
+                  home_alt_max_m: float = 100.0) -> PreflightResult:
     """Run the checks of the module docstring on ``vehicle``; never raises for a vehicle's failure.
 
     ``rebuild(options)`` builds this UAV's mission again with mission-builder options: where the
@@ -73,6 +84,20 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
     NAV_ACC_RAD) the rebuilt mission replaces ``vehicle.plan.mission`` before it is judged and uploaded.
     """
     res = PreflightResult(vehicle.name)
+    try:
+        _checks(res, vehicle, client, mission, vehicle_settings, home_tolerance_m=home_tolerance_m,
+                gps_wait_s=gps_wait_s, boot_wait_s=boot_wait_s, boot_retry_s=boot_retry_s, rebuild=rebuild,
+                board=board if board is not None else WaitBoard(lambda text: vehicle.log("wait", text)),
+                home_alt_warn_m=home_alt_warn_m, home_alt_max_m=home_alt_max_m)
+    except WaitTimeout as exc:
+        res.problems.append(str(exc))
+    return res
+
+
+def _checks(res: PreflightResult, vehicle: Vehicle, client: MissionClient, mission, vehicle_settings, *,
+            home_tolerance_m: float, gps_wait_s: float, boot_wait_s: float, boot_retry_s: float,
+            rebuild: Callable[[dict[str, float]], BuiltMission] | None, board: WaitBoard,
+            home_alt_warn_m: float, home_alt_max_m: float) -> PreflightResult:
     t = vehicle.telemetry
     ap = vehicle.autopilot
     if t.autopilot is not None and t.autopilot != ap.firmware.mav_autopilot:
@@ -85,15 +110,33 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
         return res
     vehicle.request_streams()
 
-    deadline = time.monotonic() + gps_wait_s
+    def gps_sees() -> str:
+        if t.gps_fix is None:
+            return "no GPS_RAW_INT yet"
+        what = "no 3-D GPS fix" if t.gps_fix < 3 else "a 3-D fix, no HOME_POSITION"
+        return f"{what} (GPS fix type {t.gps_fix}, {t.satellites} satellites)"
+
+    waiting = board.open(Wait(f"{vehicle.name}'s 3-D GPS fix and home", gps_wait_s, "wall", sees=gps_sees,
+                              option="--boot-wait"))
     while (t.gps_fix or 0) < 3 or t.home_enu is None:
-        if time.monotonic() > deadline:
-            what = "no 3-D GPS fix" if (t.gps_fix or 0) < 3 else "no HOME_POSITION"
-            res.problems.append(f"{what} within {gps_wait_s:g} s (GPS fix type {t.gps_fix}, {t.satellites} satellites)")
-            return res
+        waiting.tick()
         if t.home_enu is None:
             vehicle.request_streams()
         time.sleep(0.5)
+    waiting.close()
+    assert t.home_enu is not None and t.home_lla is not None
+    plan_alt = vehicle.plan_home_alt_m
+    res.home_alt_offset_m = dz = round(float(t.home_lla[2]) - plan_alt, 2) + 0.0  # + 0.0: no "-0.0"
+    side = "above" if dz >= 0 else "below"
+    said = (f"home altitude {t.home_lla[2]:.1f} m AMSL, {abs(dz):.1f} m {side} the plan's home ({plan_alt:.1f} m)")
+    if abs(dz) > home_alt_max_m:
+        res.problems.append(f"{said}: more than --home-alt-max {home_alt_max_m:g} m (a wrong home or a plan for another "
+                            "place: check the vehicle's GPS altitude and the scenario's vehicle.home)")
+        return res
+    if abs(dz) > home_alt_warn_m:
+        where = ("its heights are flown and judged above the vehicle's home" if vehicle.relative_heights
+                 else "the mission's heights are AMSL: flown as planned, its height above this ground differs")
+        res.notes.append(f"{said}, more than --home-alt-warn {home_alt_warn_m:g} m: {where}")
     offset = float(np.linalg.norm((t.home_enu - vehicle.plan.home_enu)[:2]))
     res.home_offset_m = offset
     if offset > home_tolerance_m:
@@ -118,6 +161,8 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
         return res
 
     deadline = time.monotonic() + boot_wait_s
+    booting: Waiting | None = None
+    seen: dict[str, str] = {}
     while True:
         res.upload_attempts += 1
         if ap.clear_before_upload:
@@ -127,12 +172,19 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
                 vehicle.log("upload", f"clearing the old mission failed ({exc}); uploading anyway")
         result = client.upload_plan(mission.plan)
         if result.verified:
+            if booting is not None:
+                booting.close()
             res.notes += result.notes
             vehicle.log("upload", f"mission, fence, rally verified ({result.seconds:.1f} s, attempt {res.upload_attempts})")
             return res
         error = result.error or "not verified"
         if looks_booting(error, t.system_status, t.boot_s) and time.monotonic() + boot_retry_s < deadline:
             vehicle.log("upload", f"vehicle still booting ({error}); retrying in {boot_retry_s:g} s")
+            seen["upload"] = f"attempt {res.upload_attempts}: {error}"
+            if booting is None:
+                booting = board.open(Wait(f"{vehicle.name}'s mission storage (still booting)", boot_wait_s, "wall",
+                                          sees=lambda: seen["upload"], option="--boot-wait"))
+            booting.tick()
             time.sleep(boot_retry_s)
             continue
         res.problems.append(f"upload failed: {error}")

@@ -12,6 +12,17 @@ A reader thread consumes the vehicle's messages (from the shared
 :class:`~mavplan.link.client.Link`), updates :class:`Telemetry`, hands
 COMMAND_ACK / PARAM_VALUE to waiting callers, and writes everything to the
 vehicle's ``.tlog`` (with the commands we send, through the link's send hook).
+
+Heights: a position is put in the plan's ENU frame (around the scenario
+origin).  For a mission in a relative-altitude frame (the builder's
+``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``: every height above the vehicle's home)
+its height is the *plan's* home altitude plus the vehicle's
+``GLOBAL_POSITION_INT.relative_alt``, i.e. where the vehicle would be if its
+home were at the plan's home: the frame the mission is flown in.  A home
+altitude 10-30 m off the plan's (GPS altitude, geoid against ellipsoid, the
+terrain model behind the plan) then changes nothing in how the hold,
+cross-track, clock error and separation are judged.  Missions in an absolute
+frame keep the reported AMSL altitude (``GLOBAL_POSITION_INT.alt``).
 """
 
 from __future__ import annotations
@@ -29,6 +40,19 @@ from mavplan.fly.firmware import Autopilot, Command
 from mavplan.fly.plan import UavPlan
 from mavplan.geodesy import GeodeticOrigin, geodetic_to_enu
 from mavplan.link.connection import mavlink
+from mavplan.mission.builder import BuiltMission
+
+#: Mission item frames whose heights are above the vehicle's home.
+RELATIVE_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
+
+
+def relative_heights(mission: BuiltMission) -> bool:
+    """True when the mission's positional items from its hold on give heights above home (a relative-altitude frame).
+
+    (ArduPilot's item 0, the home, is in MAV_FRAME_GLOBAL_INT and is not flown.)
+    """
+    frames = {it.frame for it in mission.plan.mission if it.is_global and it.seq >= mission.release.hold_seq}
+    return bool(frames) and frames <= RELATIVE_FRAMES
 
 
 class BootClock:
@@ -105,7 +129,8 @@ class Telemetry:
     boot_s: float | None = None
     enu: np.ndarray | None = None
     vel_enu: np.ndarray | None = None
-    alt_rel_m: float | None = None
+    alt_rel_m: float | None = None  # GLOBAL_POSITION_INT.relative_alt: height above the vehicle's home (m)
+    alt_amsl_m: float | None = None  # GLOBAL_POSITION_INT.alt (m)
     airspeed: float | None = None
     groundspeed: float | None = None
     heading_deg: float | None = None
@@ -150,6 +175,10 @@ class Vehicle:
         self.link = link
         self.autopilot = autopilot
         self.origin = origin
+        #: heights above the vehicle's home, put on the plan's home altitude (the module docstring)
+        self.relative_heights = relative_heights(plan.mission)
+        home = plan.mission.plan.home_lat_lon_alt
+        self.plan_home_alt_m = float(home[2]) if home is not None else float(origin.height_m + plan.home_enu[2])
         self.sysid = sysid
         self.compid = compid
         self.tlog = tlog
@@ -228,10 +257,12 @@ class Vehicle:
                 # kilometres away (and 10,000 km down) in its first seconds, before its GPS and EKF are up
                 return
             self.clock.add(wall, boot)
-            e, n, u = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.origin)
+            alt = self.height_amsl(msg.alt * 1e-3, msg.relative_alt * 1e-3)
+            e, n, u = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, alt, self.origin)
             enu = np.array([float(e), float(n), float(u)])
             vel = np.array([msg.vy, msg.vx, -msg.vz]) / 100.0
             t.boot_s, t.enu, t.vel_enu, t.alt_rel_m = boot, enu, vel, msg.relative_alt * 1e-3
+            t.alt_amsl_m = msg.alt * 1e-3
             t.last_position_wall = wall
             self.samples.append(Sample(boot, wall, enu, vel, t.airspeed if t.airspeed is not None else math.nan,
                                        t.seq if t.seq is not None else -1, self.commanded_airspeed, t.heading_deg))
@@ -275,6 +306,15 @@ class Vehicle:
             return
         self.telemetry.wind_ne = (east, north)
         self.wind_reports.append((self.telemetry.boot_s, east, north, source))
+
+    def height_amsl(self, alt_m: float, relative_alt_m: float) -> float:
+        """The altitude (m) a position is judged at: plan home + relative height, or the AMSL one (absolute frames)."""
+        return self.plan_home_alt_m + relative_alt_m if self.relative_heights else alt_m
+
+    @property
+    def height_frame(self) -> str:
+        """How heights are judged, in words (said in the preflight and the hold wait)."""
+        return "above the vehicle's home" if self.relative_heights else "AMSL"
 
     # -- commands
 

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 
+from mavplan.errors import JobError
 from mavplan.fly.flight import Flight, FlyOptions
 from mavplan.fly.plan import load_fleet_plan
 from mavplan.link.connection import mavlink, mavutil
@@ -235,3 +236,87 @@ def test_a_px4_with_another_nav_acc_rad_gets_its_mission_rebuilt_for_it(px4_sitl
     assert not any("mission rebuilt" in note for note in flight.preflight["uav2"].notes)
     assert _waypoint_acceptance(fleet_plan.uavs[0].mission.plan.mission) == {60.0}  # what the flight then flies
     assert _waypoint_acceptance(uploaded[0]) == {60.0} and _waypoint_acceptance(uploaded[1]) == {40.0}
+
+
+def _homes_off_by(plane_sitl_dir, dz_m: float) -> list[tuple[float, float, float]]:
+    """The plan's homes with their altitude ``dz_m`` higher: the vehicles' home altitude disagrees with the plan's."""
+    homes = [u.mission.plan.home_lat_lon_alt for u in load_fleet_plan(plane_sitl_dir).uavs]
+    return [(lat, lon, alt + dz_m) for lat, lon, alt in homes]
+
+
+@pytest.mark.timeout(360)
+def test_a_home_20_m_above_the_plans_still_holds_starts_and_flies_in_the_missions_frame(plane_sitl_dir, tmp_path):
+    """The relative-altitude mission is flown 20 m higher (above the vehicle's home); the flight judges it there.
+
+    Before, the hold test compared AMSL heights with the plan's and never declared the UAVs holding.
+    """
+    out = tmp_path / "flight"
+    homes = _homes_off_by(plane_sitl_dir, 20.0)
+    cfgs = [MockVehicleConfig(sysid=i, fly=True, speedup=JUDGED_SPEEDUP, boot_offset_s=37.0 * i, home=homes[i - 1])
+            for i in (1, 2)]
+    with MockFleet(cfgs) as fleet:
+        proc = _fly(plane_sitl_dir, out, fleet, "--no-figures")
+        stdout, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stdout[-3000:]
+    report = json.loads((out / "flight.json").read_text())
+    said = [e["text"] for e in report["events"]]  # what was printed, unwrapped
+    for name in ("uav1", "uav2"):
+        assert (f"{name}: note: home altitude 604.0 m AMSL, 20.0 m above the plan's home (584.0 m), more than "
+                "--home-alt-warn 10 m: its heights are flown and judged above the vehicle's home") in said, said
+        assert any(t.startswith(f"{name}: preflight ok (home 0.0 m from the plan's, altitude +20.0 m; heights judged "
+                                "above the vehicle's home;") for t in said), said
+        assert any(t.startswith(f"{name}: holding (radius") for t in said), said
+    assert report["ok"] and {v["state"] for v in report["vehicles"].values()} == {"done"}
+    ev = report["evaluation"]
+    assert ev["start_spread_s"] is not None and ev["start_spread_s"] <= 2.0, ev
+    for r in ev["uavs"].values():
+        assert r["clock_error_m"]["p95"] <= 80.0, r
+        assert r["cross_track_m"]["p95"] <= 40.0, r  # 3-D, so a 20 m height error would show
+    assert ev["min_separation_m"] >= ev["d_min_m"]
+
+
+def test_a_home_altitude_beyond_home_alt_max_is_refused_before_anything_moves(plane_sitl_dir, tmp_path):
+    fleet_plan = load_fleet_plan(plane_sitl_dir)
+    homes = _homes_off_by(plane_sitl_dir, -20.0)
+    cfgs = [MockVehicleConfig(sysid=i, fly=True, speedup=4.0, home=homes[i - 1]) for i in (1, 2)]
+    with MockFleet(cfgs) as fleet:
+        for u, url in zip(fleet_plan.uavs, fleet.urls):
+            u.link = type(u.link)(url, u.link.sysid, u.link.compid)  # type: ignore[union-attr, misc]
+        flight = Flight(fleet_plan, FlyOptions(out_dir=tmp_path / "f", live=False, figures=False, home_alt_max_m=15.0))
+        try:
+            flight.connect()
+            with pytest.raises(JobError) as err:
+                flight.run_preflight()
+        finally:
+            flight._close()
+        armed = [v.flight().armed for v in fleet.vehicles]
+    text = str(err.value)
+    assert text.startswith("preflight failed, nothing armed"), text
+    assert "home altitude 564.0 m AMSL, 20.0 m below the plan's home (584.0 m): more than --home-alt-max 15 m" in text
+    assert flight.preflight["uav1"].home_alt_offset_m == pytest.approx(-20.0, abs=0.01)
+    assert armed == [False, False]
+
+
+@pytest.mark.timeout(240)
+def test_a_vehicle_that_never_arms_times_out_names_every_state_and_exits_1(plane_sitl_dir, tmp_path):
+    cfgs = [MockVehicleConfig(sysid=i, fly=True, speedup=SPEEDUP, arm_delay_s=1e9) for i in (1, 2)]
+    with MockFleet(cfgs) as fleet:
+        proc = _fly(plane_sitl_dir, tmp_path / "flight", fleet, "--no-figures", "--arm-timeout", "400")
+        stdout, _ = proc.communicate(timeout=200)
+        armed = [v.flight().armed for v in fleet.vehicles]
+    assert proc.returncode == 1, stdout[-3000:]
+    stdout = " ".join(stdout.split())  # rich wraps the lines at the terminal's width
+    first = stdout.split("launch order: ")[1].split(",")[0].strip()
+    other = "uav2" if first == "uav1" else "uav1"
+    assert f"waiting for {first} armed (up to 400 s of vehicle time, --arm-timeout): " in stdout, stdout[-3000:]
+    assert f"{first}: arming refused: Arm: Gyros inconsistent (retrying)" in stdout
+    assert f"still waiting for {first} armed: " in stdout  # 400 s at speed-up 20: 20 s of wall time, at least one line
+    said = "ABORT: " + stdout.split("ABORT: ")[1].split(" outputs:")[0]
+    assert f"gave up waiting for {first} armed after 400 s of vehicle time, --arm-timeout: disarmed" in said, said
+    assert "refused: Arm: Gyros inconsistent" in said
+    assert f"{first}: arming (" in said and f"{other}: preflight ok (" in said  # every vehicle's state
+    assert said.endswith("every vehicle: LOITER")
+    tail = stdout.split("outputs:")[-1]
+    assert f"{first}: not launched (disarmed)" in tail and f"{other}: not launched (disarmed)" in tail
+    assert "flight aborted: gave up waiting for" in stdout
+    assert armed == [False, False]
