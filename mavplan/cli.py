@@ -333,10 +333,13 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--tune-guidance", "l1_period_s", type=click.FloatRange(min=5.0, max=30.0), default=None, metavar="SECONDS",
               help="ArduPlane only: set NAVL1_PERIOD to SECONDS on every vehicle for this flight (a shorter L1 period "
                    "follows the plan's turns closer; the preflight advises 9, the SITL bench's best) and restore each vehicle's own value after.")
+@click.option("--start-circles", "start_circles", type=click.FloatRange(min=1.0, max=20.0), default=3.0, show_default=True,
+              help="The start's bound: every UAV leaves its hold within this many of the fleet's longest hold circle "
+                   "after the last UAV holds (its hold airspeed moves its phase); 2 circles more without a start abort the flight.")
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
-                heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
+                heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, start_circles, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
     Preflight, launch, synchronized start from the holds, clock keeping by
@@ -372,7 +375,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
     options = FlyOptions(out_dir=out, on_abort=on_abort, signing_key=key, clock_keeping=not no_clock_keeping,
                          home_tolerance_m=home_tolerance_m, link_timeout_s=link_timeout_s,
                          heartbeat_timeout_s=heartbeat_timeout_s, live=not no_live, figures=not no_figures, wind=wind,
-                         l1_period_s=l1_period_s)
+                         l1_period_s=l1_period_s, start_circles=start_circles)
     flight = Flight(fleet, options, console=_console())
     result = flight.fly()
     ev = result.summary.get("evaluation", {})

@@ -41,7 +41,14 @@ from mavplan.fly.plan import FleetPlan
 from mavplan.fly.preflight import PreflightResult, run_preflight
 from mavplan.fly.record import TlogWriter, record_sent
 from mavplan.fly.safety import ACTIONS, Alarm, link_alarm, separation_alarm
-from mavplan.fly.sync import Candidate, HoldTracker, StartChoice, angle_of, choose_start
+from mavplan.fly.sync import (
+    HoldState,
+    HoldTracker,
+    PhaseKeeper,
+    StartChoice,
+    angle_of,
+    choose_start,
+)
 from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
 from mavplan.fly.wind import WindReading, WindWatch, wind_margin
 from mavplan.link.client import Link, MissionClient, MissionError
@@ -64,6 +71,10 @@ AIRBORNE = {"to hold", "holding", "waiting release", "lead-in", "timed", "done"}
 #: at the firmware's switch distance (PX4: NAV_ACC_RAD, 40 m) before the pass through q_N that its
 #: arrival is measured at.
 END_RECORD_S = 5.0
+#: Wall seconds between the lines that say how the start is coming on (the start section, docs/fly.md).
+START_REPORT_S = 10.0
+#: Hold circles of slack the start may take beyond ``--start-circles`` before the flight gives up on it.
+START_SLACK_CIRCLES = 2.0
 #: States in which the wind is judged against the plan's margin (at the plan's height, before and during the timed part).
 WIND_JUDGED = {"holding", "waiting release", "lead-in", "timed"}
 
@@ -89,6 +100,9 @@ class FlyOptions:
     max_wall_s: float = 3600.0
     #: --tune-guidance: NAVL1_PERIOD (s) set on every ArduPlane before take-off, restored after the flight
     l1_period_s: float | None = None
+    #: --start-circles: every UAV is released within this many of the fleet's longest hold circle after the last
+    #: one holds (the flight aborts when START_SLACK_CIRCLES more go by without the start)
+    start_circles: float = 3.0
 
 
 @dataclass
@@ -121,6 +135,10 @@ class Flight:
         self.clock = FleetClock()
         self.release_boot: dict[str, float] = {}
         self.start_choice: StartChoice | None = None
+        self.phase_keepers: dict[str, PhaseKeeper] = {}
+        self.holding_wall: dict[str, float] = {}  # vehicle -> local monotonic time it was declared holding
+        self.start_info: dict[str, Any] = {}
+        self._start_said = -math.inf
         self.nearest: dict[str, float] = {}
         self.min_separation: tuple[float, float] = (math.inf, math.nan)
         self.phase = "connecting"
@@ -355,7 +373,7 @@ class Flight:
                 r = float(np.linalg.norm((s.enu - rel.hold_centre_enu)[:2]))
                 near = abs(r - rel.hold_radius_m) < 0.35 * rel.hold_radius_m and abs(s.enu[2] - alt) < 10.0
                 if near:
-                    tracker.add(s.boot_s, s.enu)
+                    tracker.add(s.boot_s, s.enu, s.airspeed)
                     ratio.add(s.boot_s, float(np.linalg.norm(s.vel_enu)), s.airspeed)
                     settled_since = s.boot_s if settled_since is None else settled_since
                 else:
@@ -366,28 +384,55 @@ class Flight:
             if settled_since is not None and v.samples[-1].boot_s - settled_since >= self.opt.hold_settle_boot_s:
                 break
         v.set_state("holding")
+        self.holding_wall[v.name] = time.monotonic()
         self.say(f"{v.name}: holding (radius {tracker.radius:.0f} m, {2 * math.pi / abs(tracker.omega):.1f} s per circle, "
                  f"ground/air speed ratio {ratio.value:.3f})")
         while not self.start_set.is_set():
             if self.abort.is_set():
                 raise _Aborted()
             for s in v.samples[n_seen:]:
-                tracker.add(s.boot_s, s.enu)
+                tracker.add(s.boot_s, s.enu, s.airspeed)
                 ratio.add(s.boot_s, float(np.linalg.norm(s.vel_enu)), s.airspeed)
             n_seen = len(v.samples)
             time.sleep(0.02)
         v.set_state("waiting release")
-        release_at = self.release_boot[v.name]
-        # send the release a little early: the command's trip and the firmware's reaction (vehicle seconds)
-        # (released before the tangent point it only keeps turning a little longer; after it, it must turn back)
-        latency_boot = 1.0 + 0.15 * v.clock.rate
-        self._wait(lambda: v.now_boot_s() >= release_at - latency_boot, self.opt.max_wall_s, "release time", v)
+        n_seen = self._align(v, tracker, ratio, n_seen)
         client = self.clients[v.name]
         n_before = len(v.samples)
         client.set_current(rel.release_seq)
+        self.release_boot[v.name] = v.now_boot_s()
         v.log("command", f"release: current item {rel.release_seq} via {client.set_current_via}")
         v.set_state("lead-in")
         self._keep_clock(v, n_before)
+
+    def _align(self, v: Vehicle, tracker: HoldTracker, ratio: RatioEstimator, n_seen: int) -> int:
+        """Fly ``v``'s hold airspeed by its PhaseKeeper until its release is due (mavplan.fly.sync); the samples seen.
+
+        The release is sent a little early: the command's trip and the firmware's reaction (vehicle seconds;
+        released before the tangent point it only keeps turning a little longer, after it it must turn back).
+        Bounded by the fleet's start time-out (:meth:`_start_overdue`).
+        """
+        keeper = self.phase_keepers[v.name]
+        latency_boot = 1.0 + 0.15 * v.clock.rate
+        while True:
+            if self.abort.is_set():
+                raise _Aborted()
+            new = v.samples[n_seen:]
+            n_seen += len(new)
+            for s in new:
+                tracker.add(s.boot_s, s.enu, s.airspeed)
+                ratio.add(s.boot_s, float(np.linalg.norm(s.vel_enu)), s.airspeed)
+            latest = tracker.latest()
+            if not new or latest is None:
+                time.sleep(0.02)
+                continue
+            b, angle = latest
+            air = new[-1].airspeed
+            if keeper.release_due(b, angle, air, latency_boot + max(0.0, v.now_boot_s() - b)):
+                return n_seen
+            cmd = keeper.update(b, angle, air)
+            if cmd is not None:
+                v.change_airspeed(cmd)
 
     def _keep_clock(self, v: Vehicle, n_before: int) -> None:
         m = v.plan.mission
@@ -537,38 +582,118 @@ class Flight:
                     go.set()
             return
 
-    def _try_start(self) -> None:
-        if self.start_set.is_set() or not all(v.state == "holding" for v in self.vehicles):
-            return
-        if not all(self.trackers[v.name].span_s > 1.1 * 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
-                   for v in self.vehicles):
-            return
+    def _hold_states(self, now: float) -> list[HoldState] | None:
+        """Every holding UAV as the start choice sees it (mavplan.fly.sync); None until each has a whole measured turn."""
         sc = self.fleet.scenario.limits  # type: ignore[attr-defined]
-        cands = []
+        holds = []
         for v in self.vehicles:
             rel = v.plan.mission.release
             tr = self.trackers[v.name]
+            prof = tr.profile(1.0)
+            if prof is None:
+                return None
             lim = self.limits[v.name]
             ratio = self.ratios[v.name].value or 1.0
             theta = angle_of(rel.release_point_enu, rel.hold_centre_enu)
-            on_circle = rel.hold_centre_enu[:2] + tr.radius * np.array([math.cos(theta), math.sin(theta)])
+            on_circle = rel.hold_centre_enu[:2] + prof.radius_m * np.array([math.cos(theta), math.sin(theta)])
             p_rel = np.array([on_circle[0], on_circle[1], rel.hold_centre_enu[2]])
             lead = float(np.linalg.norm(rel.lead_in_start_enu - p_rel)) + rel.lead_in_m
             # keep 1.5 m/s of authority at both ends for the lead-in trim (wind, release timing)
             v_hi = min(sc.v_max, lim.airspeed_max * ratio) - 1.5
             v_lo = max(sc.v_min, lim.airspeed_min * ratio) + 1.5
-            cands.append(Candidate(v.name, tr.passes(theta), lead, rel.ground_speed_m_s, v_lo, v_hi,
+            v_nom = float(np.clip(rel.ground_speed_m_s, v_lo, v_hi))
+            air = v.commanded_airspeed if v.commanded_airspeed is not None else float(v.plan.mission.speed.commands[0].airspeed_m_s)
+            holds.append(HoldState(v.name, prof, theta, lead, v_nom, v_lo, v_hi, air, lim.airspeed_min, lim.airspeed_max,
                                    v.clock.boot_at, v.clock.rate))
-        choice = choose_start(cands, time.monotonic(), margin_s=3.0)
-        if choice is None:
+        return holds
+
+    def _period_boot_s(self, v: Vehicle) -> float:
+        """``v``'s hold circle (vehicle s): as measured, else as planned."""
+        prof = self.trackers[v.name].profile(1.0) if v.name in self.trackers else None
+        if prof is not None:
+            return prof.period_s
+        rel = v.plan.mission.release
+        return 2 * math.pi * rel.hold_radius_m / max(rel.ground_speed_m_s, 1.0)
+
+    def _start_overdue(self, now: float) -> None:
+        """Abort when the start has not come within ``start_circles`` + START_SLACK_CIRCLES circles of the last hold."""
+        if len(self.holding_wall) < len(self.vehicles) or all(v.name in self.release_boot for v in self.vehicles):
             return
+        circle = max(self._period_boot_s(v) for v in self.vehicles)
+        rate = max(v.clock.rate for v in self.vehicles)
+        bound = (self.opt.start_circles + START_SLACK_CIRCLES) * circle
+        since = (now - max(self.holding_wall.values())) * rate
+        if since <= bound:
+            return
+        states = "; ".join(f"{v.name} {v.state}" + (f", {self._align_text(v)}" if v.name in self.phase_keepers else "")
+                           for v in self.vehicles)
+        self.trigger(Alarm(f"no synchronized start within {self.opt.start_circles:g} + {START_SLACK_CIRCLES:g} hold circles "
+                           f"({bound:.0f} s of vehicle time) after the last UAV held: {states}", ()))
+
+    def _align_text(self, v: Vehicle) -> str:
+        """How ``v``'s alignment stands: its radius, phase gap and circles (for the start's progress lines)."""
+        keeper = self.phase_keepers[v.name]
+        tr = self.trackers[v.name]
+        latest = tr.latest()
+        if latest is None or self.start_choice is None:
+            return "no position"
+        b, angle = latest
+        total = self.start_choice.circles[v.name]
+        done = max(0.0, total - keeper.circles_to_go(angle))
+        cmd = f", airspeed {keeper.command:.1f} m/s" if keeper.command is not None else ""
+        return (f"r {tr.radius:.0f} m, phase gap {keeper.phase_gap_s(b, angle):+.1f} s, "
+                f"aligning: {min(done, total):.0f} of {math.ceil(total - 1e-6):d} circles{cmd}")
+
+    def _say_start(self, now: float) -> None:
+        """A line per vehicle on how the start is coming on, at most every START_REPORT_S wall seconds."""
+        if now - self._start_said < START_REPORT_S:
+            return
+        self._start_said = now
+        for v in self.vehicles:
+            if v.name in self.release_boot:
+                continue
+            if v.name in self.phase_keepers:
+                self.say(f"{v.name} holding at {self._align_text(v)}")
+            else:
+                tr = self.trackers.get(v.name)
+                seen = f"{tr.turns:.1f} of 1 turn measured" if tr is not None else "no hold yet"
+                self.say(f"{v.name} {v.state}: start waits for every UAV to hold a measured turn ({seen})")
+
+    def _try_start(self) -> None:
+        now = time.monotonic()
+        self._start_overdue(now)
+        if self.start_set.is_set():
+            if not all(v.name in self.release_boot for v in self.vehicles):
+                self._say_start(now)
+            return
+        if not all(v.state == "holding" for v in self.vehicles):
+            if self.holding_wall:
+                self._say_start(now)
+            return
+        holds = self._hold_states(now)
+        choice = choose_start(holds, now, max_circles=self.opt.start_circles) if holds is not None else None
+        if holds is None or choice is None:
+            self._say_start(now)
+            return
+        for h in holds:
+            lo, hi = h.band()
+            self.phase_keepers[h.name] = PhaseKeeper(h.profile, choice.release_angle[h.name], choice.release_boot[h.name],
+                                                     airspeed_ref=h.airspeed_ref, airspeed_lo=lo, airspeed_hi=hi,
+                                                     reported_ref=h.profile.airspeed_m_s)
         self.start_choice = choice
         self.clock.t0_boot.update(choice.t0_boot)
-        self.release_boot.update(choice.release_boot)
+        self.start_info = {"usage": round(choice.usage, 3), "max_circles": self.opt.start_circles,
+                           "chosen_after_last_hold_s": (now - max(self.holding_wall.values())) * self.vehicles[0].clock.rate,
+                           "release_target_boot_s": choice.release_boot, "hold_shift_s": choice.hold_shift_s,
+                           "circles": choice.circles, "lead_in_speed_m_s": choice.lead_in_speed,
+                           "longest_circle_s": max(h.profile.period_s for h in holds)}
         self.start_set.set()
         speeds = ", ".join(f"{n} {s:.1f} m/s" for n, s in choice.lead_in_speed.items())
-        self.say(f"start chosen: t0 in {(choice.wall - time.monotonic()) * self.vehicles[0].clock.rate:.1f} s "
-                 f"(vehicle time); lead-in ground speeds {speeds}")
+        shifts = ", ".join(f"{n} {choice.hold_shift_s[n]:+.1f} s in {choice.circles[n]:.1f} circles" for n in choice.circles)
+        self.say(f"start chosen: t0 in {(choice.wall - now) * self.vehicles[0].clock.rate:.1f} s (vehicle time); "
+                 f"hold passes moved {shifts} ({100 * choice.usage:.0f} % of the planned airspeed authority); "
+                 f"lead-in ground speeds {speeds}")
+        self._start_said = -math.inf
         self.phase = "synchronized start"
 
     def fly(self) -> FlightResult:
@@ -713,6 +838,7 @@ class Flight:
             "on_abort": self.opt.on_abort,
             "clock_keeping": self.opt.clock_keeping,
             "evaluation": evaluation,
+            "start": self._start_summary(),
             "vehicles": vehicles,
             "events": self.events,
         }
@@ -725,6 +851,17 @@ class Flight:
             except Exception as exc:  # figures never fail a flight
                 self.say(f"figures not written: {type(exc).__name__}: {exc}")
         return summary
+
+    def _start_summary(self) -> dict:
+        """The start in flight.json: the choice, and each release as sent, in circles after the last UAV held."""
+        out = dict(self.start_info)
+        if self.start_info and self.holding_wall:
+            last = max(self.holding_wall.values())
+            circle = self.start_info["longest_circle_s"]
+            out["release_after_last_hold_circles"] = {
+                v.name: round((v.clock.wall_at(self.release_boot[v.name]) - last) * v.clock.rate / circle, 3)
+                for v in self.vehicles if v.name in self.release_boot}
+        return out
 
     def _close(self) -> None:
         for v in self.vehicles:

@@ -4,19 +4,36 @@ Each UAV waits on its hold circle (a clockwise NAV_LOITER_UNLIM).  Its
 *release point* is the circle point whose tangent runs along the lead-in
 course; released there, it flies one straight line: release -> lead-in start
 A -> q0, a distance ``D_u`` (m) measured from where it actually flies the
-circle.  It passes its release point once per circle, at times predicted from
-its measured angular rate (:class:`HoldTracker`, the vehicle's own seconds,
-so wind and the firmware's actual loiter radius are in it).
+circle (:class:`HoldTracker`: ArduPlane flies an 80 m hold at 96-101 m in a
+5 m/s wind).
 
-The start instant is a wall instant ``W0`` (each vehicle's boot time at ``W0``
-is its own ``t0``; :class:`~mavplan.fly.vehicle.BootClock` converts).  A UAV
-released at its pass ``t_k`` must fly ``D_u`` in ``t0 - t_k`` seconds, i.e. at
-an average ground speed inside ``[v_lo, v_hi]`` (the plan's and the vehicle's
-limits).  :func:`choose_start` picks the earliest ``W0`` at which every UAV has
-such a pass, preferring lead-in speeds near the plan's (the nominal speed);
-each UAV is then released at its *latest* feasible pass, so it flies as close
-to the nominal lead-in speed as it can, and the clock keeper trims its
-airspeed on the lead-in (:mod:`mavplan.fly.clock`) to arrive at t0.
+Waiting for the holds' phases to drift is not a start: two identical
+airframes in the same wind hold with the same period (ArduPlane SITL: 25.74 s
+and 25.72 s), and their release passes stay apart circle after circle.  So
+the start *controls* each UAV's phase on its hold:
+
+1. :func:`choose_start`, once every UAV holds: for each UAV the release pass
+   ``k`` within ``max_circles`` circles of the fleet's longest circle, and one
+   wall instant ``W0`` (each vehicle's boot time at ``W0`` is its own t0;
+   :class:`~mavplan.fly.vehicle.BootClock` converts), chosen to minimize the
+   largest *usage* over the UAVs: the hold-time shift ``delta`` of its pass
+   (flown by a hold airspeed away from the reference one) as a fraction of
+   what :data:`AUTHORITY_USED` of its airspeed band allows over the time left,
+   balanced against the lead-in's ground-speed departure from the plan's as a
+   fraction of the lead-in window ``[v_lo, v_hi]``;
+2. a :class:`PhaseKeeper` per UAV flies its pass to the chosen instant:
+   time-to-go guidance of the hold airspeed (the air distance still to fly at
+   the profile's pace over the time left, with a first-order model of the
+   airspeed's response, :data:`RESPONSE_TAU_S`), clipped to the band, frozen
+   in the last :data:`FREEZE_S`; :meth:`PhaseKeeper.release_due` says when to
+   send the release (MAV_CMD_DO_SET_MISSION_CURRENT to the item after the
+   hold);
+3. what is left at the release is absorbed on the lead-in by the clock keeper
+   (:mod:`mavplan.fly.clock`).
+
+Any phases and any periods, equal ones included, reach a start within
+``max_circles`` circles: a pass can be moved by a fraction of the time left
+before it, and the fleet's t0 sits where every UAV's move is smallest.
 """
 
 from __future__ import annotations
@@ -24,9 +41,24 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
+TWO_PI = 2.0 * math.pi
+#: The fraction of the airspeed band (hold airspeed to AIRSPEED_MIN, and to AIRSPEED_MAX) the start plans to use.
+AUTHORITY_USED = 0.6
+#: First-order time constant (s, vehicle time) of the airspeed's response to DO_CHANGE_SPEED the guidance
+#: assumes (ArduPlane SITL: steps settle in 7-20 s, about 1.2 m/s^2 up and 0.5 m/s^2 down).
+RESPONSE_TAU_S = 6.0
+#: The hold airspeed command is frozen in the last seconds (vehicle time) before the release pass.
+FREEZE_S = 4.0
+#: How much of a relative airspeed change shows in the hold's angular rate (the firmware flies a faster hold on a
+#: wider circle: ArduPlane's L1 loiter, about 80 + 0.9 v m for an 80 m hold, gives 0.8); planned with, and steered by.
+SPEED_SENSITIVITY = 0.75
+#: Turns of samples a :class:`HoldTracker` keeps.
+KEEP_TURNS = 1.3
 
 
 def angle_of(p, centre) -> float:
@@ -35,38 +67,81 @@ def angle_of(p, centre) -> float:
     return math.atan2(float(d[1]), float(d[0]))
 
 
-class HoldTracker:
-    """Angular rate (rad/s, negative clockwise) and radius of a vehicle on its hold circle.
+@dataclass(frozen=True)
+class HoldProfile:
+    """One whole turn of a hold as flown: the time (s) against the angle turned (rad, 0..2 pi).
 
-    The rate is the unwrapped angle's change over the last ``window_s``
-    vehicle seconds (a whole circle averages the wind out).  Thread-safe: the
-    vehicle's pilot adds samples while the fleet reads the passes.
+    ``turned`` runs in the direction of flight from the angle one turn before
+    ``end_angle`` (unwrapped, rad) to it; ``time_s`` from 0 to the period.  In
+    a steady wind the angular rate varies around the circle and the profile
+    keeps that.  ``airspeed_m_s`` is the mean airspeed reported over the turn
+    (NaN if none).
     """
 
-    def __init__(self, centre, window_s: float = 40.0):
+    turned: np.ndarray
+    time_s: np.ndarray
+    radius_m: float
+    airspeed_m_s: float
+    direction: float  # +1 counter-clockwise, -1 clockwise
+    end_boot_s: float
+    end_angle: float
+
+    @property
+    def period_s(self) -> float:
+        return float(self.time_s[-1])
+
+    @property
+    def omega(self) -> float:
+        """Mean angular rate (rad/s, negative clockwise)."""
+        return self.direction * TWO_PI / self.period_s
+
+    def _cumulative(self, s: float) -> float:
+        n, rem = divmod(s, TWO_PI)
+        return n * self.period_s + float(np.interp(rem, self.turned, self.time_s))
+
+    def position(self, angle: float) -> float:
+        """Where unwrapped ``angle`` is within the turn (rad, 0..2 pi in the direction of flight)."""
+        return (self.direction * (angle - self.end_angle)) % TWO_PI
+
+    def time_to_turn(self, from_angle: float, turn: float) -> float:
+        """Seconds to turn ``turn`` rad (>= 0) from unwrapped ``from_angle`` at the profile's pace."""
+        s0 = self.position(from_angle)
+        return self._cumulative(s0 + max(0.0, turn)) - self._cumulative(s0)
+
+
+class HoldTracker:
+    """A vehicle on its hold circle: angular rate (rad/s, negative clockwise), radius, phase and pace.
+
+    Keeps at least ``keep_turns`` turns of samples (and at most ``max_s``
+    vehicle seconds).  Angles are measured around the commanded centre; the
+    radius is the one flown (which may be well above the commanded one).
+    Thread-safe: the vehicle's pilot adds samples while the fleet reads.
+    """
+
+    def __init__(self, centre, keep_turns: float = KEEP_TURNS, max_s: float = 400.0):
         self.centre = np.asarray(centre, dtype=float)
-        self.window_s = window_s
-        self._samples: deque[tuple[float, float, float]] = deque()  # boot s, unwrapped angle, radius
+        self.keep_turns = keep_turns
+        self.max_s = max_s
+        self._samples: deque[tuple[float, float, float, float]] = deque()  # boot s, unwrapped, radius, airspeed
         self._unwrap = 0.0
         self._last: float | None = None
         self._lock = threading.RLock()
 
-    def add(self, boot_s: float, p) -> None:
+    def add(self, boot_s: float, p, airspeed: float = math.nan) -> None:
         with self._lock:
-            self._add(boot_s, p)
-
-    def _add(self, boot_s: float, p) -> None:
-        a = angle_of(p, self.centre)
-        if self._last is not None:
-            da = (a - self._last + math.pi) % (2 * math.pi) - math.pi
-            self._unwrap += da
-        else:
-            self._unwrap = a
-        self._last = a
-        r = float(np.linalg.norm(np.asarray(p, dtype=float)[:2] - self.centre[:2]))
-        self._samples.append((boot_s, self._unwrap, r))
-        while self._samples and self._samples[0][0] < boot_s - self.window_s:
-            self._samples.popleft()
+            if self._samples and boot_s <= self._samples[-1][0]:
+                return  # a repeat or out of order
+            a = angle_of(p, self.centre)
+            if self._last is not None:
+                self._unwrap += (a - self._last + math.pi) % TWO_PI - math.pi
+            else:
+                self._unwrap = a
+            self._last = a
+            r = float(np.linalg.norm(np.asarray(p, dtype=float)[:2] - self.centre[:2]))
+            self._samples.append((boot_s, self._unwrap, r, float(airspeed)))
+            s = self._samples
+            while len(s) > 2 and (abs(s[-1][1] - s[1][1]) >= self.keep_turns * TWO_PI or s[-1][0] - s[1][0] > self.max_s):
+                s.popleft()
 
     @property
     def span_s(self) -> float:
@@ -74,124 +149,301 @@ class HoldTracker:
             return self._samples[-1][0] - self._samples[0][0] if len(self._samples) > 1 else 0.0
 
     @property
+    def turns(self) -> float:
+        """Turns (angle / 2 pi) the samples cover."""
+        with self._lock:
+            return abs(self._samples[-1][1] - self._samples[0][1]) / TWO_PI if len(self._samples) > 1 else 0.0
+
+    def latest(self) -> tuple[float, float] | None:
+        """(boot s, unwrapped angle rad) of the last sample."""
+        with self._lock:
+            return (self._samples[-1][0], self._samples[-1][1]) if self._samples else None
+
+    @property
     def omega(self) -> float:
+        """Mean angular rate (rad/s): over the last whole turn, else the line through the samples."""
+        prof = self.profile(1.0)
+        if prof is not None:
+            return prof.omega
         with self._lock:
             if len(self._samples) < 2 or self._samples[-1][0] <= self._samples[0][0]:
                 return 0.0
-            (t0, a0, _), (t1, a1, _) = self._samples[0], self._samples[-1]
-            return (a1 - a0) / (t1 - t0)
+            t = np.array([s[0] for s in self._samples])
+            a = np.array([s[1] for s in self._samples])
+        return float(np.polyfit(t - t[0], a, 1)[0])
 
     @property
     def radius(self) -> float:
+        """Mean distance flown from the centre (m) over the last turn (or what there is)."""
+        prof = self.profile(1.0)
+        if prof is not None:
+            return prof.radius_m
         with self._lock:
             return float(np.mean([s[2] for s in self._samples])) if self._samples else math.nan
 
-    def _time_of(self, unwrapped: float) -> float | None:
-        """When the vehicle was at ``unwrapped`` angle (interpolated), None if outside the history."""
-        t = np.array([s[0] for s in self._samples])
-        a = np.array([s[1] for s in self._samples])
-        if self.omega < 0:
-            a, t = -a, t
-            unwrapped = -unwrapped
-        if not a[0] <= unwrapped <= a[-1]:
-            return None
-        return float(np.interp(unwrapped, a, t))
+    def profile(self, min_turns: float = 1.0) -> HoldProfile | None:
+        """The last whole turn as flown (:class:`HoldProfile`); None with fewer than ``min_turns`` turns of samples."""
+        with self._lock:
+            if len(self._samples) < 8 or self.turns < max(1.0, min_turns):
+                return None
+            arr = np.array(self._samples)
+        t, a = arr[:, 0], arr[:, 1]
+        direction = 1.0 if a[-1] > a[0] else -1.0
+        s = direction * (a - a[-1]) + TWO_PI  # turned within the last turn: 2 pi at the end, 0 one turn before
+        s = np.maximum.accumulate(s)  # noise: keep it monotonic
+        t_start = float(np.interp(0.0, s, t))
+        keep = s > 0.0
+        turned = np.concatenate([[0.0], s[keep]])
+        time_s = np.concatenate([[t_start], t[keep]]) - t_start
+        uniq = np.concatenate([[True], np.diff(turned) > 1e-9])
+        turned, time_s = turned[uniq], time_s[uniq]
+        turned[-1] = TWO_PI
+        sel = arr[t >= t_start]
+        air = sel[:, 3][np.isfinite(sel[:, 3])]
+        return HoldProfile(turned=turned, time_s=time_s, radius_m=float(np.mean(sel[:, 2])),
+                           airspeed_m_s=float(np.mean(air)) if air.size else math.nan, direction=direction,
+                           end_boot_s=float(t[-1]), end_angle=float(a[-1]))
 
     def passes(self, release_angle: float, count: int = 6) -> list[float]:
-        """Boot times (s) of the next ``count`` passes of ``release_angle``, from the last sample.
-
-        With a whole circle of history, the next pass is one measured circle
-        period after the vehicle was last at that angle: exact in a steady
-        wind, where the angular rate varies around the circle.  Otherwise the
-        mean angular rate extrapolates.
-        """
-        with self._lock:
-            return self._passes(release_angle, count)
-
-    def _passes(self, release_angle: float, count: int) -> list[float]:
-        if not self._samples or self.omega == 0:
+        """Boot times (s) of the next ``count`` passes of ``release_angle`` at the pace of the last turn."""
+        prof = self.profile(1.0)
+        if prof is None:
             return []
-        t, a = self._samples[-1][0], self._samples[-1][1]
-        w = self.omega
-        sign = 1.0 if w > 0 else -1.0
-        # angle still to turn (in the direction of flight) to reach the release angle
-        delta = ((release_angle - a) * sign) % (2 * math.pi)
-        period = 2 * math.pi / abs(w)
-        first = t + delta / abs(w)
-        t_circle = self._time_of(a - sign * 2 * math.pi)
-        t_before = self._time_of(a + sign * delta - sign * 2 * math.pi)
-        if t_circle is not None and t_before is not None:
-            period = t - t_circle
-            first = t_before + period
-        return [first + k * period for k in range(count)]
+        turn0 = prof.position(release_angle)  # forward from the last sample to the release angle
+        return [prof.end_boot_s + prof.time_to_turn(prof.end_angle, turn0 + TWO_PI * k) for k in range(count)]
 
 
 @dataclass(frozen=True)
-class Candidate:
-    """What :func:`choose_start` needs from one UAV (boot seconds of that vehicle, m, m/s)."""
+class HoldState:
+    """One holding UAV as :func:`choose_start` sees it (the vehicle's own seconds, rad, m, m/s).
+
+    ``airspeed_ref`` is the airspeed (command units) the profile was flown at;
+    ``airspeed_lo..airspeed_hi`` the vehicle's and the plan's band, of which
+    :data:`AUTHORITY_USED` is planned; ``v_lo..v_hi`` the lead-in ground speeds.
+    """
 
     name: str
-    passes_boot_s: list[float]  # next passes of its release point
-    lead_in_m: float  # D_u: release point -> q0 as flown
-    v_nominal: float  # the plan's lead-in ground speed
+    profile: HoldProfile
+    release_angle: float
+    lead_in_m: float
+    v_nominal: float
     v_lo: float
     v_hi: float
-    boot_at_wall: object  # callable: wall -> this vehicle's boot seconds
+    airspeed_ref: float
+    airspeed_lo: float
+    airspeed_hi: float
+    boot_at: Callable[[float], float]  # wall -> this vehicle's boot seconds
     rate: float  # vehicle seconds per wall second
+
+    def band(self) -> tuple[float, float]:
+        """The hold airspeeds the start plans with (:data:`AUTHORITY_USED` of each side of the band)."""
+        a = self.airspeed_ref
+        return (a - AUTHORITY_USED * max(0.0, a - self.airspeed_lo), a + AUTHORITY_USED * max(0.0, self.airspeed_hi - a))
 
 
 @dataclass(frozen=True)
 class StartChoice:
-    """The chosen start: wall instant, each UAV's t0 on its own clock, its release pass and lead-in speed."""
+    """The chosen start: the wall instant and, per UAV on its own clock, its t0 and its release pass.
+
+    ``release_boot``: when the UAV is to pass its release point (its pass moved
+    by ``hold_shift_s``); ``release_angle``: that pass as an unwrapped angle of
+    its :class:`HoldTracker`; ``circles``: hold circles from the choice to the
+    pass; ``usage``: the largest fraction of the planned authority used.
+    """
 
     wall: float
     t0_boot: dict[str, float]
     release_boot: dict[str, float]
+    release_angle: dict[str, float]
     lead_in_speed: dict[str, float]
+    hold_shift_s: dict[str, float]
+    circles: dict[str, float]
+    usage: float
 
 
-def choose_start(cands: list[Candidate], now_wall: float, *, margin_s: float = 2.0, step_s: float = 0.1,
-                 span_s: float = 120.0) -> StartChoice | None:
-    """The earliest start feasible for all (see the module docstring); None if none within ``span_s``.
+def _usage(h: HoldState, now_boot: float, t0: np.ndarray, p_k: float, margin_s: float, horizon_s: float):
+    """(usage, hold shift s) of releasing ``h`` at pass ``p_k`` (moved) for t0 ``t0`` (array, its boot s).
 
-    Times on a grid of ``step_s`` vehicle seconds from ``now + margin_s``.  At
-    each candidate instant every UAV takes its latest pass that leaves at
-    least ``D / v_hi`` to t0; the instant is feasible when that lead-in speed is
-    ``>= v_lo`` for everyone.  Among the feasible instants of the first
-    ``span`` after the earliest one, the one with the smallest worst relative
-    departure from the nominal speeds wins (ties: earliest).
+    A pass moved later stays within ``horizon_s`` of now.
     """
-    rate = max(c.rate for c in cands)
-    best: tuple[float, float, dict, dict, dict] | None = None
-    first_feasible: float | None = None
-    steps = int(span_s / step_s)
-    for i in range(steps):
-        w = now_wall + (margin_s + i * step_s) / rate
-        t0s, rel, speeds, cost = {}, {}, {}, 0.0
-        ok = True
-        for c in cands:
-            t0 = float(c.boot_at_wall(w))  # type: ignore[operator]
-            now_boot = float(c.boot_at_wall(now_wall))  # type: ignore[operator]
-            usable = [t for t in c.passes_boot_s if t >= now_boot + margin_s and t0 - t >= c.lead_in_m / c.v_hi]
-            if not usable:
-                ok = False
+    a_lo, a_hi = h.band()
+    a = h.airspeed_ref
+    trim = max(0.0, p_k - now_boot - RESPONSE_TAU_S - FREEZE_S)
+    # the pace at airspeed x: 1 - S + S x / a (S = SPEED_SENSITIVITY); the pass moves by trim (1 / pace - 1)
+    slow = 1.0 - SPEED_SENSITIVITY * (1.0 - a_lo / a)
+    fast = 1.0 + SPEED_SENSITIVITY * (a_hi / a - 1.0)
+    later = min(trim * (1.0 / slow - 1.0) if slow > 0 else 0.0, max(0.0, now_boot + horizon_s - p_k))
+    earlier = trim * (1.0 - 1.0 / fast)
+    e = (t0 - h.lead_in_m / h.v_nominal) - p_k  # the shift that would need no lead-in change
+
+    def hold_use(d):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.where(d >= 0, d / later if later > 0 else np.where(d > 0, np.inf, 0.0),
+                         -d / earlier if earlier > 0 else np.where(d < 0, np.inf, 0.0))
+        return np.nan_to_num(u, nan=0.0, posinf=1e9)
+
+    def lead_use(d):
+        tau = t0 - (p_k + d)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = np.where(tau > 0, h.lead_in_m / np.maximum(tau, 1e-9), np.inf)
+            u = np.where(v >= h.v_nominal, (v - h.v_nominal) / max(h.v_hi - h.v_nominal, 1e-9),
+                         (h.v_nominal - v) / max(h.v_nominal - h.v_lo, 1e-9))
+        return np.nan_to_num(u, nan=1e9, posinf=1e9)
+
+    lo = np.minimum(0.0, e)
+    hi = np.maximum(0.0, e)
+    # hold_use grows from 0 toward the shift e, lead_use falls to 0 there: bisect for their crossing
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        more = hold_use(mid) < lead_use(mid)
+        lo = np.where(more == (e >= 0), mid, lo)
+        hi = np.where(more == (e >= 0), hi, mid)
+    d = 0.5 * (lo + hi)
+    u = np.maximum(hold_use(d), lead_use(d))
+    u = np.where(p_k - now_boot >= margin_s, u, 1e9)
+    return u, d
+
+
+def choose_start(holds: list[HoldState], now_wall: float, *, max_circles: float = 3.0, margin_s: float = 3.0,
+                 step_s: float = 0.1) -> StartChoice | None:
+    """The start of the module docstring; None when no t0 keeps every UAV within the planned authority.
+
+    Candidate t0 on a grid of ``step_s`` vehicle seconds; a UAV's release
+    pass must come within ``max_circles`` of the fleet's longest circle from
+    now and at least ``margin_s`` from now.  Among the candidates the smallest
+    largest usage wins; the earliest instant whose usage is within 0.5 (or the
+    best, if above) is taken, so an easy start is not delayed.
+    """
+    rate = max(h.rate for h in holds)
+    p_max = max(h.profile.period_s for h in holds)
+    horizon = max_circles * p_max
+    lead_max = max(h.lead_in_m / h.v_lo for h in holds)
+    lead_min = min(h.lead_in_m / h.v_hi for h in holds)
+    n = int((horizon + lead_max - lead_min) / step_s) + 2
+    walls = now_wall + (lead_min + margin_s + step_s * np.arange(n)) / rate
+    worst = np.zeros(n)
+    per: list[tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[float, float]]]] = []
+    for h in holds:
+        prof = h.profile
+        now_boot = float(h.boot_at(now_wall))
+        t0 = np.array([float(h.boot_at(w)) for w in (walls[0], walls[-1])])
+        t0 = np.linspace(t0[0], t0[1], n)
+        turn0 = prof.position(h.release_angle)
+        best_u = np.full(n, np.inf)
+        best_d = np.zeros(n)
+        best_k = np.zeros(n, dtype=int)
+        passes = []
+        for k in range(int(max_circles) + 3):
+            turn = turn0 + TWO_PI * k
+            p_k = prof.end_boot_s + prof.time_to_turn(prof.end_angle, turn)
+            if p_k - now_boot > horizon:
                 break
-            t_pass = max(usable)
-            v = c.lead_in_m / (t0 - t_pass)
-            if v < c.v_lo:
-                ok = False
-                break
-            t0s[c.name], rel[c.name], speeds[c.name] = t0, t_pass, v
-            cost = max(cost, abs(v - c.v_nominal) / c.v_nominal)
-        if not ok:
-            continue
-        if first_feasible is None:
-            first_feasible = w
-        if best is None or cost < best[1] - 1e-9:
-            best = (w, cost, t0s, rel, speeds)
-        period_guess = 40.0
-        if (w - first_feasible) * rate > period_guess:
-            break
-    if best is None:
+            passes.append((p_k, prof.end_angle + prof.direction * turn))
+            u, d = _usage(h, now_boot, t0, p_k, margin_s, horizon)
+            better = u < best_u
+            best_u, best_d, best_k = np.where(better, u, best_u), np.where(better, d, best_d), np.where(better, len(passes) - 1, best_k)
+        if not passes:
+            return None
+        worst = np.maximum(worst, best_u)
+        per.append((t0, best_d, best_k, passes))
+    best = float(np.min(worst))
+    if not best <= 1.0:
         return None
-    return StartChoice(wall=best[0], t0_boot=best[2], release_boot=best[3], lead_in_speed=best[4])
+    i = int(np.argmax(worst <= max(best, 0.5)))
+    out: dict[str, dict[str, float]] = {key: {} for key in ("t0", "rel", "ang", "v", "d", "c")}
+    for h, (t0, d, ks, passes) in zip(holds, per):
+        p_k, angle = passes[int(ks[i])]
+        rel = p_k + float(d[i])
+        now_boot = float(h.boot_at(now_wall))
+        out["t0"][h.name] = float(t0[i])
+        out["rel"][h.name] = rel
+        out["ang"][h.name] = angle
+        out["v"][h.name] = h.lead_in_m / (float(t0[i]) - rel)
+        out["d"][h.name] = float(d[i])
+        out["c"][h.name] = (p_k - now_boot) / h.profile.period_s
+    return StartChoice(wall=float(walls[i]), t0_boot=out["t0"], release_boot=out["rel"], release_angle=out["ang"],
+                       lead_in_speed=out["v"], hold_shift_s=out["d"], circles=out["c"], usage=float(worst[i]))
+
+
+class PhaseKeeper:
+    """Hold airspeed commands that bring one UAV to its release pass at ``target_boot`` (vehicle s).
+
+    Time-to-go guidance: with ``T`` the time left and ``T_ref`` the time the
+    profile's pace needs for the angle left, and the pace at airspeed ``x``
+    taken as ``1 - S + S x / a_ref`` (``S`` = ``sensitivity``), the airspeed
+    must integrate to ``A = a_ref (T_ref - (1 - S) T) / S`` over ``T``; an airspeed that moves from ``a_now`` to ``a`` with time
+    constant ``tau`` covers ``a T - (a - a_now) tau (1 - exp(-T / tau))`` in
+    ``T``, which set to ``A`` gives ``a``, clipped to ``airspeed_lo..airspeed_hi``.  Sent
+    when it changes by ``min_change`` (or every ``refresh_s``), never in the
+    last ``freeze_s``.  Airspeeds in command units: a reported airspeed is
+    scaled by ``airspeed_ref / reported_ref`` (the profile's mean report).
+    """
+
+    def __init__(self, profile: HoldProfile, target_angle: float, target_boot: float, *, airspeed_ref: float,
+                 airspeed_lo: float, airspeed_hi: float, reported_ref: float = math.nan, tau_s: float = RESPONSE_TAU_S,
+                 freeze_s: float = FREEZE_S, min_change: float = 0.2, refresh_s: float = 2.0,
+                 sensitivity: float = SPEED_SENSITIVITY):
+        self.profile = profile
+        self.target_angle = target_angle
+        self.target_boot = target_boot
+        self.airspeed_ref = airspeed_ref
+        self.airspeed_lo, self.airspeed_hi = airspeed_lo, airspeed_hi
+        self.scale = airspeed_ref / reported_ref if reported_ref > 0 and math.isfinite(reported_ref) else 1.0
+        self.tau_s, self.freeze_s = tau_s, freeze_s
+        self.sensitivity = sensitivity
+        self.min_change, self.refresh_s = min_change, refresh_s
+        self.command: float | None = None
+        self._sent: tuple[float, float] | None = None
+
+    def angle_to_go(self, angle: float) -> float:
+        """Angle (rad) still to turn to the release pass (negative once past it)."""
+        return self.profile.direction * (self.target_angle - angle)
+
+    def circles_to_go(self, angle: float) -> float:
+        return self.angle_to_go(angle) / TWO_PI
+
+    def time_to_go_ref(self, angle: float) -> float:
+        """Seconds the profile's pace (at ``airspeed_ref``) needs from ``angle`` to the release pass."""
+        return self.profile.time_to_turn(angle, self.angle_to_go(angle))
+
+    def phase_gap_s(self, boot_s: float, angle: float) -> float:
+        """How late (s, + late) the UAV would pass at ``airspeed_ref``: what the airspeed still has to make up."""
+        return self.time_to_go_ref(angle) - (self.target_boot - boot_s)
+
+    def _now(self, reported: float) -> float:
+        return reported * self.scale if math.isfinite(reported) and reported > 0 else (self.command or self.airspeed_ref)
+
+    def airspeed_for(self, boot_s: float, angle: float, reported: float) -> float:
+        """The airspeed (command units) the guidance wants now (see the class docstring)."""
+        T = self.target_boot - boot_s
+        a_now = self._now(reported)
+        if T <= 1e-3:
+            return a_now
+        lag = self.tau_s * (1.0 - math.exp(-T / self.tau_s))
+        S = self.sensitivity
+        need = self.airspeed_ref * (self.time_to_go_ref(angle) - (1.0 - S) * T) / S
+        a = (need - a_now * lag) / (T - lag)
+        return float(np.clip(a, self.airspeed_lo, self.airspeed_hi))
+
+    def update(self, boot_s: float, angle: float, reported: float) -> float | None:
+        """The airspeed to send now (m/s, rounded to 0.1), None: nothing to send (unchanged, or frozen)."""
+        if self.target_boot - boot_s <= self.freeze_s:
+            return None
+        cmd = round(self.airspeed_for(boot_s, angle, reported), 1)
+        if self._sent is not None:
+            last_t, last_v = self._sent
+            if abs(cmd - last_v) < self.min_change and boot_s - last_t < self.refresh_s:
+                return None
+        self._sent = (boot_s, cmd)
+        self.command = cmd
+        return cmd
+
+    def release_due(self, boot_s: float, angle: float, reported: float, lead_s: float) -> bool:
+        """True when the release pass is less than ``lead_s`` (vehicle s) ahead at the present pace, or past."""
+        togo = self.angle_to_go(angle)
+        if togo <= 0:
+            return True
+        if togo > math.pi:
+            return False
+        t_go = self.time_to_go_ref(angle) * self.airspeed_ref / max(self._now(reported), 1.0)
+        return t_go <= lead_s

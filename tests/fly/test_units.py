@@ -12,7 +12,7 @@ from mavplan.fly.ardupilot import ArduPilot
 from mavplan.fly.clock import ClockKeeper, RatioEstimator
 from mavplan.fly.preflight import looks_booting
 from mavplan.fly.safety import closest_approach, link_alarm, separation_alarm
-from mavplan.fly.sync import Candidate, HoldTracker, choose_start
+from mavplan.fly.sync import HoldTracker
 from mavplan.fly.vehicle import BootClock
 
 
@@ -63,30 +63,6 @@ def test_hold_tracker_measures_a_clockwise_circle_and_predicts_its_passes():
         assert math.cos(ang - 0.3) == pytest.approx(1.0, abs=1e-9)
         assert p >= t_last
     assert passes[1] - passes[0] == pytest.approx(2 * math.pi / abs(w))
-
-
-def _cand(name, passes, lead, rate=1.0, offset=0.0):
-    return Candidate(name, passes, lead, 26.0, 15.0, 26.0, lambda w, r=rate, o=offset: r * w + o, rate)
-
-
-def test_choose_start_gives_every_uav_a_feasible_lead_in_to_the_same_instant():
-    # uav a passes its release point at 10, 30, 50 ...; b at 3, 23, 43 ... (its boot clock 1000 s ahead)
-    a = _cand("a", [10.0 + 20 * k for k in range(6)], 560.0)
-    b = _cand("b", [1003.0 + 20 * k for k in range(6)], 560.0, offset=1000.0)
-    choice = choose_start([a, b], now_wall=0.0, margin_s=2.0)
-    assert choice is not None
-    assert choice.t0_boot["b"] - choice.t0_boot["a"] == pytest.approx(1000.0)  # one instant, two clocks
-    for c in (a, b):
-        v = c.lead_in_m / (choice.t0_boot[c.name] - choice.release_boot[c.name])
-        assert v == pytest.approx(choice.lead_in_speed[c.name])
-        assert c.v_lo - 1e-9 <= v <= c.v_hi + 1e-9
-        assert choice.release_boot[c.name] in c.passes_boot_s
-
-
-def test_choose_start_says_none_when_no_lead_in_speed_fits():
-    a = _cand("a", [10.0], 560.0)
-    impossible = Candidate("b", [10.0], 560.0, 26.0, 30.0, 26.0, lambda w: w, 1.0)  # v_lo > v_hi
-    assert choose_start([a, impossible], now_wall=0.0) is None
 
 
 def test_clock_keeper_commands_the_plan_speed_on_time_and_more_when_behind(fleet):

@@ -1,0 +1,257 @@
+"""The synchronized start (mavplan.fly.sync): hold tracking, the start choice, and phase control on the holds.
+
+The property test flies the phase dynamics of 2-8 UAVs on their holds: any
+initial phases and periods, exactly equal ones included, wind along the
+circle, the flown radius growing with airspeed (ArduPlane), and the airspeed
+answering DO_CHANGE_SPEED through a first-order lag that is rate-limited at
+1.2 m/s^2 up and 0.5 m/s^2 down (ArduPlane SITL), after a command delay.
+Every UAV must pass its release point within 1 s of the chosen instant, within
+the stated bound of ``max_circles`` circles after the last UAV holds, and
+leave a lead-in inside its ground-speed window.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from mavplan.fly.sync import (
+    AUTHORITY_USED,
+    TWO_PI,
+    HoldState,
+    HoldTracker,
+    PhaseKeeper,
+    choose_start,
+)
+
+#: ArduPlane SITL's airspeed response (m/s^2), and the lag and delay of the model
+RATE_UP, RATE_DOWN, LAG_S, DELAY_S = 1.2, 0.5, 3.0, 0.4
+DT = 0.1
+
+
+@dataclass
+class SimHold:
+    """One UAV on a clockwise hold: angle (rad, unwrapped), airspeed that follows its command with a lag."""
+
+    radius: float  # at airspeed a0
+    a0: float
+    wind: tuple[float, float]  # east, north m/s the air moves toward
+    theta: float
+    growth: float = 0.2  # relative radius growth per relative airspeed increase (the firmware widens a fast circle)
+    a: float = field(init=False)
+    cmd: float = field(init=False)
+    pending: list[tuple[float, float]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.a = self.cmd = self.a0
+
+    def r(self) -> float:
+        return self.radius * (1.0 + self.growth * (self.a - self.a0) / self.a0)
+
+    def command(self, t: float, airspeed: float) -> None:
+        self.pending.append((t + DELAY_S, airspeed))
+
+    def step(self, t: float) -> None:
+        while self.pending and self.pending[0][0] <= t:
+            self.cmd = self.pending.pop(0)[1]
+        rate = float(np.clip((self.cmd - self.a) / LAG_S, -RATE_DOWN, RATE_UP))
+        self.a += rate * DT
+        u = (math.sin(self.theta), -math.cos(self.theta))  # clockwise direction of flight
+        ground = self.a + self.wind[0] * u[0] + self.wind[1] * u[1]
+        self.theta -= ground / self.r() * DT
+
+    def position(self, rng) -> np.ndarray:
+        r = self.r()
+        return np.array([r * math.cos(self.theta), r * math.sin(self.theta), 100.0]) + rng.normal(0.0, 1.5, 3)
+
+
+def fly_start(holds: list[SimHold], releases: list[float], leads: list[tuple[float, float, float, float]],
+              bands: list[tuple[float, float]], offsets: list[float], rng, max_circles: float = 3.0):
+    """Hold with history until t = 0 (the last UAV holds), choose, align, and return the choice and the passes."""
+    periods = [TWO_PI * h.radius / h.a0 for h in holds]
+    trackers = [HoldTracker(np.zeros(3)) for _ in holds]
+    t = -1.1 * max(periods) - 1.0
+    k = 0
+    while t < 0.0:
+        for h, tr, off in zip(holds, trackers, offsets):
+            h.step(t)
+            if k % 2 == 0:
+                tr.add(t + off, h.position(rng), h.a)
+        t += DT
+        k += 1
+    states = []
+    for i, (tr, off) in enumerate(zip(trackers, offsets)):
+        prof = tr.profile(1.0)
+        assert prof is not None
+        d, v_nom, v_lo, v_hi = leads[i]
+        states.append(HoldState(f"u{i}", prof, releases[i], d, v_nom, v_lo, v_hi, holds[i].a0, bands[i][0], bands[i][1],
+                                lambda w, o=off: w + o, 1.0))
+    choice = choose_start(states, 0.0, max_circles=max_circles)
+    assert choice is not None, "no start chosen"
+    keepers = []
+    for s, h in zip(states, holds):
+        lo, hi = s.band()
+        keepers.append(PhaseKeeper(s.profile, choice.release_angle[s.name], choice.release_boot[s.name], airspeed_ref=h.a0,
+                                   airspeed_lo=lo, airspeed_hi=hi, reported_ref=s.profile.airspeed_m_s))
+    passed: dict[str, float] = {}
+    limit = (max_circles + 2) * max(periods)
+    while len(passed) < len(holds) and t < limit:
+        for s, h, tr, pk, off in zip(states, holds, trackers, keepers, offsets):
+            if s.name in passed:
+                continue
+            before = pk.angle_to_go(tr.latest()[1]) if tr.latest() else math.inf
+            h.step(t)
+            if k % 2 == 0:
+                tr.add(t + off, h.position(rng), h.a)
+                b, angle = tr.latest()  # type: ignore[misc]
+                togo = pk.angle_to_go(angle)
+                if togo <= 0 < before:  # the pass, interpolated between the samples
+                    passed[s.name] = b - (0.2 * -togo / (before - togo))
+                    continue
+                cmd = pk.update(b, angle, h.a)
+                if cmd is not None:
+                    h.command(t, cmd)
+        t += DT
+        k += 1
+    return choice, passed, periods, states
+
+
+def _scenario(n: int, equal: bool, same_phase: bool, seed: int):
+    rng = np.random.default_rng(seed)
+    radius, a0 = rng.uniform(80.0, 150.0), rng.uniform(15.0, 24.0)
+    w, frm = rng.uniform(0.0, 6.0), rng.uniform(0.0, TWO_PI)
+    phase = rng.uniform(0.0, TWO_PI)
+    growth = rng.uniform(0.0, 0.35)
+    holds, releases, leads, bands, offsets = [], [], [], [], []
+    for _ in range(n):
+        if not equal:
+            radius, a0 = rng.uniform(80.0, 150.0), rng.uniform(15.0, 24.0)
+            w, frm = rng.uniform(0.0, 6.0), rng.uniform(0.0, TWO_PI)
+        holds.append(SimHold(radius, a0, (w * math.cos(frm), w * math.sin(frm)),
+                             phase if same_phase else rng.uniform(0.0, TWO_PI), growth=growth))
+        releases.append(float(rng.uniform(-math.pi, math.pi)) if not same_phase else 0.3)
+        v_nom = a0 * 1.05
+        leads.append((float(rng.uniform(300.0, 900.0)), v_nom, v_nom - rng.uniform(2.0, 4.0), v_nom + rng.uniform(2.0, 4.0)))
+        bands.append((a0 - rng.uniform(5.0, 8.0), a0 + rng.uniform(5.0, 8.0)))
+        offsets.append(float(rng.uniform(0.0, 5000.0)))  # every vehicle booted at another moment
+    return holds, releases, leads, bands, offsets, rng
+
+
+EXAMPLES = 60
+
+
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(2, 8), equal=st.booleans(), same_phase=st.booleans(), seed=st.integers(0, 2**32 - 1))
+@example(n=2, equal=True, same_phase=True, seed=510)  # exactly equal holds, periods and phases
+@example(n=8, equal=True, same_phase=True, seed=134217729)
+@example(n=8, equal=True, same_phase=False, seed=6)
+def test_start_always_converges_within_the_bound_for_any_phases_and_periods(n, equal, same_phase, seed):
+    holds, releases, leads, bands, offsets, rng = _scenario(n, equal, same_phase, seed)
+    choice, passed, _, states = fly_start(holds, releases, leads, bands, offsets, rng)
+    bound = 3.0 * max(s.profile.period_s for s in states)  # the circles as flown (the wind lengthens them)
+    assert choice.usage <= 1.0
+    assert set(passed) == {s.name for s in states}, f"not released: {set(s.name for s in states) - set(passed)}"
+    for s, off in zip(states, offsets):
+        pass_boot = passed[s.name]
+        assert abs(pass_boot - choice.release_boot[s.name]) <= 1.0, (s.name, pass_boot, choice.release_boot[s.name])
+        assert pass_boot - off <= bound + 1.0  # within max_circles of the fleet's longest circle after the last hold
+        v = s.lead_in_m / (choice.t0_boot[s.name] - pass_boot)
+        assert s.v_lo - 0.3 <= v <= s.v_hi + 0.3, (s.name, v, s.v_lo, s.v_hi)
+    # one instant on every clock
+    walls = {n_: choice.t0_boot[s.name] - off for n_, (s, off) in enumerate(zip(states, offsets))}
+    assert max(walls.values()) - min(walls.values()) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_two_identical_holds_in_the_same_wind_half_a_circle_apart_start_together():
+    # the ArduPlane flight of issue 16: equal periods, release passes 9.8 s apart forever without phase control
+    holds = [SimHold(98.0, 20.0, (5.0, 0.0), 0.0), SimHold(98.0, 20.0, (5.0, 0.0), 9.8 / 25.7 * TWO_PI)]
+    leads = [(541.0, 20.0, 17.5, 22.5)] * 2
+    rng = np.random.default_rng(3)
+    choice, passed, _, states = fly_start(holds, [0.3, 0.3], leads, [(12.0, 28.0)] * 2, [0.0, 100.0], rng)
+    assert set(passed) == {"u0", "u1"}
+    for s, off in zip(states, (0.0, 100.0)):
+        assert abs(passed[s.name] - choice.release_boot[s.name]) <= 1.0
+        assert passed[s.name] - off <= 3.0 * max(h.profile.period_s for h in states) + 1.0
+
+
+def test_no_start_when_the_band_leaves_no_authority():
+    # a UAV that may not change its airspeed and a lead-in window of one speed cannot be moved
+    holds = [SimHold(100.0, 20.0, (0.0, 0.0), 0.0), SimHold(100.0, 20.0, (0.0, 0.0), 2.0)]
+    rng = np.random.default_rng(4)
+    trackers = [HoldTracker(np.zeros(3)) for _ in holds]
+    for i in range(400):
+        for h, tr in zip(holds, trackers):
+            h.step(i * DT)
+            tr.add(i * DT, h.position(rng), h.a)
+    states = [HoldState(f"u{i}", tr.profile(1.0), 0.3, 500.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0,  # type: ignore[arg-type]
+                        lambda w: w, 1.0) for i, tr in enumerate(trackers)]
+    assert choose_start(states, 40.0) is None
+
+
+# ---------------------------------------------------------------- HoldTracker
+
+
+def _circle(tr: HoldTracker, centre, radius, omega, seconds, *, noise=0.0, wind=0.0, start=1.0, rng=None):
+    """Feed ``tr`` a circle at 5 Hz: angle ``start + omega t`` (+ a once-per-turn wobble ``wind``), noisy positions."""
+    rng = rng or np.random.default_rng(0)
+    for i in range(int(seconds * 5)):
+        t = i * 0.2
+        a = start + omega * t + wind * math.sin(omega * t)
+        p = centre + np.array([radius * math.cos(a), radius * math.sin(a), 0.0]) + rng.normal(0.0, noise, 3)
+        tr.add(t, p, 20.0)
+
+
+def test_hold_tracker_fits_rate_radius_and_phase_of_a_clean_clockwise_circle():
+    c = np.array([100.0, -50.0, 120.0])
+    tr = HoldTracker(c)
+    _circle(tr, c, 90.0, -0.25, 40.0)
+    assert tr.omega == pytest.approx(-0.25, rel=1e-3)
+    assert tr.radius == pytest.approx(90.0, rel=1e-6)
+    assert 1.0 <= tr.turns < 1.3 + 0.05  # keeps at least a turn, not much more than KEEP_TURNS
+    prof = tr.profile(1.0)
+    assert prof is not None and prof.period_s == pytest.approx(TWO_PI / 0.25, rel=1e-3)
+    for p in tr.passes(0.3, count=3):
+        assert math.cos(1.0 - 0.25 * p - 0.3) == pytest.approx(1.0, abs=1e-4)
+    assert tr.profile(2.0) is None  # fewer turns than asked for
+
+
+def test_hold_tracker_with_noise_a_larger_radius_and_wind_predicts_passes_within_a_fraction_of_a_second():
+    # the firmware flies a hold commanded at 80 m at 98 m; the wind makes the angular rate vary around the circle
+    c = np.zeros(3)
+    tr = HoldTracker(c)
+    w = -TWO_PI / 25.7
+    _circle(tr, c, 98.0, w, 60.0, noise=2.0, wind=0.25, rng=np.random.default_rng(7))
+    assert tr.radius == pytest.approx(98.0, abs=1.0)
+    assert tr.omega == pytest.approx(w, rel=0.01)
+    prof = tr.profile(1.0)
+    assert prof is not None and math.isfinite(prof.airspeed_m_s)
+    # the true pass times of angle 0.3: start + w t + 0.25 sin(w t) = 0.3 (mod 2 pi)
+    ts = np.arange(60.0, 200.0, 0.001)
+    ang = 1.0 + w * ts + 0.25 * np.sin(w * ts)
+    true = ts[np.nonzero(np.diff(np.floor((ang - 0.3) / TWO_PI)))[0]]
+    for p, q in zip(tr.passes(0.3, count=3), true):
+        assert p == pytest.approx(q, abs=0.3)
+
+
+def test_phase_keeper_slows_a_uav_that_is_early_and_holds_the_command_at_the_end():
+    c = np.zeros(3)
+    tr = HoldTracker(c)
+    _circle(tr, c, 100.0, -0.2, 40.0)
+    prof = tr.profile(1.0)
+    assert prof is not None
+    b, angle = tr.latest()  # type: ignore[misc]
+    target = angle - TWO_PI * 2  # two circles ahead: 62.8 s at the reference pace
+    lo, hi = 20.0 - AUTHORITY_USED * 8, 20.0 + AUTHORITY_USED * 8
+    late = PhaseKeeper(prof, target, b + 70.0, airspeed_ref=20.0, airspeed_lo=lo, airspeed_hi=hi, reported_ref=20.0)
+    early = PhaseKeeper(prof, target, b + 56.0, airspeed_ref=20.0, airspeed_lo=lo, airspeed_hi=hi, reported_ref=20.0)
+    assert late.phase_gap_s(b, angle) == pytest.approx(-7.2, abs=0.2)
+    assert lo <= late.update(b, angle, 20.0) < 20.0  # type: ignore[operator]
+    assert 20.0 < early.update(b, angle, 20.0) <= hi  # type: ignore[operator]
+    assert late.update(b + 67.0, angle - 0.01, 20.0) is None  # frozen in the last FREEZE_S
+    assert not late.release_due(b, angle, 20.0, 1.0)
+    assert late.release_due(b, target + 0.01, 20.0, 1.0)  # 0.05 s to go (clockwise: the target angle is below)
