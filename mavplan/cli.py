@@ -336,8 +336,6 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
               help="Vehicle seconds from AUTO until the mission's hold item is current.")
 @click.option("--hold-timeout", "hold_timeout_s", type=click.FloatRange(min=1.0), default=300.0, show_default=True,
               help="Vehicle seconds from the hold item until the vehicle is holding (on its circle and settled).")
-@click.option("--start-timeout", "start_timeout_s", type=click.FloatRange(min=1.0), default=600.0, show_default=True,
-              help="Vehicle seconds from every vehicle holding until a synchronized start is chosen.")
 @click.option("--end-timeout", "end_timeout_s", type=click.FloatRange(min=1.0), default=60.0, show_default=True,
               help="Vehicle seconds from the plan's end T until each vehicle has passed its last timed item.")
 @click.option("--home-alt-warn", "home_alt_warn_m", type=click.FloatRange(min=0.0), default=10.0, show_default=True,
@@ -351,11 +349,14 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--tune-guidance", "l1_period_s", type=click.FloatRange(min=5.0, max=30.0), default=None, metavar="SECONDS",
               help="ArduPlane only: set NAVL1_PERIOD to SECONDS on every vehicle for this flight (a shorter L1 period "
                    "follows the plan's turns closer; the preflight advises 9, the SITL bench's best) and restore each vehicle's own value after.")
+@click.option("--start-circles", "start_circles", type=click.FloatRange(min=1.0, max=20.0), default=3.0, show_default=True,
+              help="The start's bound: every UAV leaves its hold within this many of the fleet's longest hold circle "
+                   "after the last UAV holds (its hold airspeed moves its phase); 2 circles more without a start abort the flight.")
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
                 heartbeat_timeout_s, boot_wait_s, arm_timeout_s, launch_timeout_s, takeoff_timeout_s, hold_timeout_s,
-                start_timeout_s, end_timeout_s, home_alt_warn_m, home_alt_max_m,
+                start_circles, end_timeout_s, home_alt_warn_m, home_alt_max_m,
                 sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
@@ -395,7 +396,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
                          home_tolerance_m=home_tolerance_m, link_timeout_s=link_timeout_s,
                          heartbeat_timeout_s=heartbeat_timeout_s, boot_wait_s=boot_wait_s, arm_timeout_s=arm_timeout_s,
                          launch_timeout_s=launch_timeout_s, takeoff_timeout_s=takeoff_timeout_s,
-                         hold_timeout_s=hold_timeout_s, start_timeout_s=start_timeout_s, end_timeout_s=end_timeout_s,
+                         hold_timeout_s=hold_timeout_s, start_circles=start_circles, end_timeout_s=end_timeout_s,
                          home_alt_warn_m=home_alt_warn_m, home_alt_max_m=home_alt_max_m,
                          live=not no_live, figures=not no_figures, wind=wind, l1_period_s=l1_period_s)
     flight = Flight(fleet, options, console=_console())
