@@ -37,10 +37,19 @@ from mavplan.errors import JobError
 from mavplan.fly.analysis import evaluate_fleet
 from mavplan.fly.clock import ClockKeeper, RatioEstimator
 from mavplan.fly.firmware import Limits, autopilot_for
+from mavplan.fly.launch import Airborne, LaunchPlan, plan_launch
 from mavplan.fly.plan import FleetPlan
 from mavplan.fly.preflight import PreflightResult, run_preflight
 from mavplan.fly.record import TlogWriter, record_sent
-from mavplan.fly.safety import ACTIONS, Alarm, link_alarm, separation_alarm
+from mavplan.fly.safety import (
+    ACTIONS,
+    CLIMBING,
+    Alarm,
+    SeparationWarning,
+    SeparationWatch,
+    estimate_motion,
+    link_alarm,
+)
 from mavplan.fly.sync import Candidate, HoldTracker, StartChoice, angle_of, choose_start
 from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
 from mavplan.fly.wind import WindReading, WindWatch, wind_margin
@@ -54,8 +63,10 @@ CATCH_UP_LOW, CATCH_UP_HIGH = 0.8, 1.2
 #: The longest window (s) of the plan the clock keeper averages: (v_max - v_min) / the firmware adapter's
 #: ``speed_change_m_s2`` (ArduPlane: 0.8 m/s^2; mavplan.fly.clock, ``smooth_s``)
 SMOOTH_MAX_S = 20.0
-#: A vehicle launches when the one before it holds or is this many d_min from its home (shared homes).
-LAUNCH_CLEAR_D_MIN = 10.0
+#: How often (wall s) a launch held by its gate says what it waits for.
+LAUNCH_SAY_EVERY_S = 10.0
+#: The longest a launch waits (vehicle s, from its turn) for its climb-out to be clear before it goes anyway.
+LAUNCH_GATE_MAX_BOOT_S = 120.0
 #: The ArduPlane guidance parameter ``--tune-guidance`` sets for the flight (L1 period, s).
 GUIDANCE_PARAMETER = "NAVL1_PERIOD"
 #: States after which a vehicle is past its take-off (the separation watch covers it).
@@ -81,7 +92,8 @@ class FlyOptions:
     heartbeat_timeout_s: float = 60.0
     boot_wait_s: float = 60.0
     arm_timeout_s: float = 180.0
-    separation_horizon_s: float = 5.0
+    separation_horizon_s: float = 8.0  # the separation watch's warning horizon (vehicle s; mavplan.fly.safety)
+    abort_separation_m: float | None = None  # --abort-separation: the hard minimum (m); None: d_min / 2
     hold_settle_boot_s: float = 25.0
     live: bool = True
     figures: bool = True
@@ -133,6 +145,10 @@ class Flight:
         self.events: list[dict] = []
         self._threads: list[threading.Thread] = []
         self._order: list[Vehicle] = []
+        self.launch_plan: LaunchPlan | None = None
+        self.watch: SeparationWatch | None = None
+        self._gate_said: dict[str, tuple[str, float]] = {}  # vehicle -> (what its launch waited for, wall s said)
+        self._gate_since: dict[str, float] = {}  # vehicle -> wall s its launch turn came
 
     # ------------------------------------------------------------------ helpers
 
@@ -477,69 +493,126 @@ class Flight:
             if a:
                 self.trigger(a)
                 return
+        if self.watch is None:
+            d_min = self.fleet.d_min
+            hard = self.opt.abort_separation_m if self.opt.abort_separation_m is not None else d_min / 2.0
+            self.watch = SeparationWatch(d_min=d_min, abort_m=hard, horizon_s=self.opt.separation_horizon_s)
         now = time.monotonic()
-        pos = {}
+        motion = {}
         for v in self.vehicles:
-            s = v.samples[-1] if v.samples else None
-            if s is None:
+            recent = v.samples[-60:]
+            if not recent:
                 continue
-            dt = (now - s.wall) * v.clock.rate
-            pos[v.name] = (s.enu + s.vel_enu * dt, s.vel_enu, v.state in AIRBORNE)
-        names = list(pos)
+            s = recent[-1]
+            m = estimate_motion([r.boot_s for r in recent], [r.enu for r in recent], [r.vel_enu for r in recent],
+                                self.watch.window_s)
+            age = (now - s.wall) * v.clock.rate
+            motion[v.name] = (v, m, age, s.enu + s.vel_enu * age)
+        names = list(motion)
         self.nearest = {}
         for i, na in enumerate(names):
             for nb in names[i + 1 :]:
-                pa, va, aa = pos[na]
-                pb, vb, ab = pos[nb]
+                va, ma, age_a, pa = motion[na]
+                vb, mb, age_b, pb = motion[nb]
                 d = float(np.linalg.norm(pa - pb))
                 self.nearest[na] = min(self.nearest.get(na, math.inf), d)
                 self.nearest[nb] = min(self.nearest.get(nb, math.inf), d)
-                if not (aa and ab):
+                if not (va.state in AIRBORNE and vb.state in AIRBORNE):
                     continue
                 if d < self.min_separation[0]:
                     self.min_separation = (d, now)
-                alarm = separation_alarm(na, pa, va, nb, pb, vb, self.fleet.d_min, self.opt.separation_horizon_s)
-                if alarm:
-                    self.trigger(alarm)
+                result = self.watch.assess(na, ma, age_a, va.state, nb, mb, age_b, vb.state, now * va.clock.rate)
+                if isinstance(result, Alarm):
+                    self.trigger(result)
                     return
+                if isinstance(result, SeparationWarning):
+                    self.say(result.text)
+                    for v in (va, vb):
+                        v.log("separation", result.text)
+                    if result.step == "LOITER_HERE" and result.target is not None:
+                        target = self._vehicle(result.target)
+                        if target.state in CLIMBING:
+                            threading.Thread(target=self._loiter_here, args=(target,), daemon=True).start()
+
+    def _loiter_here(self, v: Vehicle) -> None:
+        """LOITER_HERE: ``v`` circles where it is until its warning has cleared, then AUTO on to its hold."""
+        assert self.watch is not None
+        try:
+            self._mode(v, "LOITER", attempts=2)
+            self.say(f"{v.name}: LOITER here until the separation warning clears")
+            deadline = time.monotonic() + self.opt.max_wall_s
+            while v.name in self.watch.loitering() and not self.abort.is_set() and time.monotonic() < deadline:
+                time.sleep(0.2)
+            if not self.abort.is_set():
+                self._mode(v, "AUTO", attempts=3)
+                self.say(f"{v.name}: separation clear, AUTO on to its hold")
+        except (CommandFailed, MissionError) as exc:
+            self.say(f"{v.name}: LOITER_HERE failed: {exc}")
 
     def launch_order(self) -> list[Vehicle]:
-        """The vehicles in launch order: the largest turn from the climb-out heading first.
+        """The vehicles in the launch plan's order (:mod:`mavplan.fly.launch`), the plan printed.
 
-        ArduPlane climbs out on its heading at arming and then turns toward the
-        hold; a UAV that turns further sweeps the airspace the others' holds lie
-        in, so it goes first and the later ones, turning less, do not cross its
-        circle.  A heuristic for shared homes; the separation watch still guards.
+        An ArduPlane's climb-out is drawn from its heading now (it climbs out on it);
+        a PX4's from its mission's take-off item.
         """
-        def turn(v: Vehicle) -> float:
-            heading = v.telemetry.heading_deg
-            if heading is None:
-                return 0.0
-            d = v.plan.mission.release.hold_centre_enu - v.plan.home_enu
-            bearing = math.degrees(math.atan2(float(d[0]), float(d[1])))
-            return abs((bearing - heading + 180.0) % 360.0 - 180.0)
+        from mavplan.mission.items import Firmware
 
-        return sorted(self.vehicles, key=lambda v: -turn(v))
+        headings = {v.name: v.telemetry.heading_deg for v in self.vehicles if v.plan.mission.firmware is Firmware.ARDUPILOT}
+        self.launch_plan = plan_launch([(v.name, v.plan.home_enu, v.plan.mission.release) for v in self.vehicles],
+                                       self.fleet.d_min, headings)
+        for line in self.launch_plan.lines():
+            self.say(line)
+        return [self._vehicle(n) for n in self.launch_plan.order]
 
     def _launch_turns(self) -> None:
-        """Let the next vehicle launch once the one before holds, or is LAUNCH_CLEAR_D_MIN d_min from its home."""
-        for i, v in enumerate(self._order):
+        """Let the next vehicle launch once its gate opens (launch plan) and no separation warning stands (DELAY_LAUNCH)."""
+        for v in self._order:
             go = self.launch_go[v.name]
             if go.is_set():
                 continue
-            if i == 0:
+            if self.launch_plan is None or self.launch_plan.order[0] == v.name:
                 go.set()
                 continue
-            prev = self._order[i - 1]
-            if prev.state in AIRBORNE and prev.telemetry.enu is not None:
-                d = float(np.linalg.norm((prev.telemetry.enu - v.plan.home_enu)[:2]))
-                if d > LAUNCH_CLEAR_D_MIN * self.fleet.d_min or prev.state not in ("to hold",):
+            now = time.monotonic()
+            ok, why = self.launch_plan.turn(v.name, {u.name: u.state for u in self.vehicles})
+            if ok:
+                since = self._gate_since.setdefault(v.name, now)
+                ok, why = self.launch_plan.clear(v.name, self._airborne())
+                if ok and self.watch is not None and self.watch.active:
+                    ok, why = False, "the separation warning to clear (DELAY_LAUNCH)"
+                if not ok and (now - since) * v.clock.rate > LAUNCH_GATE_MAX_BOOT_S:
                     go.set()
+                    self.say(f"{v.name}: launching after {LAUNCH_GATE_MAX_BOOT_S:g} s of its turn although not clear "
+                             f"({why}); the separation watch guards it")
+                    return
+            if ok:
+                go.set()
+                self.say(f"{v.name}: launch gate open")
+            else:
+                said, at = self._gate_said.get(v.name, ("", -math.inf))
+                if why != said and now - at >= 1.0 or now - at >= LAUNCH_SAY_EVERY_S:
+                    self.say(f"{v.name}: launch waits for {why}")
+                    self._gate_said[v.name] = (why, now)
             return
+
+    def _airborne(self) -> list[Airborne]:
+        out = []
+        for u in self.vehicles:
+            if u.telemetry.enu is None:
+                continue
+            tr = self.trackers.get(u.name)
+            rel = u.plan.mission.release
+            radius = None
+            if u.state in ("holding", "waiting release"):
+                radius = max(rel.hold_radius_m, tr.radius if tr is not None and math.isfinite(tr.radius) else 0.0)
+            out.append(Airborne(u.name, u.state, np.asarray(u.telemetry.enu, dtype=float), rel.hold_centre_enu, radius))
+        return out
 
     def _try_start(self) -> None:
         if self.start_set.is_set() or not all(v.state == "holding" for v in self.vehicles):
             return
+        if self.watch is not None and "HOLD_LONGER" in self.watch.steps():
+            return  # a separation warning between holding UAVs: they keep circling until it clears
         if not all(self.trackers[v.name].span_s > 1.1 * 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
                    for v in self.vehicles):
             return
@@ -584,7 +657,6 @@ class Flight:
             raise JobError("interrupted (Ctrl-C or SIGTERM) before the launch: nothing armed, every vehicle as it was") from None
         self.phase = "launch"
         self._order = self.launch_order()
-        self.say("launch order: " + ", ".join(v.name for v in self._order))
         for v in self.vehicles:
             self.launch_go[v.name] = threading.Event()
             th = threading.Thread(target=self._pilot, args=(v,), name=f"pilot {v.name}", daemon=True)

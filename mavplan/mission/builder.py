@@ -156,6 +156,7 @@ import numpy as np
 
 from mavplan.errors import InputError, JobError, Problem
 from mavplan.geodesy import GeodeticOrigin, enu_points_to_geodetic, relative_altitude
+from mavplan.mission import holds
 from mavplan.mission import mavlink_ids as mavlink
 from mavplan.mission.fence import FenceDecision, FlownGeometry, jammer_fence, rally_at
 from mavplan.mission.flyability import (
@@ -232,6 +233,8 @@ class Release:
     lead_in_m: float  # |A - q0|
     ground_speed_m_s: float  # hold and lead-in ground speed (planned)
     release_to_start_s: float  # from the release point to q0
+    takeoff_enu: np.ndarray | None = None  # where the take-off is expected to complete (the climb-out route's corner)
+    hold_raise_m: float = 0.0  # how far the hold is stacked above the start altitude (mavplan.mission.holds)
 
     def time_to_start_s(self, position_enu) -> float:
         """Time (s) from ``position_enu`` to q0 flying straight to A, then the lead-in, at the lead-in speed."""
@@ -577,11 +580,12 @@ def _lead_in_legs(v_lead: float, c0: float, hold_seq: int, radius: float, releas
                  commanded_airspeed_m_s=c0, turn_deg=0.0, turn_radius_m=radius, dz_m=0.0,
                  horizontal_m=2 * math.pi * radius, limits=limits),
         make_leg("lead-in", f"release -> seq {release_seq}", length_m=s_rel, ground_speed_m_s=v_lead,
-                 commanded_airspeed_m_s=c0, turn_deg=0.0, turn_radius_m=math.inf, dz_m=0.0,
+                 commanded_airspeed_m_s=c0, turn_deg=0.0, turn_radius_m=math.inf,
+                 dz_m=float(a_point[2] - release_point[2]),  # a stacked hold's descent
                  horizontal_m=s_rel, limits=limits),
         make_leg("lead-in", f"seq {release_seq} -> {q0_seq}", length_m=lead_in, ground_speed_m_s=v_lead,
                  commanded_airspeed_m_s=c0, turn_deg=turn_a, turn_radius_m=fillet_radius(turn_a, s_rel, lead_in),
-                 dz_m=0.0, horizontal_m=lead_in, limits=limits),
+                 dz_m=float(q0[2] - a_point[2]), horizontal_m=lead_in, limits=limits),
     ]
 
 
@@ -614,7 +618,56 @@ def _timed_legs(speed: SpeedPlan, timed_seqs: list[int], a_point: np.ndarray, v_
     return legs
 
 
-def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: BuildOptions, lead_time_s: float) -> BuiltMission:
+@dataclass(frozen=True)
+class _HoldGeometry:
+    """Where a UAV's hold, lead-in and take-off lie (ENU m) at the start altitude."""
+
+    course: np.ndarray  # unit lead-in course d
+    q0: np.ndarray
+    lead_in_m: float
+    a_point: np.ndarray
+    release_point: np.ndarray
+    hold: np.ndarray
+    takeoff_point: np.ndarray
+
+
+def _hold_geometry(p: _Prepared, scenario, lead_time_s: float) -> _HoldGeometry:
+    v = scenario.vehicle
+    home = np.asarray(scenario.uav_homes[p.u], dtype=float)
+    d = _first_course(p.q, home)
+    left = np.array([-d[1], d[0], 0.0])
+    q0 = p.q[0].copy()
+    radius = p.hold_radius
+    lead_in = p.lead_ground_speed * lead_time_s
+    a_point = q0 - lead_in * d
+    release_point = a_point - 3.0 * radius * d  # on the lead-in line, extended backwards
+    hold = release_point - radius * left  # clockwise loiter tangent to that line, heading d there
+    to_hold = _unit_xy(hold - home)
+    course = to_hold if to_hold is not None else d
+    climb_out = v.takeoff_alt / v.max_climb_rate * v.cruise_speed
+    dist_hold = float(np.hypot(*(hold - home)[:2]))
+    takeoff_dist = min(max(climb_out, 100.0), max(dist_hold - radius, 100.0))
+    takeoff_point = home + takeoff_dist * course
+    takeoff_point[2] = home[2] + v.takeoff_alt
+    return _HoldGeometry(d, q0, lead_in, a_point, release_point, hold, takeoff_point)
+
+
+def _stacked_holds(prepared: list[_Prepared], scenario, lead_time_s: float) -> dict[int, float]:
+    """How far (m) each UAV's hold is raised above its start altitude by the stacking rule (mavplan.mission.holds)."""
+    specs = []
+    for p in prepared:
+        g = _hold_geometry(p, scenario, lead_time_s)
+        specs.append(holds.HoldSpec(p.name, np.asarray(scenario.uav_homes[p.u], dtype=float), g.takeoff_point, g.hold,
+                                    p.hold_radius))
+    d_min = float(scenario.limits.d_min)
+    clear_m, stack_m = holds.CLEAR_D_MIN * d_min, d_min + holds.HOLD_ALT_TOLERANCE_M
+    order = holds.launch_order(specs, clear_m, stack_m)
+    z = holds.stack_altitudes(specs, order, clear_m, stack_m)
+    return {p.u: float(z[k] - specs[k].altitude) for k, p in enumerate(prepared)}
+
+
+def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: BuildOptions, lead_time_s: float,
+               hold_raise_m: float = 0.0) -> BuiltMission:
     v = scenario.vehicle
     origin = scenario.origin
     home = np.asarray(scenario.uav_homes[p.u], dtype=float)
@@ -626,14 +679,17 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     cruise_air = min(max(v.cruise_speed, v.airspeed_min), v.airspeed_max)
 
     # Geometry of the hold and the lead-in.
-    d = _first_course(q, home)
-    left = np.array([-d[1], d[0], 0.0])
-    q0 = q[0].copy()
-    radius = p.hold_radius
-    lead_in = p.lead_ground_speed * lead_time_s
-    a_point = q0 - lead_in * d
-    release_point = a_point - 3.0 * radius * d  # on the lead-in line, extended backwards
-    hold = release_point - radius * left  # clockwise loiter tangent to that line, heading d there
+    g = _hold_geometry(p, scenario, lead_time_s)
+    d, q0, radius, lead_in, a_point = g.course, g.q0, p.hold_radius, g.lead_in_m, g.a_point
+    release_point, hold, takeoff_point = g.release_point.copy(), g.hold.copy(), g.takeoff_point
+    # a hold stacked above the start altitude (mavplan.mission.holds): the UAV glides down from its
+    # release point to q0 on one slope, over release -> A -> q0 (at least 6 hold radii)
+    release_point[2] += hold_raise_m
+    hold[2] += hold_raise_m
+    s_rel = 3.0 * radius
+    a_raise = hold_raise_m * lead_in / (s_rel + lead_in) if hold_raise_m > 0 else 0.0
+    a_point = a_point.copy()
+    a_point[2] += a_raise
     release_to_start = (float(np.linalg.norm((a_point - release_point)[:2])) + lead_in) / p.lead_ground_speed
 
     home_geo = enu_points_to_geodetic(home, origin)[0]
@@ -642,13 +698,6 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
         items.home_item(home_geo[0], home_geo[1], home_geo[2])
 
     # Takeoff: ArduPilot ignores lat/lon (put home there); PX4 takes them as the course.
-    to_hold = _unit_xy(hold - home)
-    course = to_hold if to_hold is not None else d
-    climb_out = v.takeoff_alt / v.max_climb_rate * v.cruise_speed
-    dist_hold = float(np.hypot(*(hold - home)[:2]))
-    takeoff_dist = min(max(climb_out, 100.0), max(dist_hold - radius, 100.0))
-    takeoff_point = home + takeoff_dist * course
-    takeoff_point[2] = home[2] + v.takeoff_alt
     if rules.takeoff_uses_position:
         items.nav(mavlink.MAV_CMD_NAV_TAKEOFF, takeoff_point, p1=opt.takeoff_pitch_deg, p4=math.nan, z=v.takeoff_alt)
     else:
@@ -658,10 +707,14 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     # Hold and lead-in at q0's height above home (level flight; the ENU up axis tilts away from
     # the vertical by d/R, so equal ENU z would not be equal altitude).
     z0 = float(relative_altitude(q0.reshape(1, 3), home, origin)[0])
-    hold_seq = items.nav(mavlink.MAV_CMD_NAV_LOITER_UNLIM, hold, p3=radius, z=z0)
+    hold_seq = items.nav(mavlink.MAV_CMD_NAV_LOITER_UNLIM, hold, p3=radius, z=z0 + hold_raise_m)
+    if hold_raise_m > 0:
+        notes.append(f"hold: stacked {hold_raise_m:.0f} m above the start altitude (at {z0 + hold_raise_m:.0f} m above "
+                     f"home) clear of another UAV's climb-out or hold; it glides down to {z0:.0f} m over the "
+                     f"{s_rel + lead_in:.0f} m from its release point to q0 (A at {z0 + a_raise:.0f} m)")
     wp_yaw = rules.waypoint_yaw
     wp_p2 = _waypoint_param2(fw, opt)
-    release_seq = items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, a_point, p2=wp_p2, p4=wp_yaw, z=z0)
+    release_seq = items.nav(mavlink.MAV_CMD_NAV_WAYPOINT, a_point, p2=wp_p2, p4=wp_yaw, z=z0 + a_raise)
 
     # The timed part.
     triggers: dict[int, list[float]] = {}
@@ -735,7 +788,7 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     for dcs in decisions:
         if not dcs.included:
             notes.append(dcs.note(p.name))
-    rally = rally_at(hold, home, origin, z=z0)
+    rally = rally_at(hold, home, origin, z=z0 + hold_raise_m)
 
     timing = simulate_arrivals(speed, lead_in, solution_slot)
     if not timing.within_one_slot:
@@ -760,6 +813,7 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
         hold_seq=hold_seq, release_seq=release_seq, hold_centre_enu=hold, hold_radius_m=radius,
         release_point_enu=release_point, course_deg=_course_deg(d), lead_in_start_enu=a_point, start_enu=q0,
         lead_in_m=lead_in, ground_speed_m_s=p.lead_ground_speed, release_to_start_s=release_to_start,
+        takeoff_enu=takeoff_point, hold_raise_m=hold_raise_m,
     )
     return BuiltMission(
         name=p.name, uav_index=p.u, plan=plan, waypoint_indices=tuple(int(i) for i in p.simplification.indices),
@@ -820,7 +874,8 @@ def build_vehicle_plans(
     prepared = [_prepare(u, name, traj[u], solution.slot_s, scenario, fws[u], opt) for u, name in enumerate(solution.uav_names)]
     # Same lead-in time for every UAV: released together, they start the schedule together.
     lead_time = max(p.lead_in_min / p.lead_ground_speed for p in prepared)
-    built = [_build_one(p, scenario, solution.slot_s, fws[p.u], opt, lead_time) for p in prepared]
+    raise_m = _stacked_holds(prepared, scenario, lead_time)
+    built = [_build_one(p, scenario, solution.slot_s, fws[p.u], opt, lead_time, raise_m[p.u]) for p in prepared]
 
     _note_hold_conflicts(built, scenario.limits.d_min)
     over = [b for b in built if len(b.plan.mission) > (opt.max_items if opt.max_items is not None else MAX_ITEMS[b.firmware])]

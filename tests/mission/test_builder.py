@@ -362,12 +362,34 @@ def test_bad_options_and_mismatched_solutions_are_input_errors():
         build_vehicle_plans(other, scenario)
 
 
-def test_overlapping_hold_circles_are_noted():
+def test_overlapping_hold_circles_are_stacked_in_altitude():
+    """Lines 100 m apart at the same altitude from one home: 80+ m circles touch, so one hold is stacked.
+
+    The rule (mavplan.mission.holds): d_min 60 m + 10 m above, on the UAV that launches first; its
+    mission item and its rally point are raised, and it descends on release -> A.
+    """
     scenario = _straight_scenario()
     traj = _straight_solution(scenario).trajectories.copy()
-    traj[1, :, 1] = traj[0, :, 1] - 100.0  # lines 100 m apart at the same altitude: 80+ m circles touch
+    traj[1, :, 1] = traj[0, :, 1] - 100.0
     built = build_vehicle_plans(_solution(scenario, traj, 2.0), scenario, Firmware.ARDUPILOT)
-    assert all(any(n.startswith("hold:") for n in b.notes) for b in built)
+    raised = [b for b in built if b.release.hold_raise_m > 0]
+    assert len(raised) == 1 and raised[0].release.hold_raise_m == pytest.approx(70.0)
+    r = raised[0]
+    dz = abs(float(built[0].release.hold_centre_enu[2] - built[1].release.hold_centre_enu[2]))
+    assert dz == pytest.approx(70.0)
+    hold_item = r.plan.mission[r.release.hold_seq]
+    assert hold_item.z == pytest.approx(120.0 + 70.0, abs=0.5)  # relative altitude, home at 0
+    # one glide from the release point down to q0: release -> A -> q0, A on the slope
+    s_rel, lead_in = 3.0 * r.release.hold_radius_m, r.release.lead_in_m
+    a_z = 120.0 + 70.0 * lead_in / (s_rel + lead_in)
+    assert r.plan.mission[r.release.release_seq].z == pytest.approx(a_z, abs=0.5)
+    assert r.plan.mission[r.release.release_seq + 1].z == pytest.approx(120.0, abs=0.5)  # q0
+    assert any(n.startswith("hold: stacked 70 m") for n in r.notes)
+    descent = [leg for leg in r.flyability.legs if leg.kind == "lead-in"]
+    slope = -math.degrees(math.atan(70.0 / (s_rel + lead_in)))
+    assert [leg.climb_deg for leg in descent] == pytest.approx([slope, slope], abs=0.3)
+    assert not any(leg.flagged for leg in descent), descent
+    assert not any("come within" in n for b in built for n in b.notes)  # no conflict left to note
 
 
 # --------------------------------------------------------------------------- properties

@@ -1,0 +1,172 @@
+"""The separation watch (mavplan.fly.safety): prediction along each vehicle's own path, graded response."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mavplan.fly.safety import (
+    Alarm,
+    SeparationWarning,
+    SeparationWatch,
+    avoidance_step,
+    estimate_motion,
+    predict_ctrv,
+    separation_alarm,
+)
+
+RATE_HZ = 10.0
+
+
+def _circle(centre, radius, speed, clockwise, theta0):
+    """A path on a circle: t -> (position, velocity) ENU, starting at angle theta0 (rad from east)."""
+    w = (-1.0 if clockwise else 1.0) * speed / radius
+
+    def at(t):
+        th = theta0 + w * t
+        p = np.array([centre[0] + radius * math.cos(th), centre[1] + radius * math.sin(th), 120.0])
+        v = np.array([-radius * w * math.sin(th), radius * w * math.cos(th), 0.0])
+        return p, v
+
+    return at
+
+
+def _line(p0, vel):
+    p0, vel = np.asarray(p0, dtype=float), np.asarray(vel, dtype=float)
+    return lambda t: (p0 + vel * t, vel.copy())
+
+
+def _reports(path, t_now, rng, window_s=3.0, noise_m_s=0.3):
+    """The last ``window_s`` of 10-Hz reports of ``path`` up to ``t_now``, velocity noise ``noise_m_s`` (1 sigma)."""
+    ts = np.arange(t_now - window_s, t_now + 1e-9, 1.0 / RATE_HZ)
+    ps, vs = zip(*(path(t) for t in ts))
+    v = np.array(vs) + rng.normal(0.0, noise_m_s, (len(ts), 3)) * np.array([1.0, 1.0, 0.2])
+    return ts, np.array(ps), v
+
+
+def _fly_pair(path_a, path_b, t_end, watch, states=("holding", "to hold"), t_start=3.0):
+    """Feed ``watch`` every 0.2 s of vehicle time; returns [(t, result)] of every non-None result and the true min distance."""
+    rng = np.random.default_rng(7)
+    out = []
+    true_min = math.inf
+    for t in np.arange(t_start, t_end, 0.2):
+        ta, pa, va = _reports(path_a, t, rng)
+        tb, pb, vb = _reports(path_b, t, rng)
+        true_min = min(true_min, float(np.linalg.norm(pa[-1] - pb[-1])))
+        r = watch.assess("uav1", estimate_motion(ta, pa, va), 0.0, states[0],
+                         "uav2", estimate_motion(tb, pb, vb), 0.0, states[1], float(t))
+        if r is not None:
+            out.append((float(t), r))
+            if isinstance(r, Alarm):
+                break
+    return out, true_min
+
+
+def test_the_turn_rate_of_a_hold_circle_is_recovered_and_predicted_on_the_circle():
+    path = _circle((0.0, 0.0), 100.0, 20.0, clockwise=True, theta0=0.3)
+    t, p, v = _reports(path, 10.0, np.random.default_rng(1))
+    m = estimate_motion(t, p, v)
+    assert m.turn_rate == pytest.approx(-0.2, rel=0.05)  # clockwise: v / r = 0.2 rad/s, turning right
+    ahead = predict_ctrv(m, [2.0, 5.0, 8.0])
+    radii = np.hypot(ahead[:, 0], ahead[:, 1])
+    assert np.all(np.abs(radii - 100.0) < 8.0), radii  # stays on the circle, where a straight line leaves it
+
+
+def test_two_turning_aircraft_a_straight_line_says_would_meet_but_stay_63_m_apart_do_not_alarm():
+    """Flight 3 of issue 16: the straight-line alarm ("would be 38 m apart in 5.0 s") on tracks never below 63 m.
+
+    Two 100-m holds, 263 m centre to centre (the rings 63 m apart), flown mirror-wise at 20 m/s: before
+    the gap their tangents converge, so a straight line predicts them meeting.
+    """
+    a = _circle((0.0, 0.0), 100.0, 20.0, clockwise=True, theta0=math.radians(80))
+    b = _circle((263.0, 0.0), 100.0, 20.0, clockwise=False, theta0=math.radians(100))
+    d_min = 40.0
+    straight = []
+    for t in np.arange(3.0, 80.0, 0.2):
+        (pa, va), (pb, vb) = a(t), b(t)
+        if separation_alarm("uav1", pa, va, "uav2", pb, vb, d_min, 5.0) is not None:
+            straight.append(t)
+    assert straight, "the straight-line check must see a conflict here (else the test shows nothing)"
+    watch = SeparationWatch(d_min=d_min, abort_m=d_min / 2)
+    results, true_min = _fly_pair(a, b, 80.0, watch, states=("holding", "holding"))
+    assert true_min >= 62.9
+    assert results == []  # no warning, no abort
+
+
+def test_turning_apart_mid_schedule_does_not_alarm():
+    """Flight 4: mid-schedule, 243 m apart, a straight line on two turning UAVs said 39 m in 5 s."""
+    a = _circle((0.0, 0.0), 150.0, 22.0, clockwise=False, theta0=math.radians(-90))  # heads east, turning north
+    b = _circle((350.0, -20.0), 150.0, 22.0, clockwise=True, theta0=math.radians(-90))  # heads west, turning north
+    straight = [t for t in np.arange(3.0, 12.0, 0.2)
+                if separation_alarm("uav1", *a(t), "uav2", *b(t), 40.0, 5.0) is not None]
+    assert straight, "the straight-line check must see a conflict here"
+    watch = SeparationWatch(d_min=40.0, abort_m=20.0)
+    results, true_min = _fly_pair(a, b, 12.0, watch, states=("timed", "timed"))
+    assert results == [], results
+    assert true_min > 40.0
+
+
+def test_a_head_on_converge_warns_first_then_aborts_below_the_hard_minimum():
+    a = _line([0.0, 0.0, 120.0], [20.0, 0.0, 0.0])
+    b = _line([900.0, 5.0, 120.0], [-20.0, 0.0, 0.0])
+    watch = SeparationWatch(d_min=40.0, abort_m=20.0)
+    results, _ = _fly_pair(a, b, 30.0, watch, states=("lead-in", "lead-in"))
+    kinds = [type(r) for _, r in results]
+    assert kinds[0] is SeparationWarning and kinds[-1] is Alarm, results
+    assert kinds.count(SeparationWarning) == 1  # said once per episode
+    (t_warn, w), (t_abort, alarm) = results[0], results[-1]
+    assert t_abort - t_warn >= 3.0  # warned well before
+    gap_at_abort = 900.0 - 40.0 * t_abort
+    assert 20.0 < gap_at_abort < 200.0  # aborted on the short-horizon prediction, not at d_min
+    assert "hard minimum 20 m" in alarm.reason and "--abort-separation" in alarm.reason
+    assert "below d_min 40 m" in w.text
+
+
+def test_d_min_alone_warns_and_never_aborts():
+    """Two UAVs flying side by side 30 m apart: below d_min 40, above the hard minimum 20."""
+    a = _line([0.0, 0.0, 120.0], [20.0, 0.0, 0.0])
+    b = _line([0.0, 30.0, 120.0], [20.0, 0.0, 0.0])
+    watch = SeparationWatch(d_min=40.0, abort_m=20.0)
+    results, _ = _fly_pair(a, b, 60.0, watch, states=("holding", "to hold"))
+    assert len(results) == 1 and isinstance(results[0][1], SeparationWarning), results
+    w = results[0][1]
+    assert (w.step, w.target) == ("LOITER_HERE", "uav2")
+    assert watch.loitering() == {"uav2"}
+
+
+def test_a_warning_ends_after_the_pair_has_been_clear_for_clear_s():
+    watch = SeparationWatch(d_min=40.0, abort_m=20.0, clear_s=3.0)
+    rng = np.random.default_rng(5)
+    near = _line([0.0, 30.0, 120.0], [20.0, 0.0, 0.0])
+    far = _line([0.0, 300.0, 120.0], [20.0, 0.0, 0.0])
+    own = _line([0.0, 0.0, 120.0], [20.0, 0.0, 0.0])
+
+    def feed(other, t):
+        ta, pa, va = _reports(own, t, rng)
+        tb, pb, vb = _reports(other, t, rng)
+        return watch.assess("uav1", estimate_motion(ta, pa, va), 0.0, "holding", "uav2",
+                            estimate_motion(tb, pb, vb), 0.0, "holding", t)
+
+    assert isinstance(feed(near, 5.0), SeparationWarning)
+    assert watch.steps() == {"HOLD_LONGER"}
+    assert feed(far, 6.0) is None and watch.steps() == {"HOLD_LONGER"}  # not yet clear for 3 s
+    assert feed(far, 9.5) is None and watch.steps() == set()
+
+
+@pytest.mark.parametrize(("states", "expected"), [
+    (("to hold", "holding"), ("LOITER_HERE", "uav1")),
+    (("holding", "takeoff"), ("LOITER_HERE", "uav2")),
+    (("holding", "waiting release"), ("HOLD_LONGER", None)),
+    (("timed", "timed"), ("KEEP_PLAN", None)),
+    (("lead-in", "timed"), ("KEEP_PLAN", None)),
+])
+def test_the_avoidance_step_follows_the_states(states, expected):
+    assert avoidance_step("uav1", states[0], "uav2", states[1]) == expected
+
+
+@pytest.mark.parametrize("abort_m", [0.0, -1.0, 41.0, math.nan])
+def test_a_hard_minimum_outside_0_to_d_min_is_refused(abort_m):
+    with pytest.raises(ValueError, match="abort separation"):
+        SeparationWatch(d_min=40.0, abort_m=abort_m)
