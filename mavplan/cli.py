@@ -324,6 +324,10 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
               help="Largest distance (m) of a vehicle's home from the plan's home.")
 @click.option("--link-timeout", "link_timeout_s", type=click.FloatRange(min=0.5), default=5.0, show_default=True,
               help="Seconds a vehicle may stay silent before the flight is aborted.")
+@click.option("--abort-separation", "abort_separation_m", type=click.FloatRange(min=0.0, min_open=True), default=None,
+              metavar="M", help="The hard minimum separation (m): the fleet is aborted only when two UAVs are, or are "
+                                "predicted within 3 s along their paths to be, closer than this. Below the plan's d_min "
+                                "the watch warns and takes an avoidance step. Default: d_min / 2.")
 @click.option("--heartbeat-timeout", "heartbeat_timeout_s", type=click.FloatRange(min=0.5), default=60.0, show_default=True,
               help="Seconds to wait for each vehicle's first heartbeat.")
 @click.option("--sim-wind", "sim_wind", metavar="SPEED,FROM_DEG,TURB", default=None,
@@ -336,7 +340,7 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
-                heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
+                abort_separation_m, heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
     Preflight, launch, synchronized start from the holds, clock keeping by
@@ -367,12 +371,15 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
             raise InputError(Problem("--sim-wind", sim_wind, "SPEED,FROM_DEG,TURB with SPEED, TURB >= 0 (m/s)")) from None
     key = parse_signing_key(signing_key) if signing_key is not None else None
     fleet = load_fleet_plan(path, links=link_map)
+    if abort_separation_m is not None and abort_separation_m > fleet.d_min:
+        raise InputError(Problem("--abort-separation", abort_separation_m,
+                                 f"a distance in (0, d_min = {fleet.d_min:g}] m (the plan's separation)"))
     out = out_dir if out_dir is not None else fleet.source.parent / "flight"
     ensure_writable_dir(out, option="--out")
     options = FlyOptions(out_dir=out, on_abort=on_abort, signing_key=key, clock_keeping=not no_clock_keeping,
                          home_tolerance_m=home_tolerance_m, link_timeout_s=link_timeout_s,
                          heartbeat_timeout_s=heartbeat_timeout_s, live=not no_live, figures=not no_figures, wind=wind,
-                         l1_period_s=l1_period_s)
+                         l1_period_s=l1_period_s, abort_separation_m=abort_separation_m)
     flight = Flight(fleet, options, console=_console())
     result = flight.fly()
     ev = result.summary.get("evaluation", {})

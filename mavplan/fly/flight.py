@@ -146,7 +146,8 @@ class Flight:
         self._threads: list[threading.Thread] = []
         self._order: list[Vehicle] = []
         self.launch_plan: LaunchPlan | None = None
-        self.watch: SeparationWatch | None = None
+        hard = options.abort_separation_m if options.abort_separation_m is not None else fleet.d_min / 2.0
+        self.watch = SeparationWatch(d_min=fleet.d_min, abort_m=hard, horizon_s=options.separation_horizon_s)
         self._gate_said: dict[str, tuple[str, float]] = {}  # vehicle -> (what its launch waited for, wall s said)
         self._gate_since: dict[str, float] = {}  # vehicle -> wall s its launch turn came
 
@@ -493,10 +494,6 @@ class Flight:
             if a:
                 self.trigger(a)
                 return
-        if self.watch is None:
-            d_min = self.fleet.d_min
-            hard = self.opt.abort_separation_m if self.opt.abort_separation_m is not None else d_min / 2.0
-            self.watch = SeparationWatch(d_min=d_min, abort_m=hard, horizon_s=self.opt.separation_horizon_s)
         now = time.monotonic()
         motion = {}
         for v in self.vehicles:
@@ -536,7 +533,6 @@ class Flight:
 
     def _loiter_here(self, v: Vehicle) -> None:
         """LOITER_HERE: ``v`` circles where it is until its warning has cleared, then AUTO on to its hold."""
-        assert self.watch is not None
         try:
             self._mode(v, "LOITER", attempts=2)
             self.say(f"{v.name}: LOITER here until the separation warning clears")
@@ -578,7 +574,7 @@ class Flight:
             if ok:
                 since = self._gate_since.setdefault(v.name, now)
                 ok, why = self.launch_plan.clear(v.name, self._airborne())
-                if ok and self.watch is not None and self.watch.active:
+                if ok and self.watch.active:
                     ok, why = False, "the separation warning to clear (DELAY_LAUNCH)"
                 if not ok and (now - since) * v.clock.rate > LAUNCH_GATE_MAX_BOOT_S:
                     go.set()
@@ -611,7 +607,7 @@ class Flight:
     def _try_start(self) -> None:
         if self.start_set.is_set() or not all(v.state == "holding" for v in self.vehicles):
             return
-        if self.watch is not None and "HOLD_LONGER" in self.watch.steps():
+        if "HOLD_LONGER" in self.watch.steps():
             return  # a separation warning between holding UAVs: they keep circling until it clears
         if not all(self.trackers[v.name].span_s > 1.1 * 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
                    for v in self.vehicles):
