@@ -6,16 +6,17 @@ Phases (each vehicle's state in brackets; see docs/fly.md):
    by its heartbeat [connected];
 2. preflight, all vehicles at once (:mod:`mavplan.fly.preflight`); any
    failure stops here, nothing armed, exit 1 [preflight ok];
-3. launch, staggered: a vehicle is armed (retrying while refused, the refusal
-   text shown) and switched to AUTO once the one before it is past its
-   take-off or ``10 d_min`` from this one's home [arming, takeoff, to hold,
-   holding];
+3. launch in the launch plan's order (:mod:`mavplan.fly.launch`): a vehicle is
+   armed (retrying while refused, the refusal text shown) and switched to AUTO
+   once the one before it is past its take-off and its climb-out route is
+   clear [arming, takeoff, to hold, holding];
 4. synchronized start (:mod:`mavplan.fly.sync`) once every vehicle holds
    [waiting release, lead-in];
 5. the timed part with clock keeping (:mod:`mavplan.fly.clock`) [timed] up to
    T, then the mission's own end [done];
-6. throughout: the safety watch (:mod:`mavplan.fly.safety`); on an alarm or
-   Ctrl-C every vehicle is sent LOITER (or RTL) [aborted: MODE].
+6. throughout: the safety watch (:mod:`mavplan.fly.safety`): a separation
+   warning takes an avoidance step; below the hard minimum, on a silent link
+   or Ctrl-C every vehicle is sent LOITER (or RTL) [aborted: MODE].
 
 Outputs in the output directory: ``<uav>.tlog`` per vehicle, ``flight.json``
 and the figures (:mod:`mavplan.fly.figures`).
