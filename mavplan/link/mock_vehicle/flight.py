@@ -265,3 +265,136 @@ def loiter_accel(n: float, e: float, center: tuple[float, float], radius: float,
     centripetal = sign * v * v / max(radius, 1.0)
     eta = wrap_pi(desired - course)
     return centripetal + 2.0 * v * v * math.sin(max(-math.pi / 2, min(math.pi / 2, eta))) / max(l1, 1.0)
+
+
+# --------------------------------------------------------------------------- ArduPlane's L1 controller
+
+
+def _cross(a: tuple[float, float], b: tuple[float, float]) -> float:
+    """2-D cross product a x b with (north, east) components (ArduPilot's Vector2f ``%``)."""
+    return a[0] * b[1] - a[1] * b[0]
+
+
+@dataclass
+class L1Controller:
+    """ArduPilot's L1 lateral guidance (libraries/AP_L1_Control, update_waypoint / update_loiter), in our words.
+
+    ``period_s`` / ``damping`` are NAVL1_PERIOD / NAVL1_DAMPING, ``xtrack_i_gain`` NAVL1_XTRACK_I.
+    Inputs are the aircraft's position and *ground* velocity (north, east; m and m/s), as the
+    firmware takes them from its EKF; the output is the lateral acceleration demand, m/s^2,
+    positive = turn right.  The controller keeps the firmware's two pieces of state: the last
+    bearing error (its "indecision" guard) and the cross-track integrator.
+
+    * L1 distance ``damping * period * V / pi`` with V the ground speed.
+    * Legs: aim at the point L1 ahead on the line a -> b, the approach angle limited to 45 deg
+      (``asin(0.7071)``); behind a (beyond 135 deg from the leg, further than L1): fly to a;
+      3 s past b: fly to b.  Demand ``4 damping^2 V^2 / L1 sin(Nu)``, ``Nu`` limited to +-90 deg.
+    * Loiters: a 'capture' demand (the L1 law toward the centre) and a 'circle' demand
+      (centripetal ``V_t^2 / (radius + error)`` plus a PD law on the radial error with
+      ``Kx = (2 pi / period)^2``, ``Kv = 2 damping 2 pi / period``); the capture demand is
+      used only outside the circle and while it turns less toward the circle than the circle
+      demand does, so the switch is seamless.  The radius is scaled by ``eas2tas^2``
+      (NAVL1_LIM_BANK 0: "scale the loiter radius directly").
+    """
+
+    period_s: float = 15.0
+    damping: float = 0.75
+    xtrack_i_gain: float = 0.02
+    last_nu: float = 0.0
+    xtrack_i: float = 0.0
+    on_circle: bool = False  # the last loiter demand was the 'circle' one (the firmware's reached_loiter_target)
+
+    def l1_distance(self, groundspeed: float) -> float:
+        return self.damping * self.period_s * groundspeed / math.pi
+
+    def _k_l1(self) -> float:
+        return 4.0 * self.damping * self.damping
+
+    def _prevent_indecision(self, nu: float, velocity: tuple[float, float], target_bearing: float,
+                            heading: float) -> float:
+        limit = 0.9 * math.pi
+        if (abs(nu) > limit and abs(self.last_nu) > limit and abs(wrap_pi(target_bearing - heading)) > math.radians(120)
+                and nu * self.last_nu < 0.0):
+            return self.last_nu
+        return nu
+
+    def waypoint(self, pos: tuple[float, float], velocity: tuple[float, float], a: tuple[float, float],
+                 b: tuple[float, float], heading: float, dt: float) -> float:
+        """Follow the leg a -> b: lateral acceleration demand, m/s^2 (positive right)."""
+        v = math.hypot(*velocity)
+        if v < 0.1:
+            v = 0.1
+            velocity = (v * math.cos(heading), v * math.sin(heading))
+        l1 = self.l1_distance(v)
+        ab = (b[0] - a[0], b[1] - a[1])
+        ab_len = math.hypot(*ab)
+        if ab_len < 1e-6:
+            ab = (b[0] - pos[0], b[1] - pos[1])
+            if math.hypot(*ab) < 1e-6:
+                ab = (math.cos(heading), math.sin(heading))
+        norm = math.hypot(*ab)
+        ab = (ab[0] / norm, ab[1] / norm)
+        a_air = (pos[0] - a[0], pos[1] - a[1])
+        a_dist = math.hypot(*a_air)
+        along = a_air[0] * ab[0] + a_air[1] * ab[1]
+        target_bearing = math.atan2(b[1] - pos[1], b[0] - pos[0])
+        if a_dist > l1 and along / max(a_dist, 1.0) < -0.7071:
+            unit = (-a_air[0] / a_dist, -a_air[1] / a_dist)  # toward a
+            nu = math.atan2(_cross(velocity, unit), velocity[0] * unit[0] + velocity[1] * unit[1])
+        elif along > ab_len + 3.0 * v:
+            b_air = (pos[0] - b[0], pos[1] - b[1])
+            d = max(math.hypot(*b_air), 1e-6)
+            unit = (-b_air[0] / d, -b_air[1] / d)  # toward b
+            nu = math.atan2(_cross(velocity, unit), velocity[0] * unit[0] + velocity[1] * unit[1])
+        else:
+            nu2 = math.atan2(_cross(velocity, ab), velocity[0] * ab[0] + velocity[1] * ab[1])
+            cross_track = _cross(a_air, ab)
+            nu1 = math.asin(max(-0.7071, min(0.7071, cross_track / max(l1, 0.1))))
+            if self.xtrack_i_gain <= 0:
+                self.xtrack_i = 0.0
+            elif abs(nu1) < math.radians(5):
+                self.xtrack_i = max(-0.1, min(0.1, self.xtrack_i + nu1 * self.xtrack_i_gain * min(dt, 0.1)))
+            nu = nu1 + self.xtrack_i + nu2
+        nu = self._prevent_indecision(nu, velocity, target_bearing, heading)
+        self.last_nu = nu
+        nu = max(-math.pi / 2, min(math.pi / 2, nu))
+        self.on_circle = False
+        return self._k_l1() * v * v / l1 * math.sin(nu)
+
+    def loiter(self, pos: tuple[float, float], velocity: tuple[float, float], center: tuple[float, float],
+               radius: float, clockwise: bool, heading: float, eas2tas: float = 1.0) -> float:
+        """Join and hold the circle: lateral acceleration demand, m/s^2 (positive right)."""
+        radius = radius * eas2tas * eas2tas
+        direction = 1.0 if clockwise else -1.0
+        omega = 2.0 * math.pi / self.period_s
+        kx, kv = omega * omega, 2.0 * self.damping * omega
+        v = max(math.hypot(*velocity), 1.0)
+        l1 = self.l1_distance(v)
+        rel = (pos[0] - center[0], pos[1] - center[1])
+        d = math.hypot(*rel)
+        if d > 0.1:
+            unit = (rel[0] / d, rel[1] / d)
+        elif math.hypot(*velocity) >= 0.1:
+            s = math.hypot(*velocity)
+            unit = (velocity[0] / s, velocity[1] / s)
+        else:
+            unit = (math.cos(heading), math.sin(heading))
+        xtrack_vel_cap = _cross(unit, velocity)  # across the radial line
+        ltrack_vel_cap = -(velocity[0] * unit[0] + velocity[1] * unit[1])  # inbound along it
+        nu = math.atan2(xtrack_vel_cap, ltrack_vel_cap)
+        nu = self._prevent_indecision(nu, velocity, math.atan2(-rel[1], -rel[0]), heading)
+        self.last_nu = nu
+        nu = max(-math.pi / 2, min(math.pi / 2, nu))
+        capture = self._k_l1() * v * v / l1 * math.sin(nu)
+        error = d - radius
+        pd = error * kx - ltrack_vel_cap * kv
+        tangent = xtrack_vel_cap * direction
+        if ltrack_vel_cap < 0.0 and tangent < 0.0:
+            pd = max(pd, 0.0)
+        centripetal = tangent * tangent / max(0.5 * radius, radius + error)
+        circle = direction * (pd + centripetal)
+        if error > 0.0 and direction * capture < direction * circle:
+            self.on_circle = False
+            return capture
+        self.on_circle = True
+        return circle
