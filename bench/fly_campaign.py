@@ -44,7 +44,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sitl_tests.campaign.draws import draw  # noqa: E402
-from sitl_tests.campaign.run import COLUMNS, TARGETS, environment_paths, fly_draw, sitl_available  # noqa: E402
+from sitl_tests.campaign.run import (  # noqa: E402
+    COLUMNS,
+    TARGETS,
+    environment_paths,
+    fly_draw,
+    rejudge,
+    sitl_available,
+)
 
 SPEEDUPS = {"mock": 10.0, "arduplane": 5.0, "px4": 4.0}
 FIRMWARE = {"mock": "ardupilot", "arduplane": "ardupilot", "px4": "px4"}
@@ -137,8 +144,12 @@ def main() -> int:
     ap.add_argument("--fly-arg", action="append", default=[], help="an extra argument of mavplan fly (repeat)")
     ap.add_argument("--csv", type=Path, default=None, help="write the rows here (rewritten after every flight)")
     ap.add_argument("--work", type=Path, default=None, help="keep each flight's plan, logs and tlogs here")
+    ap.add_argument("--rejudge", action="store_true", help="fly nothing: judge again the flights kept in --work")
     args = ap.parse_args()
-    why = sitl_available(args.backend)
+    if args.rejudge and args.work is None:
+        print("--rejudge needs --work (where the flights were kept)", file=sys.stderr)
+        return 2
+    why = None if args.rejudge else sitl_available(args.backend)
     if why is not None:
         print(f"{args.backend}: {why}", file=sys.stderr)
         return 2
@@ -157,6 +168,12 @@ def main() -> int:
         for i in range(args.first, args.first + args.count):
             d = draw(args.seed, i, FIRMWARE[args.backend], max_uavs=max_uavs)
             work = root / f"{args.backend}_{args.seed}_{i}"
+            if args.rejudge:
+                again = rejudge(d, args.backend, work, hard_min_m=args.hard_min)
+                if again is not None:
+                    rows.append(again)
+                    print(row_line(again), flush=True)
+                continue
             try:
                 r = fly_draw(d, args.backend, work, speedup=speedup, extra=args.fly_arg, bound_s=args.timeout,
                              hard_min_m=args.hard_min, arduplane=arduplane, px4=px4)

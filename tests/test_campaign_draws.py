@@ -14,7 +14,7 @@ import yaml
 
 from mavplan.scenario import parse_scenario
 from sitl_tests.campaign import draws as dr
-from sitl_tests.campaign.run import classify, flight_bound_s, with_links
+from sitl_tests.campaign.run import _no_start_for, classify, flight_bound_s, with_links
 
 MANY = 120
 
@@ -133,14 +133,29 @@ def test_the_flight_bound_grows_with_the_fleet_and_the_schedule():
     assert flight_bound_s(small, "arduplane", 5.0) > flight_bound_s(small, "mock", 10.0)
 
 
+def test_a_fleet_holding_past_the_bound_is_a_no_start():
+    text = "uav1: holding (radius 98 m, 25.0 s per circle, ground/air speed ratio 1.0)\n"
+    since: dict[str, float] = {}
+    assert _no_start_for(text, 2, since, 5.0) is None  # uav2 not holding yet
+    text += "uav2: holding (radius 97 m, 25.0 s per circle, ground/air speed ratio 1.0)\n"
+    assert _no_start_for(text, 2, since, 5.0) is None  # just now
+    since = {k: v - 41.0 for k, v in since.items()}  # 41 wall s = 8.2 circles of 25 s at speed-up 5
+    assert _no_start_for(text, 2, since, 5.0) is not None
+    assert _no_start_for(text + "start chosen: t0 in 30 s\n", 2, since, 5.0) is None
+
+
 def test_outcomes_are_named():
     holding = {"vehicles": {"uav1": {"state": "holding"}, "uav2": {"state": "holding"}}, "ok": False}
-    assert classify(1, True, holding, "", {}, 25.0)[0] == "no start"
+    assert classify(1, "timeout after 400 wall s", holding, "", {}, 25.0)[0] == "no start"
+    made_safe = {"state": "aborted: LOITER", "events": [{"kind": "state", "text": "takeoff -> to hold", "boot_s": 1.0},
+                                                         {"kind": "state", "text": "to hold -> aborted: LOITER"}]}
+    climbing = {"vehicles": {"uav1": {"state": "holding"}, "uav2": made_safe}, "ok": False}
+    assert classify(1, "timeout after 330 wall s", climbing, "", {}, 25.0)[0] == "hold not recognized"
     sep = {"vehicles": {}, "ok": False, "alarm": "uav1 and uav2 would be 38 m apart in 5.0 s, below d_min 40 m"}
-    assert classify(1, False, sep, "", {"min_separation_flight_m": 63.0}, 20.0)[0] == "abort: separation (false)"
-    assert classify(1, False, sep, "", {"min_separation_flight_m": 12.0}, 20.0)[0] == "abort: separation (true)"
-    assert classify(0, False, {"ok": True, "vehicles": {}}, "", {}, 20.0) == ("flown", "")
-    out, why = classify(1, False, None, "error: uav1: home 80 m from the plan's\n", {}, 20.0)
+    assert classify(1, "", sep, "", {"min_separation_flight_m": 63.0}, 20.0)[0] == "abort: separation (false)"
+    assert classify(1, "", sep, "", {"min_separation_flight_m": 12.0}, 20.0)[0] == "abort: separation (true)"
+    assert classify(0, "", {"ok": True, "vehicles": {}}, "", {}, 20.0) == ("flown", "")
+    out, why = classify(1, "", None, "error: uav1: home 80 m from the plan's\n", {}, 20.0)
     assert out == "preflight failed" and "home 80 m" in why
 
 

@@ -26,6 +26,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -243,30 +244,63 @@ def _stop_procs(procs: list[subprocess.Popen]) -> None:
 # ----------------------------------------------------------------------------------------------- flying
 
 
-def run_fly(plan_dir: Path, links: dict[str, str], extra: list[str], out: Path, bound_s: float) -> tuple[int, bool, str, float]:
-    """(exit status, timed out, output, wall s) of ``mavplan fly``; SIGTERM at ``bound_s``, SIGKILL 30 s later."""
+#: A flight whose UAVs all hold this many circles (at the nominal speed-up) without a start is stopped: "no start".
+NO_START_CIRCLES = 8.0
+_HOLDING = re.compile(r"^(\S+): holding \(radius \d+ m, ([\d.]+) s per circle", re.M)
+
+
+def _no_start_for(text: str, uavs: int, since: dict[str, float], speedup: float) -> float | None:
+    """Wall seconds all ``uavs`` have held without a start, in circles past NO_START_CIRCLES; else None.
+
+    ``since``: wall time each UAV was first seen holding in ``text`` (updated here).
+    """
+    if "start chosen" in text:
+        return None
+    now = time.monotonic()
+    periods = {}
+    for m in _HOLDING.finditer(text):
+        since.setdefault(m.group(1), now)
+        periods[m.group(1)] = float(m.group(2))
+    if len(since) < uavs or not periods:
+        return None
+    held = now - max(since.values())
+    return held if held * speedup / max(periods.values()) > NO_START_CIRCLES else None
+
+
+def run_fly(plan_dir: Path, links: dict[str, str], extra: list[str], out: Path, bound_s: float, *,
+            speedup: float = 1.0) -> tuple[int, str, str, float]:
+    """(exit status, why the campaign stopped it or "", output, wall s) of ``mavplan fly``.
+
+    Stopped (SIGTERM, SIGKILL 30 s later) at ``bound_s`` wall seconds ("timeout"), or once every UAV has
+    held NO_START_CIRCLES circles without a start being chosen ("no start").
+    """
     args = [sys.executable, "-m", "mavplan", "fly", str(plan_dir), "--no-live", "--no-figures", "-o", str(out)]
     for name, url in links.items():
         args += ["--link", f"{name}={url}"]
     out.mkdir(parents=True, exist_ok=True)
     log_path = out.parent / "fly.log"
     started = time.monotonic()
-    timed_out = False
+    stopped = ""
+    since: dict[str, float] = {}
     with open(log_path, "w") as log:
         log.write(" ".join(args + extra) + "\n")
         log.flush()
         proc = subprocess.Popen(args + extra, stdout=log, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-        try:
-            proc.wait(timeout=bound_s)
-        except subprocess.TimeoutExpired:
-            timed_out = True
-            proc.send_signal(signal.SIGTERM)  # fly makes every vehicle safe and writes flight.json
-            try:
-                proc.wait(timeout=30.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10.0)
-    return proc.returncode, timed_out, log_path.read_text(errors="replace"), time.monotonic() - started
+        while proc.poll() is None:
+            time.sleep(1.0)
+            held = _no_start_for(log_path.read_text(errors="replace"), len(links), since, speedup)
+            if held is not None:
+                stopped = f"no start after {held:.0f} wall s of every UAV holding"
+            elif time.monotonic() - started > bound_s:
+                stopped = f"timeout after {bound_s:.0f} wall s"
+            if stopped:
+                proc.send_signal(signal.SIGTERM)  # fly makes every vehicle safe and writes flight.json
+                try:
+                    proc.wait(timeout=30.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(timeout=10.0)
+    return proc.returncode, stopped, log_path.read_text(errors="replace"), time.monotonic() - started
 
 
 # ----------------------------------------------------------------------------------------------- judging
@@ -444,14 +478,27 @@ def judge(fleet, out: Path, report: dict | None) -> dict:
     return res
 
 
-def classify(code: int, timed_out: bool, report: dict | None, output: str, res: dict, hard_min_m: float) -> tuple[str, str]:
-    """(outcome, reason): flown, no start, timeout, abort: separation (true/false), abort: link, preflight, error."""
-    states = {n: v.get("state") for n, v in (report or {}).get("vehicles", {}).items()}
+def state_before_abort(vehicle: dict) -> str | None:
+    """A vehicle's last state before it was made safe ("aborted: MODE"), from its state events; else its state."""
+    for e in reversed(vehicle.get("events", [])):
+        text = str(e.get("text", ""))
+        if e.get("kind") == "state" and " -> " in text:
+            before, after = text.split(" -> ", 1)
+            return before if after.startswith("aborted") else after
+    return vehicle.get("state")
+
+
+def classify(code: int, stopped: str, report: dict | None, output: str, res: dict, hard_min_m: float) -> tuple[str, str]:
+    """(outcome, reason): flown, no start, hold not recognized, timeout, abort: separation (true/false),
+    abort: link, abort: other, preflight failed, bad input, error."""
+    states = {n: state_before_abort(v) for n, v in (report or {}).get("vehicles", {}).items()}
     state_text = ", ".join(f"{n} {s}" for n, s in states.items())
-    if timed_out:
-        if states and all(s == "holding" for s in states.values()):
-            return "no start", f"all holding, no start chosen ({state_text})"
-        return "timeout", f"stopped by the campaign ({state_text or 'no flight.json'})"
+    if stopped:
+        if stopped.startswith("no start") or (states and all(s == "holding" for s in states.values())):
+            return "no start", f"{stopped}: no start chosen ({state_text})"
+        if any(s == "to hold" for s in states.values()):
+            return "hold not recognized", f"{stopped} ({state_text})"
+        return "timeout", f"{stopped} ({state_text or 'no flight.json'})"
     if code == 0 and report and report.get("ok"):
         return "flown", ""
     alarm = (report or {}).get("alarm") or ""
@@ -473,19 +520,34 @@ def classify(code: int, timed_out: bool, report: dict | None, output: str, res: 
     return "error", " | ".join(lines[-2:])[:300]
 
 
-def fly_draw(d: Draw, backend: str, work: Path, *, speedup: float, extra: list[str] | None = None,
-             bound_s: float | None = None, hard_min_m: float | None = None,
-             arduplane: tuple[Path, Path] | None = None, px4: Path | None = None) -> dict:
-    """Plan ``d``, fly it on ``backend`` (mock, arduplane, px4) and judge it: one row (see :data:`COLUMNS`)."""
+def _row(d: Draw, backend: str, work: Path) -> dict:
     c = d.conditions
     row: dict = {k: None for k in COLUMNS}
-    row.update(label=f"{ {'mock': 'mo', 'arduplane': 'ap', 'px4': 'px'}.get(backend, backend)}-{d.label}", backend=backend, seed=d.seed, index=d.index, uavs=d.uav_count, pattern=d.pattern,
-               homes=d.homes, horizon_s=d.horizon_s, d_min_m=d.d_min_m, closest_m=d.closest_m, wind_m_s=c.wind_m_s,
-               wind_from_deg=c.wind_from_deg, turbulence_m_s=c.turbulence_m_s,
+    prefix = {"mock": "mo", "arduplane": "ap", "px4": "px"}.get(backend, backend)
+    row.update(label=f"{prefix}-{d.label}", backend=backend, seed=d.seed, index=d.index, uavs=d.uav_count,
+               pattern=d.pattern, homes=d.homes, horizon_s=d.horizon_s, d_min_m=d.d_min_m, closest_m=d.closest_m,
+               wind_m_s=c.wind_m_s, wind_from_deg=c.wind_from_deg, turbulence_m_s=c.turbulence_m_s,
                home_offset_m="/".join(f"{h:+.1f}" for h in c.home_alt_offset_m),
                launch_delay_s="/".join(f"{x:.0f}" for x in c.launch_delay_s),
                latency_ms="/".join(f"{x:.0f}" for x in c.latency_ms), work=str(work))
-    hard_min = hard_min_m if hard_min_m is not None else d.d_min_m / 2.0
+    return row
+
+
+def _lead_ins(row: dict, fleet) -> None:
+    with contextlib.suppress(AttributeError):
+        leads = [float(u.mission.release.lead_in_m) for u in fleet.uavs]
+        row["lead_in_m"] = f"{min(leads):.0f}-{max(leads):.0f}"
+
+
+def fly_draw(d: Draw, backend: str, work: Path, *, speedup: float, extra: list[str] | None = None,
+             bound_s: float | None = None, hard_min_m: float | None = None,
+             arduplane: tuple[Path, Path] | None = None, px4: Path | None = None) -> dict:
+    """Plan ``d``, fly it on ``backend`` (mock, arduplane, px4) and judge it: one row (see :data:`COLUMNS`).
+
+    What the flight gave (exit status, why it was stopped, wall time) is kept in ``work/run.json``, so
+    :func:`rejudge` can judge it again.
+    """
+    row = _row(d, backend, work)
     plan_dir, row["plan_s"], err = plan_draw(d, work)
     if plan_dir is None:
         row.update(outcome="plan failed", reason=err, ok_all=False)
@@ -493,9 +555,7 @@ def fly_draw(d: Draw, backend: str, work: Path, *, speedup: float, extra: list[s
     from mavplan.fly.plan import load_fleet_plan
 
     fleet = load_fleet_plan(plan_dir)
-    with contextlib.suppress(AttributeError):
-        leads = [float(u.mission.release.lead_in_m) for u in fleet.uavs]
-        row["lead_in_m"] = f"{min(leads):.0f}-{max(leads):.0f}"
+    _lead_ins(row, fleet)
     bound = bound_s if bound_s is not None else flight_bound_s(d, backend, speedup)
     row["bound_s"] = round(bound)
     vehicles: Backend
@@ -515,10 +575,33 @@ def fly_draw(d: Draw, backend: str, work: Path, *, speedup: float, extra: list[s
         return row
     out = work / "flight"
     try:
-        code, timed_out, output, row["fly_wall_s"] = run_fly(plan_dir, vehicles.links, vehicles.wind_arg + list(extra or []),
-                                                             out, bound)
+        code, stopped, output, row["fly_wall_s"] = run_fly(plan_dir, vehicles.links, vehicles.wind_arg + list(extra or []),
+                                                           out, bound, speedup=speedup)
     finally:
         vehicles.stop()
+    (work / "run.json").write_text(json.dumps({"code": code, "stopped": stopped, "fly_wall_s": row["fly_wall_s"],
+                                               "bound_s": row["bound_s"], "plan_s": row["plan_s"]}))
+    return _judged(row, d, fleet, out, code, stopped, output, hard_min_m)
+
+
+def rejudge(d: Draw, backend: str, work: Path, *, hard_min_m: float | None = None) -> dict | None:
+    """The row of a flight already flown in ``work`` (its run.json, tlogs, flight.json), judged again; None if absent."""
+    from mavplan.fly.plan import load_fleet_plan
+
+    meta_path = work / "run.json"
+    if not meta_path.is_file():
+        return None
+    meta = json.loads(meta_path.read_text())
+    row = _row(d, backend, work)
+    row.update(fly_wall_s=meta.get("fly_wall_s"), bound_s=meta.get("bound_s"), plan_s=meta.get("plan_s"))
+    fleet = load_fleet_plan(work / "plan")
+    _lead_ins(row, fleet)
+    output = (work / "fly.log").read_text(errors="replace") if (work / "fly.log").is_file() else ""
+    return _judged(row, d, fleet, work / "flight", int(meta["code"]), str(meta["stopped"]), output, hard_min_m)
+
+
+def _judged(row: dict, d: Draw, fleet, out: Path, code: int, stopped: str, output: str, hard_min_m: float | None) -> dict:
+    hard_min = hard_min_m if hard_min_m is not None else d.d_min_m / 2.0
     report = None
     with contextlib.suppress(OSError, ValueError):
         report = json.loads((out / "flight.json").read_text())
@@ -526,7 +609,7 @@ def fly_draw(d: Draw, backend: str, work: Path, *, speedup: float, extra: list[s
         res = judge(fleet, out, report)
     except Exception as exc:  # a judgement that fails is recorded, never the campaign's end
         res = {"started": False, "judge_error": f"{type(exc).__name__}: {exc}"}
-    row["outcome"], row["reason"] = classify(code, timed_out, report, output, res, hard_min)
+    row["outcome"], row["reason"] = classify(code, stopped, report, output, res, hard_min)
     if res.get("judge_error"):
         row["reason"] = (row["reason"] + " | judge: " + res["judge_error"]).strip(" |")
     for k in ("started", "hold_radius_m", "hold_period_s", "start_wait_s", "start_circles", "cross_track_p95_m",
