@@ -592,6 +592,50 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
     serve(fleet, duration)
 
 
+# --------------------------------------------------------------------------- relay
+
+
+@cli.command("relay")
+@click.option("--vehicle", "vehicle_url", required=True, metavar="URL",
+              help="The vehicle: tcp:HOST:PORT (SITL 5760), udpout:HOST:PORT (it listens) or udpin:HOST:PORT (it sends there).")
+@click.option("--listen", "listen_url", default="udpin:127.0.0.1:14650", show_default=True, metavar="URL",
+              help="The ground station's side: tcpin:HOST:PORT, udpin:HOST:PORT or udpout:HOST:PORT (it listens there).")
+@click.option("--outage", "outages", metavar="FROM[,TO]", multiple=True,
+              help="Silence the link both ways on the vehicle's clock: FROM boot:S, seq:N or release (+S/-S vehicle "
+                   "seconds), TO one of those, +S or nothing (to the end); e.g. seq:5+20,+60. Repeat.")
+@click.option("--release-seq", type=click.IntRange(min=0), default=None, help="The mission item a 'release' instant means (the plan's release item).")
+@click.option("--delay", "delay_s", type=click.FloatRange(min=0.0), default=0.0, show_default=True, help="Latency added each way (wall s).")
+@click.option("--name", default="vehicle", show_default=True, help="The name in the lines printed.")
+@click.option("--duration", type=click.FloatRange(min=0.0), default=None, help="Stop after this many wall seconds [default: Ctrl-C].")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the outages as they happened (vehicle and wall seconds) to this file on exit.")
+def relay_command(vehicle_url, listen_url, outages, release_seq, delay_s, name, duration, json_path) -> None:
+    """A fault relay between `mavplan fly` and one vehicle: silences the link on a schedule of the vehicle's time."""
+    import threading
+
+    from mavplan.fileio import write_json
+    from mavplan.link.relay import FaultRelay, parse_outage
+
+    _interrupt_on_sigint_and_sigterm()
+
+    schedule = [parse_outage(text) for text in outages]
+    try:
+        relay = FaultRelay(vehicle_url, listen_url, outages=schedule, delay_s=delay_s, release_seq=release_seq,
+                           on_event=lambda line: click.echo(line), name=name)
+    except OSError as exc:
+        raise JobError(f"cannot open --listen {listen_url}: {exc}") from None
+    click.echo(f"relay {name}: ground station connects with {relay.url}, vehicle {vehicle_url}, "
+               f"{len(schedule)} outage(s), latency {delay_s:g} s")
+    stop = threading.Event()
+    with relay:
+        try:
+            stop.wait(duration)
+        except KeyboardInterrupt:
+            pass
+    if json_path is not None:
+        write_json(json_path, {"vehicle": vehicle_url, "outages": [r.to_json() for r in relay.records()]})
+
+
 # --------------------------------------------------------------------------- report
 
 
