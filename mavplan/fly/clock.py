@@ -198,32 +198,35 @@ class ClockKeeper:
         st.clock_error_s = st.along_error_m / max(v, 1e-3)
         return st
 
-    def airspeed_for(self, ground: float, t: float, ground_velocity=None) -> float | None:
-        """The airspeed (m/s) that makes ``ground`` m/s along the course in the known wind; None without one.
+    def course_for(self, t: float, ground_velocity=None) -> tuple[float, float, float] | None:
+        """The unit course (ENU) the wind triangle uses at plan time ``t``; None where there is none.
 
-        The course is the plan's 1 s ahead once timed (the command takes that
-        long to act), the UAV's own horizontal velocity in the lead-in.
+        The plan's 1 s ahead once timed (the command takes that long to act),
+        the UAV's own horizontal velocity in the lead-in (None below 3 m/s).
         """
-        if self.wind_ne is None or not self.still_ratio:
-            return None
         if t >= 0:
             d = self.plan.course_at(t + 1.0)
-        else:
-            if ground_velocity is None:
-                return None
-            d = np.array([ground_velocity[0], ground_velocity[1], 0.0], dtype=float)
-            n = float(np.linalg.norm(d))
-            if n < 3.0:
-                return None
-            d = d / n
-        w = np.array([self.wind_ne[0], self.wind_ne[1], 0.0])
-        return float(np.linalg.norm(ground * d - w)) / self.still_ratio
+            return float(d[0]), float(d[1]), float(d[2])
+        if ground_velocity is None:
+            return None
+        n = math.hypot(float(ground_velocity[0]), float(ground_velocity[1]))
+        if n < 3.0:
+            return None
+        return float(ground_velocity[0]) / n, float(ground_velocity[1]) / n, 0.0
+
+    def airspeed_for(self, ground: float, t: float, ground_velocity=None) -> float | None:
+        """The airspeed (m/s) that makes ``ground`` m/s along the course in the known wind; None without one."""
+        course = self.course_for(t, ground_velocity)
+        if self.wind_ne is None or not self.still_ratio or course is None:
+            return None
+        return wind_triangle_airspeed(ground, course, self.wind_ne, self.still_ratio)
 
     def update(self, boot_s: float, t: float, p, ground_speed: float, airspeed: float, *, past_a: bool = True,
                ground_velocity=None) -> float | None:
         """Measure, then return the airspeed to command now (None: nothing to send).
 
         ``ground_velocity`` (ENU m/s, optional) gives the course in the lead-in for the wind triangle.
+        The command itself is :func:`along_track_rule`'s (the rule the on-board applet shares).
         """
         self.ratio.add(boot_s, ground_speed, airspeed)
         st = self.measure(t, p, past_a=past_a)
@@ -236,16 +239,14 @@ class ClockKeeper:
             error += self.reference(t)[0] - self.plan.arc_at(t)  # behind the smoothed plan, not the plan itself
         dt = 0.0 if self._last_t is None else max(0.0, min(boot_s - self._last_t, 2.0))
         self._last_t = boot_s
-        raw = v_ff + (error + self._integral / self.integral_s) / self.tau_s
-        wanted = float(np.clip(raw, self.v_min, self.v_max))
-        air = self.airspeed_for(wanted, t, ground_velocity)
-        if air is None:
-            air = wanted / r
-        unclipped = float(np.clip(air, self.airspeed_min, self.airspeed_max))
-        if wanted == raw and self.airspeed_min < unclipped < self.airspeed_max:
+        out = along_track_rule(
+            error, self._integral, v_ff, r, RuleLimits(self.tau_s, self.integral_s, self.v_min, self.v_max,
+                                                       self.airspeed_min, self.airspeed_max),
+            course=self.course_for(t, ground_velocity), wind_ne=self.wind_ne, still_ratio=self.still_ratio)
+        if out.integrate:
             self._integral += error * dt  # no wind-up while a limit holds the command
-        st.wanted_ground = wanted
-        cmd = round(unclipped, 1)
+        st.wanted_ground = out.wanted_ground
+        cmd = round(out.airspeed, 1)
         if self._last_sent is not None:
             last_t, last_v = self._last_sent
             if abs(cmd - last_v) < self.min_change and boot_s - last_t < self.refresh_s:
@@ -253,3 +254,70 @@ class ClockKeeper:
         self._last_sent = (boot_s, cmd)
         st.airspeed_cmd = cmd
         return cmd
+
+
+@dataclass(frozen=True)
+class RuleLimits:
+    """The along-track rule's gains and bands (s, m/s).
+
+    ``v_min..v_max`` bound the wanted ground speed (the plan's range with
+    room to catch up), ``airspeed_min..airspeed_max`` the command (the
+    vehicle's AIRSPEED_MIN..MAX and the scenario's limits).
+    """
+
+    tau_s: float
+    integral_s: float
+    v_min: float
+    v_max: float
+    airspeed_min: float
+    airspeed_max: float
+
+
+@dataclass(frozen=True)
+class RuleOutput:
+    """What :func:`along_track_rule` decides.
+
+    ``airspeed`` is clipped to the airspeed band but not rounded;
+    ``integrate`` is False while a limit holds the command (the caller's
+    integral of the error must then not grow: no wind-up).
+    """
+
+    wanted_ground: float
+    airspeed: float
+    integrate: bool
+
+
+def wind_triangle_airspeed(ground: float, course, wind_ne, still_ratio: float) -> float:
+    """Airspeed (m/s) that moves the UAV at ``ground`` m/s along the unit ENU ``course`` in wind ``wind_ne``.
+
+    ``|ground * course - (w_e, w_n, 0)| / still_ratio`` (still-air ground/air ratio).
+    """
+    ce, cn, cu = (float(c) for c in course)
+    we, wn = float(wind_ne[0]), float(wind_ne[1])
+    return math.sqrt((ground * ce - we) ** 2 + (ground * cn - wn) ** 2 + (ground * cu) ** 2) / still_ratio
+
+
+def along_track_rule(error_m: float, integral_m_s: float, v_ff: float, ratio: float, limits: RuleLimits, *,
+                     course=None, wind_ne=None, still_ratio: float | None = None) -> RuleOutput:
+    """The clock keeper's command, a pure function (the on-board applet mavplan_clock.lua has the same).
+
+    * wanted ground speed ``v = clip(v_ff + (error_m + integral_m_s / integral_s) / tau_s, v_min, v_max)``:
+      ``v_ff`` the plan's speed a little ahead (m/s), ``error_m`` the along-track error (m, + behind),
+      ``integral_m_s`` its integral over time (m s);
+    * airspeed: the wind triangle (:func:`wind_triangle_airspeed`) when ``course`` (unit ENU),
+      ``wind_ne`` (m/s toward east, north) and ``still_ratio`` are all given, else ``v / ratio`` (the
+      measured ground/air speed ratio, 1 when not positive); clipped to ``airspeed_min..airspeed_max``;
+    * ``integrate``: neither clip acted (strictly inside the airspeed band).
+
+    Both implementations are checked against tests/fly/onboard/rule_cases.json.
+    """
+    lim = limits
+    raw = v_ff + (error_m + integral_m_s / lim.integral_s) / lim.tau_s
+    wanted = min(max(raw, lim.v_min), lim.v_max)
+    if course is not None and wind_ne is not None and still_ratio:
+        air = wind_triangle_airspeed(wanted, course, wind_ne, still_ratio)
+    else:
+        air = wanted / (ratio if ratio > 0 else 1.0)
+    clipped = min(max(air, lim.airspeed_min), lim.airspeed_max)
+    integrate = wanted == raw and lim.airspeed_min < clipped < lim.airspeed_max
+    return RuleOutput(wanted, clipped, integrate)

@@ -304,6 +304,16 @@ class Autopilot:
         self.streams = {name: _Stream(interval) for name, interval in table.items()}
         self._min_interval = cfg.speedup / cfg.max_stream_hz_wall if cfg.max_stream_hz_wall > 0 else 0.0
         self._start_unix = time.time()
+        self.last_gcs_wall: float | None = None  # when a ground station's HEARTBEAT last arrived (gcs:last_seen)
+        self.script = None  # a ScriptRunner (config.lua_script)
+        self._script_wall: float | None = None
+        if cfg.lua_script is not None:
+            from pathlib import Path
+
+            from mavplan.link.mock_vehicle.lua import AutopilotHost, ScriptRunner
+
+            path = Path(cfg.lua_script)
+            self.script = ScriptRunner(path.read_text(encoding="utf-8"), AutopilotHost(self, path.parent), name=path.name)
 
     # ------------------------------------------------------------------ derived values
 
@@ -333,7 +343,40 @@ class Autopilot:
         return abs(self.params["WP_LOITER_RAD"] if self.firmware is _AP else self.params["NAV_LOITER_RAD"])
 
     def sim_now(self, wall_now: float | None = None) -> float:
+        if wall_now is None:
+            wall_now = self._script_wall
         return self.clock.at(self.wall() if wall_now is None else wall_now)
+
+    # ------------------------------------------------------------------ what a Lua script does (mock_vehicle.lua)
+
+    def unix_at(self, sim_s: float) -> float:
+        """The vehicle's Unix time (its SYSTEM_TIME clock) at boot time ``sim_s``."""
+        return self._start_unix + sim_s
+
+    def gcs_last_seen_ms(self) -> int:
+        """Boot ms of the last ground-station HEARTBEAT (0: never), as ArduPilot's ``gcs:last_seen()``."""
+        if self.last_gcs_wall is None:
+            return 0
+        return max(0, int(self.clock.at(self.last_gcs_wall) * 1000.0))
+
+    def script_set_current(self, seq: int) -> bool:
+        """``mission:set_current_cmd``: make ``seq`` current (and fly to it in AUTO); False out of range."""
+        items = self._mission()
+        if not 1 <= seq < len(items):
+            return False
+        self.set_current(seq)
+        self.on_current_changed(seq)
+        return True
+
+    def script_command(self, command: int, p1: float, p2: float, p3: float, p4: float) -> int:
+        """``gcs:run_command_int``: the commands a script may run here (DO_CHANGE_SPEED), else UNSUPPORTED."""
+        if command == C.MAV_CMD_DO_CHANGE_SPEED:
+            return self._change_speed_command(int(p1), p2, True)
+        return C.MAV_RESULT_UNSUPPORTED
+
+    def named_float(self, name: str, value: float) -> None:
+        """NAMED_VALUE_FLOAT (``gcs:send_named_float``), stamped with the boot time."""
+        self.send(C.MAVLink_named_value_float_message(self.clock.boot_ms(self.wall()), name.encode("ascii")[:10], value))
 
     def behaviour(self) -> str:
         m = self.mode
@@ -505,6 +548,12 @@ class Autopilot:
             dt_total -= dt
             self._sim += dt
             self._fly(dt)
+            if self.script is not None:
+                self._script_wall = wall_now - dt_total / self.clock.speedup  # the script's "now"
+                try:
+                    self.script.step()
+                finally:
+                    self._script_wall = None
             if dt_total > 1e-9:  # catching up after a stall: each stream still reports at its own rate
                 self._send_streams(wall_now - dt_total / self.clock.speedup, send_mission_current)
         self._send_streams(wall_now, send_mission_current)
@@ -545,6 +594,10 @@ class Autopilot:
     def handle(self, msg, partner: tuple[int, int], wall_now: float) -> bool:
         """Messages the flight side answers; True when handled."""
         name = msg.get_type()
+        if name == "HEARTBEAT":
+            if msg.type == C.MAV_TYPE_GCS:
+                self.last_gcs_wall = wall_now
+            return False
         if name == "SET_MODE":
             if msg.target_system == self.config.sysid:
                 self._set_mode_custom(msg.custom_mode, None)

@@ -65,6 +65,8 @@ class MockVehicleConfig:
     boot_offset_s: float = 0.0  # sim s already on the boot clock at start (vehicles booted at other times)
     params: Mapping[str, float] = field(default_factory=dict)  # parameter overrides (names in params.py)
     max_stream_hz_wall: float = 50.0  # cap of each stream's rate in wall Hz (high speedups), 0: none
+    #: an ArduPilot Lua script the vehicle runs (fly=True, ArduPilot; lupa): its directory is the vehicle's scripts/
+    lua_script: str | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 255:

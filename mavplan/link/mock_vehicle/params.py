@@ -67,6 +67,14 @@ class Params:
     def names(self) -> list[str]:
         return list(self._names)
 
+    def add(self, name: str, default: float) -> bool:
+        """A parameter a script creates (ArduPilot's ``param:add_param``): float, kept if it exists already."""
+        if name not in self._values:
+            self._values[name] = float(default)
+            self._types[name] = _REAL
+            self._names.append(name)
+        return True
+
     def set(self, name: str, value: float) -> bool:
         """Set a known parameter (integers rounded); False if the name is unknown."""
         if name not in self._values:
