@@ -333,10 +333,13 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--tune-guidance", "l1_period_s", type=click.FloatRange(min=5.0, max=30.0), default=None, metavar="SECONDS",
               help="ArduPlane only: set NAVL1_PERIOD to SECONDS on every vehicle for this flight (a shorter L1 period "
                    "follows the plan's turns closer; the preflight advises 9, the SITL bench's best) and restore each vehicle's own value after.")
+@click.option("--onboard-clock", is_flag=True,
+              help="ArduPlane with mavplan_clock.lua in its scripts/: the applet releases the hold at t0's pass and keeps "
+                   "the clock on board; the ground gives it t0 as a GPS instant and only watches (docs/onboard.md).")
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
-                heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
+                heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, onboard_clock, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
     Preflight, launch, synchronized start from the holds, clock keeping by
@@ -372,7 +375,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
     options = FlyOptions(out_dir=out, on_abort=on_abort, signing_key=key, clock_keeping=not no_clock_keeping,
                          home_tolerance_m=home_tolerance_m, link_timeout_s=link_timeout_s,
                          heartbeat_timeout_s=heartbeat_timeout_s, live=not no_live, figures=not no_figures, wind=wind,
-                         l1_period_s=l1_period_s)
+                         l1_period_s=l1_period_s, onboard_clock=onboard_clock)
     flight = Flight(fleet, options, console=_console())
     result = flight.fly()
     ev = result.summary.get("evaluation", {})
@@ -495,9 +498,12 @@ def _mock_flight_options(fly, speedup, wind, homes, arm_delay, params, n: int, f
 @click.option("--param", "params", metavar="NAME=VALUE", multiple=True, help="With --fly: parameter default (e.g. WP_RADIUS=30); repeat.")
 @click.option("--plans", "plans_path", type=click.Path(exists=True, path_type=Path), metavar="DIR|FILE",
               help="One vehicle per plan in DIR (what `mavplan plan` wrote) or FILE: its firmware and home, its own port.")
+@click.option("--lua-script", "lua_scripts", type=click.Path(exists=True, dir_okay=False, path_type=Path), multiple=True,
+              metavar="PATH", help="With --fly (ArduPilot): run this ArduPilot Lua script (e.g. mavplan_clock.lua) on the "
+                                  "vehicle; its directory is the vehicle's scripts/. Once for all vehicles or once per vehicle.")
 def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_ports, loss, dup, reorder, delay_ms,
                          reject, reboot_at, reboot_s, max_items, signing_key, seed, silent, duration,
-                         fly, speedup, wind, homes, arm_delay, params, plans_path) -> None:
+                         fly, speedup, wind, homes, arm_delay, params, plans_path, lua_scripts) -> None:
     """Run mock fixed-wing vehicles: the vehicle side of the MAVLink mission protocol, for tests and demos.
 
     Prints one line per vehicle (the URL a ground station opens) and one line per finished transfer.
@@ -569,6 +575,12 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
     for i, home in enumerate(plan_homes):
         if home is not None and not homes:
             flight[i]["home"] = home
+    if lua_scripts and (not fly or len(lua_scripts) not in (1, len(ids))):
+        raise InputError(Problem("--lua-script", ", ".join(map(str, lua_scripts)),
+                                 f"with --fly, once for all vehicles or once per vehicle ({len(ids)})"))
+    for i in range(len(ids)):
+        if lua_scripts:
+            flight[i]["lua_script"] = str(lua_scripts[i if len(lua_scripts) > 1 else 0])
     configs = [
         MockVehicleConfig(
             sysid=sysid, firmware=firmwares[i], host=host,

@@ -64,6 +64,8 @@ AIRBORNE = {"to hold", "holding", "waiting release", "lead-in", "timed", "done"}
 #: at the firmware's switch distance (PX4: NAV_ACC_RAD, 40 m) before the pass through q_N that its
 #: arrival is measured at.
 END_RECORD_S = 5.0
+#: Vehicle seconds from the start's choice to the first release with --onboard-clock (the t0 parameters' trip).
+ONBOARD_MARGIN_S = 15.0
 #: States in which the wind is judged against the plan's margin (at the plan's height, before and during the timed part).
 WIND_JUDGED = {"holding", "waiting release", "lead-in", "timed"}
 
@@ -89,6 +91,9 @@ class FlyOptions:
     max_wall_s: float = 3600.0
     #: --tune-guidance: NAVL1_PERIOD (s) set on every ArduPlane before take-off, restored after the flight
     l1_period_s: float | None = None
+    #: --onboard-clock: the applet mavplan_clock.lua (already in each ArduPlane's scripts/) releases the hold and
+    #: keeps the clock; the ground gives it t0 as a GPS instant and only watches (mavplan.fly.onboard)
+    onboard_clock: bool = False
 
 
 @dataclass
@@ -130,6 +135,7 @@ class Flight:
         self.start_set = threading.Event()
         self.errors: dict[str, str] = {}
         self.tuned: dict[str, dict[str, float]] = {}  # vehicle -> {parameter: the user's value} to restore
+        self.flight_values: dict[str, dict[str, float]] = {}  # vehicle -> {parameter: the value set for the flight}
         self.events: list[dict] = []
         self._threads: list[threading.Thread] = []
         self._order: list[Vehicle] = []
@@ -328,10 +334,13 @@ class Flight:
                     raise CommandFailed(f"{v.name}: {name} could not be set (not a simulator?)")
         if self.opt.l1_period_s is not None:
             user_value = self.preflight[v.name].parameters[GUIDANCE_PARAMETER]
-            self.tuned[v.name] = {GUIDANCE_PARAMETER: user_value}
+            self.tuned.setdefault(v.name, {})[GUIDANCE_PARAMETER] = user_value
+            self.flight_values.setdefault(v.name, {})[GUIDANCE_PARAMETER] = self.opt.l1_period_s
             if not v.set_parameter(GUIDANCE_PARAMETER, self.opt.l1_period_s):
                 raise CommandFailed(f"{v.name}: {GUIDANCE_PARAMETER} could not be set to {self.opt.l1_period_s:g}")
             self.say(f"{v.name}: {GUIDANCE_PARAMETER} {user_value:g} -> {self.opt.l1_period_s:g} s for this flight (--tune-guidance)")
+        if self.opt.onboard_clock:
+            self._enable_applet(v)
         self._arm(v)
         self._mode(v, "AUTO")
         v.set_state("takeoff")
@@ -378,6 +387,12 @@ class Flight:
             time.sleep(0.02)
         v.set_state("waiting release")
         release_at = self.release_boot[v.name]
+        if self.opt.onboard_clock:
+            n_before = len(v.samples)
+            self._onboard_release(v, release_at)
+            v.set_state("lead-in")
+            self._keep_clock(v, n_before)
+            return
         # send the release a little early: the command's trip and the firmware's reaction (vehicle seconds)
         # (released before the tangent point it only keeps turning a little longer; after it, it must turn back)
         latency_boot = 1.0 + 0.15 * v.clock.rate
@@ -388,6 +403,47 @@ class Flight:
         v.log("command", f"release: current item {rel.release_seq} via {client.set_current_via}")
         v.set_state("lead-in")
         self._keep_clock(v, n_before)
+
+    def _enable_applet(self, v: Vehicle) -> None:
+        """--onboard-clock: the applet must be running (its MVP_ parameters exist); MVP_ENABLE 1, MVP_MODE 1 (lead)."""
+        from mavplan.fly.onboard.table import APPLET_PARAMETERS
+
+        found = v.read_parameters(list(APPLET_PARAMETERS))
+        missing = [n for n in APPLET_PARAMETERS if n not in found]
+        if missing:
+            raise CommandFailed(f"{v.name}: --onboard-clock: no on-board clock keeper ({', '.join(missing)} unknown): "
+                                "put mavplan_clock.lua and the UAV's clock table (scripts/mavplan_clock.txt) in its "
+                                "scripts/ with SCR_ENABLE 1 (docs/onboard.md)")
+        self.tuned.setdefault(v.name, {}).update({n: found[n] for n in ("MVP_ENABLE", "MVP_MODE")})
+        for name, value in (("MVP_ENABLE", 1.0), ("MVP_MODE", 1.0)):
+            if not v.set_parameter(name, value):
+                raise CommandFailed(f"{v.name}: {name} could not be set to {value:g}")
+            self.flight_values.setdefault(v.name, {})[name] = value
+        self.say(f"{v.name}: on-board clock keeper leads (MVP_MODE 1): it releases the hold and keeps the clock; "
+                 "the ground watches")
+
+    def _onboard_release(self, v: Vehicle, release_boot: float) -> None:
+        """--onboard-clock: give the applet t0 as a GPS instant and its release instant; wait for its release."""
+        from mavplan.fly.onboard.table import t0_parameters
+
+        rel = v.plan.mission.release
+        t0_boot = self.clock.t0_boot[v.name]
+        offset = v.telemetry.unix_minus_boot_s
+        if offset is None:
+            raise CommandFailed(f"{v.name}: --onboard-clock: no SYSTEM_TIME with a GPS time heard: t0 cannot be given "
+                                "as a GPS instant")
+        params = {**t0_parameters(t0_boot + offset), "MVP_REL_S": release_boot - t0_boot}
+        # MVP_T0_WK 0 first and last its value: the applet (t0 unknown while MVP_T0_WK is 0) never reads half a t0
+        order = [("MVP_T0_WK", 0.0)] + [(n, params[n]) for n in ("MVP_REL_S", "MVP_T0_MS", "MVP_T0_S", "MVP_T0_WK")]
+        for name, value in order:
+            if not v.set_parameter(name, value):
+                raise CommandFailed(f"{v.name}: {name} could not be set to {value:g}")
+        self.say(f"{v.name}: t0 GPS week {params['MVP_T0_WK']:.0f} {params['MVP_T0_S']:.0f}.{params['MVP_T0_MS']:03.0f} s, "
+                 f"release {params['MVP_REL_S']:.1f} s, on board")
+        period = 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
+        self._wait(lambda: (v.telemetry.seq or 0) > rel.hold_seq, (t0_boot - v.now_boot_s() + 2 * period) / max(v.clock.rate, 1e-3),
+                   "the applet's release (mission item after the hold)", v)
+        v.log("command", f"released on board: current item {v.telemetry.seq}")
 
     def _keep_clock(self, v: Vehicle, n_before: int) -> None:
         m = v.plan.mission
@@ -419,7 +475,7 @@ class Flight:
                 continue
             s = v.samples[-1]
             n_seen = len(v.samples)
-            if self.start_choice is not None and time.monotonic() < self.start_choice.wall:
+            if self.start_choice is not None and time.monotonic() < self.start_choice.wall and not self.opt.onboard_clock:
                 # until the start, follow the start's wall instant on this vehicle's clock as its fit
                 # improves (a simulator's speed drifts with the machine's load); fixed from t0 on
                 t0 = v.clock.boot_at(self.start_choice.wall)
@@ -431,18 +487,18 @@ class Flight:
                 v.set_state("timed")
             if watch is not None:
                 keeper.wind_ne = watch.estimate_ne
-            if self.opt.clock_keeping or t < 0:
+            if not self.opt.onboard_clock and (self.opt.clock_keeping or t < 0):
                 cmd = keeper.update(s.boot_s, t, s.enu, ground, s.airspeed, past_a=past_a, ground_velocity=s.vel_enu)
                 if cmd is not None:
                     v.change_airspeed(cmd)
             else:
                 keeper.ratio.add(s.boot_s, ground, s.airspeed)
                 keeper.measure(t, s.enu, past_a=past_a)
-                if not handed_over:  # missions alone: back to the mission's speed of the first block
+                if not handed_over and not self.opt.onboard_clock:  # missions alone: the mission's first speed
                     v.change_airspeed(float(m.speed.commands[0].airspeed_m_s))
                     handed_over = True
             if t >= T and ((s.seq or 0) > last_timed or t >= T + 30.0):
-                if self.opt.clock_keeping:
+                if self.opt.clock_keeping and not self.opt.onboard_clock:
                     end_speed = [it.param2 for it in m.plan.mission if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED][-1]
                     v.change_airspeed(float(end_speed))
                 self._record_end(v, s.boot_s)
@@ -559,7 +615,8 @@ class Flight:
             v_lo = max(sc.v_min, lim.airspeed_min * ratio) + 1.5
             cands.append(Candidate(v.name, tr.passes(theta), lead, rel.ground_speed_m_s, v_lo, v_hi,
                                    v.clock.boot_at, v.clock.rate))
-        choice = choose_start(cands, time.monotonic(), margin_s=3.0)
+        # on board: time for each pilot to give its applet t0 (PARAM_SETs) before the first release
+        choice = choose_start(cands, time.monotonic(), margin_s=ONBOARD_MARGIN_S if self.opt.onboard_clock else 3.0)
         if choice is None:
             return
         self.start_choice = choice
@@ -692,7 +749,7 @@ class Flight:
                 "release_boot_s": self.release_boot.get(v.name),
                 "speedup": v.clock.rate,
                 "parameters": self.preflight[v.name].parameters if v.name in self.preflight else {},
-                "tuned_for_flight": {k: self.opt.l1_period_s for k in self.tuned.get(v.name, {})},
+                "tuned_for_flight": dict(self.flight_values.get(v.name, {})),
                 "wind": self.winds[v.name].to_json() if v.name in self.winds else None,
                 "error": self.errors.get(v.name),
                 "track": {

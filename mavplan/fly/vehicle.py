@@ -124,6 +124,8 @@ class Telemetry:
     last_position_wall: float | None = None
     messages: int = 0
     wind_ne: tuple[float, float] | None = None  # the firmware's wind estimate, m/s the air moves toward (east, north)
+    unix_minus_boot_s: float | None = None  # SYSTEM_TIME: the vehicle's Unix (GPS) time minus its boot time, s
+    named: dict[str, float] = field(default_factory=dict)  # NAMED_VALUE_FLOAT: the latest value of each name
 
 
 @dataclass
@@ -265,6 +267,14 @@ class Vehicle:
             text = msg.text.rstrip("\x00")
             self.status_texts.append(text)
             self.log("statustext", text)
+        elif kind == "SYSTEM_TIME":
+            if msg.time_unix_usec > 0:  # 0 until the GPS has set the vehicle's clock
+                t.unix_minus_boot_s = msg.time_unix_usec / 1e6 - msg.time_boot_ms / 1e3
+        elif kind == "NAMED_VALUE_FLOAT":
+            name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode().rstrip("\x00")
+            if name == "MVP_ST" and t.named.get(name) != float(msg.value):
+                self.log("onboard", f"on-board clock keeper state {msg.value:.0f}")
+            t.named[name] = float(msg.value)
         elif kind == "COMMAND_ACK":
             self._acks.put(msg)
         elif kind == "PARAM_VALUE":

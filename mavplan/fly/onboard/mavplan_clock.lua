@@ -34,6 +34,7 @@ local RELEASE_LATENCY_S = 1.0 -- release this long before the release point (the
 local HOLD_WINDOW_S = 40.0 -- angular-rate window on the hold
 local RATIO_TAU_S = 10.0
 local WIND_TAU_S = 20.0
+local T0_AHEAD_MAX_S = 3600.0 -- a t0 further than this from now is no flight's (e.g. MVP_T0_* half set)
 
 -- states (MVP_ST)
 local ST_OFF, ST_WAIT, ST_HOLD, ST_LEAD_IN, ST_TIMED, ST_DONE, ST_FAILED = 0, 1, 2, 3, 4, 5, 6
@@ -472,7 +473,9 @@ function M.plan_time_s()
   local wk_ms = int(gps:time_week_ms(0))
   local age_ms = int(millis()) - int(gps:last_fix_time_ms(0))
   local t0_ms = math.floor(par('T0_S') + 0.5) * 1000 + math.floor(par('T0_MS') + 0.5)
-  return ((week - t0w) * WEEK_MS + (wk_ms - t0_ms) + age_ms) / 1000.0
+  local t = ((week - t0w) * WEEK_MS + (wk_ms - t0_ms) + age_ms) / 1000.0
+  if t < -T0_AHEAD_MAX_S or (P ~= nil and t > P.horizon + T0_AHEAD_MAX_S) then return nil end -- not this flight's t0
+  return t
 end
 
 local function position(p)
@@ -566,6 +569,16 @@ function M.step()
   local air = ahrs:airspeed_estimate()
   local w = ahrs:wind_estimate()
   if w ~= nil then M.add_wind(k, boot_s, w:y(), w:x()) end
+  local angle, radius = nil, nil
+  if pos ~= nil and nav == p.hold_seq then -- the hold is tracked from the start, with or without t0
+    angle, radius = polar(p, pos)
+    if math.abs(radius - p.hold_r) < 0.35 * math.max(p.hold_r, radius) and math.abs(pos[3] - p.hold_c[3]) < 10 then
+      M.track(S.tracker, boot_s, angle, radius)
+      M.add_ratio(k, boot_s, ground, air)
+    else
+      S.tracker = M.new_tracker()
+    end
+  end
   if t == nil or pos == nil then
     set_state(ST_WAIT)
     if S.n % REPORT_EVERY == 0 then report() end
@@ -577,13 +590,6 @@ function M.step()
       S.released = true
       set_state(ST_LEAD_IN, string.format('lead-in at t %.1f s', t))
     elseif nav == p.hold_seq then
-      local angle, radius = polar(p, pos)
-      if math.abs(radius - p.hold_r) < 0.35 * math.max(p.hold_r, radius) and math.abs(pos[3] - p.hold_c[3]) < 10 then
-        M.track(S.tracker, boot_s, angle, radius)
-        M.add_ratio(k, boot_s, ground, air)
-      else
-        S.tracker = M.new_tracker()
-      end
       local omega, r_flown, span = M.hold_rate(S.tracker)
       local period = omega ~= 0 and TWO_PI / math.abs(omega) or math.huge
       if in_charge and omega ~= 0 and span >= math.min(1.1 * period, HOLD_WINDOW_S - 2) then
@@ -605,6 +611,9 @@ function M.step()
             say(string.format('release at t %.1f s: %s, lead-in %.0f m at %.1f m/s', t_pass,
                               ok and 'item ' .. p.release_seq or 'REFUSED', d, d / math.max(-t_pass, 0.1)))
             if ok then set_state(ST_LEAD_IN) end
+          else
+            say(string.format('pass at t %.1f s: waiting (lead-in %.1f m/s, band %.1f..%.1f)', t_pass,
+                              d / math.max(-t_pass, 0.1), v_lo, v_hi))
           end
         end
       end

@@ -44,6 +44,8 @@ from mavplan.geodesy import GeodeticOrigin, enu_to_geodetic
 from mavplan.link.connection import mavlink
 
 FORMAT_VERSION = 1
+#: The parameters the applet creates (param:add_table, prefix MVP_).
+APPLET_PARAMETERS = ("MVP_ENABLE", "MVP_MODE", "MVP_T0_WK", "MVP_T0_S", "MVP_T0_MS", "MVP_REL_S", "MVP_GCS_S")
 #: GPS time started 1980-01-06 00:00:00 UTC (Unix 315964800 s); GPS is ahead of UTC by the leap seconds (18 s since 2017).
 GPS_EPOCH_UNIX_S = 315964800
 GPS_LEAP_S = 18

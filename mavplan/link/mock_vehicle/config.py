@@ -80,6 +80,8 @@ class MockVehicleConfig:
             raise ValueError("signing_key must be 32 bytes")
         if not self.speedup > 0:
             raise ValueError(f"speedup = {self.speedup!r}, expected > 0")
+        if self.lua_script is not None and (not self.fly or self.firmware is not Firmware.ARDUPILOT):
+            raise ValueError("lua_script needs fly=True and firmware ArduPilot (PX4 has no Lua scripting)")
 
     @property
     def item_limit(self) -> int:
