@@ -356,12 +356,15 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--start-circles", "start_circles", type=click.FloatRange(min=1.0, max=20.0), default=3.0, show_default=True,
               help="The start's bound: every UAV leaves its hold within this many of the fleet's longest hold circle "
                    "after the last UAV holds (its hold airspeed moves its phase); 2 circles more without a start abort the flight.")
+@click.option("--onboard-clock", is_flag=True,
+              help="ArduPlane with mavplan_clock.lua in its scripts/: the applet releases the hold at t0's pass and keeps "
+                   "the clock on board; the ground gives it t0 as a GPS instant and only watches (docs/onboard.md).")
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
                 abort_separation_m, heartbeat_timeout_s, boot_wait_s, arm_timeout_s, launch_timeout_s, takeoff_timeout_s, hold_timeout_s,
                 start_circles, end_timeout_s, home_alt_warn_m, home_alt_max_m,
-                sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
+                sim_wind, out_dir, l1_period_s, onboard_clock, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
     Preflight, launch, synchronized start from the holds, clock keeping by
@@ -406,7 +409,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
                          hold_timeout_s=hold_timeout_s, start_circles=start_circles, end_timeout_s=end_timeout_s,
                          home_alt_warn_m=home_alt_warn_m, home_alt_max_m=home_alt_max_m,
                          live=not no_live, figures=not no_figures, wind=wind, l1_period_s=l1_period_s,
-                         abort_separation_m=abort_separation_m)
+                         abort_separation_m=abort_separation_m, onboard_clock=onboard_clock)
     flight = Flight(fleet, options, console=_console())
     result = flight.fly()
     ev = result.summary.get("evaluation", {})
@@ -529,9 +532,12 @@ def _mock_flight_options(fly, speedup, wind, homes, arm_delay, params, n: int, f
 @click.option("--param", "params", metavar="NAME=VALUE", multiple=True, help="With --fly: parameter default (e.g. WP_RADIUS=30); repeat.")
 @click.option("--plans", "plans_path", type=click.Path(exists=True, path_type=Path), metavar="DIR|FILE",
               help="One vehicle per plan in DIR (what `mavplan plan` wrote) or FILE: its firmware and home, its own port.")
+@click.option("--lua-script", "lua_scripts", type=click.Path(exists=True, dir_okay=False, path_type=Path), multiple=True,
+              metavar="PATH", help="With --fly (ArduPilot): run this ArduPilot Lua script (e.g. mavplan_clock.lua) on the "
+                                  "vehicle; its directory is the vehicle's scripts/. Once for all vehicles or once per vehicle.")
 def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_ports, loss, dup, reorder, delay_ms,
                          reject, reboot_at, reboot_s, max_items, signing_key, seed, silent, duration,
-                         fly, speedup, wind, homes, arm_delay, params, plans_path) -> None:
+                         fly, speedup, wind, homes, arm_delay, params, plans_path, lua_scripts) -> None:
     """Run mock fixed-wing vehicles: the vehicle side of the MAVLink mission protocol, for tests and demos.
 
     Prints one line per vehicle (the URL a ground station opens) and one line per finished transfer.
@@ -603,6 +609,12 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
     for i, home in enumerate(plan_homes):
         if home is not None and not homes:
             flight[i]["home"] = home
+    if lua_scripts and (not fly or len(lua_scripts) not in (1, len(ids))):
+        raise InputError(Problem("--lua-script", ", ".join(map(str, lua_scripts)),
+                                 f"with --fly, once for all vehicles or once per vehicle ({len(ids)})"))
+    for i in range(len(ids)):
+        if lua_scripts:
+            flight[i]["lua_script"] = str(lua_scripts[i if len(lua_scripts) > 1 else 0])
     configs = [
         MockVehicleConfig(
             sysid=sysid, firmware=firmwares[i], host=host,

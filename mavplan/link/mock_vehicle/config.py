@@ -65,6 +65,8 @@ class MockVehicleConfig:
     boot_offset_s: float = 0.0  # sim s already on the boot clock at start (vehicles booted at other times)
     params: Mapping[str, float] = field(default_factory=dict)  # parameter overrides (names in params.py)
     max_stream_hz_wall: float = 50.0  # cap of each stream's rate in wall Hz (high speedups), 0: none
+    #: an ArduPilot Lua script the vehicle runs (fly=True, ArduPilot; lupa): its directory is the vehicle's scripts/
+    lua_script: str | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 255:
@@ -78,6 +80,8 @@ class MockVehicleConfig:
             raise ValueError("signing_key must be 32 bytes")
         if not self.speedup > 0:
             raise ValueError(f"speedup = {self.speedup!r}, expected > 0")
+        if self.lua_script is not None and (not self.fly or self.firmware is not Firmware.ARDUPILOT):
+            raise ValueError("lua_script needs fly=True and firmware ArduPilot (PX4 has no Lua scripting)")
 
     @property
     def item_limit(self) -> int:
