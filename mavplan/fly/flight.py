@@ -42,6 +42,7 @@ from mavplan.fly.preflight import PreflightResult, run_preflight
 from mavplan.fly.record import TlogWriter, record_sent
 from mavplan.fly.safety import ACTIONS, Alarm, link_alarm, separation_alarm
 from mavplan.fly.sync import (
+    AUTHORITY_USED,
     HoldState,
     HoldTracker,
     PhaseKeeper,
@@ -671,10 +672,20 @@ class Flight:
                 self._say_start(now)
             return
         holds = self._hold_states(now)
-        choice = choose_start(holds, now, max_circles=self.opt.start_circles) if holds is not None else None
-        if holds is None or choice is None:
+        if holds is None:
             self._say_start(now)
             return
+        choice = choose_start(holds, now, max_circles=self.opt.start_circles)
+        if choice is None:  # not within the planned authority: the slack circles, before the time-out
+            circle = max(h.profile.period_s for h in holds)
+            elapsed = (now - max(self.holding_wall.values())) * max(h.rate for h in holds) / circle
+            slack = self.opt.start_circles + START_SLACK_CIRCLES - elapsed - 0.3
+            choice = choose_start(holds, now, max_circles=slack) if slack > self.opt.start_circles else None
+            if choice is None:
+                self._say_start(now)
+                return
+            self.say(f"start: no release within {self.opt.start_circles:g} circles at {100 * AUTHORITY_USED:.0f} % of the "
+                     f"airspeed authority; within {slack:.1f} circles (the slack)")
         for h in holds:
             lo, hi = h.band()
             self.phase_keepers[h.name] = PhaseKeeper(h.profile, choice.release_angle[h.name], choice.release_boot[h.name],

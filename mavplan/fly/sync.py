@@ -57,6 +57,8 @@ FREEZE_S = 4.0
 #: How much of a relative airspeed change shows in the hold's angular rate (the firmware flies a faster hold on a
 #: wider circle: ArduPlane's L1 loiter, about 80 + 0.9 v m for an 80 m hold, gives 0.8); planned with, and steered by.
 SPEED_SENSITIVITY = 0.75
+#: A start using at most this fraction of the planned authority is taken as early as it comes (else the least used).
+EASY_USAGE = 0.25
 #: Turns of samples a :class:`HoldTracker` keeps.
 KEEP_TURNS = 1.3
 
@@ -310,9 +312,9 @@ def choose_start(holds: list[HoldState], now_wall: float, *, max_circles: float 
 
     Candidate t0 on a grid of ``step_s`` vehicle seconds; a UAV's release
     pass must come within ``max_circles`` of the fleet's longest circle from
-    now and at least ``margin_s`` from now.  Among the candidates the smallest
-    largest usage wins; the earliest instant whose usage is within 0.5 (or the
-    best, if above) is taken, so an easy start is not delayed.
+    now and at least ``margin_s`` from now.  The smallest largest usage wins
+    (the earliest instant within 0.05 of it), or the earliest instant at or
+    below :data:`EASY_USAGE`, so an easy start is not delayed.
     """
     rate = max(h.rate for h in holds)
     p_max = max(h.profile.period_s for h in holds)
@@ -349,7 +351,7 @@ def choose_start(holds: list[HoldState], now_wall: float, *, max_circles: float 
     best = float(np.min(worst))
     if not best <= 1.0:
         return None
-    i = int(np.argmax(worst <= max(best, 0.5)))
+    i = int(np.argmax(worst <= max(best + 0.05, EASY_USAGE)))
     out: dict[str, dict[str, float]] = {key: {} for key in ("t0", "rel", "ang", "v", "d", "c")}
     for h, (t0, d, ks, passes) in zip(holds, per):
         p_k, angle = passes[int(ks[i])]

@@ -122,22 +122,29 @@ def fly_start(holds: list[SimHold], releases: list[float], leads: list[tuple[flo
 
 
 def _scenario(n: int, equal: bool, same_phase: bool, seed: int):
+    """``n`` holds: radius 80-150 m, hold airspeed 15-24 m/s in a band of AIRSPEED_MIN 9-13 .. AIRSPEED_MAX 27-31 m/s
+    (at least 4 m/s either side), wind 0-6 m/s; ``equal``: one airframe, radius and wind for all (equal periods);
+    ``same_phase``: all at one phase with one release angle too."""
     rng = np.random.default_rng(seed)
-    radius, a0 = rng.uniform(80.0, 150.0), rng.uniform(15.0, 24.0)
-    w, frm = rng.uniform(0.0, 6.0), rng.uniform(0.0, TWO_PI)
+
+    def airframe():
+        lo, hi = rng.uniform(9.0, 13.0), rng.uniform(27.0, 31.0)
+        a0 = rng.uniform(max(15.0, lo + 4.0), min(24.0, hi - 4.0))
+        w, frm = rng.uniform(0.0, 6.0), rng.uniform(0.0, TWO_PI)
+        return rng.uniform(80.0, 150.0), a0, (lo, hi), (w * math.cos(frm), w * math.sin(frm))
+
+    radius, a0, band, wind = airframe()
     phase = rng.uniform(0.0, TWO_PI)
     growth = rng.uniform(0.0, 0.35)
     holds, releases, leads, bands, offsets = [], [], [], [], []
     for _ in range(n):
         if not equal:
-            radius, a0 = rng.uniform(80.0, 150.0), rng.uniform(15.0, 24.0)
-            w, frm = rng.uniform(0.0, 6.0), rng.uniform(0.0, TWO_PI)
-        holds.append(SimHold(radius, a0, (w * math.cos(frm), w * math.sin(frm)),
-                             phase if same_phase else rng.uniform(0.0, TWO_PI), growth=growth))
+            radius, a0, band, wind = airframe()
+        holds.append(SimHold(radius, a0, wind, phase if same_phase else rng.uniform(0.0, TWO_PI), growth=growth))
         releases.append(float(rng.uniform(-math.pi, math.pi)) if not same_phase else 0.3)
         v_nom = a0 * 1.05
         leads.append((float(rng.uniform(300.0, 900.0)), v_nom, v_nom - rng.uniform(2.0, 4.0), v_nom + rng.uniform(2.0, 4.0)))
-        bands.append((a0 - rng.uniform(5.0, 8.0), a0 + rng.uniform(5.0, 8.0)))
+        bands.append(band)
         offsets.append(float(rng.uniform(0.0, 5000.0)))  # every vehicle booted at another moment
     return holds, releases, leads, bands, offsets, rng
 
