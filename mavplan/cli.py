@@ -331,7 +331,7 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--arm-timeout", "arm_timeout_s", type=click.FloatRange(min=1.0), default=180.0, show_default=True,
               help="Vehicle seconds to wait for arming to be accepted (refusals retried and shown).")
 @click.option("--launch-timeout", "launch_timeout_s", type=click.FloatRange(min=1.0), default=900.0, show_default=True,
-              help="Vehicle seconds a vehicle waits for its launch turn (the one before it holding or clear of its home).")
+              help="Vehicle seconds a vehicle waits for its launch turn (the one before it holding or clear of its home), per vehicle ahead of it in the launch order.")
 @click.option("--takeoff-timeout", "takeoff_timeout_s", type=click.FloatRange(min=1.0), default=240.0, show_default=True,
               help="Vehicle seconds from AUTO until the mission's hold item is current.")
 @click.option("--hold-timeout", "hold_timeout_s", type=click.FloatRange(min=1.0), default=300.0, show_default=True,

@@ -133,6 +133,9 @@ class Observer:
 
     url: str
     origin: GeodeticOrigin
+    #: metres the simulator's home is above the plan's: taken off the reported altitude, so the track is judged in
+    #: the relative-altitude mission's own frame (heights above the vehicle's home, on the plan's home)
+    alt_offset_m: float = 0.0
     boot_s: list[float] = field(default_factory=list)
     wall: list[float] = field(default_factory=list)  # local monotonic receive time of each report
     enu: list[np.ndarray] = field(default_factory=list)
@@ -162,7 +165,7 @@ class Observer:
             b = msg.time_boot_ms / 1000.0
             if (self.boot_s and b <= self.boot_s[-1]) or (msg.lat == 0 and msg.lon == 0):
                 continue  # a repeat, or no position yet
-            e, n, u = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.origin)
+            e, n, u = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3 - self.alt_offset_m, self.origin)
             self.boot_s.append(b)
             self.wall.append(wall)
             self.enu.append(np.array([float(e), float(n), float(u)]))
@@ -220,14 +223,17 @@ def judge(fleet, observers: dict[str, Observer]) -> dict:
 
 
 def fly_and_judge(arduplane: tuple[Path, Path], planned: Path, tmp_path: Path, extra: list[str], *, speedup: int = 5,
-                  allow_failure: bool = False) -> tuple[dict, dict, subprocess.CompletedProcess]:
+                  allow_failure: bool = False, home_alt_offset_m: float = 0.0) -> tuple[dict, dict, subprocess.CompletedProcess]:
     """Start one simulator per UAV of ``planned``, run ``mavplan fly`` on them (a subprocess), and judge the
-    flight from the observers' own recordings (:func:`judge`); the simulators are stopped in any case."""
+    flight from the observers' own recordings (:func:`judge`); the simulators are stopped in any case.
+
+    ``home_alt_offset_m``: each simulator's home that much above the plan's (the relative-altitude missions
+    are then flown that much higher, and judged in their own frame)."""
     fleet = load_fleet_plan(planned)
     homes = []
     for u in fleet.uavs:
         lat, lon, h = enu_to_geodetic(*u.home_enu, fleet.origin)
-        homes.append((float(lat), float(lon), float(h)))
+        homes.append((float(lat), float(lon), float(h) + home_alt_offset_m))
     binary, defaults = arduplane
     sysids = [u.link.sysid or i + 1 for i, u in enumerate(fleet.uavs)]  # type: ignore[union-attr]
     instances = start_instances(binary, defaults, tmp_path / "sitl", homes, speedup=speedup, sysids=sysids)
@@ -241,7 +247,7 @@ def fly_and_judge(arduplane: tuple[Path, Path], planned: Path, tmp_path: Path, e
                                  *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         time.sleep(3.0)  # the simulation starts once mavplan holds SERIAL0; the observer joins on SERIAL1
         for u, inst in zip(fleet.uavs, instances):
-            observers[u.name] = Observer(inst.observer_url, fleet.origin).start()
+            observers[u.name] = Observer(inst.observer_url, fleet.origin, alt_offset_m=home_alt_offset_m).start()
         try:
             stdout, _ = proc.communicate(timeout=900)
         except subprocess.TimeoutExpired:

@@ -107,3 +107,21 @@ def test_fleet_flies_the_plan_on_its_clock_in_a_crosswind(arduplane, planned_for
         wind = v["wind"]
         assert wind["source"] == "WIND" and wind["margin_m_s"] == pytest.approx(6.0, abs=0.01), wind
         assert 4.5 <= wind["strongest_m_s"] <= 7.5, wind  # ArduPlane's EKF estimate of the simulated 6 m/s
+
+
+@pytest.mark.timeout(900)
+def test_homes_20_m_above_the_plans_are_held_and_flown_in_the_missions_frame(arduplane, planned, tmp_path):
+    """The simulators' home 20 m above the plan's: the relative-altitude missions fly 20 m higher, as they say.
+
+    Before, the hold test compared AMSL heights with the plan's: neither UAV was ever declared holding, and
+    fly waited without a word.  Now the preflight notes the offset, the holds are recognized and the flight
+    meets the same bounds, judged in the missions' frame (the observers take the 20 m off).
+    """
+    ev, report, result = fly_and_judge(arduplane, planned, tmp_path, [], home_alt_offset_m=20.0)
+    said = [e["text"] for e in report["events"]]
+    for name in ("uav1", "uav2"):
+        assert any(t.startswith(f"{name}: note: home altitude") and "20.0 m above the plan's home" in t
+                   and "--home-alt-warn" in t for t in said), said
+        assert any(t.startswith(f"{name}: holding (radius") for t in said), said
+    assert report["ok"] and all(v["state"] == "done" for v in report["vehicles"].values())
+    check(ev, load_fleet_plan(planned), "homes 20 m above the plan's")

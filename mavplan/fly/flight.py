@@ -89,7 +89,7 @@ class FlyOptions:
     heartbeat_timeout_s: float = 60.0
     boot_wait_s: float = 60.0
     arm_timeout_s: float = 180.0  # vehicle s: arming accepted (refusals retried and shown)
-    launch_timeout_s: float = 900.0  # vehicle s: this vehicle's launch turn (the one before it holds or is clear)
+    launch_timeout_s: float = 900.0  # vehicle s per vehicle ahead in the launch order: this vehicle's launch turn
     takeoff_timeout_s: float = 240.0  # vehicle s: from AUTO until the mission's hold item is current
     hold_timeout_s: float = 300.0  # vehicle s: from the hold item until holding (on the circle and settled)
     start_timeout_s: float = 600.0  # vehicle s: from every vehicle holding until a start is chosen (the hook: _start_wait)
@@ -377,8 +377,9 @@ class Flight:
     def _fly(self, v: Vehicle) -> None:
         m = v.plan.mission
         rel = m.release
-        self._wait(self._vehicle_wait(v, "launch turn", self.opt.launch_timeout_s, "--launch-timeout",
-                                      lambda: self._launch_sees(v)), self.launch_go[v.name].is_set)
+        ahead = max(1, next((k for k, o in enumerate(self._order) if o is v), 0))  # vehicles launching before it
+        self._wait(self._vehicle_wait(v, "launch turn", ahead * self.opt.launch_timeout_s, "--launch-timeout x "
+                                      f"{ahead} ahead", lambda: self._launch_sees(v)), self.launch_go[v.name].is_set)
         if self.opt.wind is not None:
             spd, frm, turb = self.opt.wind
             for name, value in (("SIM_WIND_SPD", spd), ("SIM_WIND_DIR", frm), ("SIM_WIND_TURB", turb)):
