@@ -125,18 +125,6 @@ def _checks(res: PreflightResult, vehicle: Vehicle, client: MissionClient, missi
         time.sleep(0.5)
     waiting.close()
     assert t.home_enu is not None and t.home_lla is not None
-    plan_alt = vehicle.plan_home_alt_m
-    res.home_alt_offset_m = dz = round(float(t.home_lla[2]) - plan_alt, 2) + 0.0  # + 0.0: no "-0.0"
-    side = "above" if dz >= 0 else "below"
-    said = (f"home altitude {t.home_lla[2]:.1f} m AMSL, {abs(dz):.1f} m {side} the plan's home ({plan_alt:.1f} m)")
-    if abs(dz) > home_alt_max_m:
-        res.problems.append(f"{said}: more than --home-alt-max {home_alt_max_m:g} m (a wrong home or a plan for another "
-                            "place: check the vehicle's GPS altitude and the scenario's vehicle.home)")
-        return res
-    if abs(dz) > home_alt_warn_m:
-        where = ("its heights are flown and judged above the vehicle's home" if vehicle.relative_heights
-                 else "the mission's heights are AMSL: flown as planned, its height above this ground differs")
-        res.notes.append(f"{said}, more than --home-alt-warn {home_alt_warn_m:g} m: {where}")
     offset = float(np.linalg.norm((t.home_enu - vehicle.plan.home_enu)[:2]))
     res.home_offset_m = offset
     if offset > home_tolerance_m:
@@ -145,6 +133,19 @@ def _checks(res: PreflightResult, vehicle: Vehicle, client: MissionClient, missi
             "the mission's relative altitudes and hold are laid out around the plan's home"
         )
         return res
+    plan_alt = vehicle.plan_home_alt_m
+    res.home_alt_offset_m = dz = round(float(t.home_lla[2]) - plan_alt, 2) + 0.0  # + 0.0: no "-0.0"
+    side = "above" if dz >= 0 else "below"
+    said = (f"home altitude {t.home_lla[2]:.1f} m AMSL, {abs(dz):.1f} m {side} the plan's home ({plan_alt:.1f} m)")
+    if abs(dz) > home_alt_max_m:
+        res.problems.append(f"{said}: more than --home-alt-max {home_alt_max_m:g} m (a wrong home, or a plan for another "
+                            "place: check the vehicle's GPS altitude and the scenario's vehicle.home; a larger "
+                            "--home-alt-max flies it, its heights above the vehicle's home)")
+        return res
+    if abs(dz) > home_alt_warn_m:
+        where = ("its heights are flown and judged above the vehicle's home" if vehicle.relative_heights
+                 else "the mission's heights are AMSL: flown as planned, its height above this ground differs")
+        res.notes.append(f"{said}, more than --home-alt-warn {home_alt_warn_m:g} m: {where}")
 
     values = vehicle.read_parameters(ap.parameter_names())
     options = ap.rebuild_options(values, mission) if rebuild is not None else {}
