@@ -464,7 +464,7 @@ class Flight:
         # (released before the tangent point it only keeps turning a little longer; after it, it must turn back)
         latency_boot = 1.0 + 0.15 * v.clock.rate
         bound = max(0.0, release_at - v.now_boot_s()) + RELEASE_SLACK_S
-        self._wait(self._vehicle_wait(v, "release", bound, None,
+        self._wait(self._vehicle_wait(v, "release", bound, f"its release instant + {RELEASE_SLACK_S:g} s",
                                       lambda: f"release in {release_at - latency_boot - v.now_boot_s():.1f} s (vehicle time)"),
                    lambda: v.now_boot_s() >= release_at - latency_boot)
         client = self.clients[v.name]

@@ -71,7 +71,8 @@ class Wait:
 
     def bound_text(self) -> str:
         via = f", {self.option}" if self.option else ""
-        return f"{self.bound_s:g} s of {self.clock} time{via}"
+        bound = f"{self.bound_s:.0f}" if self.bound_s >= 10 else f"{self.bound_s:.3g}"
+        return f"{bound} s of {self.clock} time{via}"
 
 
 class Waiting:
