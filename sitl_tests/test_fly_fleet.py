@@ -120,8 +120,10 @@ def test_homes_20_m_above_the_plans_are_held_and_flown_in_the_missions_frame(ard
     ev, report, result = fly_and_judge(arduplane, planned, tmp_path, [], home_alt_offset_m=20.0)
     said = [e["text"] for e in report["events"]]
     for name in ("uav1", "uav2"):
-        assert any(t.startswith(f"{name}: note: home altitude") and "20.0 m above the plan's home" in t
-                   and "--home-alt-warn" in t for t in said), said
+        note = next(t for t in said if t.startswith(f"{name}: note: home altitude"))
+        # ArduPlane sets its home where it is at arming: 604.1 m AMSL seen for --home ...,604
+        assert 19.0 <= float(note.split(" m AMSL, ")[1].split(" m above")[0]) <= 21.0, note
+        assert "above the plan's home (584.0 m), more than --home-alt-warn 10 m" in note, note
         assert any(t.startswith(f"{name}: holding (radius") for t in said), said
     assert report["ok"] and all(v["state"] == "done" for v in report["vehicles"].values())
     check(ev, load_fleet_plan(planned), "homes 20 m above the plan's")

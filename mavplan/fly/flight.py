@@ -534,13 +534,13 @@ class Flight:
                 if not handed_over:  # missions alone: back to the mission's speed of the first block
                     v.change_airspeed(float(m.speed.commands[0].airspeed_m_s))
                     handed_over = True
-            if t >= T and end is None:
+            if t >= T and (s.seq or 0) <= last_timed and end is None:
                 end = self.board.open(self._vehicle_wait(
                     v, f"past its last timed item {last_timed}", self.opt.end_timeout_s, "--end-timeout",
                     lambda t_end=t0 + T: f"item {v.telemetry.seq}, {v.now_boot_s() - t_end:.0f} s after T"))
             if t >= T and (s.seq or 0) > last_timed:
-                assert end is not None
-                end.close()
+                if end is not None:
+                    end.close()
                 if self.opt.clock_keeping:
                     end_speed = [it.param2 for it in m.plan.mission if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED][-1]
                     v.change_airspeed(float(end_speed))
