@@ -316,9 +316,9 @@ class Flight:
 
     def _record_end(self, v: Vehicle, from_boot_s: float) -> None:
         """Keep recording ``END_RECORD_S`` of the vehicle's time after ``from_boot_s`` before the flight is judged."""
-        wait = self._vehicle_wait(v, "recording the end", END_RECORD_S + 5.0, None,
+        wait = self._vehicle_wait(v, "recording the end", END_RECORD_S + 5.0 * max(v.clock.rate, 1.0), None,
                                   lambda: f"{v.samples[-1].boot_s - from_boot_s:.1f} of {END_RECORD_S:g} s recorded")
-        wait.announce = False  # a few seconds
+        wait.announce = False  # 5 wall seconds more than the record
         with contextlib.suppress(WaitTimeout, _Aborted):  # a short record is judged as it is
             self._wait(wait, lambda: v.samples[-1].boot_s >= from_boot_s + END_RECORD_S)
 
