@@ -198,7 +198,7 @@ class Flight:
     def _heartbeat(self, name: str, url: str, client: MissionClient):
         """The first heartbeat of UAV ``name`` (a wait of ``--heartbeat-timeout`` wall seconds); JobError without."""
         got: dict[str, Any] = {"seen": "no heartbeat yet"}
-        slice_s = 1.0
+        slice_s = min(1.0, max(0.1, self.opt.heartbeat_timeout_s / 5))  # one listen; the wait ticks between them
 
         def heard() -> bool:
             try:
