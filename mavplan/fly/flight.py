@@ -113,7 +113,7 @@ class FlyOptions:
     heartbeat_timeout_s: float = 60.0
     boot_wait_s: float = 60.0
     arm_timeout_s: float = 180.0  # vehicle s: arming accepted (refusals retried and shown)
-    launch_timeout_s: float = 900.0  # vehicle s: this vehicle's launch turn (the one before it holds or is clear)
+    launch_timeout_s: float = 900.0  # vehicle s per vehicle ahead in the launch order: this vehicle's launch turn
     takeoff_timeout_s: float = 240.0  # vehicle s: from AUTO until the mission's hold item is current
     hold_timeout_s: float = 300.0  # vehicle s: from the hold item until holding (on the circle and settled)
     end_timeout_s: float = 60.0  # vehicle s: from T until the last timed item is passed
@@ -237,7 +237,7 @@ class Flight:
     def _heartbeat(self, name: str, url: str, client: MissionClient):
         """The first heartbeat of UAV ``name`` (a wait of ``--heartbeat-timeout`` wall seconds); JobError without."""
         got: dict[str, Any] = {"seen": "no heartbeat yet"}
-        slice_s = 1.0
+        slice_s = min(1.0, max(0.1, self.opt.heartbeat_timeout_s / 5))  # one listen; the wait ticks between them
 
         def heard() -> bool:
             try:
@@ -355,9 +355,9 @@ class Flight:
 
     def _record_end(self, v: Vehicle, from_boot_s: float) -> None:
         """Keep recording ``END_RECORD_S`` of the vehicle's time after ``from_boot_s`` before the flight is judged."""
-        wait = self._vehicle_wait(v, "recording the end", END_RECORD_S + 5.0, None,
+        wait = self._vehicle_wait(v, "recording the end", END_RECORD_S + 5.0 * max(v.clock.rate, 1.0), None,
                                   lambda: f"{v.samples[-1].boot_s - from_boot_s:.1f} of {END_RECORD_S:g} s recorded")
-        wait.announce = False  # a few seconds
+        wait.announce = False  # 5 wall seconds more than the record
         with contextlib.suppress(WaitTimeout, _Aborted):  # a short record is judged as it is
             self._wait(wait, lambda: v.samples[-1].boot_s >= from_boot_s + END_RECORD_S)
 
@@ -416,8 +416,9 @@ class Flight:
     def _fly(self, v: Vehicle) -> None:
         m = v.plan.mission
         rel = m.release
-        self._wait(self._vehicle_wait(v, "launch turn", self.opt.launch_timeout_s, "--launch-timeout",
-                                      lambda: self._launch_sees(v)), self.launch_go[v.name].is_set)
+        ahead = max(1, next((k for k, o in enumerate(self._order) if o is v), 0))  # vehicles launching before it
+        self._wait(self._vehicle_wait(v, "launch turn", ahead * self.opt.launch_timeout_s, "--launch-timeout x "
+                                      f"{ahead} ahead", lambda: self._launch_sees(v)), self.launch_go[v.name].is_set)
         if self.opt.wind is not None:
             spd, frm, turb = self.opt.wind
             for name, value in (("SIM_WIND_SPD", spd), ("SIM_WIND_DIR", frm), ("SIM_WIND_TURB", turb)):
@@ -655,13 +656,13 @@ class Flight:
                 if not handed_over and not self.opt.onboard_clock:  # missions alone: the mission's first speed
                     v.change_airspeed(float(m.speed.commands[0].airspeed_m_s))
                     handed_over = True
-            if t >= T and end is None:
+            if t >= T and (s.seq or 0) <= last_timed and end is None:
                 end = self.board.open(self._vehicle_wait(
                     v, f"past its last timed item {last_timed}", self.opt.end_timeout_s, "--end-timeout",
                     lambda t_end=t0 + T: f"item {v.telemetry.seq}, {v.now_boot_s() - t_end:.0f} s after T"))
             if t >= T and (s.seq or 0) > last_timed:
-                assert end is not None
-                end.close()
+                if end is not None:
+                    end.close()
                 if self.opt.clock_keeping and not self.opt.onboard_clock:
                     end_speed = [it.param2 for it in m.plan.mission if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED][-1]
                     v.change_airspeed(float(end_speed))
