@@ -491,13 +491,16 @@ def _mock_flight_options(fly, speedup, wind, homes, arm_delay, params, n: int, f
 @click.option("--wind", metavar="SPD,DIR[,TURB]", help="With --fly: steady wind SPD m/s from DIR degrees, TURB m/s turbulence.")
 @click.option("--home", "homes", metavar="LAT,LON,ALT", multiple=True,
               help="Home (degrees, m AMSL); once for all vehicles or once per vehicle [default: ArduPlane SITL's].")
+@click.option("--gps-alt-offset", "gps_alt_offset", type=float, default=0.0, show_default=True, metavar="M",
+              help="GPS altitude error: the vehicle's home (and every altitude it reports AMSL) is M m above --home's "
+                   "(a plan's home). PX4 SITL's SIH airframe itself: --param SIH_LOC_H0=0 (its home at 0 m AMSL).")
 @click.option("--arm-delay", "arm_delay", type=click.FloatRange(min=0), help="With --fly: sim seconds before arming is accepted [default: the firmware's, 23 / 4.6].")
 @click.option("--param", "params", metavar="NAME=VALUE", multiple=True, help="With --fly: parameter default (e.g. WP_RADIUS=30); repeat.")
 @click.option("--plans", "plans_path", type=click.Path(exists=True, path_type=Path), metavar="DIR|FILE",
               help="One vehicle per plan in DIR (what `mavplan plan` wrote) or FILE: its firmware and home, its own port.")
 def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_ports, loss, dup, reorder, delay_ms,
                          reject, reboot_at, reboot_s, max_items, signing_key, seed, silent, duration,
-                         fly, speedup, wind, homes, arm_delay, params, plans_path) -> None:
+                         fly, speedup, wind, homes, gps_alt_offset, arm_delay, params, plans_path) -> None:
     """Run mock fixed-wing vehicles: the vehicle side of the MAVLink mission protocol, for tests and demos.
 
     Prints one line per vehicle (the URL a ground station opens) and one line per finished transfer.
@@ -569,9 +572,11 @@ def mock_vehicle_command(udp, udp_out, tcp, firmware, sysids, count, separate_po
     for i, home in enumerate(plan_homes):
         if home is not None and not homes:
             flight[i]["home"] = home
+    if not math.isfinite(gps_alt_offset):
+        raise InputError(Problem("--gps-alt-offset", gps_alt_offset, "a finite number of metres"))
     configs = [
         MockVehicleConfig(
-            sysid=sysid, firmware=firmwares[i], host=host,
+            sysid=sysid, firmware=firmwares[i], host=host, gps_alt_offset_m=gps_alt_offset,
             port=(port + i if port and separate_ports else port), mode=mode, transport=transport,
             max_items=max_items, signing_key=key, faults_in=faults, faults_out=faults, seed=seed,
             reject=rejection, reboot_at=reboot_at, reboot_s=reboot_s, silent=silent, **flight[i],

@@ -19,7 +19,10 @@ Modules (one idea each; this package re-exports the public names)
 ``protocol``  ``MockVehicle``: the mission-protocol state machines (upload,
               download, clear, set current) and commands of one system id.
 ``server``    the sockets and threads: ``MockFleet``, ``serve``.
-``flight``    the kinematic point-mass model and its guidance (L1 legs, loiters).
+``flight``    the kinematic point-mass model and its guidance (ArduPilot's L1
+              controller ported, legs and loiters; docs/holds.md).
+``holds``     figures of a flown hold (radius, period, phase drift), to hold
+              the mock against recordings of the real firmware.
 ``params``    the parameters and their real SITL defaults (PARAM_* protocol).
 ``autopilot`` sim clock, arming, modes, commands, streams, mission execution
               (``fly=True``); its docstring lists what was checked on real SITL.
@@ -36,7 +39,9 @@ Public API (stable; other modules and tests build on it)
 
 ``MockVehicleConfig``  what one vehicle is: ``sysid``, ``firmware``
     (``Firmware.ARDUPILOT`` / ``Firmware.PX4``), link (``host``, ``port``,
-    ``mode``, ``transport``), ``home``, ``max_items``, ``signing_key``, fault
+    ``mode``, ``transport``), ``home`` (and the home the vehicle itself has,
+    ``vehicle_home``: PX4's ``SIH_LOC_H0`` from ``params``, plus
+    ``gps_alt_offset_m``), ``max_items``, ``signing_key``, fault
     injection (``faults_in``, ``faults_out``, ``seed``, ``reject``,
     ``reboot_at``, ``reboot_s``, ``silent``) and timing overrides
     (``retry_s``, ``timeout_s``, ``heartbeat_interval_s``).
@@ -141,6 +146,7 @@ as sent), flight dynamics (the flight model is kinematic).
 from mavplan.link.mock_vehicle.autopilot import FlightSnapshot
 from mavplan.link.mock_vehicle.config import (
     AUTOPILOT_COMPONENT,
+    PX4_SIH_HOME_ALT,
     SITL_HOME,
     LinkMode,
     MockVehicleConfig,
@@ -166,6 +172,7 @@ from mavplan.link.mock_vehicle.server import MockFleet, serve
 __all__ = [
     "AUTOPILOT_COMPONENT",
     "SITL_HOME",
+    "PX4_SIH_HOME_ALT",
     "serve",
     "ardupilot_mission_item",
     "ardupilot_fence_item",

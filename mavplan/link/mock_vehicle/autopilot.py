@@ -87,8 +87,10 @@ from mavplan.link.mock_vehicle.flight import (
     Airframe,
     Demand,
     FlightState,
+    L1Controller,
     LocalFrame,
     Wind,
+    isa_eas2tas,
     l1_accel,
     leg_accel,
     leg_track,
@@ -163,6 +165,15 @@ _NAV_COMMANDS = {
 }
 _RELATIVE_FRAMES = {C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 _DT = 0.05  # physics step, sim seconds
+
+#: ArduPlane SITL's plane airframe, measured on an 80 m NAV_LOITER_UNLIM at 22 m/s in still air
+#: (tests/link/mock_vehicle/recordings/arduplane_holds.json): it flew V^2 / R = 23.527^2 / 96.865 =
+#: 5.714 m/s^2 of lateral acceleration at a mean bank of 37.97 deg (g tan(bank) = 7.655 m/s^2), and
+#: its bank followed the L1 demand to 0.1 deg (38.08 deg demanded): it turns at 0.747 of a coordinated turn.
+SITL_PLANE_TURN_RESPONSE = 0.747
+#: Its ground speed over its reported airspeed in still air: 23.527 / 22.002 = 1.069 at 704 m AMSL, of
+#: which ISA's EAS2TAS is 1.034; the rest, 1.034, is taken as SITL's airspeed model (any altitude).
+SITL_PLANE_AIRSPEED_FACTOR = 1.0693 / isa_eas2tas(704.0)
 #: MAV_RESULT 9 (newer common.xml than some pymavlink releases): the command cannot take this frame.
 MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME = getattr(C, "MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME", 9)
 
@@ -201,7 +212,7 @@ class FlightSnapshot:
     lon: float
     alt_amsl: float
     up: float
-    airspeed: float
+    airspeed: float  # equivalent airspeed, as VFR_HUD reports it
     airspeed_target: float
     groundspeed: float
     heading_deg: float
@@ -214,6 +225,7 @@ class FlightSnapshot:
     custom_mode: int
     current_seq: int
     wind_ne: tuple[float, float]
+    true_airspeed: float = 0.0
 
 
 @dataclass
@@ -224,6 +236,7 @@ class _Nav:
     start: tuple[float, float]  # leg start (north, east)
     start_up: float
     on_circle_s: float | None = None  # sim time the loiter circle was joined
+    turn_angle_deg: float = 90.0  # ArduPlane: the turn at this waypoint onto the next leg (setup_turn_angle)
     turned: float = 0.0  # rad turned on the circle (LOITER_TURNS)
     done: bool = False
 
@@ -279,7 +292,9 @@ class Autopilot:
             overrides.setdefault("MAV_SYS_ID", cfg.sysid)
         self.params = Params(self.firmware, overrides)
         self._px4_wind = cfg.wind or Wind()
-        lat, lon, alt = cfg.home
+        lat, lon, alt = cfg.vehicle_home
+        if self.firmware is _PX4:
+            self.params.set("SIH_LOC_H0", alt - cfg.gps_alt_offset_m)
         self.frame = LocalFrame(lat, lon, alt)
         self.state = FlightState(heading=math.radians(cfg.heading_deg))
         self.boot = dict(BOOT[self.firmware])
@@ -294,6 +309,8 @@ class Autopilot:
         self._last_wall = self.wall()
         self._sim = 0.0  # sim seconds integrated (physics time, continuous across reboots)
         self._nav: _Nav | None = None
+        self.l1 = L1Controller()  # ArduPilot's lateral guidance (its state: indecision guard, integrator)
+        self._prev_point: tuple[float, float] | None = None  # ArduPlane's prev_WP_loc for the next leg
         self._target: _Target | None = None
         self._jumps: dict[int, int] = {}
         self._last_reached: int | None = None
@@ -310,11 +327,16 @@ class Autopilot:
     def _cruise(self) -> float:
         return self.params["AIRSPEED_CRUISE"] if self.firmware is _AP else self.params["FW_AIRSPD_TRIM"]
 
+    def eas2tas(self) -> float:
+        """The firmware's own EAS2TAS estimate at the aircraft's altitude (ISA): ArduPlane scales loiter radii by its square."""
+        return isa_eas2tas(self.frame.alt0 + self.state.up)
+
     def airframe(self) -> Airframe:
         p = self.params
         if self.firmware is _AP:
             return Airframe(p["AIRSPEED_MIN"], p["AIRSPEED_MAX"], p["ROLL_LIMIT_DEG"], p["TECS_CLMB_MAX"],
-                            p["TECS_SINK_MAX"])
+                            p["TECS_SINK_MAX"], turn_response=SITL_PLANE_TURN_RESPONSE,
+                            tas_per_eas=self.eas2tas() * SITL_PLANE_AIRSPEED_FACTOR)
         return Airframe(p["FW_AIRSPD_MIN"], p["FW_AIRSPD_MAX"], p["FW_R_LIM"], p["FW_T_CLMB_MAX"], p["FW_T_SINK_MAX"])
 
     def wind(self) -> Wind:
@@ -364,7 +386,8 @@ class Autopilot:
         lat, lon = self.frame.to_lat_lon(s.north, s.east)
         return FlightSnapshot(
             sim_s=self.sim_now(), lat=lat, lon=lon, alt_amsl=self.frame.alt0 + s.up, up=s.up,
-            airspeed=s.airspeed, airspeed_target=self.airspeed_target, groundspeed=s.groundspeed(wind),
+            airspeed=s.airspeed / self.airframe().tas_per_eas, airspeed_target=self.airspeed_target,
+            groundspeed=s.groundspeed(wind), true_airspeed=s.airspeed,
             heading_deg=math.degrees(s.heading) % 360, course_deg=math.degrees(s.course(wind)) % 360,
             climb=s.climb, bank_deg=math.degrees(s.bank), on_ground=s.on_ground, armed=self.armed,
             mode=self.mode_name(), custom_mode=self.mode, current_seq=self.get_current(),
@@ -442,7 +465,8 @@ class Autopilot:
                 int(alt_amsl * 1000), 300, 300, 40, 0, 0)
         if name == "VFR_HUD":
             throttle = 0 if s.on_ground and not self.armed else int(min(100, max(0, 30 + 2 * s.airspeed)))
-            return C.MAVLink_vfr_hud_message(s.airspeed, math.hypot(vn, ve), int(round(heading_deg)) % 360,
+            eas = s.airspeed / self.airframe().tas_per_eas
+            return C.MAVLink_vfr_hud_message(eas, math.hypot(vn, ve), int(round(heading_deg)) % 360,
                                              throttle, alt_amsl, s.climb)
         if name == "ATTITUDE":
             pitch = math.asin(max(-1.0, min(1.0, s.climb / s.airspeed))) if s.airspeed > 1 else 0.0
@@ -462,7 +486,7 @@ class Autopilot:
         return None  # MISSION_CURRENT: the protocol side sends it (it knows the plan)
 
     def home_position(self, wall_now: float | None = None):
-        lat, lon, alt = self.config.home
+        lat, lon, alt = self.config.vehicle_home
         usec = int(self.clock.at(self.wall() if wall_now is None else wall_now) * 1e6)
         return C.MAVLink_home_position_message(
             deg_to_e7(lat), deg_to_e7(lon), int(alt * 1000), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, usec)
@@ -481,9 +505,9 @@ class Autopilot:
                 xtrack = leg_track(s.north, s.east, leg_start, (n, e)).cross
             bearing = target
         return C.MAVLink_nav_controller_output_message(
-            math.degrees(s.bank), 0.0, int(round(wrap_pi(math.radians(bearing)) * 180 / math.pi)),
+            math.degrees(s.bank_demand), 0.0, int(round(wrap_pi(math.radians(bearing)) * 180 / math.pi)),
             int(round(wrap_pi(math.radians(target)) * 180 / math.pi)), int(min(dist, 65535)), alt_err,
-            self.airspeed_target - s.airspeed, xtrack)
+            self.airspeed_target - s.airspeed / self.airframe().tas_per_eas, xtrack)
 
     # ------------------------------------------------------------------ time
 
@@ -783,8 +807,12 @@ class Autopilot:
         seq = max(self.get_current(), first)
         self._begin(seq, announce=True)
 
-    def _begin(self, seq: int, announce: bool) -> None:
-        """Make ``seq`` the current item: run DO items up to the next NAV item and start it."""
+    def _begin(self, seq: int, announce: bool, crosstrack: bool = False) -> None:
+        """Make ``seq`` the current item: run DO items up to the next NAV item and start it.
+
+        ``crosstrack``: the mission went on from a completed NAV item; ArduPlane's leg then starts at
+        that item's point (its prev_WP_loc), else (mode change, set-current) where the aircraft is.
+        """
         items = self._mission()
         guard = 0
         while 0 <= seq < len(items) and guard < 1000:
@@ -795,7 +823,12 @@ class Autopilot:
             if item.command in _NAV_COMMANDS:
                 s = self.state
                 self.set_current(seq)
-                self._nav = _Nav(seq, (s.north, s.east), s.up)
+                start = (s.north, s.east)
+                if self.firmware is _AP and crosstrack and self._prev_point is not None:
+                    start = self._prev_point
+                self._nav = _Nav(seq, start, s.up)
+                if self.firmware is _AP and item.command == C.MAV_CMD_NAV_WAYPOINT:
+                    self._nav.turn_angle_deg = self._turn_angle(items, seq, start)
                 if item.command == C.MAV_CMD_NAV_RETURN_TO_LAUNCH and self.firmware is _PX4:
                     self._enter(RTL)
                 return
@@ -833,12 +866,29 @@ class Autopilot:
         up = item.z if item.frame in _RELATIVE_FRAMES else item.z - self.frame.alt0
         return (n, e), up
 
+    def _turn_angle(self, items: list[MissionItem], seq: int, start: tuple[float, float]) -> float:
+        """ArduPlane's setup_turn_angle: degrees from this leg's course to the next leg's (90 when unknown)."""
+        point, _ = self._item_point(items[seq])
+        for nxt in items[seq + 1:]:
+            if nxt.command not in _NAV_COMMANDS:
+                continue
+            if nxt.command == C.MAV_CMD_NAV_RETURN_TO_LAUNCH or (nxt.x == 0 and nxt.y == 0):
+                return 90.0
+            after, _ = self._item_point(nxt)
+            if math.hypot(point[0] - start[0], point[1] - start[1]) < 1e-6:
+                return 90.0
+            course = math.atan2(point[1] - start[1], point[0] - start[0])
+            return math.degrees(wrap_pi(math.atan2(after[1] - point[1], after[0] - point[0]) - course))
+        return 90.0
+
     def _reached(self, item: MissionItem, seq: int, text: str | None) -> None:
         if text and self.firmware is _AP:
             self.text(text)
         self._last_reached = seq
         self.send(C.MAVLink_mission_item_reached_message(seq))
-        self._begin(seq + 1, announce=True)
+        has_point = item.command in _NAV_COMMANDS and item.command not in (C.MAV_CMD_NAV_TAKEOFF, C.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        self._prev_point = self._item_point(item)[0] if has_point else None
+        self._begin(seq + 1, announce=True, crosstrack=True)
 
     def _goal(self) -> tuple[tuple[float, float], float, tuple[float, float] | None] | None:
         """(point, height, leg start) the vehicle is heading for, for NAV_CONTROLLER_OUTPUT."""
@@ -898,11 +948,37 @@ class Autopilot:
             return Demand(airspeed=0.0, ground=True)
         return Demand(airspeed=v, up=s.up)  # hold: straight and level
 
+    def _sync_l1(self) -> L1Controller:
+        """The L1 controller with the parameters as they are now (a PARAM_SET takes effect at once)."""
+        p = self.params
+        self.l1.period_s = max(p["NAVL1_PERIOD"], 1.0)
+        self.l1.damping = p["NAVL1_DAMPING"]
+        self.l1.xtrack_i_gain = p["NAVL1_XTRACK_I"]
+        return self.l1
+
     def _circle(self, center: tuple[float, float], radius: float, clockwise: bool, up: float, v: float,
                 wind: Wind) -> Demand:
         s = self.state
-        accel = loiter_accel(s.north, s.east, center, radius, clockwise, max(s.airspeed, 1.0), s.course(wind), self._l1())
+        if self.firmware is _AP:
+            accel = self._sync_l1().loiter((s.north, s.east), s.ground_velocity(wind), center, radius, clockwise,
+                                           s.heading, self.eas2tas())
+        else:
+            accel = loiter_accel(s.north, s.east, center, radius, clockwise, max(s.airspeed, 1.0), s.course(wind), self._l1())
         return Demand(airspeed=v, lateral_accel=accel, up=up)
+
+    def _leg(self, a: tuple[float, float], b: tuple[float, float], wind: Wind) -> float:
+        """Lateral acceleration demand along the leg a -> b (ArduPilot: its L1 update_waypoint)."""
+        s = self.state
+        if self.firmware is _AP:
+            return self._sync_l1().waypoint((s.north, s.east), s.ground_velocity(wind), a, b, s.heading, _DT)
+        return leg_accel(s.north, s.east, a, b, max(s.airspeed, 1.0), s.course(wind), self._l1())
+
+    def _turn_distance(self, wp_radius: float, turn_angle_deg: float) -> float:
+        """ArduPlane's turn_distance: min(WP_RADIUS eas2tas^2, L1 distance), scaled by turn / 90 deg below 90 deg."""
+        v = math.hypot(*self.state.ground_velocity(self.wind()))
+        distance_90 = min(wp_radius * self.eas2tas() ** 2, self._sync_l1().l1_distance(max(v, 0.1)))
+        turn = abs(turn_angle_deg)
+        return distance_90 if turn >= 90.0 else distance_90 * turn / 90.0
 
     def _target_demand(self, t: _Target, airframe: Airframe, wind: Wind) -> Demand:
         s = self.state
@@ -946,7 +1022,6 @@ class Autopilot:
         point, up = self._item_point(item)
         cmd = item.command
         ap = self.firmware is _AP
-        course = s.course(wind)
         if cmd == C.MAV_CMD_NAV_TAKEOFF:
             if s.up >= up - 1.0 and not s.on_ground:
                 if ap:
@@ -962,13 +1037,22 @@ class Autopilot:
                 radius = item.param2 if item.param2 > 0 else self.params["WP_RADIUS"]
             else:
                 radius = max(item.param2, self.params["NAV_ACC_RAD"])
+            if ap:  # verify_nav_wp: param2, else (no pass-by) the L1 turn distance for the turn onto the next leg
+                if item.param2 > 0:
+                    radius = item.param2
+                elif item.param3 > 0:
+                    radius = 0.0
+                else:
+                    radius = self._turn_distance(self.params["WP_RADIUS"], nav.turn_angle_deg)
+            else:
+                radius = max(item.param2, self.params["NAV_ACC_RAD"])
+            accel = self._leg(nav.start, point, wind)
+            frac = min(1.0, max(0.0, track.along / track.length)) if track.length > 1.0 else 1.0
+            target_up = nav.start_up + (up - nav.start_up) * frac if ap else up
             if track.to_b <= radius:
                 self._reached(item, nav.seq, f"Reached waypoint #{nav.seq} dist {track.to_b:.0f}m")
             elif ap and track.length > 1.0 and track.along >= track.length:
                 self._reached(item, nav.seq, f"Passed waypoint #{nav.seq} dist {track.to_b:.0f}m")
-            frac = min(1.0, max(0.0, track.along / track.length)) if track.length > 1.0 else 1.0
-            target_up = nav.start_up + (up - nav.start_up) * frac if ap else up
-            accel = leg_accel(s.north, s.east, nav.start, point, max(s.airspeed, 1.0), course, self._l1())
             return Demand(airspeed=v, lateral_accel=accel, up=target_up)
         if cmd == C.MAV_CMD_NAV_LAND:
             track = leg_track(s.north, s.east, nav.start, point)
@@ -976,7 +1060,7 @@ class Autopilot:
             target_up = nav.start_up + (up - nav.start_up) * frac
             if track.to_b < 30.0 or frac >= 1.0:
                 target_up = up - 5.0  # flare and touch down
-            accel = leg_accel(s.north, s.east, nav.start, point, max(s.airspeed, 1.0), course, self._l1())
+            accel = self._leg(nav.start, point, wind)
             return Demand(airspeed=max(airframe.airspeed_min, min(v, airframe.airspeed_min + 4.0)),
                           lateral_accel=accel, up=target_up)
         if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -992,7 +1076,16 @@ class Autopilot:
         radius = abs(signed) if abs(signed) > 1.0 else self._loiter_radius()
         clockwise = signed >= 0
         d = math.hypot(s.north - point[0], s.east - point[1])
-        if nav.on_circle_s is None and abs(d - radius) < max(10.0, 0.15 * radius):
+        if ap and nav.on_circle_s is None and d > 3.0 * radius:
+            # Plane::update_loiter: never on the circle yet and more than 3 radii away: fly the leg to the centre
+            demand = Demand(airspeed=v, lateral_accel=self._leg(nav.start, point, wind), up=up)
+        else:
+            demand = self._circle(point, radius, clockwise, up, v, wind)
+        if ap:
+            joined = self.l1.on_circle  # the firmware's reached_loiter_target: its 'circle' demand is flown
+        else:
+            joined = abs(d - radius) < max(10.0, 0.15 * radius)
+        if nav.on_circle_s is None and joined:
             nav.on_circle_s = self._sim
         elif nav.on_circle_s is not None:
             nav.turned += abs(s.turn_rate) * _DT
@@ -1004,4 +1097,4 @@ class Autopilot:
             tolerance = 1.0 if ap else self.params["NAV_FW_ALT_RAD"]
             if nav.on_circle_s is not None and abs(s.up - up) <= tolerance:
                 self._reached(item, nav.seq, None)
-        return self._circle(point, radius, clockwise, up, v, wind)
+        return demand

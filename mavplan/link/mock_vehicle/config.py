@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -13,6 +14,9 @@ from mavplan.mission.items import Firmware, VehiclePlan
 
 #: ArduPlane SITL's default home (CMAC, Canberra): lat, lon in degrees, altitude in m AMSL.
 SITL_HOME: tuple[float, float, float] = (-35.363261, 149.165230, 584.0)
+
+#: PX4 SITL's SIH airframe's home altitude, m AMSL (SIH_LOC_H0 0 unless PX4_HOME_ALT is set; shared/sitl notes).
+PX4_SIH_HOME_ALT = 0.0
 
 #: Component id the mock speaks from (MAV_COMP_ID_AUTOPILOT1).
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -41,7 +45,8 @@ class MockVehicleConfig:
     host: str = "127.0.0.1"
     mode: LinkMode = LinkMode.LISTEN
     transport: Transport = Transport.UDP
-    home: tuple[float, float, float] = SITL_HOME
+    home: tuple[float, float, float] = SITL_HOME  # degrees, degrees, m AMSL: where the plan puts home
+    gps_alt_offset_m: float = 0.0  # GPS altitude error: the vehicle's home (and every AMSL altitude) is N m above `home`
     max_items: int | None = None  # None: 700 (ArduPilot), 65534 (PX4 SITL)
     signing_key: bytes | None = None
     faults_in: LinkFaults = LinkFaults()  # GCS -> vehicle
@@ -78,6 +83,18 @@ class MockVehicleConfig:
             raise ValueError("signing_key must be 32 bytes")
         if not self.speedup > 0:
             raise ValueError(f"speedup = {self.speedup!r}, expected > 0")
+        if not math.isfinite(self.gps_alt_offset_m):
+            raise ValueError(f"gps_alt_offset_m = {self.gps_alt_offset_m!r}, expected a finite number of metres")
+
+    @property
+    def vehicle_home(self) -> tuple[float, float, float]:
+        """The home the vehicle itself has: lat, lon of ``home``; its altitude is PX4's SIH_LOC_H0 when
+        ``params`` set it (PX4 SITL's SIH airframe: 0 m unless PX4_HOME_ALT says otherwise), else
+        ``home``'s, plus ``gps_alt_offset_m``."""
+        lat, lon, alt = self.home
+        if self.firmware is Firmware.PX4 and "SIH_LOC_H0" in self.params:
+            alt = float(self.params["SIH_LOC_H0"])
+        return lat, lon, alt + self.gps_alt_offset_m
 
     @property
     def item_limit(self) -> int:
@@ -159,17 +176,23 @@ def configs_for_plans(
     host: str = "127.0.0.1",
     first_port: int = 0,
     first_sysid: int = 1,
+    px4_home_alt: float | None = None,
     **options,
 ) -> list[MockVehicleConfig]:
     """One vehicle per plan: its firmware, its home (else SITL_HOME), sysid ``first_sysid + i``.
 
-    ``first_port`` 0 lets the OS pick a free port per vehicle, else PORT, PORT+1, ...  Further
-    ``options`` go to every MockVehicleConfig (e.g. ``arm_delay_s``, ``params``).
+    ``first_port`` 0 lets the OS pick a free port per vehicle, else PORT, PORT+1, ...
+    ``px4_home_alt`` (m AMSL): the PX4 vehicles' SIH_LOC_H0, e.g. :data:`PX4_SIH_HOME_ALT` for PX4 SITL's
+    SIH airframe as it comes (None: at the plan's home altitude).  Further ``options`` go to every
+    MockVehicleConfig (e.g. ``arm_delay_s``, ``params``, ``gps_alt_offset_m``).
     """
-    return [
-        MockVehicleConfig(
+    out = []
+    for i, plan in enumerate(plans):
+        opts = dict(options)
+        if px4_home_alt is not None and Firmware(plan.firmware) is Firmware.PX4:
+            opts["params"] = {"SIH_LOC_H0": px4_home_alt, **dict(opts.get("params") or {})}
+        out.append(MockVehicleConfig(
             sysid=first_sysid + i, firmware=plan.firmware, home=plan.home_lat_lon_alt or SITL_HOME,
-            host=host, port=first_port + i if first_port else 0, fly=fly, speedup=speedup, wind=wind, **options,
-        )
-        for i, plan in enumerate(plans)
-    ]
+            host=host, port=first_port + i if first_port else 0, fly=fly, speedup=speedup, wind=wind, **opts,
+        ))
+    return out

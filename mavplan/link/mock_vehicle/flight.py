@@ -5,24 +5,34 @@ point mass whose
 
 * airspeed follows the commanded airspeed with a first-order lag
   (``Airframe.airspeed_tau_s``), inside ``airspeed_min .. airspeed_max``;
-* heading turns at the rate a coordinated turn gives, ``g tan(bank) / V``,
-  with the bank following the guidance's demand (first-order lag
+* heading turns at ``turn_response * g tan(bank) / V`` (a coordinated turn
+  when ``turn_response`` is 1; ArduPlane SITL's plane turns at 0.75 of it,
+  measured), with the bank following the guidance's demand (first-order lag
   ``bank_tau_s``) and bounded by ``bank_max_deg`` (the firmware's roll
   limit);
+* the airspeeds the guidance commands are equivalent airspeeds (EAS, what
+  the firmware's AIRSPEED_* parameters and VFR_HUD mean); the aircraft flies
+  the true airspeed ``tas_per_eas`` times that (``isa_eas2tas`` of the
+  altitude, and for ArduPlane SITL a measured factor of its airspeed model);
 * climb rate follows the altitude demand, bounded by ``climb_max`` /
   ``sink_max`` (TECS limits);
 * ground velocity is the horizontal air velocity plus the wind: a steady
   wind (``Wind``: speed, the direction it blows *from*, like ArduPilot's
   SIM_WIND_DIR) scaled linearly from 0 on the ground to full strength at
-  ``full_above_m``, plus turbulence as a first-order Gauss-Markov gust of
-  standard deviation ``turbulence`` m/s on each horizontal axis.
+  ``full_above_m``, plus turbulence as ArduPilot's SITL makes it: a gust of
+  rms ``turbulence`` m/s (horizontal), first-order Gauss-Markov with a
+  correlation time of 0.042 s (SITL filters it with 0.98 per 1200 Hz physics
+  tick and draws its direction afresh every tick), so it shakes the aircraft
+  but, averaged over a circle, neither slows nor speeds it.
 
 There are no forces, no stall, no sideslip, no pitch dynamics, no engine:
 what it gets right is where the aircraft goes and how fast, within the
 airframe's limits, which is what a mission-level ground station can see.
-Lateral guidance is ArduPilot's L1 law (lateral acceleration
-``2 V^2 sin(eta) / L1``) toward a point ``L1`` ahead on the leg, or onto a
-circle for loiters.
+Lateral guidance: for ArduPilot a port of its L1 controller
+(``L1Controller``: legs, loiters with the capture / circle switch, L1 from
+NAVL1_PERIOD and NAVL1_DAMPING); for PX4 the simpler L1 law ``2 V^2
+sin(eta) / L1`` toward a point ``L1`` ahead on the leg (``leg_accel``), or
+onto a circle (``loiter_accel``).
 
 Positions are local: metres north / east of home and height above home
 (``up``).  ``LocalFrame`` converts to latitude / longitude with a
@@ -43,6 +53,16 @@ EARTH_RADIUS_M = 6_378_137.0
 def wrap_pi(angle: float) -> float:
     """``angle`` (rad) wrapped to [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def isa_eas2tas(alt_amsl_m: float) -> float:
+    """True / equivalent airspeed in the standard atmosphere at ``alt_amsl_m``: sqrt(rho0 / rho).
+
+    ISA troposphere: T = 288.15 - 0.0065 h K, p = p0 (T / T0)^5.2559, so rho / rho0 = (T / T0)^4.2559.
+    1.034 at 704 m (ArduPlane SITL's 120 m holds above its 584 m home).
+    """
+    ratio = max(1.0 - 2.25577e-5 * min(max(alt_amsl_m, -500.0), 11000.0), 0.1)
+    return math.sqrt(1.0 / ratio**4.2559)
 
 
 @dataclass(frozen=True)
@@ -77,6 +97,8 @@ class Airframe:
     bank_tau_s: float = 0.6
     climb_tau_s: float = 1.5
     altitude_gain: float = 0.4  # 1/s: climb demand per metre of altitude error
+    turn_response: float = 1.0  # lateral acceleration flown / g tan(bank)
+    tas_per_eas: float = 1.0  # true airspeed flown per equivalent airspeed commanded
 
     def __post_init__(self) -> None:
         if not 0 < self.airspeed_min <= self.airspeed_max:
@@ -85,10 +107,12 @@ class Airframe:
             raise ValueError(f"bank_max_deg = {self.bank_max_deg}: expected 0 < bank < 90")
         if self.climb_max <= 0 or self.sink_max <= 0:
             raise ValueError("climb_max and sink_max must be > 0 m/s")
+        if not 0 < self.turn_response <= 1.5 or not 0.5 <= self.tas_per_eas <= 2.0:
+            raise ValueError(f"turn_response {self.turn_response} / tas_per_eas {self.tas_per_eas}: expected 0..1.5 / 0.5..2")
 
     def max_turn_rate(self, airspeed: float) -> float:
-        """rad/s at the bank limit (coordinated turn)."""
-        return G * math.tan(math.radians(self.bank_max_deg)) / max(airspeed, 1.0)
+        """rad/s at the bank limit, ``airspeed`` the true airspeed m/s."""
+        return self.turn_response * G * math.tan(math.radians(self.bank_max_deg)) / max(airspeed, 1.0)
 
 
 @dataclass(frozen=True)
@@ -99,7 +123,7 @@ class Wind:
     direction_deg: float = 0.0
     turbulence: float = 0.0
     full_above_m: float = 60.0  # ArduPilot SIM_WIND_T_ALT: full strength above this height
-    gust_time_s: float = 5.0  # correlation time of the turbulence
+    gust_time_s: float = 0.042  # correlation time of the turbulence (SITL: 50 ticks of 1200 Hz)
 
     def __post_init__(self) -> None:
         if self.speed < 0 or self.turbulence < 0:
@@ -119,10 +143,11 @@ class FlightState:
     north: float = 0.0
     east: float = 0.0
     up: float = 0.0  # height above home, m
-    airspeed: float = 0.0  # true airspeed, m/s
+    airspeed: float = 0.0  # true airspeed, m/s (the EAS reported is airspeed / Airframe.tas_per_eas)
     heading: float = 0.0  # rad, clockwise from north (direction of the air velocity)
     climb: float = 0.0  # m/s
     bank: float = 0.0  # rad, positive = right wing down
+    bank_demand: float = 0.0  # rad, the guidance's demanded bank (NAV_CONTROLLER_OUTPUT nav_roll)
     on_ground: bool = True
     gust_n: float = 0.0
     gust_e: float = 0.0
@@ -151,7 +176,7 @@ class FlightState:
 class Demand:
     """What the guidance asks of the airframe for one step."""
 
-    airspeed: float  # m/s
+    airspeed: float  # m/s, equivalent airspeed (flown as Airframe.tas_per_eas times it)
     lateral_accel: float = 0.0  # m/s^2, positive = turn right
     up: float | None = None  # target height above home (m); None: hold the climb at 0
     climb_limit: float | None = None  # m/s, overrides Airframe.climb_max (take-off)
@@ -162,13 +187,15 @@ def step(state: FlightState, demand: Demand, airframe: Airframe, wind: Wind, dt:
          rng: random.Random | None = None) -> None:
     """Advance ``state`` by ``dt`` seconds (in place) under ``demand``."""
     # Airspeed: first-order lag toward the (bounded) demand; on the ground it may start from 0.
+    k_tas = airframe.tas_per_eas
     target_v = demand.airspeed if demand.ground else min(max(demand.airspeed, airframe.airspeed_min), airframe.airspeed_max)
-    state.airspeed += (target_v - state.airspeed) * min(1.0, dt / airframe.airspeed_tau_s)
+    state.airspeed += (target_v * k_tas - state.airspeed) * min(1.0, dt / airframe.airspeed_tau_s)
     v = max(state.airspeed, 0.0)
 
     if state.on_ground:
-        state.bank = state.turn_rate = state.climb = 0.0
-        lift_off = not demand.ground and v >= airframe.airspeed_min and demand.up is not None and demand.up > state.up
+        state.bank = state.bank_demand = state.turn_rate = state.climb = 0.0
+        lift_off = (not demand.ground and v >= airframe.airspeed_min * k_tas - 1e-9 and demand.up is not None
+                    and demand.up > state.up)
         if not lift_off:
             vn, ve = state.ground_velocity(wind)
             state.north += vn * dt
@@ -176,11 +203,11 @@ def step(state: FlightState, demand: Demand, airframe: Airframe, wind: Wind, dt:
             return
         state.on_ground = False
 
-    # Lateral: bank toward the demanded lateral acceleration, turn at g tan(bank) / V.
+    # Lateral: bank toward the demanded lateral acceleration, turn at turn_response g tan(bank) / V.
     bank_max = math.radians(airframe.bank_max_deg)
-    bank_demand = max(-bank_max, min(bank_max, math.atan2(demand.lateral_accel, G)))
-    state.bank += (bank_demand - state.bank) * min(1.0, dt / airframe.bank_tau_s)
-    state.turn_rate = G * math.tan(state.bank) / max(v, 1.0)
+    state.bank_demand = max(-bank_max, min(bank_max, math.atan2(demand.lateral_accel, G)))
+    state.bank += (state.bank_demand - state.bank) * min(1.0, dt / airframe.bank_tau_s)
+    state.turn_rate = airframe.turn_response * G * math.tan(state.bank) / max(v, 1.0)
     state.heading = (state.heading + state.turn_rate * dt) % (2.0 * math.pi)
 
     # Vertical: climb toward the altitude demand inside the climb / sink limits.
@@ -189,10 +216,10 @@ def step(state: FlightState, demand: Demand, airframe: Airframe, wind: Wind, dt:
     climb_demand = max(-airframe.sink_max, min(climb_max, climb_demand, v * 0.9))
     state.climb += (climb_demand - state.climb) * min(1.0, dt / airframe.climb_tau_s)
 
-    # Turbulence: first-order Gauss-Markov gusts, stationary standard deviation wind.turbulence.
+    # Turbulence: first-order Gauss-Markov gusts, stationary rms wind.turbulence (turbulence / sqrt 2 per axis).
     if wind.turbulence > 0 and rng is not None:
-        a = math.exp(-dt / wind.gust_time_s)
-        s = wind.turbulence * math.sqrt(1.0 - a * a)
+        a = math.exp(-dt / max(wind.gust_time_s, 1e-6))
+        s = wind.turbulence / math.sqrt(2.0) * math.sqrt(1.0 - a * a)
         state.gust_n = a * state.gust_n + s * rng.gauss(0.0, 1.0)
         state.gust_e = a * state.gust_e + s * rng.gauss(0.0, 1.0)
 
@@ -201,7 +228,7 @@ def step(state: FlightState, demand: Demand, airframe: Airframe, wind: Wind, dt:
     state.east += ve * dt
     state.up += state.climb * dt
     if state.up <= 0.0 and state.climb <= 0.0:  # touch-down
-        state.up, state.climb, state.bank, state.on_ground = 0.0, 0.0, 0.0, True
+        state.up, state.climb, state.bank, state.bank_demand, state.on_ground = 0.0, 0.0, 0.0, 0.0, True
         state.gust_n = state.gust_e = 0.0
 
 

@@ -25,7 +25,7 @@ ARDUPILOT_DEFAULTS: dict[str, tuple[float, int]] = {
     "WP_RADIUS": (50.0, _REAL), "WP_LOITER_RAD": (80.0, _REAL), "WP_MAX_RADIUS": (0.0, _REAL),
     "ROLL_LIMIT_DEG": (65.0, _REAL), "PTCH_LIM_MAX_DEG": (25.0, _REAL), "PTCH_LIM_MIN_DEG": (-20.0, _REAL),
     "TECS_CLMB_MAX": (5.0, _REAL), "TECS_SINK_MAX": (5.0, _REAL), "NAVL1_PERIOD": (15.0, _REAL),
-    "NAVL1_DAMPING": (0.75, _REAL), "TKOFF_ALT": (50.0, _REAL), "RTL_ALTITUDE": (100.0, _REAL),
+    "NAVL1_DAMPING": (0.75, _REAL), "NAVL1_XTRACK_I": (0.02, _REAL), "TKOFF_ALT": (50.0, _REAL), "RTL_ALTITUDE": (100.0, _REAL),
     "RTL_RADIUS": (0.0, _REAL), "ARMING_CHECK": (1.0, _REAL), "LOG_BITMASK": (65535.0, _REAL),
     "MIN_GNDSPD": (0.0, _REAL), "LAND_DISARMDELAY": (20.0, _REAL),
     "SIM_WIND_SPD": (0.0, _REAL), "SIM_WIND_DIR": (180.0, _REAL), "SIM_WIND_TURB": (0.0, _REAL),
@@ -40,6 +40,7 @@ PX4_DEFAULTS: dict[str, tuple[float, int]] = {
     "MIS_TKO_LAND_REQ": (2, _INT), "MIS_DIST_1WP": (10000.0, _REAL), "RTL_RETURN_ALT": (100.0, _REAL),
     "RTL_DESCEND_ALT": (100.0, _REAL), "COM_ARM_WO_GPS": (1, _INT), "COM_DISARM_LAND": (2.0, _REAL),
     "FW_LND_ANG": (5.0, _REAL), "MAV_SYS_ID": (1, _INT),
+    "SIH_LOC_H0": (0.0, _REAL),  # the SIH's home altitude (m AMSL); the mock reports the one it flies from
 }
 
 

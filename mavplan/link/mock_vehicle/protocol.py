@@ -89,7 +89,7 @@ class MockVehicle:
         self._lock = threading.RLock()
         self._changed = threading.Condition(self._lock)
         self._plans: dict[int, list[MissionItem]] = {t: [] for t in _MISSION_TYPES}
-        self._home = config.home
+        self._home = config.vehicle_home
         if self.firmware is Firmware.ARDUPILOT:
             self._plans[mavlink.MAV_MISSION_TYPE_MISSION] = [self._home_item()]
         self._current_seq = 0

@@ -79,16 +79,19 @@ def test_ground_velocity_is_air_velocity_plus_the_wind():
     assert Wind(6.0, 270.0).velocity_ne(30.0)[1] == pytest.approx(3.0)  # half strength at half of 60 m
 
 
-def test_turbulence_has_the_stated_standard_deviation():
-    wind = Wind(speed=0.0, turbulence=1.5)
+def test_turbulence_has_the_stated_rms_and_sitls_short_correlation():
+    wind = Wind(speed=0.0, turbulence=1.5)  # SITL: SIM_WIND_TURB is the rms of the horizontal gust speed
     s, rng = airborne(), random.Random(3)
-    samples = []
-    for i in range(40_000):
-        step(s, Demand(airspeed=20.0, up=100.0), AIRFRAME, wind, 0.1, rng)
-        if i % 50 == 0:
-            samples.append(s.gust_n)
-    sd = math.sqrt(sum(x * x for x in samples) / len(samples))
-    assert sd == pytest.approx(1.5, rel=0.2)  # 800 nearly independent samples: ~5 % sampling error
+    samples, pairs = [], []
+    for i in range(20_000):
+        step(s, Demand(airspeed=20.0, up=100.0), AIRFRAME, wind, 0.05, rng)
+        if i % 5 == 0:
+            samples.append((s.gust_n, s.gust_e))
+    rms = math.sqrt(sum(n * n + e * e for n, e in samples) / len(samples))
+    assert rms == pytest.approx(1.5, rel=0.1)  # 4000 independent samples: ~2 % sampling error
+    pairs = list(zip(samples, samples[1:]))  # 0.25 s apart: six correlation times (0.042 s)
+    corr = sum(a[0] * b[0] for a, b in pairs) / sum(a[0] * a[0] for a, _ in pairs)
+    assert abs(corr) < 0.1
 
 
 def test_take_off_rolls_on_the_ground_until_minimum_airspeed_then_climbs():

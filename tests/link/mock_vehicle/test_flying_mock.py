@@ -30,9 +30,10 @@ from mavplan.link.mock_vehicle.autopilot import (
     PX4_AUTO,
     PX4_LOITER,
     PX4_MISSION,
+    SITL_PLANE_AIRSPEED_FACTOR,
     px4_custom_mode,
 )
-from mavplan.link.mock_vehicle.flight import Wind
+from mavplan.link.mock_vehicle.flight import Wind, isa_eas2tas
 from mavplan.mission.builder import build_vehicle_plans
 from mavplan.mission.items import Firmware, MissionType
 from mavplan.scenario import load_scenario
@@ -339,8 +340,19 @@ def test_navigation_telemetry_is_consistent_with_the_position(flight):
     if flight.firmware is PX4:
         assert not flight.of("NAV_CONTROLLER_OUTPUT")  # PX4 does not stream it unless asked
         return
-    nco = flight.between("NAV_CONTROLLER_OUTPUT", flight.marks["release"], flight.marks["end"])
-    assert nco and max(abs(m.xtrack_error) for m in nco) < 60.0
+    # The release leg starts where the aircraft is on its circle (ArduPlane: set-current starts the leg
+    # from the current position) and the turn off the circle is up to a turning circle wide (97 m radius
+    # at the SITL plane's turn response); the legs after it run from waypoint to waypoint.
+    release_seq = flight.built.release.release_seq
+    nco = {id(m) for m in flight.between("NAV_CONTROLLER_OUTPUT", flight.marks["release"], flight.marks["end"])}
+    seq, on_release, after = release_seq, [], []
+    for _, m in flight.messages:  # in the order received: MISSION_CURRENT says which leg each report is on
+        if m.get_type() == "MISSION_CURRENT":
+            seq = m.seq
+        elif id(m) in nco:
+            (on_release if seq <= release_seq else after).append(abs(m.xtrack_error))
+    assert on_release and max(on_release) < 2.0 * 100.0
+    assert after and max(after) < 60.0
 
 
 def test_time_boot_ms_runs_speedup_times_the_wall_clock(flight):
@@ -358,8 +370,11 @@ def test_wind_shifts_ground_speed_by_up_to_the_wind_speed_around_the_hold(flight
         return
     calm = flight.between("VFR_HUD", flight.marks["end"], flight.marks["calm"])
     windy = flight.between("VFR_HUD", flight.marks["windy"], flight.marks["windy end"])
-    assert max(abs(m.groundspeed - m.airspeed) for m in calm) < 0.5
-    diffs = [m.groundspeed - m.airspeed for m in windy]
+    # ArduPlane SITL flies 1.069 x the airspeed it reports (EAS -> TAS at 704 m AMSL, recordings/arduplane_holds.json)
+    ratio = isa_eas2tas(calm[-1].alt) * SITL_PLANE_AIRSPEED_FACTOR if calm else 0.0  # VFR_HUD alt: m AMSL
+    assert calm and max(abs(m.groundspeed - ratio * m.airspeed) for m in calm) < 0.5
+    assert ratio == pytest.approx(1.069, abs=0.02)
+    diffs = [m.groundspeed - ratio * m.airspeed for m in windy]
     assert max(diffs) == pytest.approx(8.0, abs=1.5)  # tail wind on one side of the circle
     assert min(diffs) == pytest.approx(-8.0, abs=1.5)  # head wind on the other
 
