@@ -7,7 +7,8 @@ again by a mock vehicle with the same mission, parameters and commands
 ``fly_hold`` without the socket), and judged with the same figures
 (sitl_tests/test_hold_vs_mock.py flies both over their links).  Tolerances (docs/holds.md): radius within 5 m, period within 3 %,
 and two equal airframes in equal wind drift apart by less than 0.25 s per
-circle (the real pair: 0.02 s; the mock before the L1 port: 1.9 s).
+circle (the real pair: 0.002 s; with 5 s gusts instead of SITL's 0.042 s, two
+equal mock vehicles drifted 0.5 s per circle).
 """
 
 from __future__ import annotations
