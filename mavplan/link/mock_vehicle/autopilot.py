@@ -60,6 +60,15 @@ Loiters circle the item's radius (ArduPilot LOITER_TIME: WP_LOITER_RAD);
 NAV_LOITER_UNLIM never completes.  NAV_LAND glides to the point and touches
 down; the vehicle disarms after LAND_DISARMDELAY / COM_DISARM_LAND.
 
+Holds and legs (ArduPilot): ArduPilot's L1 controller ported (``flight.L1Controller``),
+legs from the previous waypoint (from the aircraft after a mode change or a
+set-current), waypoints completed at the L1 turn distance for the next turn
+(``verify_nav_wp``), the SITL plane's measured turn response and EAS->TAS;
+held to ArduPlane SITL recordings of 80 m holds (radius within 0.9 m, period
+within 0.8 %, equal vehicles in equal wind without phase drift: docs/holds.md).
+Home altitude: PX4's SIH_LOC_H0 when given, and ``gps_alt_offset_m``
+(``MockVehicleConfig.vehicle_home``).
+
 Modelled without checking on the real firmware: the exact take-off /
 landing geometry and texts (ArduPilot "Land complete", PX4 "Landing
 detected"), the end of an ArduPilot mission ("Mission complete, changing
