@@ -151,6 +151,8 @@ def test_outcomes_are_named():
                                                          {"kind": "state", "text": "to hold -> aborted: LOITER"}]}
     climbing = {"vehicles": {"uav1": {"state": "holding"}, "uav2": made_safe}, "ok": False}
     assert classify(1, "timeout after 330 wall s", climbing, "", {}, 25.0)[0] == "hold not recognized"
+    log = "launch order: uav2, uav1\nuav2: AUTO, taking off\nuav2: holding (radius 97 m, 24.7 s per circle\nuav1: AUTO, taking off\n"
+    assert classify(1, "timeout after 266 wall s", None, log, {}, 25.0)[0] == "hold not recognized"
     sep = {"vehicles": {}, "ok": False, "alarm": "uav1 and uav2 would be 38 m apart in 5.0 s, below d_min 40 m"}
     assert classify(1, "", sep, "", {"min_separation_flight_m": 63.0}, 20.0)[0] == "abort: separation (false)"
     assert classify(1, "", sep, "", {"min_separation_flight_m": 12.0}, 20.0)[0] == "abort: separation (true)"

@@ -244,6 +244,9 @@ def _stop_procs(procs: list[subprocess.Popen]) -> None:
 # ----------------------------------------------------------------------------------------------- flying
 
 
+#: Wall seconds ``mavplan fly`` has after SIGTERM to make the vehicles safe and write flight.json (a loaded
+#: machine needed more than 30 s with four vehicles).
+STOP_GRACE_S = 60.0
 #: A flight whose UAVs all hold this many circles (at the nominal speed-up) without a start is stopped: "no start".
 NO_START_CIRCLES = 8.0
 _HOLDING = re.compile(r"^(\S+): holding \(radius \d+ m, ([\d.]+) s per circle", re.M)
@@ -271,7 +274,7 @@ def run_fly(plan_dir: Path, links: dict[str, str], extra: list[str], out: Path, 
             speedup: float = 1.0) -> tuple[int, str, str, float]:
     """(exit status, why the campaign stopped it or "", output, wall s) of ``mavplan fly``.
 
-    Stopped (SIGTERM, SIGKILL 30 s later) at ``bound_s`` wall seconds ("timeout"), or once every UAV has
+    Stopped (SIGTERM, SIGKILL STOP_GRACE_S later) at ``bound_s`` wall seconds ("timeout"), or once every UAV has
     held NO_START_CIRCLES circles without a start being chosen ("no start").
     """
     args = [sys.executable, "-m", "mavplan", "fly", str(plan_dir), "--no-live", "--no-figures", "-o", str(out)]
@@ -296,7 +299,7 @@ def run_fly(plan_dir: Path, links: dict[str, str], extra: list[str], out: Path, 
             if stopped:
                 proc.send_signal(signal.SIGTERM)  # fly makes every vehicle safe and writes flight.json
                 try:
-                    proc.wait(timeout=30.0)
+                    proc.wait(timeout=STOP_GRACE_S)
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait(timeout=10.0)
@@ -488,10 +491,26 @@ def state_before_abort(vehicle: dict) -> str | None:
     return vehicle.get("state")
 
 
+def log_states(output: str) -> dict[str, str]:
+    """Each UAV's last state as ``mavplan fly``'s output says it (for a flight that left no flight.json)."""
+    m = re.search(r"^launch order: (.+)$", output, re.M)
+    if not m:
+        return {}
+    states = {}
+    for name in (n.strip() for n in m.group(1).split(",")):
+        if f"{name}: holding (" in output:
+            states[name] = "holding"
+        elif f"{name}: AUTO, taking off" in output:
+            states[name] = "to hold"
+        else:
+            states[name] = "preflight ok"
+    return states
+
+
 def classify(code: int, stopped: str, report: dict | None, output: str, res: dict, hard_min_m: float) -> tuple[str, str]:
     """(outcome, reason): flown, no start, hold not recognized, timeout, abort: separation (true/false),
     abort: link, abort: other, preflight failed, bad input, error."""
-    states = {n: state_before_abort(v) for n, v in (report or {}).get("vehicles", {}).items()}
+    states = {n: state_before_abort(v) for n, v in (report or {}).get("vehicles", {}).items()} or log_states(output)
     state_text = ", ".join(f"{n} {s}" for n, s in states.items())
     if stopped:
         if stopped.startswith("no start") or (states and all(s == "holding" for s in states.values())):
