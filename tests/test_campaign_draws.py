@@ -14,7 +14,13 @@ import yaml
 
 from mavplan.scenario import parse_scenario
 from sitl_tests.campaign import draws as dr
-from sitl_tests.campaign.run import _no_start_for, classify, flight_bound_s, with_links
+from sitl_tests.campaign.run import (
+    _hold_stalled,
+    _no_start_for,
+    classify,
+    flight_bound_s,
+    with_links,
+)
 
 MANY = 120
 
@@ -142,6 +148,18 @@ def test_a_fleet_holding_past_the_bound_is_a_no_start():
     since = {k: v - 41.0 for k, v in since.items()}  # 41 wall s = 8.2 circles of 25 s at speed-up 5
     assert _no_start_for(text, 2, since, 5.0) is not None
     assert _no_start_for(text + "start chosen: t0 in 30 s\n", 2, since, 5.0) is None
+
+
+def test_a_uav_airborne_long_without_holding_stops_the_flight_once_the_others_hold():
+    text = "uav1: AUTO, taking off\nuav2: AUTO, taking off\n"
+    since: dict[str, float] = {}
+    assert _hold_stalled(text, 2, since, 5.0) is None  # just taken off
+    since = {k: v - 81.0 for k, v in since.items()}  # 81 wall s = 405 s at speed-up 5
+    assert _hold_stalled(text, 2, since, 5.0) == "uav1, uav2"
+    text += "uav2: holding (radius 97 m, 24.7 s per circle, ground/air speed ratio 1.0)\n"
+    assert _hold_stalled(text, 2, since, 5.0) == "uav1"
+    assert _hold_stalled(text + "uav3: AUTO, taking off\n", 3, dict(since), 5.0) is None  # uav3 just took off
+    assert _hold_stalled(text, 3, dict(since), 5.0) is None  # uav3 not launched yet
 
 
 def test_outcomes_are_named():

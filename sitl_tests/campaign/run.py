@@ -270,12 +270,33 @@ def _no_start_for(text: str, uavs: int, since: dict[str, float], speedup: float)
     return held if held * speedup / max(periods.values()) > NO_START_CIRCLES else None
 
 
+#: Vehicle seconds from take-off within which a UAV is recognized as holding in every flight seen (climb-out,
+#: the leg to the hold and the 25-s settle take 80-200 s); a UAV past it that is not holding is "not recognized".
+HOLD_WAIT_S = 400.0
+_TAKING_OFF = re.compile(r"^(\S+): AUTO, taking off", re.M)
+
+
+def _hold_stalled(text: str, uavs: int, since: dict[str, float], speedup: float) -> str | None:
+    """The UAVs airborne HOLD_WAIT_S vehicle seconds (at the nominal speed-up) and not holding, once every UAV
+    has taken off and the others hold; else None.  ``since``: wall time each take-off was first seen (updated)."""
+    now = time.monotonic()
+    for m in _TAKING_OFF.finditer(text):
+        since.setdefault(m.group(1), now)
+    if len(since) < uavs:
+        return None
+    held = {m.group(1) for m in _HOLDING.finditer(text)}
+    late = sorted(n for n, t in since.items() if n not in held and (now - t) * speedup > HOLD_WAIT_S)
+    waiting = [n for n in since if n not in held and n not in late]
+    return ", ".join(late) if late and not waiting else None
+
+
 def run_fly(plan_dir: Path, links: dict[str, str], extra: list[str], out: Path, bound_s: float, *,
             speedup: float = 1.0) -> tuple[int, str, str, float]:
     """(exit status, why the campaign stopped it or "", output, wall s) of ``mavplan fly``.
 
     Stopped (SIGTERM, SIGKILL STOP_GRACE_S later) at ``bound_s`` wall seconds ("timeout"), or once every UAV has
-    held NO_START_CIRCLES circles without a start being chosen ("no start").
+    held NO_START_CIRCLES circles without a start being chosen ("no start"), or once the UAVs that are not
+    holding have been airborne HOLD_WAIT_S vehicle seconds ("hold not recognized").
     """
     args = [sys.executable, "-m", "mavplan", "fly", str(plan_dir), "--no-live", "--no-figures", "-o", str(out)]
     for name, url in links.items():
@@ -285,15 +306,20 @@ def run_fly(plan_dir: Path, links: dict[str, str], extra: list[str], out: Path, 
     started = time.monotonic()
     stopped = ""
     since: dict[str, float] = {}
+    took_off: dict[str, float] = {}
     with open(log_path, "w") as log:
         log.write(" ".join(args + extra) + "\n")
         log.flush()
         proc = subprocess.Popen(args + extra, stdout=log, stderr=subprocess.STDOUT, text=True, start_new_session=True)
         while proc.poll() is None:
             time.sleep(1.0)
-            held = _no_start_for(log_path.read_text(errors="replace"), len(links), since, speedup)
+            text = log_path.read_text(errors="replace")
+            held = _no_start_for(text, len(links), since, speedup)
+            stalled = _hold_stalled(text, len(links), took_off, speedup)
             if held is not None:
                 stopped = f"no start after {held:.0f} wall s of every UAV holding"
+            elif stalled is not None:
+                stopped = f"{stalled} not holding {HOLD_WAIT_S:.0f} s after take-off"
             elif time.monotonic() - started > bound_s:
                 stopped = f"timeout after {bound_s:.0f} wall s"
             if stopped:
@@ -515,7 +541,7 @@ def classify(code: int, stopped: str, report: dict | None, output: str, res: dic
     if stopped:
         if stopped.startswith("no start") or (states and all(s == "holding" for s in states.values())):
             return "no start", f"{stopped}: no start chosen ({state_text})"
-        if any(s == "to hold" for s in states.values()):
+        if "not holding" in stopped or any(s == "to hold" for s in states.values()):
             return "hold not recognized", f"{stopped} ({state_text})"
         return "timeout", f"{stopped} ({state_text or 'no flight.json'})"
     if code == 0 and report and report.get("ok"):
