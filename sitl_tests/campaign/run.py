@@ -244,6 +244,9 @@ def _stop_procs(procs: list[subprocess.Popen]) -> None:
 # ----------------------------------------------------------------------------------------------- flying
 
 
+#: Wall seconds ``mavplan fly`` has after SIGTERM to make the vehicles safe and write flight.json (a loaded
+#: machine needed more than 30 s with four vehicles).
+STOP_GRACE_S = 60.0
 #: A flight whose UAVs all hold this many circles (at the nominal speed-up) without a start is stopped: "no start".
 NO_START_CIRCLES = 8.0
 _HOLDING = re.compile(r"^(\S+): holding \(radius \d+ m, ([\d.]+) s per circle", re.M)
@@ -267,12 +270,33 @@ def _no_start_for(text: str, uavs: int, since: dict[str, float], speedup: float)
     return held if held * speedup / max(periods.values()) > NO_START_CIRCLES else None
 
 
+#: Vehicle seconds from take-off within which a UAV is recognized as holding in every flight seen (climb-out,
+#: the leg to the hold and the 25-s settle take 80-200 s); a UAV past it that is not holding is "not recognized".
+HOLD_WAIT_S = 400.0
+_TAKING_OFF = re.compile(r"^(\S+): AUTO, taking off", re.M)
+
+
+def _hold_stalled(text: str, uavs: int, since: dict[str, float], speedup: float) -> str | None:
+    """The UAVs airborne HOLD_WAIT_S vehicle seconds (at the nominal speed-up) and not holding, once every UAV
+    has taken off and the others hold; else None.  ``since``: wall time each take-off was first seen (updated)."""
+    now = time.monotonic()
+    for m in _TAKING_OFF.finditer(text):
+        since.setdefault(m.group(1), now)
+    if len(since) < uavs:
+        return None
+    held = {m.group(1) for m in _HOLDING.finditer(text)}
+    late = sorted(n for n, t in since.items() if n not in held and (now - t) * speedup > HOLD_WAIT_S)
+    waiting = [n for n in since if n not in held and n not in late]
+    return ", ".join(late) if late and not waiting else None
+
+
 def run_fly(plan_dir: Path, links: dict[str, str], extra: list[str], out: Path, bound_s: float, *,
             speedup: float = 1.0) -> tuple[int, str, str, float]:
     """(exit status, why the campaign stopped it or "", output, wall s) of ``mavplan fly``.
 
-    Stopped (SIGTERM, SIGKILL 30 s later) at ``bound_s`` wall seconds ("timeout"), or once every UAV has
-    held NO_START_CIRCLES circles without a start being chosen ("no start").
+    Stopped (SIGTERM, SIGKILL STOP_GRACE_S later) at ``bound_s`` wall seconds ("timeout"), or once every UAV has
+    held NO_START_CIRCLES circles without a start being chosen ("no start"), or once the UAVs that are not
+    holding have been airborne HOLD_WAIT_S vehicle seconds ("hold not recognized").
     """
     args = [sys.executable, "-m", "mavplan", "fly", str(plan_dir), "--no-live", "--no-figures", "-o", str(out)]
     for name, url in links.items():
@@ -282,21 +306,26 @@ def run_fly(plan_dir: Path, links: dict[str, str], extra: list[str], out: Path, 
     started = time.monotonic()
     stopped = ""
     since: dict[str, float] = {}
+    took_off: dict[str, float] = {}
     with open(log_path, "w") as log:
         log.write(" ".join(args + extra) + "\n")
         log.flush()
         proc = subprocess.Popen(args + extra, stdout=log, stderr=subprocess.STDOUT, text=True, start_new_session=True)
         while proc.poll() is None:
             time.sleep(1.0)
-            held = _no_start_for(log_path.read_text(errors="replace"), len(links), since, speedup)
+            text = log_path.read_text(errors="replace")
+            held = _no_start_for(text, len(links), since, speedup)
+            stalled = _hold_stalled(text, len(links), took_off, speedup)
             if held is not None:
                 stopped = f"no start after {held:.0f} wall s of every UAV holding"
+            elif stalled is not None:
+                stopped = f"{stalled} not holding {HOLD_WAIT_S:.0f} s after take-off"
             elif time.monotonic() - started > bound_s:
                 stopped = f"timeout after {bound_s:.0f} wall s"
             if stopped:
                 proc.send_signal(signal.SIGTERM)  # fly makes every vehicle safe and writes flight.json
                 try:
-                    proc.wait(timeout=30.0)
+                    proc.wait(timeout=STOP_GRACE_S)
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait(timeout=10.0)
@@ -488,15 +517,31 @@ def state_before_abort(vehicle: dict) -> str | None:
     return vehicle.get("state")
 
 
+def log_states(output: str) -> dict[str, str]:
+    """Each UAV's last state as ``mavplan fly``'s output says it (for a flight that left no flight.json)."""
+    m = re.search(r"^launch order: (.+)$", output, re.M)
+    if not m:
+        return {}
+    states = {}
+    for name in (n.strip() for n in m.group(1).split(",")):
+        if f"{name}: holding (" in output:
+            states[name] = "holding"
+        elif f"{name}: AUTO, taking off" in output:
+            states[name] = "to hold"
+        else:
+            states[name] = "preflight ok"
+    return states
+
+
 def classify(code: int, stopped: str, report: dict | None, output: str, res: dict, hard_min_m: float) -> tuple[str, str]:
     """(outcome, reason): flown, no start, hold not recognized, timeout, abort: separation (true/false),
     abort: link, abort: other, preflight failed, bad input, error."""
-    states = {n: state_before_abort(v) for n, v in (report or {}).get("vehicles", {}).items()}
+    states = {n: state_before_abort(v) for n, v in (report or {}).get("vehicles", {}).items()} or log_states(output)
     state_text = ", ".join(f"{n} {s}" for n, s in states.items())
     if stopped:
         if stopped.startswith("no start") or (states and all(s == "holding" for s in states.values())):
             return "no start", f"{stopped}: no start chosen ({state_text})"
-        if any(s == "to hold" for s in states.values()):
+        if "not holding" in stopped or any(s == "to hold" for s in states.values()):
             return "hold not recognized", f"{stopped} ({state_text})"
         return "timeout", f"{stopped} ({state_text or 'no flight.json'})"
     if code == 0 and report and report.get("ok"):
