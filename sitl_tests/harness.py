@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -82,18 +83,28 @@ class Instance:
 
 
 def start_instances(binary: Path, defaults: Path, root: Path, homes: list[tuple[float, float, float]],
-                    *, speedup: int = 5, sysids: list[int] | None = None, first: int = 0) -> list[Instance]:
-    """One ArduPlane process per home (lat, lon, alt AMSL), each in ``root/I<N>``."""
+                    *, speedup: int = 5, sysids: list[int] | None = None, first: int = 0,
+                    params: dict[str, float] | None = None,
+                    scripts: list[dict[str, Path]] | None = None) -> list[Instance]:
+    """One ArduPlane process per home (lat, lon, alt AMSL), each in ``root/I<N>``.
+
+    ``params``: further defaults for every instance (e.g. SCR_ENABLE 1; ``--wipe`` applies them at boot);
+    ``scripts``: per instance, files to put in its ``scripts/`` ({name on the vehicle: source}).
+    """
     sysids = sysids or list(range(1, len(homes) + 1))
     extra = root / "extra.parm"
     root.mkdir(parents=True, exist_ok=True)
-    extra.write_text("LOG_BITMASK 0\n")
+    extra.write_text("LOG_BITMASK 0\n" + "".join(f"{k} {v:g}\n" for k, v in (params or {}).items()))
     numbers = free_instances(len(homes), first=first)
     out = []
     try:
         for n, sysid, (lat, lon, alt) in zip(numbers, sysids, homes):
             wd = root / f"I{n}"
             wd.mkdir(parents=True, exist_ok=True)
+            if scripts is not None:
+                (wd / "scripts").mkdir(exist_ok=True)
+                for name, src in scripts[len(out)].items():
+                    shutil.copy(src, wd / "scripts" / name)
             cmd = [str(binary), "--model", "plane", "--defaults", f"{defaults},{extra}", "-I", str(n),
                    "--sysid", str(sysid), "--speedup", str(speedup), "--wipe", "--home", f"{lat},{lon},{alt},353"]
             log = open(wd / "sitl.log", "wb")  # noqa: SIM115 - owned by the process
@@ -220,7 +231,8 @@ def judge(fleet, observers: dict[str, Observer]) -> dict:
 
 
 def fly_and_judge(arduplane: tuple[Path, Path], planned: Path, tmp_path: Path, extra: list[str], *, speedup: int = 5,
-                  allow_failure: bool = False) -> tuple[dict, dict, subprocess.CompletedProcess]:
+                  allow_failure: bool = False, params: dict[str, float] | None = None,
+                  scripts: list[dict[str, Path]] | None = None) -> tuple[dict, dict, subprocess.CompletedProcess]:
     """Start one simulator per UAV of ``planned``, run ``mavplan fly`` on them (a subprocess), and judge the
     flight from the observers' own recordings (:func:`judge`); the simulators are stopped in any case."""
     fleet = load_fleet_plan(planned)
@@ -230,7 +242,8 @@ def fly_and_judge(arduplane: tuple[Path, Path], planned: Path, tmp_path: Path, e
         homes.append((float(lat), float(lon), float(h)))
     binary, defaults = arduplane
     sysids = [u.link.sysid or i + 1 for i, u in enumerate(fleet.uavs)]  # type: ignore[union-attr]
-    instances = start_instances(binary, defaults, tmp_path / "sitl", homes, speedup=speedup, sysids=sysids)
+    instances = start_instances(binary, defaults, tmp_path / "sitl", homes, speedup=speedup, sysids=sysids,
+                                params=params, scripts=scripts)
     observers: dict[str, Observer] = {}
     try:
         links = []

@@ -156,6 +156,10 @@ def export_solution(
         slot_seqs = {m.name: list(m.slot_to_seq) for m in missions}
         pending.append((out / "schedule.csv", schedule_csv_text(schedule_rows(solution, scenario, slot_seqs, rates=slot_rates))))
         pending.append((out / "power.csv", power_csv_text(solution)))
+    from mavplan.fly.onboard.table import clock_tables
+
+    if "plan" in chosen or "waypoints" in chosen:  # beside the missions: each ArduPlane's on-board clock table
+        pending += [(out / name, text) for name, text in clock_tables(solution, scenario, missions).items()]
     pending.append((out / "flyability.txt", "\n\n".join(m.flyability.render() for m in missions) + "\n"))
     pending.append((out / "flyability.json", _json_text(_flyability_json(missions))))
 

@@ -39,7 +39,9 @@ def _nan_to_zero(plan):
 def test_every_file_is_written_and_missions_read_back_item_for_item(
         weaving_paper_solution, paper_scenario, tmp_path, firmware):
     result = export_solution(weaving_paper_solution, paper_scenario, firmware=firmware, out_dir=tmp_path)
-    assert {p.name for p in result.files} == ALL_FILES == {p.name for p in tmp_path.iterdir()}
+    # ArduPlane: each UAV's timing table for the on-board clock keeper too (docs/onboard.md)
+    expected = ALL_FILES | ({"uav1.clock.txt", "uav2.clock.txt"} if firmware == "ardupilot" else set())
+    assert {p.name for p in result.files} == expected == {p.name for p in tmp_path.iterdir()}
     assert result.firmware is Firmware(firmware)
     for built in result.missions:
         assert plan_differences(built.plan, read_plan(tmp_path / f"{built.name}.plan")) == []
@@ -124,7 +126,7 @@ def test_cli_repeated_format_and_out_dir(solution_file, tmp_path):
                                       "-o", str(out), "--tolerance", "2"])
     assert result.exit_code == 0, result.output
     assert {p.name for p in out.iterdir()} == {"uav1.plan", "uav2.plan", "uav1.waypoints", "uav2.waypoints",
-                                               "flyability.txt", "flyability.json"}
+                                               "uav1.clock.txt", "uav2.clock.txt", "flyability.txt", "flyability.json"}
     assert read_waypoints(out / "uav2.waypoints").firmware is Firmware.ARDUPILOT  # the scenario's firmware
 
 

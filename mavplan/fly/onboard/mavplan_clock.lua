@@ -101,37 +101,52 @@ end
 local REQUIRED = {'origin', 'slot', 'hold', 'release', 'release_point', 'lead_in', 'last_timed', 'band',
                   'plan_speeds', 'airspeed', 'gains', 'still_ratio', 'end_airspeed'}
 
--- Parse the table's text lines (an iterator of lines); returns the table or nil, reason.
-function M.parse_table(lines)
-  local T = {kv = {}, rows = {}, items = {}, uav = '?'}
-  local ended, first = false, true
-  for line in lines do
-    local w = words(line)
-    local k = w[1]
-    if first then
-      if k ~= 'mavplan-clock' or tonumber(w[2]) ~= 1 then return nil, 'not a mavplan-clock 1 table' end
-      first = false
-    elseif k == 'p' then
-      T.rows[#T.rows + 1] = {tonumber(w[2]), tonumber(w[3]), tonumber(w[4])}
-    elseif k == 'item' then
-      T.items[#T.items + 1] = {tonumber(w[2]), tonumber(w[3])}
-    elseif k == 'uav' then
-      T.uav = w[2] or '?'
-    elseif k == 'end' then
-      ended = true
-    elseif k ~= nil and k:sub(1, 1) ~= '#' then
-      local v = {}
-      for i = 2, #w do v[#v + 1] = tonumber(w[i]) end
-      T.kv[k] = v
-    end
+function M.new_table()
+  return {kv = {}, rows = {}, items = {}, uav = '?', first = true, ended = false}
+end
+
+-- Add one line of the table to T; returns nil, reason on a bad line.
+function M.parse_line(T, line)
+  local w = words(line)
+  local k = w[1]
+  if T.first then
+    if k ~= 'mavplan-clock' or tonumber(w[2]) ~= 1 then return nil, 'not a mavplan-clock 1 table' end
+    T.first = false
+  elseif k == 'p' then
+    T.rows[#T.rows + 1] = {tonumber(w[2]), tonumber(w[3]), tonumber(w[4])}
+  elseif k == 'item' then
+    T.items[#T.items + 1] = {tonumber(w[2]), tonumber(w[3])}
+  elseif k == 'uav' then
+    T.uav = w[2] or '?'
+  elseif k == 'end' then
+    T.ended = true
+  elseif k ~= nil and k:sub(1, 1) ~= '#' then
+    local v = {}
+    for i = 2, #w do v[#v + 1] = tonumber(w[i]) end
+    T.kv[k] = v
   end
-  if first then return nil, 'empty table' end
-  if not ended then return nil, 'table cut short (no end line)' end
+  return true
+end
+
+-- After the last line: T, or nil, reason.
+function M.finish_table(T)
+  if T.first then return nil, 'empty table' end
+  if not T.ended then return nil, 'table cut short (no end line)' end
   for _, k in ipairs(REQUIRED) do
     if T.kv[k] == nil then return nil, 'table has no ' .. k end
   end
   if #T.rows < 2 then return nil, 'table has fewer than 2 trajectory rows' end
   return T
+end
+
+-- Parse the table's text lines (an iterator of lines); returns the table or nil, reason.
+function M.parse_table(lines)
+  local T = M.new_table()
+  for line in lines do
+    local ok, why = M.parse_line(T, line)
+    if not ok then return nil, why end
+  end
+  return M.finish_table(T)
 end
 
 local function read_file_lines()
@@ -155,10 +170,15 @@ end
 
 local P = nil -- the plan (M.load)
 
+local function round(x) -- (an integer as it is: a 32-bit float cannot hold every 1e-7 degree)
+  if math.type(x) == 'integer' then return x end
+  return math.floor(x + 0.5)
+end
+
 local function location(lat_e7, lon_e7, up_m, origin_alt_m)
   local l = Location()
-  l:lat(math.floor(lat_e7 + 0.5))
-  l:lng(math.floor(lon_e7 + 0.5))
+  l:lat(round(lat_e7))
+  l:lng(round(lon_e7))
   l:alt(math.floor((origin_alt_m + up_m) * 100 + 0.5))
   return l
 end
@@ -169,23 +189,15 @@ local function enu_of(origin, origin_alt, lat_e7, lon_e7, up_m)
   return {ne:y(), ne:x(), up_m}
 end
 
--- Build the plan from a parsed table T (origin, rows -> ENU, cumulative arc length).
-function M.load(T)
+-- The plan from a parsed table T, its trajectory rows still to convert (M.load_rows).
+function M.load_header(T)
   local kv = T.kv
   local oalt = kv.origin[3]
   local origin = location(kv.origin[1], kv.origin[2], 0, oalt)
   local p = {uav = T.uav, origin = origin, origin_alt = oalt, slot = kv.slot[1], items = T.items}
-  p.q = {}
-  for i, r in ipairs(T.rows) do p.q[i] = enu_of(origin, oalt, r[1], r[2], r[3]) end
-  p.n = #p.q - 1 -- slots
+  p.q, p.cum, p.aint = {}, {0.0}, {0.0}
+  p.n = #T.rows - 1 -- slots
   p.horizon = p.n * p.slot
-  p.cum, p.aint = {0.0}, {0.0}
-  for i = 1, p.n do
-    local a, b = p.q[i], p.q[i + 1]
-    local seg = math.sqrt((b[1] - a[1]) ^ 2 + (b[2] - a[2]) ^ 2 + (b[3] - a[3]) ^ 2)
-    p.cum[i + 1] = p.cum[i] + seg
-    p.aint[i + 1] = p.aint[i] + p.slot * (p.cum[i] + seg / 2)
-  end
   p.hold_seq = kv.hold[1]
   p.hold_c = enu_of(origin, oalt, kv.hold[2], kv.hold[3], kv.hold[4])
   p.hold_r = kv.hold[5]
@@ -201,6 +213,29 @@ function M.load(T)
   p.tau_s, p.lead_s, p.integral_s, p.smooth_s, p.min_change, p.refresh_s = g[1], g[2], g[3], g[4], g[5], g[6]
   p.still_ratio = kv.still_ratio[1]
   p.end_airspeed = kv.end_airspeed[1]
+  return p
+end
+
+-- Convert rows i .. j of T into the plan (ENU, cumulative arc length and its integral); a few per update,
+-- since ArduPilot stops a script that runs too many instructions at once.
+function M.load_rows(p, T, i, j)
+  for k = i, math.min(j, #T.rows) do
+    local r = T.rows[k]
+    p.q[k] = enu_of(p.origin, p.origin_alt, r[1], r[2], r[3])
+    if k > 1 then
+      local a, b = p.q[k - 1], p.q[k]
+      local seg = math.sqrt((b[1] - a[1]) ^ 2 + (b[2] - a[2]) ^ 2 + (b[3] - a[3]) ^ 2)
+      p.cum[k] = p.cum[k - 1] + seg
+      p.aint[k] = p.aint[k - 1] + p.slot * (p.cum[k - 1] + seg / 2)
+    end
+  end
+  return j >= #T.rows
+end
+
+-- The whole plan at once (tests).
+function M.load(T)
+  local p = M.load_header(T)
+  M.load_rows(p, T, 1, #T.rows)
   return p
 end
 
@@ -495,13 +530,36 @@ local function change_speed(v)
   return result
 end
 
-function M.load_from_file()
-  local lines, path = read_file_lines()
-  if lines == nil then return nil, 'no timing table (scripts/mavplan_clock.txt)' end
-  local i = 0
-  local T, why = M.parse_table(function() i = i + 1 return lines[i] end)
-  if T == nil then return nil, why .. ' in ' .. path end
-  return M.load(T)
+local LINES_PER_STEP, ROWS_PER_STEP = 25, 15
+
+-- One step of loading the table (a few lines or rows per update): the plan when done,
+-- nil while loading, false, reason on failure.
+function M.load_step(L)
+  if L.lines == nil then
+    L.lines, L.path = read_file_lines()
+    if L.lines == nil then return false, 'no timing table (scripts/mavplan_clock.txt)' end
+    L.i, L.T = 0, M.new_table()
+    return nil
+  end
+  if L.p == nil then
+    for _ = 1, LINES_PER_STEP do
+      L.i = L.i + 1
+      local line = L.lines[L.i]
+      if line == nil then
+        local T, why = M.finish_table(L.T)
+        if T == nil then return false, why .. ' in ' .. L.path end
+        L.p, L.row = M.load_header(T), 1
+        return nil
+      end
+      local ok, why = M.parse_line(L.T, line)
+      if not ok then return false, why .. ' in ' .. L.path end
+    end
+    return nil
+  end
+  local done = M.load_rows(L.p, L.T, L.row, L.row + ROWS_PER_STEP - 1)
+  L.row = L.row + ROWS_PER_STEP
+  if done then return L.p end
+  return nil
 end
 
 local function set_state(st, text)
@@ -526,9 +584,14 @@ function M.step()
     return
   end
   if not S.loaded then
-    S.loaded = true
-    local plan, why = M.load_from_file()
+    S.loader = S.loader or {}
+    local plan, why = M.load_step(S.loader)
     if plan == nil then
+      if S.n % REPORT_EVERY == 0 then report() end
+      return
+    end
+    S.loaded, S.loader = true, nil
+    if plan == false then
       S.failed = why
       say('v1: not running: ' .. why, SEV_WARNING)
     else

@@ -36,12 +36,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mavplan.fly.plan import FleetPlan, UavPlan
 from mavplan.geodesy import GeodeticOrigin, enu_to_geodetic
-from mavplan.link.connection import mavlink
+from mavplan.mission import mavlink_ids as mavlink
+from mavplan.mission.items import Firmware
+
+if TYPE_CHECKING:
+    from mavplan.fly.plan import FleetPlan, UavPlan
+    from mavplan.mission.builder import BuiltMission
 
 FORMAT_VERSION = 1
 #: The parameters the applet creates (param:add_table, prefix MVP_).
@@ -82,6 +87,19 @@ def keeper_settings(fleet: FleetPlan, uav: UavPlan) -> KeeperSettings:
                           smooth_s=smooth, still_ratio=still)
 
 
+def arduplane_keeper_settings(scenario: Any) -> KeeperSettings:
+    """:func:`keeper_settings` for an ArduPlane, without the flight's modules (``mavplan plan`` writes the tables).
+
+    mavplan.fly.flight's catch-up band (0.8 v_min .. 1.2 v_max) and smoothing window (at most 20 s of
+    (v_max - v_min) / 0.8 m/s^2), the ArduPlane adapter's 3-s command lead and wind triangle;
+    tests/fly/onboard/test_applet.py checks that the two agree.
+    """
+    lim = scenario.limits
+    return KeeperSettings(v_min=0.8 * lim.v_min, v_max=1.2 * lim.v_max, lead_s=3.0,
+                          smooth_s=min(20.0, max(0.0, (lim.v_max - lim.v_min) / 0.8)),
+                          still_ratio=float(scenario.vehicle.groundspeed_ratio))
+
+
 def _ll(p, origin: GeodeticOrigin) -> str:
     lat, lon, _h = enu_to_geodetic(float(p[0]), float(p[1]), float(p[2]), origin)
     return f"{int(round(float(lat) * 1e7))} {int(round(float(lon) * 1e7))} {float(p[2]):.2f}"
@@ -89,19 +107,23 @@ def _ll(p, origin: GeodeticOrigin) -> str:
 
 def table_text(fleet: FleetPlan, uav: UavPlan, settings: KeeperSettings | None = None) -> str:
     """The table of ``uav`` (module docstring), as text."""
-    s = settings or keeper_settings(fleet, uav)
-    o = fleet.origin
-    m = uav.mission
+    return clock_table_text(fleet.scenario, uav.name, uav.trajectory, uav.slot_s, uav.mission,
+                            settings or keeper_settings(fleet, uav))
+
+
+def clock_table_text(scenario: Any, name: str, trajectory, slot_s: float, m: BuiltMission, s: KeeperSettings) -> str:
+    """The table of one UAV: its ``trajectory`` ((N+1, 3) ENU m, one row per slot of ``slot_s``) and mission."""
+    o = scenario.origin
     rel = m.release
-    sc = fleet.scenario
-    lim = sc.limits  # type: ignore[attr-defined]
-    veh = sc.vehicle  # type: ignore[attr-defined]
+    sc = scenario
+    lim = sc.limits
+    veh = sc.vehicle
     speeds = [it.param2 for it in m.plan.mission if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED]
     lines = [
         f"mavplan-clock {FORMAT_VERSION}",
-        f"uav {uav.name}",
+        f"uav {name}",
         f"origin {int(round(o.lat_deg * 1e7))} {int(round(o.lon_deg * 1e7))} {o.height_m:.2f}",
-        f"slot {uav.slot_s:g}",
+        f"slot {slot_s:g}",
         f"hold {rel.hold_seq} {_ll(rel.hold_centre_enu, o)} {rel.hold_radius_m:.1f}",
         f"release {rel.release_seq}",
         f"release_point {_ll(rel.release_point_enu, o)}",
@@ -115,17 +137,25 @@ def table_text(fleet: FleetPlan, uav: UavPlan, settings: KeeperSettings | None =
         f"end_airspeed {float(speeds[-1]) if speeds else 0.0:.2f}",
     ]
     for seq, row in zip(m.timed_seqs, m.speed.trajectory_index):
-        lines.append(f"item {seq} {float(row) * uav.slot_s:.3f}")
-    for p in np.asarray(uav.trajectory, dtype=float):
+        lines.append(f"item {seq} {float(row) * slot_s:.3f}")
+    for p in np.asarray(trajectory, dtype=float):
         lines.append(f"p {_ll(p, o)}")
     lines.append("end")
     return "\n".join(lines) + "\n"
 
 
+def clock_tables(solution: Any, scenario: Any, missions: list[BuiltMission]) -> dict[str, str]:
+    """``{file name: text}`` of ``<uav>.clock.txt`` for each ArduPilot mission (``mavplan plan`` writes them)."""
+    out = {}
+    for u, m in enumerate(missions):
+        if m.firmware is Firmware.ARDUPILOT:
+            out[f"{m.name}.clock.txt"] = clock_table_text(scenario, m.name, np.asarray(solution.trajectories[u], dtype=float),
+                                                          float(solution.slot_s), m, arduplane_keeper_settings(scenario))
+    return out
+
+
 def write_tables(fleet: FleetPlan, out_dir: Path) -> list[Path]:
     """Write ``<uav>.clock.txt`` for every ArduPilot UAV of the fleet into ``out_dir``; the paths written."""
-    from mavplan.mission.items import Firmware
-
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for u in fleet.uavs:

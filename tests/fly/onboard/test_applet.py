@@ -43,7 +43,7 @@ def test_applet_creates_its_parameters_and_says_it_is_ready(make_applet, fleet):
     a.tick()
     assert not a.host.texts  # disabled: silent
     a.host.params["MVP_ENABLE"] = 1
-    for _ in range(25):  # the chunk asks for its first update after 1 s, then every 100 ms
+    for _ in range(40):  # the chunk asks for its first update after 1 s, then every 100 ms; loading takes ~1.3 s
         a.tick()
     n = len(fleet.uavs[0].trajectory)
     assert any(t.startswith(f"MVP: v1: uav1, {n} rows, T 160 s") for t in a.host.texts), a.host.texts
@@ -239,3 +239,16 @@ def test_table_names_every_timed_item_and_row(fleet):
     items = [ln.split() for ln in lines if ln.startswith("item ")]
     assert [int(i[1]) for i in items] == list(u.mission.timed_seqs)
     assert float(items[0][2]) == 0.0 and float(items[-1][2]) == pytest.approx(u.horizon_s)
+
+
+def test_plan_writes_the_tables_with_the_settings_fly_gives_the_ground_keeper(fleet, plane_sitl_dir):
+    from mavplan.fly.onboard.table import arduplane_keeper_settings
+
+    for u in fleet.uavs:
+        assert arduplane_keeper_settings(fleet.scenario) == keeper_settings(fleet, u)
+        # the plan's and fly's builds may simplify the timed waypoints differently (export's tolerance);
+        # the trajectory, the hold and the lead-in are the same
+        def kept(text: str) -> list[str]:
+            return [ln for ln in text.splitlines() if ln.split()[0] not in ("item", "last_timed")]
+
+        assert kept((plane_sitl_dir / f"{u.name}.clock.txt").read_text()) == kept(table_text(fleet, u))
