@@ -63,6 +63,7 @@ local function int(x)
   return x:toint()
 end
 
+-- (a STATUSTEXT carries 50 characters: the texts are kept shorter)
 local function say(text, severity)
   gcs:send_text(severity or SEV_INFO, 'MVP: ' .. text)
 end
@@ -131,11 +132,11 @@ end
 -- After the last line: T, or nil, reason.
 function M.finish_table(T)
   if T.first then return nil, 'empty table' end
-  if not T.ended then return nil, 'table cut short (no end line)' end
+  if not T.ended then return nil, 'table cut short' end
   for _, k in ipairs(REQUIRED) do
     if T.kv[k] == nil then return nil, 'table has no ' .. k end
   end
-  if #T.rows < 2 then return nil, 'table has fewer than 2 trajectory rows' end
+  if #T.rows < 2 then return nil, 'table has < 2 rows' end
   return T
 end
 
@@ -537,7 +538,7 @@ local LINES_PER_STEP, ROWS_PER_STEP = 25, 15
 function M.load_step(L)
   if L.lines == nil then
     L.lines, L.path = read_file_lines()
-    if L.lines == nil then return false, 'no timing table (scripts/mavplan_clock.txt)' end
+    if L.lines == nil then return false, 'no scripts/mavplan_clock.txt' end
     L.i, L.T = 0, M.new_table()
     return nil
   end
@@ -547,12 +548,12 @@ function M.load_step(L)
       local line = L.lines[L.i]
       if line == nil then
         local T, why = M.finish_table(L.T)
-        if T == nil then return false, why .. ' in ' .. L.path end
+        if T == nil then return false, why end
         L.p, L.row = M.load_header(T), 1
         return nil
       end
       local ok, why = M.parse_line(L.T, line)
-      if not ok then return false, why .. ' in ' .. L.path end
+      if not ok then return false, why end
     end
     return nil
   end
@@ -600,8 +601,7 @@ function M.step()
       local amax = math.min(P.air[2], param:get('AIRSPEED_MAX') or P.air[2])
       S.keeper = M.new_keeper(P, amin, amax)
       S.tracker = M.new_tracker()
-      say(string.format('%s: %s, %d rows, T %.0f s, items %d, airspeed %.1f..%.1f', VERSION, P.uav, P.n + 1,
-                        P.horizon, #P.items, amin, amax))
+      say(string.format('%s: %s, %d rows, T %.0f s, air %.0f-%.0f', VERSION, P.uav, P.n + 1, P.horizon, amin, amax))
     end
   end
   if S.failed then
@@ -671,12 +671,11 @@ function M.step()
           if M.release_decision(t_pass, d, period, v_lo, v_hi, par('REL_S')) == 'now' then
             local ok = mission:set_current_cmd(p.release_seq)
             S.released = ok
-            say(string.format('release at t %.1f s: %s, lead-in %.0f m at %.1f m/s', t_pass,
-                              ok and 'item ' .. p.release_seq or 'REFUSED', d, d / math.max(-t_pass, 0.1)))
+            say(string.format('release at t %.1f s: %s %.0f m %.1f m/s', t_pass, ok and 'ok' or 'REFUSED', d,
+                              d / math.max(-t_pass, 0.1)))
             if ok then set_state(ST_LEAD_IN) end
           else
-            say(string.format('pass at t %.1f s: waiting (lead-in %.1f m/s, band %.1f..%.1f)', t_pass,
-                              d / math.max(-t_pass, 0.1), v_lo, v_hi))
+            say(string.format('pass at t %.1f s: wait (%.1f m/s)', t_pass, d / math.max(-t_pass, 0.1)))
           end
         end
       end

@@ -47,6 +47,7 @@ def test_applet_creates_its_parameters_and_says_it_is_ready(make_applet, fleet):
         a.tick()
     n = len(fleet.uavs[0].trajectory)
     assert any(t.startswith(f"MVP: v1: uav1, {n} rows, T 160 s") for t in a.host.texts), a.host.texts
+    assert all(len(t) <= 50 for t in a.host.texts)  # what one STATUSTEXT carries
     assert a.host.named["MVP_ST"][-1][1] == a.M.ST.WAIT  # no t0 yet
 
 
@@ -66,7 +67,7 @@ def test_applet_table_without_a_table_file(fleet, make_applet):
     a.host.files.clear()
     for _ in range(11):
         a.tick()
-    assert any("no timing table" in t for t in a.host.texts), a.host.texts
+    assert any("no scripts/mavplan_clock.txt" in t for t in a.host.texts), a.host.texts
 
 
 def test_applet_trims_airspeed_as_the_ground_keeper_does(make_applet, fleet):
