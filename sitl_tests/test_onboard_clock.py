@@ -44,15 +44,18 @@ def arduplane():
 
 
 @pytest.mark.timeout(900)
-def test_onboard_keepers_start_together_and_keep_the_plans_clock(arduplane, tmp_path):
+@pytest.mark.parametrize("scenario, wind", [("plane_sitl", None), ("plane_sitl_wind", "5,0,1")], ids=["still", "wind5"])
+def test_onboard_keepers_start_together_and_keep_the_plans_clock(arduplane, tmp_path, scenario, wind):
+    """Still air, and 5 m/s from the north with 1 m/s turbulence on the plan made for 6 m/s of wind."""
     planned = tmp_path / "plan"
-    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/plane_sitl.yaml"), "-o", str(planned),
+    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / f"missions/{scenario}.yaml"), "-o", str(planned),
                     "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
     fleet = load_fleet_plan(planned)
     tables = write_tables(fleet, planned)
     scripts = [{APPLET.name: APPLET, TABLE_NAME: t} for t in tables]
-    ev, report, result = fly_and_judge(arduplane, planned, tmp_path, ["--onboard-clock", "--no-figures"],
-                                       params=SCRIPTING, scripts=scripts, allow_failure=True)
+    extra = ["--onboard-clock", "--no-figures"] + (["--sim-wind", wind] if wind else [])
+    ev, report, result = fly_and_judge(arduplane, planned, tmp_path, extra, params=SCRIPTING, scripts=scripts,
+                                       allow_failure=True)
     texts = {n: [e["text"] for e in v["events"] if e["kind"] == "statustext" and e["text"].startswith("MVP")]
              for n, v in report["vehicles"].items()}
     lines = [f"start spread {ev['start_spread_s']:.2f} s, min separation {ev['min_separation_m']:.0f} m"]
@@ -67,6 +70,15 @@ def test_onboard_keepers_start_together_and_keep_the_plans_clock(arduplane, tmp_
         assert any(t.startswith(f"MVP: v1: {n}, ") for t in ts), ts  # the applet read its table
         assert any(t.startswith("MVP: release at t") for t in ts), ts  # and released its hold itself
         assert not any("error" in t for t in ts), ts
+    for n, v in report["vehicles"].items():  # after its release the applet steered, the ground did not
+        after = False
+        said, sent = 0, []
+        for e in v["events"]:
+            after = after or e["text"].startswith("MVP: release at t")
+            said += after and e["kind"] == "statustext" and e["text"].startswith("Set airspeed")
+            if after and e["kind"] == "command" and e["text"].startswith(("airspeed", "release:")):
+                sent.append(e["text"])
+        assert said >= 5 and not sent, (n, said, sent)
     assert ev["start_spread_s"] <= BOUNDS["start_spread_s"], lines
     assert ev["min_separation_m"] >= fleet.d_min, lines
     for r in ev["uavs"].values():
