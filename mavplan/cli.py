@@ -130,8 +130,15 @@ def _print_iteration(record) -> None:
 @click.option("--no-missions", is_flag=True, help="Skip mission building and export.")
 @click.option("--upload-mock", is_flag=True,
               help="Start a mock vehicle per UAV on loopback, upload the missions over MAVLink and verify them.")
+@click.option("--bound", "bound", type=click.Choice(["auto", "reachable", "none"]), default="auto", show_default=True,
+              help="Upper bound on the throughput beside the plan (docs/model.md); auto = reachable for small problems.")
+@click.option("--effort", type=click.Choice(["quick", "thorough"]), default="quick", show_default=True,
+              help="quick: today's optimizer; thorough: also search the associations and loiter placements (joint only).")
+@click.option("--scheduler", metavar="ADDRESS", default=None,
+              help="With --effort thorough: score and refine the candidates on this Dask scheduler (tcp://host:8786).")
 def plan(scenario_file: Path, out_dir: Path | None, scheme: str, radius_scale: float, no_angle: bool,
-         firmware: str | None, monte_carlo: int, no_figures: bool, no_missions: bool, upload_mock: bool) -> None:
+         firmware: str | None, monte_carlo: int, no_figures: bool, no_missions: bool, upload_mock: bool,
+         bound: str, effort: str, scheduler: str | None) -> None:
     """Optimize SCENARIO and write solution.json, schedule.csv, missions and figures."""
     from mavplan.pipeline import run_plan
 
@@ -149,6 +156,9 @@ def plan(scenario_file: Path, out_dir: Path | None, scheme: str, radius_scale: f
             upload_mock=upload_mock,
             console=_console(),
             on_iteration=_print_iteration,
+            bound=bound,
+            effort=effort,
+            scheduler=scheduler,
         )
 
 
@@ -161,7 +171,9 @@ def plan(scenario_file: Path, out_dir: Path | None, scheme: str, radius_scale: f
               help="Random actual jammer positions (uniform in each uncertainty half-ball) to realize the throughput for; 0 = none.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the Monte Carlo draws.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (the solution.json 'check' block) instead of a table.")
-def check_command(solution_path, monte_carlo, seed, as_json) -> None:
+@click.option("--bound", "bound", type=click.Choice(["auto", "reachable", "none"]), default="auto", show_default=True,
+              help="Also compute the upper bound on the throughput and the plan's gap to it (docs/model.md).")
+def check_command(solution_path, monte_carlo, seed, as_json, bound) -> None:
     """Re-verify every constraint (C1-C10) and the worst-case throughput of SOLUTION exactly.
 
     SOLUTION is a solution.json (or a directory holding one); its embedded
@@ -176,10 +188,21 @@ def check_command(solution_path, monte_carlo, seed, as_json) -> None:
     solution = read_solution(solution_path)
     scenario = scenario_of(solution, source=f"{solution_path}:scenario_document")
     report = check_solution(solution, scenario, monte_carlo=monte_carlo, seed=seed)
+    from mavplan.bound import skipped_note, throughput_bound
+
+    found = throughput_bound(scenario, bound)
     if as_json:
-        click.echo(_json.dumps(report.to_json(), indent=2))
+        out = report.to_json()
+        out["bound"] = found.to_json(solution.throughput_bits_per_hz) if found is not None else None
+        click.echo(_json.dumps(out, indent=2))
     else:
         _console().print(report.render())
+        if found is not None:
+            _console().print(f"upper bound ({found.method}): {found.bits_per_hz:.4f} bit/Hz; the plan's "
+                             f"{solution.throughput_bits_per_hz:.4f} bit/Hz is {100 * found.gap(solution.throughput_bits_per_hz):.1f} % "
+                             f"below it (1 - plan/bound; {found.seconds:.2f} s)")
+        elif skipped_note(scenario, bound):
+            _console().print(f"note: {skipped_note(scenario, bound)}")
     if not report.feasible:
         click.get_current_context().exit(1)
 

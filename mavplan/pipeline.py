@@ -65,6 +65,9 @@ def run_plan(
     upload_mock: bool = False,
     console: Console | None = None,
     on_iteration: Callable | None = None,
+    bound: str = "auto",
+    effort: str = "quick",
+    scheduler: str | None = None,
 ) -> PlanResult:
     """Plan ``scenario_file`` end to end; raises JobError when the plan is infeasible or a stage fails."""
     console = console or Console()
@@ -79,13 +82,20 @@ def run_plan(
         f"[bold]{scenario.name}[/bold]: {scenario.n_uavs} UAVs, {scenario.n_gts} ground terminals, "
         f"{scenario.n_jammers} jammers, N = {scenario.n_slots} slots of {scenario.slot_s:g} s; scheme {scheme}"
     )
-    solution = optimize(scenario, scheme, on_iteration=on_iteration)
+    if effort == "thorough" and scheme == "joint":
+        from mavplan.optimize.search import search
+
+        solution = search(scenario, scheduler=scheduler, on_iteration=on_iteration, console=console)
+    else:
+        solution = optimize(scenario, scheme, on_iteration=on_iteration)
+    solution.effort = effort if scheme == "joint" else None
     solution.notes[:0] = scenario.notes  # derived settings first (vehicle.wind_max's ground-speed band)
     for note in solution.notes:
         console.print(f"  note: {note}")
 
     report = check_solution(solution, scenario, monte_carlo=monte_carlo)
     solution.check = report.to_json()
+    _attach_bound(solution, scenario, bound, console)
     result = PlanResult(scenario=scenario, solution=solution, check=report, out_dir=out_dir)
     if not report.feasible:
         bad = out_dir / "solution.infeasible.json"
@@ -139,12 +149,32 @@ def run_plan(
     return result
 
 
+def _attach_bound(solution: Solution, scenario: Scenario, method: str, console: Console) -> None:
+    """The upper bound beside the plan (mavplan.bound): into ``solution.bound``, or a note why it was skipped."""
+    from mavplan.bound import skipped_note, throughput_bound
+
+    found = throughput_bound(scenario, method)
+    if found is not None:
+        solution.bound = found.to_json(solution.throughput_bits_per_hz)
+    else:
+        note = skipped_note(scenario, method)
+        if note:
+            solution.notes.append(note)
+            console.print(f"  note: {note}")
+
+
 def _print_summary(console: Console, result: PlanResult, wall_s: float) -> None:
     sol, report = result.solution, result.check
     table = Table(title=f"{sol.scenario_name} ({sol.scheme})", show_header=False)
     table.add_column("what")
     table.add_column("value", justify="right")
     table.add_row("worst-case throughput", f"{sol.throughput_bits_per_hz:.4f} bit/Hz")
+    if sol.bound is not None:
+        table.add_row(f"upper bound ({sol.bound['method']}, {sol.bound['seconds']:.2f} s)",
+                      f"{sol.bound['bits_per_hz']:.4f} bit/Hz")
+        table.add_row("gap to the bound (1 - plan/bound)", f"{100 * sol.bound['gap']:.1f} %")
+    if sol.effort is not None:
+        table.add_row("effort", sol.effort)
     if report.throughput_recomputed is not None:
         table.add_row("recomputed by the checker", f"{report.throughput_recomputed:.4f} bit/Hz")
     mc = report.monte_carlo

@@ -61,6 +61,8 @@ class Solution:
     scenario_document: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     converged: bool | None = None
+    bound: dict | None = None  # mavplan.bound.ThroughputBound.to_json(plan): the upper bound and the gap (extension)
+    effort: str | None = None  # "quick" (the default optimizer) or "thorough" (mavplan.optimize.search) (extension)
 
     @property
     def n_slots(self) -> int:
@@ -89,6 +91,8 @@ class Solution:
             "solver": self.solver,
             "converged": self.converged,
             "notes": list(self.notes),
+            **({"bound": self.bound} if self.bound is not None else {}),
+            **({"effort": self.effort} if self.effort is not None else {}),
             "scenario_document": self.scenario_document,
         }
 
@@ -207,6 +211,8 @@ def solution_from_json(data: Any, source: str | None = None) -> Solution:
         scenario_document=data.get("scenario_document", {}),
         notes=list(data.get("notes", [])),
         converged=data.get("converged"),
+        bound=data.get("bound") if isinstance(data.get("bound"), dict) else None,
+        effort=data.get("effort") if isinstance(data.get("effort"), str) else None,
     )
 
 

@@ -1,0 +1,372 @@
+"""A valid upper bound on the worst-case throughput of any feasible plan (docs/model.md, "The upper bound").
+
+The bound solves a relaxation of MODEL.md's problem exactly enough to stay
+above its optimum, so ``1 - plan / bound`` is a proven gap:
+
+1. **Reachable sets.**  Waypoint ``q_u[n]`` lies within ``v_max n dt`` of the
+   start and ``v_max (N - n) dt`` of the end (C1, C2 and the triangle
+   inequality) and in the altitude band (C3).  Everything else (C6 turning,
+   C7 climbing, C8 separation, C9 minimum speed, C10 keep-out) is dropped, and
+   so is the coupling between slots: each UAV may sit anywhere in its set in
+   each slot.
+2. **Best link quality.**  With the jammers at their worst points, the link
+   quality ``a(q) = h_k(q) / (sigma2 + I(q))`` of GT ``k`` is bounded over the
+   set by branch and bound on boxes: on a box, the gain is at most
+   ``beta0 / dmin_k^2`` (the box's nearest point to the GT) and the
+   interference at least ``sum_j PJ_j beta0 / (dmax_j - Q_j)^2`` (its farthest
+   point from the estimate), so their ratio bounds ``a`` on the box.  Boxes
+   that miss a ball are dropped; boxes whose bound is within ``tolerance`` of
+   the best value found at a point of the set are closed.  Stopping early
+   keeps the bound valid (the open boxes' bounds count), only looser.
+3. **Schedule and power.**  With those qualities ``A[n, u, k]`` and peak power,
+   the energy budget (C5) is priced by Lagrangian duality: for prices
+   ``lambda_k >= 0`` (bit/Hz per joule-per-slot),
+   ``g(lambda) = sum_k lambda_k N p_mean + sum_n max_assignment_n w(lambda)``
+   with ``w[n, u, k] = max_{0 <= P <= p_peak} dt log2(1 + P A) - lambda_k P``.
+   Weak duality makes every ``g(lambda)`` an upper bound; the per-slot
+   assignment (C4) is exact (bipartite, integral).  The prices are chosen by
+   coordinate descent on the convex ``g``; any stopping point is valid.
+
+Everything is numpy; nothing here imports a solver.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavplan.scenario import Scenario
+
+BOUND_METHODS = ("auto", "reachable", "none")
+#: "auto" computes the reachable bound up to this many (UAV, slot, GT) links, the size at which it costs
+#: well under a tenth of the plan (missions/plane_sitl.yaml: 960 links); beyond, it is skipped unless asked for.
+AUTO_MAX_LINKS = 2000
+LN2 = float(np.log(2.0))
+_DEFAULT_TOLERANCE = 0.02  # relative, on the link quality: the bound over-states a by at most this (when it converges)
+_MAX_BOXES = 400_000  # open boxes at once in the branch and bound; beyond, it stops (still valid)
+_MAX_ROUNDS = 60
+_CHUNK = 1000  # sets searched at once
+
+
+@dataclass
+class ThroughputBound:
+    """An upper bound (bit/Hz) on the worst-case throughput of every feasible plan of a scenario.
+
+    ``prices`` are the energy prices ``lambda_k`` (bit/Hz per W, one per GT) at which the dual
+    bound was evaluated; ``quality_gap`` the largest relative distance left between the link
+    quality's upper bound and the best value found at a point (0.02 = within 2 %).
+    """
+
+    method: str
+    bits_per_hz: float
+    seconds: float
+    prices: list[float] = field(default_factory=list)
+    quality_gap: float = 0.0
+    restricted_to: str | None = None  # a restriction (the search's association), None for the whole problem
+
+    def gap(self, plan_bits_per_hz: float) -> float:
+        """``1 - plan / bound``: how far below the bound a plan is (0 = proven optimal)."""
+        return 1.0 - plan_bits_per_hz / self.bits_per_hz if self.bits_per_hz > 0 else 0.0
+
+    def to_json(self, plan_bits_per_hz: float | None = None) -> dict:
+        out: dict = {"method": self.method, "bits_per_hz": self.bits_per_hz, "seconds": self.seconds,
+                     "prices": list(self.prices), "quality_gap": self.quality_gap}
+        if plan_bits_per_hz is not None:
+            out["gap"] = self.gap(plan_bits_per_hz)
+        return out
+
+
+# --------------------------------------------------------------------------- 1. reachable sets
+
+
+@dataclass(frozen=True)
+class ReachableSets:
+    """Per UAV and slot ``n = 1..N``: two balls (centres (U, N, 3) m, radii (U, N) m) and the band [h_min, h_max]."""
+
+    start: np.ndarray
+    start_radius: np.ndarray
+    end: np.ndarray
+    end_radius: np.ndarray
+    h_min: float
+    h_max: float
+    straight: np.ndarray  # (U, N, 3) m: the straight line at constant speed, a point of each set
+
+    def boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The bounding box of each set, ``lo, hi`` (U, N, 3) m."""
+        lo = np.maximum(self.start - self.start_radius[..., None], self.end - self.end_radius[..., None])
+        hi = np.minimum(self.start + self.start_radius[..., None], self.end + self.end_radius[..., None])
+        lo[..., 2] = np.maximum(lo[..., 2], self.h_min)
+        hi[..., 2] = np.minimum(hi[..., 2], self.h_max)
+        return lo, np.maximum(hi, lo)
+
+
+def reachable_sets(s: Scenario) -> ReachableSets:
+    """Where each UAV can be in each slot (C1, C2, C3 only): step 1 of the bound."""
+    n_slots = s.n_slots
+    n = np.arange(1, n_slots + 1, dtype=float)
+    reach = s.limits.v_max * s.slot_s
+    u = s.n_uavs
+    start = np.broadcast_to(s.starts[:, None, :], (u, n_slots, 3)).copy()
+    end = np.broadcast_to(s.ends[:, None, :], (u, n_slots, 3)).copy()
+    r_start = np.broadcast_to(reach * n, (u, n_slots)).copy()
+    r_end = np.broadcast_to(reach * (n_slots - n), (u, n_slots)).copy()
+    frac = (n / n_slots)[None, :, None]
+    straight = start + frac * (end - start)
+    return ReachableSets(start, r_start * (1 + 1e-12) + 1e-9, end, r_end * (1 + 1e-12) + 1e-9,
+                         s.limits.h_min, s.limits.h_max, straight)
+
+
+# --------------------------------------------------------------------------- 2. the best link quality over a set
+
+
+def _quality_at(points: np.ndarray, gt: np.ndarray, s: Scenario) -> np.ndarray:
+    """True worst-case link quality ``a`` (1/W) at ``points`` (M, 3) for GT positions ``gt`` (M, 3)."""
+    from mavplan.model import worst_case_interference
+
+    gain = s.radio.beta0 / np.sum((points - gt) ** 2, axis=-1)
+    interference = worst_case_interference(points, s.jammer_positions, s.jammer_radii, s.jammer_powers, s.radio.beta0)
+    return gain / (s.radio.noise_w + interference)
+
+
+def _quality_upper(lo: np.ndarray, hi: np.ndarray, gt: np.ndarray, s: Scenario,
+                   balls: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> np.ndarray:
+    """An upper bound of ``a`` over each box ``[lo, hi]`` (M, 3) intersected with every ball (centres (M, 3), radii (M,)).
+
+    The gain is at most ``beta0 / d^2`` with ``d`` the larger of the box's and each ball's distance
+    to the GT; the worst-case interference at least that of each jammer at the smaller of the
+    box's and each ball's farthest distance from its estimate, less ``Q_j``.
+    """
+    nearest = np.sqrt(np.sum((np.clip(gt, lo, hi) - gt) ** 2, axis=-1))
+    for c, r in balls:
+        nearest = np.maximum(nearest, np.linalg.norm(c - gt, axis=-1) - r)
+    gain = s.radio.beta0 / nearest**2
+    interference = np.zeros(lo.shape[0])
+    for c_j, radius, power in zip(s.jammer_positions, s.jammer_radii, s.jammer_powers, strict=True):
+        far = np.sqrt(np.sum(np.maximum(np.abs(lo - c_j), np.abs(hi - c_j)) ** 2, axis=-1))
+        for c, r in balls:
+            far = np.minimum(far, np.linalg.norm(c - c_j, axis=-1) + r)
+        rho = np.maximum(far - radius, 0.0)  # the box lies above every estimate (physics check: z(c_j) <= h_min)
+        with np.errstate(divide="ignore"):
+            interference += power * s.radio.beta0 / rho**2
+    return gain / (s.radio.noise_w + interference)
+
+
+def _box_distance(lo: np.ndarray, hi: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Distance (m) from each point ``c`` to its box ``[lo, hi]`` (0 inside)."""
+    return np.linalg.norm(c - np.clip(c, lo, hi), axis=-1)
+
+
+def _branch_and_bound(lo: np.ndarray, hi: np.ndarray, gts: np.ndarray, balls: list[tuple[np.ndarray, np.ndarray]],
+                      best: np.ndarray, best_at: np.ndarray, s: Scenario, tolerance: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Upper bounds of ``a`` over ``box_i ∩ balls_i`` for M problems at once; also the best values and points found.
+
+    ``lo, hi`` (M, 3) the boxes, ``gts`` (M, 3), ``balls`` a list of (centres (M, 3), radii (M,)) every
+    point must be in; ``best`` (M,) values found at the points ``best_at`` (M, 3) of the sets (a start).
+    """
+    m = lo.shape[0]
+    best, best_at = best.copy(), best_at.copy()
+    idx = np.arange(m)
+    closed_at = np.zeros(m)  # the largest bound of a closed box per problem
+    for _ in range(_MAX_ROUNDS):
+        ub = _quality_upper(lo, hi, gts[idx], s, [(c[idx], r[idx]) for c, r in balls])
+        centre = 0.5 * (lo + hi)
+        feasible = np.ones(idx.size, dtype=bool)
+        meets = np.ones(idx.size, dtype=bool)
+        for c, r in balls:
+            feasible &= np.linalg.norm(centre - c[idx], axis=-1) <= r[idx]
+            meets &= _box_distance(lo, hi, c[idx]) <= r[idx]
+        if np.any(feasible):
+            val = _quality_at(centre[feasible], gts[idx[feasible]], s)
+            order = np.argsort(val)  # so that the largest value per problem is written last
+            f_idx, f_val, f_pt = idx[feasible][order], val[order], centre[feasible][order]
+            better = f_val > best[f_idx]
+            best_at[f_idx[better]] = f_pt[better]
+            np.maximum.at(best, f_idx, f_val)
+        done = ub <= best[idx] * (1.0 + tolerance)
+        keep = meets & ~done
+        np.maximum.at(closed_at, idx[meets & done], ub[meets & done])
+        lo, hi, idx = lo[keep], hi[keep], idx[keep]
+        if idx.size == 0 or 2 * idx.size > _MAX_BOXES:
+            break
+        rows = np.arange(idx.size)
+        axis = np.argmax(hi - lo, axis=1)
+        mid = 0.5 * (lo[rows, axis] + hi[rows, axis])
+        lo_b, hi_a = lo.copy(), hi.copy()
+        hi_a[rows, axis] = mid
+        lo_b[rows, axis] = mid
+        lo, hi, idx = np.concatenate((lo, lo_b)), np.concatenate((hi_a, hi)), np.concatenate((idx, idx))
+    upper = np.maximum(best * (1.0 + tolerance), closed_at)  # a closed box's bound is below this already
+    if idx.size:  # stopped with open boxes: their bounds count
+        np.maximum.at(upper, idx, _quality_upper(lo, hi, gts[idx], s, [(c[idx], r[idx]) for c, r in balls]))
+    return upper, best, best_at
+
+
+def best_quality(s: Scenario, sets: ReachableSets | None = None, tolerance: float = _DEFAULT_TOLERANCE,
+                 allowed: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Upper bound ``A[n, u, k]`` (1/W) of the link quality over each reachable set, and the gap left.
+
+    ``allowed`` (U, K) bool: only these links are bounded (the others get 0, for restricted bounds).
+    Branch and bound (:func:`_branch_and_bound`): a box is split in two across its longest edge until
+    its upper bound is within ``tolerance`` (relative) of the best value found at a point of the set.
+    First, per GT, over the box holding every set: a set that holds that problem's best point gets
+    its bound (it is within ``tolerance`` of the set's own maximum); the other sets are searched
+    one by one.  The returned gap is the largest relative excess left.
+    """
+    sets = sets or reachable_sets(s)
+    n_uavs, n_slots, n_gts = s.n_uavs, s.n_slots, s.n_gts
+    allowed = np.ones((n_uavs, n_gts), dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
+    box_lo, box_hi = sets.boxes()
+    result = np.zeros((n_slots, n_uavs, n_gts))
+    own = np.array([(u, n, k) for u in range(n_uavs) for n in range(n_slots) for k in range(n_gts) if allowed[u, k]],
+                   dtype=int).reshape(-1, 3)
+    if own.size == 0:
+        return result, 0.0
+    # per GT, over the box that holds every set (no ball: an upper bound for each set)
+    g_lo = np.broadcast_to(box_lo.reshape(-1, 3).min(axis=0), (n_gts, 3)).copy()
+    g_hi = np.broadcast_to(box_hi.reshape(-1, 3).max(axis=0), (n_gts, 3)).copy()
+    over = s.gt_positions.copy()
+    over[:, 2] = s.limits.h_min
+    over = np.clip(over, g_lo, g_hi)
+    g_up, g_best, g_at = _branch_and_bound(g_lo, g_hi, s.gt_positions, [], _quality_at(over, s.gt_positions, s), over,
+                                           s, tolerance)
+    uu, nn, kk = own.T
+    c1, r1 = sets.start[uu, nn], sets.start_radius[uu, nn]
+    c2, r2 = sets.end[uu, nn], sets.end_radius[uu, nn]
+    holds = (np.linalg.norm(g_at[kk] - c1, axis=-1) <= r1) & (np.linalg.norm(g_at[kk] - c2, axis=-1) <= r2)
+    upper = np.where(holds, g_up[kk], 0.0)
+    best = np.where(holds, g_best[kk], 0.0)
+    rest_all = np.nonzero(~holds)[0]
+    for first in range(0, rest_all.size, _CHUNK):  # chunks keep the open boxes under _MAX_BOXES
+        rest = rest_all[first:first + _CHUNK]
+        gts = s.gt_positions[kk[rest]]
+        seed = sets.straight[uu[rest], nn[rest]]  # a point of every set
+        up, found, _ = _branch_and_bound(box_lo[uu[rest], nn[rest]], box_hi[uu[rest], nn[rest]], gts,
+                                         [(c1[rest], r1[rest]), (c2[rest], r2[rest])],
+                                         _quality_at(seed, gts, s), seed, s, tolerance)
+        upper[rest] = np.minimum(up, g_up[kk[rest]])
+        best[rest] = found
+    result[nn, uu, kk] = upper
+    return result, float(np.max(upper / best - 1.0))
+
+
+# --------------------------------------------------------------------------- 3. schedule and power: the dual bound
+
+
+def _assignments(n_uavs: int, n_gts: int) -> np.ndarray:
+    """Every way for the UAVs to hear at most one GT each, no GT twice (C4): (M, U), -1 for none."""
+    rows = [c for c in itertools.product(range(-1, n_gts), repeat=n_uavs)
+            if len({k for k in c if k >= 0}) == sum(k >= 0 for k in c)]
+    return np.array(rows, dtype=int)
+
+
+def _best_assignment_values(weights: np.ndarray, exact: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot, an upper bound of the largest total weight of a C4 assignment, and the UAVs' picks (N, U) (-1: none).
+
+    Small fleets: the exact maximum (every partial assignment).  Larger ones: ``exact`` solves each
+    slot's assignment (Hungarian method); otherwise the smaller of "each UAV its best GT" and "each
+    GT its best UAV", both above the maximum (a relaxation of one side of C4), with the UAVs' picks.
+    """
+    n_slots, n_uavs, n_gts = weights.shape
+    w = np.maximum(weights, 0.0)
+    if n_uavs * (n_gts + 1) ** n_uavs <= 50_000:
+        combos = _assignments(n_uavs, n_gts)
+        padded = np.concatenate((w, np.zeros((n_slots, n_uavs, 1))), axis=2)
+        totals = padded[:, np.arange(n_uavs), combos].sum(axis=2)  # (N, M)
+        pick = totals.argmax(axis=1)
+        return totals[np.arange(n_slots), pick], combos[pick]
+    picks = np.where(w.max(axis=2) > 0, w.argmax(axis=2), -1)
+    relaxed = np.minimum(w.max(axis=2).sum(axis=1), w.max(axis=1).sum(axis=1))
+    if not exact:
+        return relaxed, picks
+    from scipy.optimize import linear_sum_assignment
+
+    values = np.zeros(n_slots)
+    chosen = np.full((n_slots, n_uavs), -1, dtype=int)
+    for n in range(n_slots):
+        rows, cols = linear_sum_assignment(w[n], maximize=True)
+        values[n] = w[n][rows, cols].sum()
+        chosen[n, rows] = np.where(w[n][rows, cols] > 0, cols, -1)
+    return values, chosen
+
+
+def dual_value(quality: np.ndarray, prices: np.ndarray, s: Scenario, exact: bool = True) -> tuple[float, np.ndarray]:
+    """``g(lambda)`` (bit/Hz), an upper bound for any prices >= 0, and each GT's energy used at the maximizer (W-slots)."""
+    dt, p_peak = s.slot_s, s.radio.p_peak_w
+    lam = np.asarray(prices, dtype=float)[None, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p_star = np.where(lam > 0, dt / (np.where(lam > 0, lam, 1.0) * LN2) - 1.0 / np.where(quality > 0, quality, np.inf), p_peak)
+    p_star = np.clip(np.nan_to_num(p_star, nan=0.0), 0.0, p_peak)
+    w = dt * np.log2(1.0 + p_star * quality) - lam * p_star
+    values, chosen = _best_assignment_values(w, exact)
+    energy = np.zeros(s.n_gts)
+    n_idx, u_idx = np.nonzero(chosen >= 0)
+    np.add.at(energy, chosen[n_idx, u_idx], p_star[n_idx, u_idx, chosen[n_idx, u_idx]])
+    g = float(np.sum(values) + np.sum(prices) * s.n_slots * s.radio.p_mean_w)
+    return g, energy
+
+
+def dual_bound(quality: np.ndarray, s: Scenario, sweeps: int = 4, steps: int = 30) -> tuple[float, np.ndarray]:
+    """The smallest ``g(lambda)`` found by coordinate descent (bisection on each GT's energy excess); any value is valid."""
+    n_gts = s.n_gts
+    prices = np.zeros(n_gts)
+    best, energy = dual_value(quality, prices, s, exact=False)
+    best_prices = prices.copy()
+    budget = s.n_slots * s.radio.p_mean_w
+    top = s.slot_s * np.max(quality, axis=(0, 1)) / LN2 + 1e-300  # at this price a GT's best power is 0
+    for _ in range(sweeps):
+        moved = False
+        for k in range(n_gts):
+            if energy[k] <= budget * (1 + 1e-9) and prices[k] == 0.0:
+                continue  # the budget does not bind at price 0: 0 is optimal in this coordinate
+            lo_p, hi_p = 0.0, float(top[k])
+            for _ in range(steps):  # energy(lambda_k) is non-increasing: find where it crosses the budget
+                mid = 0.5 * (lo_p + hi_p)
+                trial = prices.copy()
+                trial[k] = mid
+                g, e = dual_value(quality, trial, s, exact=False)
+                if g < best:
+                    best, best_prices, moved = g, trial.copy(), True
+                if e[k] > budget:
+                    lo_p = mid
+                else:
+                    hi_p = mid
+            prices = best_prices.copy()
+            _, energy = dual_value(quality, prices, s, exact=False)
+        if not moved:
+            break
+    return min(best, dual_value(quality, best_prices, s)[0]), best_prices
+
+
+# --------------------------------------------------------------------------- the bound
+
+
+def throughput_bound(s: Scenario, method: str = "reachable", tolerance: float = _DEFAULT_TOLERANCE,
+                     allowed: np.ndarray | None = None) -> ThroughputBound | None:
+    """The upper bound of ``method`` for scenario ``s``: "reachable"; "auto" (reachable up to AUTO_MAX_LINKS); "none".
+
+    Returns None when no bound is computed.  ``allowed`` (U, K) bool restricts which GT each UAV may
+    serve (then it bounds that family of plans only).
+    """
+    if method not in BOUND_METHODS:
+        raise ValueError(f"bound method {method!r}: expected one of {BOUND_METHODS}")
+    if method == "none" or (method == "auto" and s.n_uavs * s.n_slots * s.n_gts > AUTO_MAX_LINKS):
+        return None
+    t0 = time.perf_counter()
+    quality, gap = best_quality(s, tolerance=tolerance, allowed=allowed)
+    value, prices = dual_bound(quality, s)
+    return ThroughputBound("reachable", value, time.perf_counter() - t0, [float(p) for p in prices], gap,
+                           None if allowed is None else "association")
+
+
+def skipped_note(s: Scenario, method: str) -> str | None:
+    """Why ``method`` computed no bound for ``s`` (None when it did, or was not asked to)."""
+    links = s.n_uavs * s.n_slots * s.n_gts
+    if method == "auto" and links > AUTO_MAX_LINKS:
+        return (f"upper bound skipped: {links} (UAV, slot, GT) links > {AUTO_MAX_LINKS} "
+                "(--bound reachable computes it; `mavplan check --bound reachable` too)")
+    return None
