@@ -68,9 +68,17 @@ def _run_case(queue, kind, arg, scheme, options):
     if "radius_scale" in options:
         scenario = scenario.with_radius_scale(options["radius_scale"])
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
-    solution = run_scheme(scenario, scheme, max_iterations=options.get("max_iterations"))
+    if options.get("effort") == "thorough" and scheme == "joint":
+        from mavplan.optimize.search import search
+
+        solution = search(scenario)
+    else:
+        solution = run_scheme(scenario, scheme, max_iterations=options.get("max_iterations"))
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)
     solver = solution.solver
+    from mavplan.bound import throughput_bound
+
+    found = throughput_bound(scenario, options.get("bound", "none"))
     queue.put(
         {
             "throughput": solution.throughput_bits_per_hz,
@@ -86,6 +94,8 @@ def _run_case(queue, kind, arg, scheme, options):
             "feasible": check_solution(solution, scenario).feasible,  # the independent checker, all of C1-C10
             "statuses": solver["statuses"],
             "links": scenario.n_uavs * scenario.n_slots,
+            "bound": found.bits_per_hz if found is not None else None,
+            "bound_s": found.seconds if found is not None else None,
         }
     )
 
@@ -148,6 +158,13 @@ def _load() -> str:
     return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
 
 
+def _gap(r: dict) -> str:
+    """The bound, the gap ``1 - plan/bound`` and the bound's seconds, or dashes when none was computed."""
+    if r.get("bound") is None:
+        return f"{'-':>10s} {'-':>6s} {'-':>6s}"
+    return f"{r['bound']:10.2f} {100 * (1 - r['throughput'] / r['bound']):5.1f}% {r['bound_s']:6.2f}"
+
+
 def _flag(value: bool) -> str:
     return "yes" if value else "NO"
 
@@ -160,25 +177,30 @@ def main() -> None:
     parser.add_argument("--skip-terminals", action="store_true", help="skip the table over the number of ground terminals")
     parser.add_argument("--only", nargs="*", help="scenario names of missions/ to run (default: all)")
     parser.add_argument("--table-iterations", type=int, default=2, help="BCD iteration cap for the scaling table")
+    parser.add_argument("--bound", default="reachable", choices=["auto", "reachable", "path", "none"],
+                        help="upper bound beside each mission and paper case (gap = 1 - plan/bound)")
+    parser.add_argument("--effort", default="quick", choices=["quick", "thorough"], help="the missions table's optimizer")
     args = parser.parse_args()
     print(_load())
     if not args.skip_missions:
         print("\nmissions/ (joint; ref = the paper's method, quoted; wall/CPU s of the solve, peak MiB of the child)")
+        print(f"effort {args.effort}; bound {args.bound} (gap = 1 - plan/bound; s = the bound's seconds)")
         print(f"{'scenario':14s} {'U*N':>6s} {'bit/Hz':>10s} {'ref':>8s} {'ratio':>6s} {'iters':>5s} {'solves':>6s} "
-              f"{'wall s':>7s} {'CPU s':>7s} {'peak MiB':>8s} conv feas")
+              f"{'wall s':>7s} {'CPU s':>7s} {'peak MiB':>8s} conv feas {'bound':>10s} {'gap':>6s} {'s':>6s}")
         walls = {}
         for path in mission_files():
             name = path.stem
             if args.only and name not in args.only:
                 continue
-            r = run_case("file", path.name, "joint")
+            r = run_case("file", path.name, "joint", {"bound": args.bound, "effort": args.effort})
             walls[name] = r
             ref = PAPER_METHOD.get(name)
             ref_s = f"{ref:8.2f}" if ref else f"{'-':>8s}"
             ratio = f"{r['throughput'] / ref:6.3f}" if ref else f"{'-':>6s}"
             print(
                 f"{name:14s} {r['links']:6d} {r['throughput']:10.2f} {ref_s} {ratio} {r['iterations']:5d} {r['solves']:6d} "
-                f"{r['wall']:7.2f} {r['cpu']:7.2f} {r['peak_mib']:8.0f} {_flag(r['converged']):>4s} {_flag(r['feasible']):>4s}",
+                f"{r['wall']:7.2f} {r['cpu']:7.2f} {r['peak_mib']:8.0f} {_flag(r['converged']):>4s} {_flag(r['feasible']):>4s}"
+                f" {_gap(r)}",
                 flush=True,
             )
         if "mission10min" in walls and "paper" in walls:
@@ -188,12 +210,14 @@ def main() -> None:
         print(_load())
     if not args.skip_paper_schemes:
         print("\nmissions/paper.yaml schemes (ref = MODEL.md's figures for the paper's method)")
-        print(f"{'case':18s} {'bit/Hz':>8s} {'ref':>6s} {'ratio':>6s} {'iters':>5s} {'solves':>6s} {'wall s':>7s} {'CPU s':>6s} conv feas")
+        print(f"{'case':18s} {'bit/Hz':>8s} {'ref':>6s} {'ratio':>6s} {'iters':>5s} {'solves':>6s} {'wall s':>7s} {'CPU s':>6s} conv feas"
+              f" {'bound':>10s} {'gap':>6s} {'s':>6s}")
         for name, path, scheme, options in PAPER_CASES:
-            r = run_case("file", path, scheme, options)
+            r = run_case("file", path, scheme, {**options, "bound": args.bound})
             print(
                 f"{name:18s} {r['throughput']:8.3f} {REFERENCE[name]:6.2f} {r['throughput'] / REFERENCE[name]:6.3f} {r['iterations']:5d} "
-                f"{r['solves']:6d} {r['wall']:7.2f} {r['cpu']:6.2f} {_flag(r['converged']):>4s} {_flag(r['feasible']):>4s}",
+                f"{r['solves']:6d} {r['wall']:7.2f} {r['cpu']:6.2f} {_flag(r['converged']):>4s} {_flag(r['feasible']):>4s}"
+                f" {_gap(r)}",
                 flush=True,
             )
         print(f"(importing cvxpy + mavplan in a fresh process: {r['import_s']:.2f} s, not in wall)")

@@ -41,7 +41,7 @@ import numpy as np
 
 from mavplan.scenario import Scenario
 
-BOUND_METHODS = ("auto", "reachable", "none")
+BOUND_METHODS = ("auto", "reachable", "path", "none")
 #: "auto" computes the reachable bound up to this many (UAV, slot, GT) links, the size at which it costs
 #: well under a tenth of the plan (missions/plane_sitl.yaml: 960 links); beyond, it is skipped unless asked for.
 AUTO_MAX_LINKS = 2000
@@ -342,6 +342,103 @@ def dual_bound(quality: np.ndarray, s: Scenario, sweeps: int = 4, steps: int = 3
     return min(best, dual_value(quality, best_prices, s)[0]), best_prices
 
 
+# --------------------------------------------------------------------------- 4. the path bound: slots coupled by the speed limit
+
+
+def _octagon(reach_cells: float) -> tuple[int, int]:
+    """Half-widths ``(a, b)`` of a square and a diamond whose Minkowski sum holds every cell offset a step can make.
+
+    A step of at most ``reach_cells`` cell widths between two points moves between cells ``(i, j)``
+    apart with ``|i|, |j| <= 1 + reach`` and ``|i| + |j| <= 2 + sqrt(2) reach``; the sum of the square
+    ``|i|, |j| <= a`` and the diamond ``|i| + |j| <= b`` is the octagon ``|i|, |j| <= a + b``,
+    ``|i| + |j| <= 2a + b``.
+    """
+    side = int(np.ceil(1 + reach_cells - 1e-9))
+    diag = int(np.ceil(2 + np.sqrt(2) * reach_cells - 1e-9))
+    a = max(0, min(side, diag - side))
+    return a, max(side - a, diag - 2 * a, 0)
+
+
+def _dilate(values: np.ndarray, a: int, b: int) -> np.ndarray:
+    """Max over the octagon of :func:`_octagon` around each cell (``-inf`` outside the grid)."""
+    from scipy.ndimage import maximum_filter, maximum_filter1d
+
+    out = values
+    if a > 0:
+        out = maximum_filter(out, size=2 * a + 1, mode="constant", cval=-np.inf)
+    for _ in range(b):
+        out = np.maximum(maximum_filter1d(out, 3, axis=0, mode="constant", cval=-np.inf),
+                         maximum_filter1d(out, 3, axis=1, mode="constant", cval=-np.inf))
+    return out
+
+
+def _cell_quality(s: Scenario, x: np.ndarray, y: np.ndarray, cell: float, layers: int) -> np.ndarray:
+    """Upper bound of ``a`` over each column (cell x [h_min, h_max]), ``(K, len(x), len(y))`` 1/W: max over z-layers."""
+    zs = np.linspace(s.limits.h_min, s.limits.h_max, layers + 1)
+    gx, gy = np.meshgrid(x, y, indexing="ij")
+    lo2 = np.stack((gx - cell / 2, gy - cell / 2), axis=-1).reshape(-1, 2)
+    hi2 = lo2 + cell
+    out = np.zeros((s.n_gts, lo2.shape[0]))
+    for z0, z1 in zip(zs[:-1], zs[1:], strict=True):
+        lo = np.column_stack((lo2, np.full(lo2.shape[0], z0)))
+        hi = np.column_stack((hi2, np.full(lo2.shape[0], z1)))
+        for k in range(s.n_gts):
+            out[k] = np.maximum(out[k], _quality_upper(lo, hi, np.broadcast_to(s.gt_positions[k], lo.shape), s))
+    return out.reshape(s.n_gts, len(x), len(y))
+
+
+def _slot_value(quality: np.ndarray, prices: np.ndarray, s: Scenario) -> np.ndarray:
+    """``max(0, max_k max_P dt log2(1 + P A_k) - lambda_k P)`` for quality ``(K, ...)``: the best a UAV earns in a slot there."""
+    dt, p_peak = s.slot_s, s.radio.p_peak_w
+    lam = np.asarray(prices, dtype=float).reshape((-1,) + (1,) * (quality.ndim - 1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.where(lam > 0, dt / (np.where(lam > 0, lam, 1.0) * LN2) - 1.0 / np.where(quality > 0, quality, np.inf), p_peak)
+    p = np.clip(np.nan_to_num(p, nan=0.0), 0.0, p_peak)
+    return np.maximum(np.max(dt * np.log2(1.0 + p * quality) - lam * p, axis=0), 0.0)
+
+
+def _cell_of(p: np.ndarray, x: np.ndarray, y: np.ndarray, cell: float) -> tuple[int, int]:
+    """The grid cell (centres ``x``, ``y``, width ``cell`` m) holding point ``p``."""
+    return (int(np.clip(np.floor((p[0] - (x[0] - cell / 2)) / cell), 0, len(x) - 1)),
+            int(np.clip(np.floor((p[1] - (y[0] - cell / 2)) / cell), 0, len(y) - 1)))
+
+
+def path_bound(s: Scenario, prices: np.ndarray, max_cells: int = 250_000, layers: int = 6) -> float:
+    """The Lagrangian bound with each UAV's slots coupled by the speed limit (dynamic programming on a grid).
+
+    Relaxation: a UAV's waypoint ``n`` lies in a horizontal grid cell (any altitude in the band);
+    consecutive cells are at most one step ``v_max dt`` apart at their nearest points (the octagon
+    of :func:`_octagon` holds every such offset); C4 is kept per UAV (one GT per slot) but a GT may
+    be counted by several UAVs in a slot; C6-C10 dropped; the energy budget priced by ``prices``.
+    Each UAV's best path is then a longest path over slots, solved exactly; the sum over UAVs plus
+    ``sum_k lambda_k N p_mean`` bounds every plan.
+    """
+    sets = reachable_sets(s)
+    lo, hi = sets.boxes()
+    step = s.limits.v_max * s.slot_s
+    total = float(np.sum(prices) * s.n_slots * s.radio.p_mean_w)
+    for u in range(s.n_uavs):
+        x0, y0 = lo[u, :, :2].min(axis=0) - step
+        x1, y1 = hi[u, :, :2].max(axis=0) + step
+        cell = max(step / 4.0, float(np.sqrt((x1 - x0) * (y1 - y0) / max_cells)))
+        x = np.arange(x0, x1 + cell, cell)
+        y = np.arange(y0, y1 + cell, cell)
+        earn = _slot_value(_cell_quality(s, x, y, cell, layers), prices, s)  # (X, Y) bit/Hz per slot
+        a, b = _octagon(step / cell)
+
+        value = np.full(earn.shape, -np.inf)
+        value[_cell_of(s.starts[u], x, y, cell)] = 0.0
+        for _ in range(1, s.n_slots):  # waypoints 1 .. N-1: free
+            value = _dilate(value, a, b) + earn
+        end_cell = np.full(earn.shape, -np.inf)
+        end_cell[_cell_of(s.ends[u], x, y, cell)] = 0.0
+        reach_end = _dilate(end_cell, a, b) > -np.inf  # cells one step from the end's cell
+        last = float(np.max(np.where(reach_end, value, -np.inf)))
+        end_quality = _quality_at(np.broadcast_to(s.ends[u], (s.n_gts, 3)), s.gt_positions, s)
+        total += last + float(_slot_value(end_quality[:, None], prices, s)[0])  # slot N is served from the end point
+    return total
+
+
 # --------------------------------------------------------------------------- the bound
 
 
@@ -359,7 +456,12 @@ def throughput_bound(s: Scenario, method: str = "reachable", tolerance: float = 
     t0 = time.perf_counter()
     quality, gap = best_quality(s, tolerance=tolerance, allowed=allowed)
     value, prices = dual_bound(quality, s)
-    return ThroughputBound("reachable", value, time.perf_counter() - t0, [float(p) for p in prices], gap,
+    name = "reachable"
+    if method == "path" and allowed is None:
+        tried = [path_bound(s, prices * f) for f in (1.0, 0.7, 1.4)]  # any prices are valid: the smallest counts
+        if min(tried) < value:
+            value, name = min(tried), "path"
+    return ThroughputBound(name, value, time.perf_counter() - t0, [float(p) for p in prices], gap,
                            None if allowed is None else "association")
 
 

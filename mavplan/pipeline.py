@@ -82,6 +82,14 @@ def run_plan(
         f"[bold]{scenario.name}[/bold]: {scenario.n_uavs} UAVs, {scenario.n_gts} ground terminals, "
         f"{scenario.n_jammers} jammers, N = {scenario.n_slots} slots of {scenario.slot_s:g} s; scheme {scheme}"
     )
+    # the bound does not depend on the plan: it runs beside the optimizer, on a core the optimizer leaves idle
+    # most of the time (numpy releases the GIL), and is collected after the check
+    from concurrent.futures import ThreadPoolExecutor
+
+    from mavplan.bound import throughput_bound
+
+    bound_pool = ThreadPoolExecutor(1, thread_name_prefix="bound")
+    bound_future = bound_pool.submit(throughput_bound, scenario, bound)
     if effort == "thorough" and scheme == "joint":
         from mavplan.optimize.search import search
 
@@ -95,7 +103,8 @@ def run_plan(
 
     report = check_solution(solution, scenario, monte_carlo=monte_carlo)
     solution.check = report.to_json()
-    _attach_bound(solution, scenario, bound, console)
+    _attach_bound(solution, scenario, bound, bound_future.result(), console)
+    bound_pool.shutdown()
     result = PlanResult(scenario=scenario, solution=solution, check=report, out_dir=out_dir)
     if not report.feasible:
         bad = out_dir / "solution.infeasible.json"
@@ -149,11 +158,10 @@ def run_plan(
     return result
 
 
-def _attach_bound(solution: Solution, scenario: Scenario, method: str, console: Console) -> None:
+def _attach_bound(solution: Solution, scenario: Scenario, method: str, found, console: Console) -> None:
     """The upper bound beside the plan (mavplan.bound): into ``solution.bound``, or a note why it was skipped."""
-    from mavplan.bound import skipped_note, throughput_bound
+    from mavplan.bound import skipped_note
 
-    found = throughput_bound(scenario, method)
     if found is not None:
         solution.bound = found.to_json(solution.throughput_bits_per_hz)
     else:

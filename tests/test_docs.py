@@ -185,8 +185,12 @@ def solution_document():
     from mavplan.scenario import load_scenario
 
     scenario = load_scenario(ROOT / "missions" / "paper.yaml")
+    from mavplan.bound import throughput_bound
+
     solution = optimize(scenario, "no-opt")
     solution.check = check_solution(solution, scenario, monte_carlo=4).to_json()
+    solution.bound = throughput_bound(scenario, "reachable", tolerance=0.1).to_json(solution.throughput_bits_per_hz)
+    solution.effort = "quick"  # what `mavplan plan` writes for the joint scheme
     return solution.to_json()
 
 
@@ -199,6 +203,7 @@ def test_solution_tables_list_exactly_the_keys_the_code_writes(solution_document
     written |= {f"history[].{k}" for h in doc["history"] for k in h} | {"history[].relative_change"}
     written |= {f"check.{k}" for k in doc["check"]}
     written |= {f"solver.{k}" for k in doc["solver"]}
+    written |= {f"bound.{k}" for k in doc["bound"]}
     assert documented == written, (
         f"missing from docs/solution.md: {sorted(written - documented)}; "
         f"not written by the code: {sorted(documented - written)}"

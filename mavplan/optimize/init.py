@@ -165,7 +165,7 @@ def single_uav_path(s: Scenario, u: int) -> tuple[np.ndarray, str | None]:
     return path, note
 
 
-def loiter_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
+def loiter_path(s: Scenario, u: int, gts: list[int], speed_use: float = _LOITER_SPEED_USE) -> np.ndarray | None:
     """Waypoints (N+1, 3) of UAV ``u``: its straight line flown fast, with one closed loiter polygon beside
     each of its ground terminals ``gts`` (inserted where the line passes the terminal, turning towards it).
 
@@ -174,6 +174,8 @@ def loiter_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
     spends the slots the line does not need on regular polygons (at most ``alpha_max`` per slot, the
     line's step length, so C2, C6, C9 hold by construction); the optimizer then pulls them over the
     terminals.  None when no such path fits (too few slots, a jammer region, the climb limit).
+    ``speed_use``: the fraction of ``v_max`` the line is flown at (slower: fewer spare slots, a
+    smaller polygon, i.e. a tighter circle for a shorter time).
     """
     lim = s.limits
     n_slots, dt = s.n_slots, s.slot_s
@@ -185,7 +187,7 @@ def loiter_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
     dz = (end[2] - start[2]) / n_slots
     turn = lim.turn_max_deg if lim.has_turn_limit else 180.0
     polygon_min = max(3, math.ceil(360.0 / turn - 1e-9))
-    step_max = math.sqrt(max((_LOITER_SPEED_USE * lim.v_max * dt) ** 2 - dz**2, 0.0))
+    step_max = math.sqrt(max((speed_use * lim.v_max * dt) ** 2 - dz**2, 0.0))
     n_line = math.ceil(length_h / step_max)
     n_loiter = n_slots - n_line
     k = min(len(gts), n_loiter // polygon_min)

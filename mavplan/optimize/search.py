@@ -1,0 +1,278 @@
+"""``mavplan plan --effort thorough``: a global search over the choices that decide the local optimum.
+
+The quick optimizer (:func:`mavplan.optimize.bcd.run_scheme`) races a handful of
+starts; the local optimum BCD/SCA reaches is decided by discrete choices no SCA
+step changes: which ground terminals each UAV serves and in what order, where a
+fixed wing loiters, the vertical order in which paths that must separate cross.
+This module enumerates those choices as *candidate starts*, scores each by the
+exact schedule-and-power block on its paths (no SCA solve), prunes by the upper
+bound of :mod:`mavplan.bound` restricted to the candidate's association (no plan
+serving only those links can beat the incumbent), and refines the best few
+with the same BCD/SCA as the quick optimizer, in parallel: local processes, or
+a Dask cluster (``--scheduler ADDRESS``).  The result is never worse than the
+quick plan, which is computed first and is the incumbent.
+
+Candidates (``U`` UAVs, ``K`` terminals):
+
+* fixed wings (``v_min > 0``): per UAV, pursuit paths over each ordered
+  sequence of one or two terminals (any of the ``K``), loiter polygons beside
+  each terminal and beside each of its straight line's terminals together;
+  each UAV's options are ranked by their value alone (the UAV by itself),
+  the best ``PER_UAV`` of each are combined;
+* rotary wings: the visit paths of :func:`mavplan.optimize.init.visit_starts`
+  over every association and order (sampled when there are too many);
+* every candidate whose paths come closer than ``d_min`` is separated by
+  vertical tents both ways round (which UAV goes over: the crossing order).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Any
+
+import numpy as np
+
+from mavplan.errors import JobError
+from mavplan.model import NO_GT
+from mavplan.optimize.feasibility import constraint_violations, link_quality
+from mavplan.optimize.init import (
+    InitialPoint,
+    initial_schedule,
+    loiter_path,
+    pursuit_path,
+    separate_paths,
+    single_uav_path,
+    visit_starts,
+)
+from mavplan.optimize.schedule import schedule_and_power
+from mavplan.scenario import Scenario
+from mavplan.solution import IterationRecord, Solution
+
+PER_UAV = 6  # options per UAV kept for the combinations (fixed wings)
+MAX_COMBINATIONS = 96  # candidate starts scored exactly (a seeded sample beyond)
+REFINE = 4  # candidates refined with BCD/SCA (the best scores not pruned)
+ROTARY_VISITS = 8  # visit starts per altitude profile (rotary wings)
+LOITER_SPEED_USES = (0.9, 0.8, 0.7)  # fractions of v_max a loiter start's line is flown at
+
+
+@dataclass
+class Candidate:
+    """A start of the search: its paths, schedule and powers, score (bit/Hz), and what it is."""
+
+    label: str
+    start: InitialPoint
+    score: float
+    restricted_bound: float | None = None
+
+
+def _single_score(s: Scenario, u: int, path: np.ndarray) -> float:
+    """The value of UAV ``u`` alone on ``path`` (exact schedule and power, the other UAVs silent)."""
+    quality = link_quality(s, np.repeat(path[None], s.n_uavs, axis=0))
+    quality[:, [v for v in range(s.n_uavs) if v != u], :] = 0.0
+    sched = np.full((s.n_slots, s.n_uavs), NO_GT, dtype=int)
+    p_mean = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
+    return schedule_and_power(quality, sched, p_mean, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s).throughput
+
+
+def fixed_wing_options(s: Scenario, u: int) -> list[tuple[str, np.ndarray]]:
+    """UAV ``u``'s candidate paths: pursuits over 1-2 terminals in order, loiters beside each terminal."""
+    out: list[tuple[str, np.ndarray]] = []
+    names = s.gt_names
+    line = s.ends[u][:2] - s.starts[u][:2]
+    along = (s.gt_positions[:, :2] - s.starts[u][:2]) @ line  # passing order along the straight line
+    orders = [(k,) for k in range(s.n_gts)] + [(a, b) for a, b in itertools.permutations(range(s.n_gts), 2) if along[a] <= along[b]]
+    for order in orders:
+        path = pursuit_path(s, u, list(order))
+        if path is not None:
+            out.append((f"over {'>'.join(names[k] for k in order)}", path))
+    for k in range(s.n_gts):
+        for use in LOITER_SPEED_USES:  # how long it loiters and how tight: the line flown slower leaves fewer slots
+            path = loiter_path(s, u, [k], speed_use=use)
+            if path is not None:
+                out.append((f"loiter by {names[k]} (line at {use:.2f} v_max)", path))
+    default, _ = single_uav_path(s, u)
+    out.append(("straight", default))
+    unique: list[tuple[str, np.ndarray]] = []
+    for label, path in out:
+        if not any(np.array_equal(path, other) for _, other in unique):
+            unique.append((label, path))
+    return unique
+
+
+def candidates(s: Scenario) -> list[Candidate]:
+    """Every candidate start of the search, scored exactly (schedule and power), best first."""
+    p_mean = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
+    out: list[Candidate] = []
+    if s.limits.v_min <= 0:
+        for score, start in visit_starts(s, ROTARY_VISITS):
+            out.append(Candidate(start.notes[0] if start.notes else "visit", start, score))
+        return sorted(out, key=lambda c: -c.score)
+    per_uav = []
+    for u in range(s.n_uavs):
+        options = fixed_wing_options(s, u)
+        ranked = sorted(options, key=lambda opt: -_single_score(s, u, opt[1]))
+        loiters = [o for o in ranked if o[0].startswith("loiter")]
+        others = [o for o in ranked if not o[0].startswith("loiter")]
+        half = PER_UAV // 2  # both kinds: a pursuit scores higher before SCA, a loiter often ends higher after
+        per_uav.append(loiters[:half] + others[: PER_UAV - min(half, len(loiters))])
+    combos = list(itertools.product(*(range(len(o)) for o in per_uav)))
+    if len(combos) > MAX_COMBINATIONS:
+        rng = np.random.default_rng(0)
+        keep = set(rng.choice(len(combos), MAX_COMBINATIONS - 1, replace=False).tolist()) | {0}
+        combos = [combos[i] for i in sorted(keep)]
+    for combo in combos:
+        raw = np.array([per_uav[u][i][1] for u, i in enumerate(combo)])
+        what = ", ".join(f"{s.uav_names[u]} {per_uav[u][i][0]}" for u, i in enumerate(combo))
+        for flipped in (False, True):  # the crossing order: which UAV the tents move first
+            order = list(range(s.n_uavs))[::-1] if flipped else list(range(s.n_uavs))
+            try:
+                q_perm, notes = separate_paths(s, raw[order])
+            except JobError:
+                continue
+            q = np.empty_like(q_perm)
+            q[order] = q_perm
+            if constraint_violations(s, q):
+                continue
+            schedule, assoc = initial_schedule(s, q)
+            update = schedule_and_power(link_quality(s, q), schedule, p_mean, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
+            label = what + (" (crossing order reversed)" if flipped else "")
+            start = InitialPoint(q, update.schedule, update.power_w, [f"search start: {label}", *notes])
+            if not any(np.array_equal(q, c.start.trajectories) for c in out):
+                out.append(Candidate(label, start, update.throughput))
+            if s.n_uavs < 2 or not notes:
+                break  # no tent was needed: the order does not matter
+    return sorted(out, key=lambda c: -c.score)
+
+
+def _interleaved(found: list[Candidate]) -> list[Candidate]:
+    """The candidates in score order, alternating those where every UAV loiters and the others (diversity)."""
+    loiter = [c for c in found if all("loiter" in part for part in c.label.split(", "))]
+    other = [c for c in found if c not in loiter]
+    out: list[Candidate] = []
+    for pair in itertools.zip_longest(loiter, other):
+        out.extend(c for c in pair if c is not None)
+    return out
+
+
+def _refine(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str) -> dict[str, Any]:
+    """BCD/SCA from one start to convergence (runs in a worker process or on a Dask worker)."""
+    from mavplan.optimize.bcd import _Descent
+    from mavplan.optimize.trajectory import TrajectoryProblem
+    from mavplan.scenario import parse_scenario
+
+    s = parse_scenario(document)
+    t0 = time.perf_counter()
+    run = _Descent(s, "joint", "search", InitialPoint(q, schedule, power, []), TrajectoryProblem(s), t0)
+    limit = s.solver.max_iterations
+    while not run.done:
+        run.advance(limit)
+    solves = run.problem.stats.solves if run.problem is not None else 0
+    return {"label": label, "value": run.value, "q": run.q, "schedule": run.schedule, "power": run.power,
+            "iterations": run.iteration, "seconds": time.perf_counter() - t0, "solves": solves}
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def _run_refinements(s: Scenario, chosen: list[Candidate], scheduler: str | None) -> list[dict[str, Any]]:
+    """Refine ``chosen`` in parallel: a local process pool (one per core), or the Dask cluster at ``scheduler``."""
+    args = [(s.document, c.start.trajectories, c.start.schedule, c.start.power_w, c.label) for c in chosen]
+    if not args:
+        return []
+    if scheduler is not None:
+        from dask.distributed import Client
+
+        from mavplan.sweep import check_scheduler_address
+
+        check_scheduler_address(scheduler)
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise JobError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        try:
+            futures = [client.submit(_refine, *a, pure=False) for a in args]
+            return list(client.gather(futures))
+        finally:
+            client.close()
+    workers = max(1, min(_cores(), len(args)))
+    if workers == 1:
+        return [_refine(*a) for a in args]
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        return list(pool.map(_refine, *zip(*args, strict=True)))
+
+
+def search(
+    s: Scenario,
+    *,
+    scheduler: str | None = None,
+    on_iteration: Callable[[IterationRecord], None] | None = None,
+    console: Any = None,
+    refine: int = REFINE,
+) -> Solution:
+    """The thorough plan: the quick plan, then the candidates' best few refined; the best on the true objective."""
+    from mavplan import bound as B
+    from mavplan.optimize.bcd import run_scheme
+    from mavplan.optimize.feasibility import true_throughput
+
+    t0 = time.perf_counter()
+    quick = run_scheme(s, "joint", on_iteration=on_iteration)
+    incumbent = quick.throughput_bits_per_hz
+    t_quick = time.perf_counter() - t0
+    found = candidates(s)
+    t_scored = time.perf_counter() - t0
+    # prune by the bound restricted to each candidate's association (the links its start schedules)
+    quality = None
+    if s.n_uavs * s.n_slots * s.n_gts <= 4 * B.AUTO_MAX_LINKS:
+        quality, _ = B.best_quality(s)
+    chosen: list[Candidate] = []
+    pruned = 0
+    for cand in _interleaved(found):
+        if len(chosen) >= refine:
+            break
+        if quality is not None:
+            allowed = np.zeros((s.n_uavs, s.n_gts), dtype=bool)
+            n_idx, u_idx = np.nonzero(cand.start.schedule >= 0)
+            allowed[u_idx, cand.start.schedule[n_idx, u_idx]] = True
+            cand.restricted_bound, _ = B.dual_bound(np.where(allowed[None], quality, 0.0), s)
+            if cand.restricted_bound <= incumbent:
+                pruned += 1
+                continue
+        chosen.append(cand)
+    if console is not None:
+        console.print(f"  search: {len(found)} candidate starts scored in {t_scored - t_quick:.2f} s, {pruned} pruned by the bound, "
+                      f"refining {len(chosen)} ({'Dask ' + scheduler if scheduler else f'{min(_cores(), max(len(chosen), 1))} processes'})")
+    results = _run_refinements(s, chosen, scheduler)
+    best = max(results, key=lambda r: r["value"], default=None)
+    notes = list(quick.notes)
+    tried = "; ".join(f"{r['label']}: {r['value']:.6g}" for r in results)
+    notes.append(f"thorough search: quick plan {incumbent:.6g} bit/Hz in {t_quick:.1f} s; {len(found)} candidate starts "
+                 f"(associations, orders, loiter placements, crossing orders) scored, {pruned} pruned by the bound "
+                 f"restricted to their association, {len(results)} refined (bit/Hz): {tried or 'none'}")
+    solver = dict(quick.solver)
+    solver["wall_seconds"] = time.perf_counter() - t0
+    solver["solves"] = int(solver.get("solves", 0)) + sum(int(r["solves"]) for r in results)
+    if best is None or best["value"] <= incumbent:
+        quick.notes = notes + ["thorough search: the quick plan is kept (no refined candidate beat it)"]
+        quick.solver = solver
+        return quick
+    value = true_throughput(s, best["q"], best["schedule"], best["power"])
+    notes.append(f"thorough search: kept the refined start '{best['label']}' ({value:.6g} bit/Hz, "
+                 f"+{100 * (value / incumbent - 1):.2f} % over the quick plan)")
+    history = list(quick.history) + [IterationRecord(len(quick.history), value, solver["wall_seconds"], None, 0, "search")]
+    return Solution(
+        scenario_name=s.name, scheme="joint", slot_s=s.slot_s, uav_names=list(s.uav_names),
+        trajectories=np.asarray(best["q"], dtype=float), gt_names=list(s.gt_names),
+        schedule=np.asarray(best["schedule"], dtype=int), power_w=np.asarray(best["power"], dtype=float),
+        throughput_bits_per_hz=value, history=history, solver=solver, scenario_document=s.document,
+        notes=notes, converged=quick.converged,
+    )

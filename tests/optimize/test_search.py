@@ -1,0 +1,101 @@
+"""The thorough search (mavplan.optimize.search): candidates feasible and scored, never worse than the quick plan."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from mavplan.errors import InputError
+from mavplan.optimize import search as S
+from mavplan.optimize.feasibility import constraint_violations, true_throughput
+from mavplan.scenario import parse_scenario
+
+FIXED_WING = {
+    "version": 1, "name": "search_fw",
+    "time": {"horizon": 60.0, "slot": 2.0},
+    "limits": {"v_max": 26.0, "v_min": 14.0, "h_min": 80.0, "h_max": 150.0, "d_min": 60.0,
+               "turn_max_deg": 45.0, "climb_max_deg": 8.0},
+    "radio": {"p_mean": 0.2, "p_peak": 0.5, "noise_dbm_per_hz": -169.0, "beta0_db": -30.0},
+    "uavs": [{"name": "uav1", "start": [-500.0, 200.0, 120.0], "end": [500.0, 200.0, 120.0]},
+             {"name": "uav2", "start": [-500.0, -200.0, 120.0], "end": [500.0, -200.0, 120.0]}],
+    "ground_terminals": [{"name": "gt1", "position": [-200.0, 400.0, 0.0]},
+                         {"name": "gt2", "position": [300.0, -50.0, 0.0]},
+                         {"name": "gt3", "position": [100.0, -400.0, 0.0]}],
+    "jammers": [{"name": "j1", "position": [0.0, 0.0, 0.0], "radius": 50.0, "power": 0.4}],
+    "solver": {"tolerance": 1e-3, "max_iterations": 8, "sca_steps": 3},
+}
+
+
+@pytest.fixture(scope="module")
+def fixed_wing():
+    return parse_scenario(copy.deepcopy(FIXED_WING))
+
+
+def test_fixed_wing_candidates_are_feasible_and_scored(fixed_wing):
+    s = fixed_wing
+    found = S.candidates(s)
+    assert len(found) >= 4
+    scores = [c.score for c in found]
+    assert scores == sorted(scores, reverse=True)
+    for c in found:
+        assert not constraint_violations(s, c.start.trajectories), c.label
+        assert c.score == pytest.approx(true_throughput(s, c.start.trajectories, c.start.schedule, c.start.power_w))
+    labels = " ".join(c.label for c in found)
+    assert "loiter by" in labels and "over gt" in labels  # both kinds of choice are searched
+    # each UAV's options cover terminals beyond its straight line's association
+    options = S.fixed_wing_options(s, 0)
+    assert {lab for lab, _ in options} >= {"loiter by gt3 (line at 0.90 v_max)", "over gt1>gt2", "straight"}
+
+
+def test_interleaved_alternates_kinds():
+    start = None
+    a = S.Candidate("uav1 loiter by gt1, uav2 loiter by gt2", start, 3.0)  # type: ignore[arg-type]
+    b = S.Candidate("uav1 over gt1, uav2 loiter by gt2", start, 5.0)  # type: ignore[arg-type]
+    c = S.Candidate("uav1 over gt2, uav2 over gt1", start, 4.0)  # type: ignore[arg-type]
+    assert [x.score for x in S._interleaved([b, c, a])] == [3.0, 5.0, 4.0]
+
+
+def test_search_is_never_worse_than_the_quick_plan(fixed_wing):
+    from mavplan.optimize.bcd import run_scheme
+
+    s = fixed_wing
+    quick = run_scheme(s, "joint")
+    plan = S.search(s, refine=2)
+    assert plan.throughput_bits_per_hz >= quick.throughput_bits_per_hz * (1 - 1e-12)
+    assert plan.throughput_bits_per_hz == pytest.approx(true_throughput(s, plan.trajectories, plan.schedule, plan.power_w))
+    assert not constraint_violations(s, plan.trajectories)
+    assert any("thorough search" in n for n in plan.notes)
+
+
+def test_plan_effort_thorough_is_recorded(tmp_path):
+    import yaml
+
+    from mavplan.pipeline import run_plan
+
+    doc = copy.deepcopy(FIXED_WING)
+    doc["solver"]["max_iterations"] = 3
+    path = tmp_path / "fw.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    result = run_plan(path, out_dir=tmp_path / "out", effort="thorough", figures=False, missions=False, monte_carlo=0)
+    data = json.loads((tmp_path / "out" / "solution.json").read_text())
+    assert data["effort"] == "thorough"
+    assert data["bound"]["bits_per_hz"] >= data["throughput_bits_per_hz"]
+    assert data["bound"]["gap"] == pytest.approx(1 - data["throughput_bits_per_hz"] / data["bound"]["bits_per_hz"])
+    assert result.check.feasible
+
+
+def test_bad_scheduler_address_is_input_error(fixed_wing):
+    cand = S.candidates(fixed_wing)[:1]
+    with pytest.raises(InputError, match="--scheduler"):
+        S._run_refinements(fixed_wing, cand, "not an address")
+
+
+def test_refine_runs_bcd_from_a_start(fixed_wing):
+    s = fixed_wing
+    c = S.candidates(s)[0]
+    out = S._refine(s.document, c.start.trajectories, c.start.schedule, c.start.power_w, c.label)
+    assert out["value"] >= c.score * (1 - 1e-12)
+    assert np.asarray(out["q"]).shape == c.start.trajectories.shape
