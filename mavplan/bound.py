@@ -45,6 +45,7 @@ BOUND_METHODS = ("auto", "reachable", "path", "none")
 #: "auto" computes the reachable bound up to this many (UAV, slot, GT) links, the size at which it costs
 #: well under a tenth of the plan (missions/plane_sitl.yaml: 960 links); beyond, it is skipped unless asked for.
 AUTO_MAX_LINKS = 2000
+AUTO_TOLERANCE = 0.05  # the link-quality tolerance of "auto" (the explicit methods use 0.02)
 LN2 = float(np.log(2.0))
 _DEFAULT_TOLERANCE = 0.02  # relative, on the link quality: the bound over-states a by at most this (when it converges)
 _MAX_BOXES = 400_000  # open boxes at once in the branch and bound; beyond, it stops (still valid)
@@ -206,6 +207,20 @@ def _branch_and_bound(lo: np.ndarray, hi: np.ndarray, gts: np.ndarray, balls: li
     return upper, best, best_at
 
 
+def _seed_points(inside: np.ndarray, target: np.ndarray, gts: np.ndarray, ball1: tuple[np.ndarray, np.ndarray],
+                 ball2: tuple[np.ndarray, np.ndarray], s: Scenario, steps: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Good points of each set to start the branch and bound from: along the segment from a point of the set
+    (``inside``) towards the GT's best point (``target``), the best value found at a point of the set."""
+    best_at, best = inside.copy(), _quality_at(inside, gts, s)
+    for frac in np.linspace(1.0 / steps, 1.0, steps):
+        pts = inside + frac * (target - inside)
+        ok = (np.linalg.norm(pts - ball1[0], axis=-1) <= ball1[1]) & (np.linalg.norm(pts - ball2[0], axis=-1) <= ball2[1])
+        val = np.where(ok, _quality_at(pts, gts, s), -np.inf)
+        better = val > best
+        best_at[better], best[better] = pts[better], val[better]
+    return best_at, best
+
+
 def best_quality(s: Scenario, sets: ReachableSets | None = None, tolerance: float = _DEFAULT_TOLERANCE,
                  allowed: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Upper bound ``A[n, u, k]`` (1/W) of the link quality over each reachable set, and the gap left.
@@ -244,10 +259,11 @@ def best_quality(s: Scenario, sets: ReachableSets | None = None, tolerance: floa
     for first in range(0, rest_all.size, _CHUNK):  # chunks keep the open boxes under _MAX_BOXES
         rest = rest_all[first:first + _CHUNK]
         gts = s.gt_positions[kk[rest]]
-        seed = sets.straight[uu[rest], nn[rest]]  # a point of every set
+        seed, seed_value = _seed_points(sets.straight[uu[rest], nn[rest]], g_at[kk[rest]], gts,
+                                        (c1[rest], r1[rest]), (c2[rest], r2[rest]), s)
         up, found, _ = _branch_and_bound(box_lo[uu[rest], nn[rest]], box_hi[uu[rest], nn[rest]], gts,
                                          [(c1[rest], r1[rest]), (c2[rest], r2[rest])],
-                                         _quality_at(seed, gts, s), seed, s, tolerance)
+                                         seed_value, seed, s, tolerance)
         upper[rest] = np.minimum(up, g_up[kk[rest]])
         best[rest] = found
     result[nn, uu, kk] = upper
@@ -454,6 +470,8 @@ def throughput_bound(s: Scenario, method: str = "reachable", tolerance: float = 
     if method == "none" or (method == "auto" and s.n_uavs * s.n_slots * s.n_gts > AUTO_MAX_LINKS):
         return None
     t0 = time.perf_counter()
+    if method == "auto":
+        tolerance = max(tolerance, AUTO_TOLERANCE)  # beside every plan: cheaper, about 1 % looser (paper 74.7 vs 73.7)
     quality, gap = best_quality(s, tolerance=tolerance, allowed=allowed)
     value, prices = dual_bound(quality, s)
     name = "reachable"

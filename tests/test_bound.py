@@ -116,6 +116,16 @@ def test_any_price_is_a_bound(paper):
         assert B.dual_value(quality, prices, s)[0] > plan
 
 
+def test_path_bound_above_the_plans(paper):
+    """The speed-coupled bound is above the joint plan whatever the prices; "path" reports the smaller bound."""
+    from mavplan.optimize import optimize
+
+    s, found = paper
+    plan = optimize(s, "only-traj").throughput_bits_per_hz
+    for f in (0.0, 1.0, 3.0):
+        assert B.path_bound(s, np.array(found.prices) * f, max_cells=40_000) > plan
+
+
 def test_auto_skips_large_problems_and_none():
     s = load_scenario(MISSIONS / "swarm.yaml")
     assert s.n_uavs * s.n_slots * s.n_gts > B.AUTO_MAX_LINKS
@@ -211,6 +221,7 @@ def test_tiny_single_uav_exhaustive(name):
     optimum = _single_uav_optimum(s, paths)
     found = B.throughput_bound(s, "reachable", tolerance=0.005)
     assert optimum <= found.bits_per_hz
+    assert optimum <= B.path_bound(s, np.array(found.prices))  # the speed-coupled bound is valid too
     plan = optimize(s, "joint").throughput_bits_per_hz
     assert plan <= found.bits_per_hz
     assert plan >= 0.98 * optimum, f"{name}: plan {plan:.4f} vs grid optimum {optimum:.4f}"
