@@ -12,7 +12,10 @@ Tables:
    (``PAPER_METHOD``: a plain CVXPY port of the paper's algorithm, measured
    outside this repository and quoted, not re-run here) with the ratio;
    then ``mission10min``'s wall time over ``paper``'s, measured in this run
-   (target: at most 60x, the growth of U x N);
+   (target: at most 60x, the growth of U x N); beside each, the upper bound
+   of :mod:`mavplan.bound` (``--bound``, default ``reachable``), the gap
+   ``1 - plan/bound`` and the bound's seconds; ``--effort thorough`` runs the
+   search of :mod:`mavplan.optimize.search` instead of the quick optimizer;
 2. the paper's benchmark schemes on ``missions/paper.yaml`` against MODEL.md's
    reference figures;
 3. scaling: generated lanes (``scaling_scenario``) over N in {150, 300, 600,

@@ -51,6 +51,7 @@ _DEFAULT_TOLERANCE = 0.02  # relative, on the link quality: the bound over-state
 _MAX_BOXES = 400_000  # open boxes at once in the branch and bound; beyond, it stops (still valid)
 _MAX_ROUNDS = 60
 _CHUNK = 1000  # sets searched at once
+_MAX_SEARCHED = 5_000  # beyond this many sets without the GT's best point, they get the GT's overall bound
 
 
 @dataclass
@@ -230,7 +231,9 @@ def best_quality(s: Scenario, sets: ReachableSets | None = None, tolerance: floa
     its upper bound is within ``tolerance`` (relative) of the best value found at a point of the set.
     First, per GT, over the box holding every set: a set that holds that problem's best point gets
     its bound (it is within ``tolerance`` of the set's own maximum); the other sets are searched
-    one by one.  The returned gap is the largest relative excess left.
+    one by one (up to ``_MAX_SEARCHED`` of them; beyond, each keeps the GT's bound over the box of all
+    sets, valid and looser in the first and last slots only).  The returned gap is the largest
+    relative excess left (of the searched sets).
     """
     sets = sets or reachable_sets(s)
     n_uavs, n_slots, n_gts = s.n_uavs, s.n_slots, s.n_gts
@@ -256,6 +259,10 @@ def best_quality(s: Scenario, sets: ReachableSets | None = None, tolerance: floa
     upper = np.where(holds, g_up[kk], 0.0)
     best = np.where(holds, g_best[kk], 0.0)
     rest_all = np.nonzero(~holds)[0]
+    if rest_all.size > _MAX_SEARCHED:  # many sets (long missions): each keeps the GT's bound over the whole box
+        upper[rest_all] = g_up[kk[rest_all]]
+        best[rest_all] = g_up[kk[rest_all]] / (1.0 + tolerance)
+        rest_all = rest_all[:0]
     for first in range(0, rest_all.size, _CHUNK):  # chunks keep the open boxes under _MAX_BOXES
         rest = rest_all[first:first + _CHUNK]
         gts = s.gt_positions[kk[rest]]
