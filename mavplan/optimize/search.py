@@ -150,6 +150,17 @@ def candidates(s: Scenario) -> list[Candidate]:
     return sorted(out, key=lambda c: -c.score)
 
 
+def _not_raced(s: Scenario, found: list[Candidate]) -> list[Candidate]:
+    """The candidates whose paths are not those of a start the quick optimizer already raced (same basin, same plan)."""
+    from mavplan.optimize.bcd import _alternative_starts
+
+    try:
+        raced = [start.trajectories for _, start in _alternative_starts(s)]
+    except JobError:
+        raced = []
+    return [c for c in found if not any(np.allclose(c.start.trajectories, q) for q in raced)]
+
+
 def _interleaved(found: list[Candidate]) -> list[Candidate]:
     """The candidates in score order, alternating those where every UAV loiters and the others (diversity)."""
     loiter = [c for c in found if all("loiter" in part for part in c.label.split(", "))]
@@ -228,7 +239,7 @@ def search(
     quick = run_scheme(s, "joint", on_iteration=on_iteration)
     incumbent = quick.throughput_bits_per_hz
     t_quick = time.perf_counter() - t0
-    found = candidates(s)
+    found = _not_raced(s, candidates(s))
     t_scored = time.perf_counter() - t0
     # prune by the bound restricted to each candidate's association (the links its start schedules)
     quality = None
