@@ -250,3 +250,27 @@ def test_tiny_two_uavs_exhaustive():
     plan = optimize(s, "joint").throughput_bits_per_hz
     assert plan <= found.bits_per_hz
     assert plan >= 0.98 * best, f"plan {plan:.4f} vs grid optimum {best:.4f}"
+
+
+def test_check_prints_the_bound_and_json_carries_it(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from mavplan.cli import cli
+    from mavplan.optimize import optimize
+    from mavplan.solution import write_solution
+
+    s = load_scenario(MISSIONS / "paper.yaml")
+    plan = optimize(s, "no-opt")
+    write_solution(plan, tmp_path / "solution.json")
+    runner = CliRunner()
+    shown = runner.invoke(cli, ["check", str(tmp_path), "--monte-carlo", "0", "--bound", "reachable"])
+    assert shown.exit_code == 0, shown.output
+    assert "upper bound (reachable)" in shown.output and "% " in shown.output.replace("\n", " ")
+    as_json = runner.invoke(cli, ["check", str(tmp_path), "--monte-carlo", "0", "--json"])
+    block = json.loads(as_json.output)["bound"]
+    assert block["bits_per_hz"] > plan.throughput_bits_per_hz
+    assert block["gap"] == pytest.approx(1 - plan.throughput_bits_per_hz / block["bits_per_hz"])
+    none = runner.invoke(cli, ["check", str(tmp_path), "--monte-carlo", "0", "--json", "--bound", "none"])
+    assert json.loads(none.output)["bound"] is None
