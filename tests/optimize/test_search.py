@@ -99,3 +99,15 @@ def test_refine_runs_bcd_from_a_start(fixed_wing):
     out = S._refine(s.document, c.start.trajectories, c.start.schedule, c.start.power_w, c.label)
     assert out["value"] >= c.score * (1 - 1e-12)
     assert np.asarray(out["q"]).shape == c.start.trajectories.shape
+
+
+def test_refinements_run_on_a_dask_scheduler(fixed_wing):
+    from dask.distributed import LocalCluster
+
+    s = fixed_wing
+    cands = S.candidates(s)[:1]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        out = S._run_refinements(s, cands, cluster.scheduler_address)
+    local = S._refine(s.document, cands[0].start.trajectories, cands[0].start.schedule, cands[0].start.power_w, cands[0].label)
+    assert len(out) == 1 and out[0]["label"] == cands[0].label
+    assert out[0]["value"] == pytest.approx(local["value"], rel=1e-9)  # the same descent wherever it runs
