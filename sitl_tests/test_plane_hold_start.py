@@ -46,6 +46,10 @@ from sitl_tests.harness import (
 ROOT = Path(__file__).resolve().parents[1]
 START_CIRCLES = 3.0
 SPREAD_S = 1.0
+#: uav1's simulator home is put this far (m) beyond the plan's, away from its hold: on plane_sitl_wind.yaml both
+#: UAVs otherwise reach holds of equal period nearly in phase (a run of 2026-12-24: passes moved by 0.1 s), and
+#: the 10 s longer transit puts their passes out of phase, as in issue 16's flight (9.8 s apart)
+HOME_SHIFT_M = 200.0
 #: Wall seconds the whole test may take: boot, take-off, holds, the start and the lead-in at speed-up 5.
 WALL_LIMIT_S = 600.0
 
@@ -69,18 +73,22 @@ def planned(tmp_path_factory) -> Path:
     return out
 
 
-def _start_passes(fleet, observers: dict[str, Observer]) -> dict[str, tuple[float, float]] | None:
-    """Each UAV's (wall, speed-up) at its pass of q0, None until all have passed."""
+def _start_passes(fleet, observers: dict[str, Observer], since_wall: float) -> dict[str, tuple[float, float]] | None:
+    """Each UAV's (wall, speed-up) at its pass of q0 after ``since_wall`` (the start's choice: the climb-out may
+    cross q0's line before), None until all have passed."""
     out = {}
     for u in fleet.uavs:
-        boot, pos = observers[u.name].track()
-        if len(boot) < 20:
+        o = observers[u.name]
+        n = min(len(o.boot_s), len(o.wall), len(o.enu))  # the observer keeps appending
+        boot, wall, pos = np.array(o.boot_s[:n]), np.array(o.wall[:n]), np.array(o.enu[:n])
+        after = wall >= since_wall
+        if after.sum() < 20:
             return None
         q = u.trajectory
-        b = crossing_time(boot, pos, q[0], q[1] - q[0])
+        b = crossing_time(boot[after], pos[after], q[0], q[1] - q[0])
         if b is None or boot[-1] < b + 5.0:
             return None
-        out[u.name] = local_wall_at(b, boot, np.array(observers[u.name].wall))
+        out[u.name] = local_wall_at(b, boot, wall)
     return out
 
 
@@ -88,8 +96,12 @@ def _start_passes(fleet, observers: dict[str, Observer]) -> dict[str, tuple[floa
 def test_two_identical_planes_holding_in_one_wind_start_within_three_circles(arduplane, planned, tmp_path):
     fleet = load_fleet_plan(planned)
     homes = []
-    for u in fleet.uavs:
-        lat, lon, h = enu_to_geodetic(*u.home_enu, fleet.origin)
+    for i, u in enumerate(fleet.uavs):
+        home = np.asarray(u.home_enu, dtype=float).copy()
+        if i == 0:  # HOME_SHIFT_M further from its hold: it reaches the hold later, out of the phase it had
+            away = home[:2] - np.asarray(u.mission.release.hold_centre_enu, dtype=float)[:2]
+            home[:2] += HOME_SHIFT_M * away / max(float(np.linalg.norm(away)), 1e-6)
+        lat, lon, h = enu_to_geodetic(*home, fleet.origin)
         homes.append((float(lat), float(lon), float(h)))
     sysids = [u.link.sysid or i + 1 for i, u in enumerate(fleet.uavs)]  # type: ignore[union-attr]
     instances = start_instances(*arduplane, tmp_path / "sitl", homes, speedup=5, sysids=sysids)
@@ -102,7 +114,7 @@ def test_two_identical_planes_holding_in_one_wind_start_within_three_circles(ard
         for u, inst in zip(fleet.uavs, instances):
             links += ["--link", f"{u.name}={inst.url}"]
         proc = subprocess.Popen([sys.executable, "-m", "mavplan", "fly", str(planned), *links, "--no-live", "--no-figures",
-                                 "-o", str(out), "--sim-wind", "5,0,1", "--start-circles", str(START_CIRCLES)],
+                                 "-o", str(out), "--sim-wind", "5,0,1", "--home-tolerance", str(HOME_SHIFT_M + 50.0), "--start-circles", str(START_CIRCLES)],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         read: queue.Queue[str | None] = queue.Queue()
 
@@ -119,6 +131,7 @@ def test_two_identical_planes_holding_in_one_wind_start_within_three_circles(ard
         deadline = time.monotonic() + WALL_LIMIT_S
         passes = None
         ended = False
+        chosen_wall: float | None = None
         while time.monotonic() < deadline and not ended:
             try:
                 while True:
@@ -127,9 +140,12 @@ def test_two_identical_planes_holding_in_one_wind_start_within_three_circles(ard
                         ended = True
                         break
                     lines.append(line.rstrip())
+                    if chosen_wall is None and line.startswith("start chosen"):
+                        chosen_wall = time.monotonic()
             except queue.Empty:
                 pass
-            passes = _start_passes(fleet, observers)
+            if chosen_wall is not None:
+                passes = _start_passes(fleet, observers, chosen_wall)
             if passes is not None:
                 break
         text = "\n".join(lines)
@@ -153,7 +169,8 @@ def test_two_identical_planes_holding_in_one_wind_start_within_three_circles(ard
     spread = (max(walls) - min(walls)) * rate
     circles = start["release_after_last_hold_circles"]
     print(f"\nstart: chosen {start['chosen_after_last_hold_s']:.1f} s after the last hold, longest circle "
-          f"{start['longest_circle_s']:.1f} s, hold passes moved {start['hold_shift_s']}, usage {start['usage']}; "
+          f"{start['longest_circle_s']:.1f} s, passes to move {start['needed_shift_s']} s, of which the holds "
+          f"{start['hold_shift_s']} s, usage {start['usage']}; "
           f"released after {circles} circles; start spread {spread:.2f} s (observers)")
     assert set(circles) == {u.name for u in fleet.uavs}, text[-3000:]
     assert max(circles.values()) <= START_CIRCLES, (circles, text[-3000:])

@@ -697,7 +697,10 @@ class Flight:
                            "chosen_after_last_hold_s": (now - max(self.holding_wall.values())) * self.vehicles[0].clock.rate,
                            "release_target_boot_s": choice.release_boot, "hold_shift_s": choice.hold_shift_s,
                            "circles": choice.circles, "lead_in_speed_m_s": choice.lead_in_speed,
-                           "longest_circle_s": max(h.profile.period_s for h in holds)}
+                           "longest_circle_s": max(h.profile.period_s for h in holds),
+                           # how far each release pass had to move from its natural one: the hold's part plus the lead-in's
+                           "needed_shift_s": {h.name: choice.hold_shift_s[h.name] + h.lead_in_m / choice.lead_in_speed[h.name]
+                                              - h.lead_in_m / h.v_nominal for h in holds}}
         self.start_set.set()
         speeds = ", ".join(f"{n} {s:.1f} m/s" for n, s in choice.lead_in_speed.items())
         shifts = ", ".join(f"{n} {choice.hold_shift_s[n]:+.1f} s in {choice.circles[n]:.1f} circles" for n in choice.circles)
