@@ -15,7 +15,13 @@ Phases (each vehicle's state in brackets; see docs/fly.md):
 5. the timed part with clock keeping (:mod:`mavplan.fly.clock`) [timed] up to
    T, then the mission's own end [done];
 6. throughout: the safety watch (:mod:`mavplan.fly.safety`); on an alarm or
-   Ctrl-C every vehicle is sent LOITER (or RTL) [aborted: MODE].
+   Ctrl-C every vehicle is sent LOITER (or RTL) [aborted: MODE];
+7. every wait of 1.-5. (heartbeat, boot, launch turn, arming, take-off, hold,
+   start, release, end) is bounded and said on a
+   :class:`~mavplan.fly.waits.WaitBoard`; a time-out is an alarm of 6.
+
+Heights are judged in the mission's own frame (:mod:`mavplan.fly.vehicle`):
+above each vehicle's home for the builder's relative-altitude missions.
 
 Outputs in the output directory: ``<uav>.tlog`` per vehicle, ``flight.json``
 and the figures (:mod:`mavplan.fly.figures`).
