@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import re
 import threading
 import time
 from dataclasses import dataclass, field
@@ -46,6 +47,7 @@ from mavplan.fly.safety import (
     ACTIONS,
     CLIMBING,
     Alarm,
+    Motion,
     SeparationWarning,
     SeparationWatch,
     estimate_motion,
@@ -496,22 +498,13 @@ class Flight:
                 self.trigger(a)
                 return
         now = time.monotonic()
-        motion = {}
-        for v in self.vehicles:
-            recent = v.samples[-60:]
-            if not recent:
-                continue
-            s = recent[-1]
-            m = estimate_motion([r.boot_s for r in recent], [r.enu for r in recent], [r.vel_enu for r in recent],
-                                self.watch.window_s)
-            age = (now - s.wall) * v.clock.rate
-            motion[v.name] = (v, m, age, s.enu + s.vel_enu * age)
-        names = list(motion)
+        have = [v for v in self.vehicles if v.samples]
         self.nearest = {}
-        for i, na in enumerate(names):
-            for nb in names[i + 1 :]:
-                va, ma, age_a, pa = motion[na]
-                vb, mb, age_b, pb = motion[nb]
+        for i, va in enumerate(have):
+            for vb in have[i + 1 :]:
+                na, nb = va.name, vb.name
+                ma, age_a, pa = self._motion_now(va, now)
+                mb, age_b, pb = self._motion_now(vb, now)
                 d = float(np.linalg.norm(pa - pb))
                 self.nearest[na] = min(self.nearest.get(na, math.inf), d)
                 self.nearest[nb] = min(self.nearest.get(nb, math.inf), d)
@@ -531,6 +524,21 @@ class Flight:
                         target = self._vehicle(result.target)
                         if target.state in CLIMBING:
                             threading.Thread(target=self._loiter_here, args=(target,), daemon=True).start()
+
+    def _motion_now(self, v: Vehicle, now: float) -> tuple[Motion, float, np.ndarray]:
+        """(CTRV Motion from ``v``'s last reports, their age (vehicle s) at wall time ``now``, the position now).
+
+        One wall-clock instant for every vehicle (docs/fly.md, Safety): the ground station's picture.
+        """
+        recent = v.samples[-60:]
+        s = recent[-1]
+        rel = v.plan.mission.release
+        level = (float(rel.hold_centre_enu[2]) if v.state in CLIMBING or v.state in ("holding", "waiting release")
+                 else float(rel.start_enu[2]) if v.state == "lead-in" else None)
+        m = estimate_motion([r.boot_s for r in recent], [r.enu for r in recent], [r.vel_enu for r in recent],
+                            self.watch.window_s, level_z=level)
+        age = max(0.0, (now - s.wall) * v.clock.rate)
+        return m, age, s.enu + s.vel_enu * age
 
     def _loiter_here(self, v: Vehicle) -> None:
         """LOITER_HERE: ``v`` circles where it is until its warning has cleared, then AUTO on to its hold."""
@@ -587,9 +595,10 @@ class Flight:
                 self.say(f"{v.name}: launch gate open")
             else:
                 said, at = self._gate_said.get(v.name, ("", -math.inf))
-                if why != said and now - at >= 1.0 or now - at >= LAUNCH_SAY_EVERY_S:
+                kind = re.sub(r"[-+]?\d+", "#", why)  # what it waits for, without the figures that change
+                if kind != said or now - at >= LAUNCH_SAY_EVERY_S:
                     self.say(f"{v.name}: launch waits for {why}")
-                    self._gate_said[v.name] = (why, now)
+                    self._gate_said[v.name] = (kind, now)
             return
 
     def _airborne(self) -> list[Airborne]:

@@ -59,7 +59,10 @@ class Motion:
     """A vehicle's motion for prediction (ENU m, m/s, rad, rad/s), at its last report.
 
     ``course_rad`` is the math angle of the horizontal velocity (from east,
-    counter-clockwise); ``turn_rate`` its time derivative (> 0 turning left).
+    counter-clockwise); ``turn_rate`` its time derivative (> 0 turning left);
+    ``level_z``: the altitude (ENU z) its mission levels off at (its hold's,
+    its start point's), where a climb or descent toward it is predicted to
+    stop; None: the climb rate is kept.
     """
 
     position: np.ndarray
@@ -67,15 +70,17 @@ class Motion:
     course_rad: float
     turn_rate: float
     climb_m_s: float
+    level_z: float | None = None
 
 
-def estimate_motion(boot_s, enu, vel_enu, window_s: float = 3.0) -> Motion:
+def estimate_motion(boot_s, enu, vel_enu, window_s: float = 3.0, level_z: float | None = None) -> Motion:
     """CTRV :class:`Motion` from a vehicle's recent reports (``boot_s`` (K,), ``enu`` and ``vel_enu`` (K, 3)).
 
     The turn rate is the least-squares slope of the unwrapped course over
     the last ``window_s`` vehicle seconds (0 with fewer than 3 reports, a
     span under 0.5 s or a ground speed under :data:`MIN_TURN_SPEED`), clipped
-    to :data:`MAX_TURN_RATE`; the speed and climb rate are the last report's.
+    to :data:`MAX_TURN_RATE`; the speed and climb rate are the last report's;
+    ``level_z`` as :class:`Motion`.
     """
     t = np.asarray(boot_s, dtype=float).reshape(-1)
     p = np.asarray(enu, dtype=float).reshape(-1, 3)
@@ -94,7 +99,7 @@ def estimate_motion(boot_s, enu, vel_enu, window_s: float = 3.0) -> Motion:
             den = float(np.dot(tt, tt))
             if den > 1e-9:
                 omega = float(np.clip(np.dot(tt, ang - ang.mean()) / den, -MAX_TURN_RATE, MAX_TURN_RATE))
-    return Motion(p[-1].copy(), speed, course, omega, float(last[2]))
+    return Motion(p[-1].copy(), speed, course, omega, float(last[2]), level_z)
 
 
 def predict_ctrv(m: Motion, times_s) -> np.ndarray:
@@ -108,7 +113,12 @@ def predict_ctrv(m: Motion, times_s) -> np.ndarray:
         r = m.speed_m_s / w
         dx = r * (np.sin(m.course_rad + w * t) - math.sin(m.course_rad))
         dy = -r * (np.cos(m.course_rad + w * t) - math.cos(m.course_rad))
-    return m.position + np.column_stack([dx, dy, m.climb_m_s * t])
+    dz = m.climb_m_s * t
+    if m.level_z is not None:
+        to_level = m.level_z - float(m.position[2])
+        if to_level * m.climb_m_s > 0:  # climbing (descending) toward the level: it stops there
+            dz = np.clip(dz, min(0.0, to_level), max(0.0, to_level))
+    return m.position + np.column_stack([dx, dy, dz])
 
 
 def predicted_approach(ma: Motion, age_a_s: float, mb: Motion, age_b_s: float, horizon_s: float,

@@ -170,3 +170,4 @@ def test_the_avoidance_step_follows_the_states(states, expected):
 def test_a_hard_minimum_outside_0_to_d_min_is_refused(abort_m):
     with pytest.raises(ValueError, match="abort separation"):
         SeparationWatch(d_min=40.0, abort_m=abort_m)
+
