@@ -171,3 +171,91 @@ def test_a_hard_minimum_outside_0_to_d_min_is_refused(abort_m):
     with pytest.raises(ValueError, match="abort separation"):
         SeparationWatch(d_min=40.0, abort_m=abort_m)
 
+
+
+# --------------------------------------------------------------------------- the flight's watch, on stub vehicles
+
+
+class _StubVehicle:
+    """What Flight._safety reads of a Vehicle: its reports (Sample), state, clock rate, plan and link."""
+
+    def __init__(self, name, plan, path, t_now, state):
+        import time
+
+        from mavplan.fly.vehicle import Sample
+
+        self.name, self.plan, self.state = name, plan, state
+        self.clock = type("Clock", (), {"rate": 1.0})()
+        wall_now = time.monotonic()
+        ts = np.arange(t_now - 3.0, t_now + 1e-9, 0.1)
+        self.samples = []
+        for t in ts:
+            p, v = path(t)
+            self.samples.append(Sample(float(t), wall_now - (t_now - t), p, v, 20.0, 5, None))
+        self.logged: list[str] = []
+
+    def silent_for_s(self):
+        return 0.0
+
+    def log(self, kind, text):
+        self.logged.append(text)
+
+
+def _flight_with(fleet, tmp_path, paths, states, t_now, **options):
+    from mavplan.fly.flight import Flight, FlyOptions
+
+    flight = Flight(fleet, FlyOptions(out_dir=tmp_path, **options))
+    flight.vehicles = [_StubVehicle(u.name, u, path, t_now, st) for u, path, st in zip(fleet.uavs, paths, states)]
+    return flight
+
+
+def test_the_flights_watch_flies_on_with_two_turning_uavs_a_straight_line_would_abort(fleet, tmp_path):
+    d_min = fleet.d_min  # plane_sitl: 60 m; rings 63 m apart scaled to it: 1.6 d_min
+    a = _circle((0.0, 0.0), 100.0, 20.0, clockwise=True, theta0=math.radians(80))
+    b = _circle((200.0 + 1.6 * d_min, 0.0), 100.0, 20.0, clockwise=False, theta0=math.radians(100))
+    for t_now in np.arange(3.0, 40.0, 0.5):
+        flight = _flight_with(fleet, tmp_path, (a, b), ("holding", "holding"), float(t_now))
+        flight._safety()
+        assert not flight.abort.is_set(), (t_now, flight.alarm)
+        assert flight.watch.active == {}
+
+
+def test_the_flights_watch_aborts_a_head_on_below_the_hard_minimum_and_names_it(fleet, tmp_path):
+    a = _line([0.0, 0.0, 120.0], [20.0, 0.0, 0.0])
+    b = _line([2000.0, 5.0, 120.0], [-20.0, 0.0, 0.0])
+    said = []
+    for t_now in np.arange(3.0, 60.0, 0.2):
+        flight = _flight_with(fleet, tmp_path, (a, b), ("timed", "timed"), float(t_now), abort_separation_m=25.0)
+        flight.say = said.append  # type: ignore[method-assign]
+        flight._safety()
+        if flight.abort.is_set():
+            break
+    assert flight.abort.is_set()
+    gap = 2000.0 - 40.0 * t_now
+    assert 25.0 < gap < 160.0, gap  # aborted on the 3-s prediction, before the hard minimum is reached
+    assert "below the hard minimum 25 m (--abort-separation; d_min 60 m)" in flight.alarm.reason
+
+
+def test_a_climbing_uav_in_a_warning_is_told_to_loiter_and_resumes_auto_when_clear(fleet, tmp_path):
+    import threading
+
+    a = _line([0.0, 0.0, 120.0], [20.0, 0.0, 0.0])
+    b = _line([0.0, 45.0, 120.0], [20.0, 0.0, 0.0])  # 45 m abreast: below d_min 60, above the hard minimum 30
+    flight = _flight_with(fleet, tmp_path, (a, b), ("holding", "to hold"), 10.0)
+    modes: list[tuple[str, str]] = []
+    done = threading.Event()
+
+    def mode(v, m, attempts=5):
+        modes.append((v.name, m))
+        if m == "AUTO":
+            done.set()
+
+    flight._mode = mode  # type: ignore[method-assign]
+    flight._safety()
+    assert not flight.abort.is_set()
+    (w,) = flight.watch.active.values()
+    assert (w.step, w.target) == ("LOITER_HERE", "uav2")
+    assert any("SEPARATION WARNING" in t for t in flight.vehicles[1].logged)
+    flight.watch.active.clear()  # the warning clears
+    assert done.wait(5.0)
+    assert modes == [("uav2", "LOITER"), ("uav2", "AUTO")]
