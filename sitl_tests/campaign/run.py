@@ -405,6 +405,15 @@ def _state_boot(vehicle: dict, state: str) -> float | None:
     return None
 
 
+def _next_state_boot(vehicle: dict, after_boot: float, default: float) -> float:
+    """Boot time of the vehicle's first state change after ``after_boot`` (the end of its hold without a release)."""
+    for e in vehicle.get("events", []):
+        b = e.get("boot_s")
+        if e.get("kind") == "state" and b is not None and float(b) > after_boot:
+            return float(b)
+    return default
+
+
 def _release_boot(vehicle: dict) -> float | None:
     for e in vehicle.get("events", []):
         if str(e.get("text", "")).startswith("release") and e.get("boot_s") is not None:
@@ -421,7 +430,7 @@ def _hold_figures(track: Track, centre: np.ndarray | None, t_from: float, t_to: 
     rel = track.enu[sel, :2] - centre[:2]
     ang = np.unwrap(np.arctan2(rel[:, 1], rel[:, 0]))
     turned = abs(float(ang[-1] - ang[0]))
-    period = None if turned < math.pi else 2 * math.pi * float(track.boot[sel][-1] - track.boot[sel][0]) / turned
+    period = None if turned < 2 * math.pi else 2 * math.pi * float(track.boot[sel][-1] - track.boot[sel][0]) / turned
     return float(np.mean(np.linalg.norm(rel, axis=1))), period
 
 
@@ -453,7 +462,8 @@ def judge(fleet, out: Path, report: dict | None) -> dict:
         centre = None
         with contextlib.suppress(AttributeError):
             centre = np.asarray(u.mission.release.hold_centre_enu, dtype=float)
-        r, p = _hold_figures(t, centre, hb - 25.0, rb if rb is not None else float(t.boot[-1]))
+        end = rb if rb is not None else _next_state_boot(v, hb, float(t.boot[-1]))
+        r, p = _hold_figures(t, centre, hb - 25.0, min(end, hb + 60.0))  # the circles flown while settled
         if r is not None:
             radii.append(r)
         if p is not None:
@@ -508,12 +518,13 @@ def judge(fleet, out: Path, report: dict | None) -> dict:
 
 
 def state_before_abort(vehicle: dict) -> str | None:
-    """A vehicle's last state before it was made safe ("aborted: MODE"), from its state events; else its state."""
+    """A vehicle's last state before it was made safe ("aborted: MODE", "abort failed: MODE"), from its state
+    events; else its state."""
     for e in reversed(vehicle.get("events", [])):
         text = str(e.get("text", ""))
         if e.get("kind") == "state" and " -> " in text:
             before, after = text.split(" -> ", 1)
-            return before if after.startswith("aborted") else after
+            return before if after.startswith("abort") else after
     return vehicle.get("state")
 
 
