@@ -120,6 +120,23 @@ def summary(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def markdown(rows: list[dict]) -> str:
+    """The rows as a Markdown table (for bench/CAMPAIGN.md and the README)."""
+    head = ("| flight | UAVs | layout | wind m/s @ deg, turb | home offsets m | outcome | start circles | "
+            "x-track p95 m | clock p95 m | arrival s | spread s | sep m timed / flight (d_min) | throughput |")
+    lines = [head, "|" + " --- |" * (head.count("|") - 1)]
+    for r in rows:
+        start = _f(r["start_circles"], ".1f") + ("+" if not r["started"] and r["start_circles"] is not None else "")
+        tp = "-" if r["throughput_ratio"] is None else f"{100 * (r['throughput_ratio'] - 1):+.1f} %"
+        lines.append(
+            f"| {r['label']} | {r['uavs']} | {r['pattern']}, {r['homes']}, pass {r['closest_m']:.0f} | "
+            f"{r['wind_m_s']:.1f} @ {r['wind_from_deg']:.0f}, {r['turbulence_m_s']:.1f} | {r['home_offset_m']} | "
+            f"{r['outcome']} | {start} | {_f(r['cross_track_p95_m'])} | {_f(r['clock_error_p95_m'])} | "
+            f"{_f(r['arrival_error_s'], '+.1f')} | {_f(r['start_spread_s'], '.2f')} | "
+            f"{_f(r['min_separation_m'], '.0f')} / {_f(r['min_separation_flight_m'], '.0f')} ({r['d_min_m']:.0f}) | {tp} |")
+    return "\n".join(lines)
+
+
 def write_csv(path: Path, rows: list[dict]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
@@ -144,6 +161,7 @@ def main() -> int:
     ap.add_argument("--fly-arg", action="append", default=[], help="an extra argument of mavplan fly (repeat)")
     ap.add_argument("--csv", type=Path, default=None, help="write the rows here (rewritten after every flight)")
     ap.add_argument("--work", type=Path, default=None, help="keep each flight's plan, logs and tlogs here")
+    ap.add_argument("--markdown", action="store_true", help="print the rows as a Markdown table at the end")
     ap.add_argument("--rejudge", action="store_true", help="fly nothing: judge again the flights kept in --work")
     args = ap.parse_args()
     if args.rejudge and args.work is None:
@@ -186,6 +204,8 @@ def main() -> int:
                 write_csv(args.csv, rows)
     print(f"\nsummary ({args.backend}, seed {args.seed}, {time.monotonic() - started:.0f} s wall):")
     print(summary(rows))
+    if args.markdown:
+        print("\n" + markdown(rows))
     if args.csv:
         print(f"rows: {args.csv}")
     return 0
