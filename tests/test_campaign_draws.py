@@ -154,7 +154,7 @@ def test_a_uav_airborne_long_without_holding_stops_the_flight_once_the_others_ho
     text = "uav1: AUTO, taking off\nuav2: AUTO, taking off\n"
     since: dict[str, float] = {}
     assert _hold_stalled(text, 2, since, 5.0) is None  # just taken off
-    since = {k: v - 81.0 for k, v in since.items()}  # 81 wall s = 405 s at speed-up 5
+    since = {k: v - 135.0 for k, v in since.items()}  # 135 wall s = 405 s at 60 % of speed-up 5
     assert _hold_stalled(text, 2, since, 5.0) == "uav1, uav2"
     text += "uav2: holding (radius 97 m, 24.7 s per circle, ground/air speed ratio 1.0)\n"
     assert _hold_stalled(text, 2, since, 5.0) == "uav1"

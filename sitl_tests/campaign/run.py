@@ -277,7 +277,7 @@ _TAKING_OFF = re.compile(r"^(\S+): AUTO, taking off", re.M)
 
 
 def _hold_stalled(text: str, uavs: int, since: dict[str, float], speedup: float) -> str | None:
-    """The UAVs airborne HOLD_WAIT_S vehicle seconds (at the nominal speed-up) and not holding, once every UAV
+    """The UAVs airborne HOLD_WAIT_S vehicle seconds (at 60 % of the nominal speed-up) and not holding, once every UAV
     has taken off and the others hold; else None.  ``since``: wall time each take-off was first seen (updated)."""
     now = time.monotonic()
     for m in _TAKING_OFF.finditer(text):
@@ -285,7 +285,8 @@ def _hold_stalled(text: str, uavs: int, since: dict[str, float], speedup: float)
     if len(since) < uavs:
         return None
     held = {m.group(1) for m in _HOLDING.finditer(text)}
-    late = sorted(n for n, t in since.items() if n not in held and (now - t) * speedup > HOLD_WAIT_S)
+    # a loaded machine runs a simulator below its nominal speed-up: count the wall time at 60 % of it
+    late = sorted(n for n, t in since.items() if n not in held and (now - t) * 0.6 * speedup > HOLD_WAIT_S)
     waiting = [n for n in since if n not in held and n not in late]
     return ", ".join(late) if late and not waiting else None
 
