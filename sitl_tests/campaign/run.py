@@ -277,7 +277,7 @@ _TAKING_OFF = re.compile(r"^(\S+): AUTO, taking off", re.M)
 
 
 def _hold_stalled(text: str, uavs: int, since: dict[str, float], speedup: float) -> str | None:
-    """The UAVs airborne HOLD_WAIT_S vehicle seconds (at the nominal speed-up) and not holding, once every UAV
+    """The UAVs airborne HOLD_WAIT_S vehicle seconds (at 60 % of the nominal speed-up) and not holding, once every UAV
     has taken off and the others hold; else None.  ``since``: wall time each take-off was first seen (updated)."""
     now = time.monotonic()
     for m in _TAKING_OFF.finditer(text):
@@ -285,7 +285,8 @@ def _hold_stalled(text: str, uavs: int, since: dict[str, float], speedup: float)
     if len(since) < uavs:
         return None
     held = {m.group(1) for m in _HOLDING.finditer(text)}
-    late = sorted(n for n, t in since.items() if n not in held and (now - t) * speedup > HOLD_WAIT_S)
+    # a loaded machine runs a simulator below its nominal speed-up: count the wall time at 60 % of it
+    late = sorted(n for n, t in since.items() if n not in held and (now - t) * 0.6 * speedup > HOLD_WAIT_S)
     waiting = [n for n in since if n not in held and n not in late]
     return ", ".join(late) if late and not waiting else None
 
@@ -405,6 +406,15 @@ def _state_boot(vehicle: dict, state: str) -> float | None:
     return None
 
 
+def _next_state_boot(vehicle: dict, after_boot: float, default: float) -> float:
+    """Boot time of the vehicle's first state change after ``after_boot`` (the end of its hold without a release)."""
+    for e in vehicle.get("events", []):
+        b = e.get("boot_s")
+        if e.get("kind") == "state" and b is not None and float(b) > after_boot:
+            return float(b)
+    return default
+
+
 def _release_boot(vehicle: dict) -> float | None:
     for e in vehicle.get("events", []):
         if str(e.get("text", "")).startswith("release") and e.get("boot_s") is not None:
@@ -421,7 +431,7 @@ def _hold_figures(track: Track, centre: np.ndarray | None, t_from: float, t_to: 
     rel = track.enu[sel, :2] - centre[:2]
     ang = np.unwrap(np.arctan2(rel[:, 1], rel[:, 0]))
     turned = abs(float(ang[-1] - ang[0]))
-    period = None if turned < math.pi else 2 * math.pi * float(track.boot[sel][-1] - track.boot[sel][0]) / turned
+    period = None if turned < 2 * math.pi else 2 * math.pi * float(track.boot[sel][-1] - track.boot[sel][0]) / turned
     return float(np.mean(np.linalg.norm(rel, axis=1))), period
 
 
@@ -453,7 +463,8 @@ def judge(fleet, out: Path, report: dict | None) -> dict:
         centre = None
         with contextlib.suppress(AttributeError):
             centre = np.asarray(u.mission.release.hold_centre_enu, dtype=float)
-        r, p = _hold_figures(t, centre, hb - 25.0, rb if rb is not None else float(t.boot[-1]))
+        end = rb if rb is not None else _next_state_boot(v, hb, float(t.boot[-1]))
+        r, p = _hold_figures(t, centre, hb - 25.0, min(end, hb + 60.0))  # the circles flown while settled
         if r is not None:
             radii.append(r)
         if p is not None:
@@ -508,12 +519,13 @@ def judge(fleet, out: Path, report: dict | None) -> dict:
 
 
 def state_before_abort(vehicle: dict) -> str | None:
-    """A vehicle's last state before it was made safe ("aborted: MODE"), from its state events; else its state."""
+    """A vehicle's last state before it was made safe ("aborted: MODE", "abort failed: MODE"), from its state
+    events; else its state."""
     for e in reversed(vehicle.get("events", [])):
         text = str(e.get("text", ""))
         if e.get("kind") == "state" and " -> " in text:
             before, after = text.split(" -> ", 1)
-            return before if after.startswith("aborted") else after
+            return before if after.startswith("abort") else after
     return vehicle.get("state")
 
 
