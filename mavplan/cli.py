@@ -323,7 +323,18 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--home-tolerance", "home_tolerance_m", type=click.FloatRange(min=0.0), default=50.0, show_default=True,
               help="Largest distance (m) of a vehicle's home from the plan's home.")
 @click.option("--link-timeout", "link_timeout_s", type=click.FloatRange(min=0.5), default=5.0, show_default=True,
-              help="Seconds a vehicle may stay silent before the flight is aborted.")
+              help="Seconds a vehicle may stay silent before it is out of contact (see --on-link-loss; before take-off the flight is aborted).")
+@click.option("--on-link-loss", "on_link_loss", type=click.Choice(["continue", "abort"]), default="continue", show_default=True,
+              help="A flying UAV silent for --link-timeout: it flies on and the outage is recorded (continue), or the fleet is aborted (abort).")
+@click.option("--reacquire-timeout", "reacquire_timeout_s", type=click.FloatRange(min=0.0), default=300.0, show_default=True,
+              help="When the fleet is made safe: wall seconds to wait for a UAV out of contact to answer again (said every 10 s).")
+@click.option("--link-loss-continue", is_flag=True,
+              help="Where a vehicle's own link-loss failsafe would end its mission (ArduPlane FS_GCS_ENABL with FS_LONG_ACTN "
+                   "RTL/glide, PX4 NAV_DLL_ACT without COM_DLL_EXCEPT bit 0): set the parameter that lets the mission go on "
+                   "for this flight only (FS_GCS_ENABL 0, COM_DLL_EXCEPT bit 0) and restore it after.")
+@click.option("--keep-link-failsafe", is_flag=True,
+              help="Fly with such a failsafe as it is (a link loss then ends that UAV's mission); without this or "
+                   "--link-loss-continue the preflight refuses it.")
 @click.option("--heartbeat-timeout", "heartbeat_timeout_s", type=click.FloatRange(min=0.5), default=60.0, show_default=True,
               help="Seconds to wait for each vehicle's first heartbeat.")
 @click.option("--sim-wind", "sim_wind", metavar="SPEED,FROM_DEG,TURB", default=None,
@@ -336,7 +347,7 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
-                heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
+                on_link_loss, reacquire_timeout_s, link_loss_continue, keep_link_failsafe, heartbeat_timeout_s, sim_wind, out_dir, l1_period_s, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
     Preflight, launch, synchronized start from the holds, clock keeping by
@@ -365,6 +376,9 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
             wind = (parts[0], parts[1] % 360.0, parts[2])
         except ValueError:
             raise InputError(Problem("--sim-wind", sim_wind, "SPEED,FROM_DEG,TURB with SPEED, TURB >= 0 (m/s)")) from None
+    if link_loss_continue and keep_link_failsafe:
+        raise InputError(Problem("--keep-link-failsafe", True, "either --link-loss-continue or --keep-link-failsafe, not both"))
+    link_failsafe = "suspend" if link_loss_continue else ("keep" if keep_link_failsafe else "refuse")
     key = parse_signing_key(signing_key) if signing_key is not None else None
     fleet = load_fleet_plan(path, links=link_map)
     out = out_dir if out_dir is not None else fleet.source.parent / "flight"
@@ -372,7 +386,8 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
     options = FlyOptions(out_dir=out, on_abort=on_abort, signing_key=key, clock_keeping=not no_clock_keeping,
                          home_tolerance_m=home_tolerance_m, link_timeout_s=link_timeout_s,
                          heartbeat_timeout_s=heartbeat_timeout_s, live=not no_live, figures=not no_figures, wind=wind,
-                         l1_period_s=l1_period_s)
+                         l1_period_s=l1_period_s, on_link_loss=on_link_loss, reacquire_timeout_s=reacquire_timeout_s,
+                         link_failsafe=link_failsafe)
     flight = Flight(fleet, options, console=_console())
     result = flight.fly()
     ev = result.summary.get("evaluation", {})
@@ -386,6 +401,10 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
                       f"{_num(ev.get('min_separation_m'))} m (d_min {ev.get('d_min_m'):g}), worst-case throughput "
                       f"{_num(ev.get('throughput_realized_bits_per_hz'), '.3f')} flown vs "
                       f"{_num(ev.get('throughput_planned_bits_per_hz'), '.3f')} planned bit/Hz", highlight=False)
+    for o in result.summary.get("outages", []):
+        _console().print(f"{o['uav']}: out of contact from vehicle time {_num(o['start_boot_s'])} to {_num(o['end_boot_s'])} s "
+                         f"(plan time {_num(o['start_plan_s'])} to {_num(o['end_plan_s'])} s, {_num(o['duration_s'])} s)",
+                         highlight=False)
     _console().print(f"outputs: {out}", highlight=False)
     for name, state in result.states.items():
         _console().print(f"  {name}: {state}", highlight=False)

@@ -82,8 +82,13 @@ class Instance:
 
 
 def start_instances(binary: Path, defaults: Path, root: Path, homes: list[tuple[float, float, float]],
-                    *, speedup: int = 5, sysids: list[int] | None = None, first: int = 0) -> list[Instance]:
-    """One ArduPlane process per home (lat, lon, alt AMSL), each in ``root/I<N>``."""
+                    *, speedup: int = 5, sysids: list[int] | None = None, first: int = 0,
+                    wipe: bool = True) -> list[Instance]:
+    """One ArduPlane process per home (lat, lon, alt AMSL), each in ``root/I<N>``.
+
+    ``wipe`` False: no ``--wipe``, so parameters set over MAVLink survive a reboot (SITL re-executes itself
+    with its arguments on a reboot, and ``--wipe`` would reset them to the defaults files again).
+    """
     sysids = sysids or list(range(1, len(homes) + 1))
     extra = root / "extra.parm"
     root.mkdir(parents=True, exist_ok=True)
@@ -95,7 +100,7 @@ def start_instances(binary: Path, defaults: Path, root: Path, homes: list[tuple[
             wd = root / f"I{n}"
             wd.mkdir(parents=True, exist_ok=True)
             cmd = [str(binary), "--model", "plane", "--defaults", f"{defaults},{extra}", "-I", str(n),
-                   "--sysid", str(sysid), "--speedup", str(speedup), "--wipe", "--home", f"{lat},{lon},{alt},353"]
+                   "--sysid", str(sysid), "--speedup", str(speedup), *(["--wipe"] if wipe else []), "--home", f"{lat},{lon},{alt},353"]
             log = open(wd / "sitl.log", "wb")  # noqa: SIM115 - owned by the process
             proc = subprocess.Popen(cmd, cwd=wd, stdout=log, stderr=subprocess.STDOUT)
             out.append(Instance(n, sysid, proc, wd))

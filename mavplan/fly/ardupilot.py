@@ -9,6 +9,7 @@ GUIDED, inside AIRSPEED_MIN..MAX or refused), ``AP_Arming`` (refusal texts
 from __future__ import annotations
 
 from mavplan.fly.firmware import Autopilot, Command, Limits, ParameterVerdict
+from mavplan.fly.link_loss import ARDUPILOT_PARAMETERS, LinkLossVerdict, ardupilot_link_loss
 from mavplan.link.connection import mavlink
 from mavplan.mission.items import Firmware
 
@@ -70,7 +71,11 @@ class ArduPilot(Autopilot):
 
     def parameter_names(self) -> list[str]:
         return ["AIRSPEED_MIN", "AIRSPEED_MAX", "AIRSPEED_CRUISE", "WP_RADIUS", "WP_LOITER_RAD",
-                "ROLL_LIMIT_DEG", "TECS_CLMB_MAX", "TECS_SINK_MAX", "ARSPD_USE", "NAVL1_PERIOD"]
+                "ROLL_LIMIT_DEG", "TECS_CLMB_MAX", "TECS_SINK_MAX", "ARSPD_USE", "NAVL1_PERIOD", *ARDUPILOT_PARAMETERS]
+
+    def judge_link_loss(self, values: dict[str, float]) -> LinkLossVerdict:
+        """FS_GCS_ENABL (any non-zero value triggers in AUTO), FS_LONG_ACTN, FS_LONG_TIMEOUT (mavplan.fly.link_loss)."""
+        return ardupilot_link_loss(values)
 
     def judge_parameters(self, values: dict[str, float], mission, vehicle_settings) -> ParameterVerdict:
         """Airspeed commands inside AIRSPEED_MIN..MAX, bank and climb the plan needs within ROLL_LIMIT / TECS.

@@ -13,6 +13,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
+from mavplan.fly.link_loss import LinkLossVerdict
 from mavplan.mission.items import Firmware
 
 
@@ -119,6 +120,17 @@ class Autopilot(ABC):
 
     def booting(self, status_text: str) -> bool:
         """True when a refusal text means "not ready yet" (retry), not "refused" (stop)."""
+        return False
+
+    # -- link loss (mavplan.fly.link_loss)
+
+    def judge_link_loss(self, values: dict[str, float]) -> LinkLossVerdict | None:
+        """What the vehicle does if the ground link drops in AUTO, from its (decoded) parameters; None: not known
+        for this firmware."""
+        return None
+
+    def int_parameter(self, name: str) -> bool:
+        """True for a parameter the firmware sends and takes as an INT32 bit pattern in PARAM_VALUE's float (PX4)."""
         return False
 
 

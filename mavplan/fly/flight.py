@@ -64,6 +64,8 @@ AIRBORNE = {"to hold", "holding", "waiting release", "lead-in", "timed", "done"}
 #: at the firmware's switch distance (PX4: NAV_ACC_RAD, 40 m) before the pass through q_N that its
 #: arrival is measured at.
 END_RECORD_S = 5.0
+#: Vehicle seconds after the end of its schedule a UAV may stay out of contact before the fleet is made safe.
+OUT_PAST_END_S = 60.0
 #: States in which the wind is judged against the plan's margin (at the plan's height, before and during the timed part).
 WIND_JUDGED = {"holding", "waiting release", "lead-in", "timed"}
 
@@ -89,6 +91,14 @@ class FlyOptions:
     max_wall_s: float = 3600.0
     #: --tune-guidance: NAVL1_PERIOD (s) set on every ArduPlane before take-off, restored after the flight
     l1_period_s: float | None = None
+    #: --on-link-loss: "continue" (a flying UAV out of contact flies on, each outage recorded) or "abort"
+    #: (a link silent for link_timeout_s aborts the fleet, the behaviour before issue 17)
+    on_link_loss: str = "continue"
+    #: --reacquire-timeout: wall seconds the fleet waits, when it is made safe, for a vehicle out of contact
+    reacquire_timeout_s: float = 300.0
+    #: the vehicles' own link-loss failsafe: "refuse" one that ends the mission, "suspend" it for the flight
+    #: (--link-loss-continue, restored after), "keep" it (--keep-link-failsafe)
+    link_failsafe: str = "refuse"
 
 
 @dataclass
@@ -130,7 +140,11 @@ class Flight:
         self.start_set = threading.Event()
         self.errors: dict[str, str] = {}
         self.tuned: dict[str, dict[str, float]] = {}  # vehicle -> {parameter: the user's value} to restore
+        self.set_for_flight: dict[str, dict[str, float]] = {}  # vehicle -> {parameter: the value set for the flight}
         self.events: list[dict] = []
+        #: each vehicle's outages: a link silent for link_timeout_s while it flies (see _watch_links)
+        self.outages: dict[str, list[dict]] = {}
+        self._outage_open: dict[str, dict] = {}
         self._threads: list[threading.Thread] = []
         self._order: list[Vehicle] = []
 
@@ -189,7 +203,8 @@ class Flight:
             try:
                 self.preflight[v.name] = run_preflight(v, self.clients[v.name], v.plan.mission, vs,
                                                        home_tolerance_m=self.opt.home_tolerance_m,
-                                                       boot_wait_s=self.opt.boot_wait_s, rebuild=rebuild)
+                                                       boot_wait_s=self.opt.boot_wait_s, rebuild=rebuild,
+                                                       link_failsafe=self.opt.link_failsafe)
             except Exception as exc:  # a vehicle's failure is reported, never a traceback
                 self.preflight[v.name] = PreflightResult(v.name, problems=[f"{type(exc).__name__}: {exc}"])
 
@@ -217,6 +232,9 @@ class Flight:
                 failed += [f"{v.name}: {p}" for p in res.problems]
         if failed:
             raise JobError("preflight failed, nothing armed: " + "; ".join(failed))
+        if self.opt.on_link_loss == "continue":
+            self.say("on a link loss a UAV flies on, out of contact: its separation from the others rests on every UAV "
+                     "keeping the plan's clock (the plan keeps d_min); --on-link-loss abort aborts the fleet instead")
 
     # ------------------------------------------------------------------ wind
 
@@ -328,10 +346,19 @@ class Flight:
                     raise CommandFailed(f"{v.name}: {name} could not be set (not a simulator?)")
         if self.opt.l1_period_s is not None:
             user_value = self.preflight[v.name].parameters[GUIDANCE_PARAMETER]
-            self.tuned[v.name] = {GUIDANCE_PARAMETER: user_value}
+            self.tuned.setdefault(v.name, {})[GUIDANCE_PARAMETER] = user_value
+            self.set_for_flight.setdefault(v.name, {})[GUIDANCE_PARAMETER] = self.opt.l1_period_s
             if not v.set_parameter(GUIDANCE_PARAMETER, self.opt.l1_period_s):
                 raise CommandFailed(f"{v.name}: {GUIDANCE_PARAMETER} could not be set to {self.opt.l1_period_s:g}")
             self.say(f"{v.name}: {GUIDANCE_PARAMETER} {user_value:g} -> {self.opt.l1_period_s:g} s for this flight (--tune-guidance)")
+        for name, value in self.preflight[v.name].for_flight.items():  # --link-loss-continue
+            user_value = self.preflight[v.name].parameters[name]
+            self.tuned.setdefault(v.name, {})[name] = user_value
+            self.set_for_flight.setdefault(v.name, {})[name] = value
+            if not v.set_parameter(name, value):
+                raise CommandFailed(f"{v.name}: {name} could not be set to {value:g} (--link-loss-continue)")
+            self.say(f"{v.name}: {name} {user_value:g} -> {value:g} for this flight: a link loss does not end its "
+                     "mission (--link-loss-continue)")
         self._arm(v)
         self._mode(v, "AUTO")
         v.set_state("takeoff")
@@ -384,8 +411,13 @@ class Flight:
         self._wait(lambda: v.now_boot_s() >= release_at - latency_boot, self.opt.max_wall_s, "release time", v)
         client = self.clients[v.name]
         n_before = len(v.samples)
-        client.set_current(rel.release_seq)
-        v.log("command", f"release: current item {rel.release_seq} via {client.set_current_via}")
+        try:
+            client.set_current(rel.release_seq)
+            v.log("command", f"release: current item {rel.release_seq} via {client.set_current_via}")
+        except MissionError as exc:
+            if not self._out_of_contact(v):
+                raise
+            self.say(f"{v.name}: release not confirmed ({exc}): out of contact; sent again once it is heard")
         v.set_state("lead-in")
         self._keep_clock(v, n_before)
 
@@ -405,11 +437,13 @@ class Flight:
         self.keepers[v.name] = keeper
         t0 = self.clock.t0_boot[v.name]
         last_timed = m.timed_seqs[-1]
-        self._wait(lambda: len(v.samples) > n_before, 10.0, "a position after the release", v)
+        self._wait(lambda: len(v.samples) > n_before, 10.0 if self.opt.on_link_loss == "abort" else self.opt.max_wall_s,
+                   "a position after the release", v)
         s0 = v.samples[-1]
         keeper.set_lead_in(s0.boot_s - t0, keeper.remaining_lead_in_m(s0.enu, past_a=False))
         n_seen = len(v.samples)
         handed_over = False
+        retry_release_at = time.monotonic() + 5.0
         T = v.plan.horizon_s
         while True:
             if self.abort.is_set():
@@ -419,6 +453,11 @@ class Flight:
                 continue
             s = v.samples[-1]
             n_seen = len(v.samples)
+            if (s.seq or 0) < rel.release_seq and time.monotonic() >= retry_release_at:
+                retry_release_at = time.monotonic() + 5.0  # the release was lost in an outage: again, said
+                with contextlib.suppress(MissionError):
+                    self.clients[v.name].set_current(rel.release_seq)
+                    self.say(f"{v.name}: released late, after its outage (item {rel.release_seq})")
             if self.start_choice is not None and time.monotonic() < self.start_choice.wall:
                 # until the start, follow the start's wall instant on this vehicle's clock as its fit
                 # improves (a simulator's speed drifts with the machine's load); fixed from t0 on
@@ -459,29 +498,121 @@ class Flight:
         self.say(f"ABORT: {alarm.reason}; every vehicle: {ACTIONS[self.opt.on_abort]}")
 
     def _make_safe(self) -> None:
+        """Every vehicle to the abort mode; those out of contact are waited for (bounded) and then made safe.
+
+        ``fly`` never returns while a vehicle it commands is out of reach and not in a safe state, unless
+        ``--reacquire-timeout`` passes: the mode is sent again every 2 s, the wait said every 10 s.
+        """
         mode = ACTIONS[self.opt.on_abort]
+        unreachable = []
         for v in self.vehicles:
             if not v.telemetry.armed and v.state in ("preflight ok", "arming", "connected"):
                 v.set_state("not launched (disarmed)")
                 continue
-            try:
-                self._mode(v, mode, attempts=2 if v.silent_for_s() > self.opt.link_timeout_s else 5)
-                v.set_state(f"aborted: {mode}")
-            except (CommandFailed, MissionError) as exc:
-                v.set_state(f"abort failed: {v.telemetry.mode}")
-                self.say(f"{v.name}: could not switch to {mode}: {exc}")
+            if v.silent_for_s() > min(1.5, self.opt.link_timeout_s) and v.telemetry.mode != mode:
+                unreachable.append(v)
+                continue
+            self._switch_safe(v, mode, attempts=5)
+        if unreachable:
+            self._reacquire(unreachable, mode)
+
+    def _switch_safe(self, v: Vehicle, mode: str, attempts: int) -> None:
+        try:
+            self._mode(v, mode, attempts=attempts)
+            v.set_state(f"aborted: {mode}")
+        except (CommandFailed, MissionError) as exc:
+            v.set_state(f"abort failed: {v.telemetry.mode}")
+            self.say(f"{v.name}: could not switch to {mode}: {exc}")
+
+    def _reacquire(self, vehicles: list[Vehicle], mode: str) -> None:
+        """Wait up to ``reacquire_timeout_s`` for each of ``vehicles`` to be heard again, then switch it to ``mode``."""
+        timeout = self.opt.reacquire_timeout_s
+        started = time.monotonic()
+        pending = list(vehicles)
+        next_say = started
+        next_send = started
+        while pending:
+            now = time.monotonic()
+            for v in list(pending):
+                if v.silent_for_s() < 1.0:
+                    pending.remove(v)
+                    self.say(f"{v.name}: heard again after {now - started:.0f} s of waiting: switching to {mode}")
+                    self._switch_safe(v, mode, attempts=3)
+            if not pending:
+                return
+            if now - started > timeout:
+                for v in pending:
+                    v.set_state(f"out of reach: last {v.telemetry.mode}")
+                    self.say(f"{v.name}: NOT MADE SAFE: out of contact for {v.silent_for_s():.0f} s, last mode "
+                             f"{v.telemetry.mode}, item {v.telemetry.seq}; --reacquire-timeout {timeout:g} s passed. "
+                             f"It flies on its own: reach it another way")
+                return
+            if now >= next_send:
+                next_send = now + 2.0
+                for v in pending:
+                    v.send_command(v.autopilot.set_mode(mode))  # blind: it takes as soon as the link is back
+            if now >= next_say:
+                next_say = now + 10.0
+                for v in pending:
+                    self.say(f"{v.name}: out of contact for {v.silent_for_s():.0f} s (last {v.telemetry.mode}, item "
+                             f"{v.telemetry.seq}): waiting to reach it and switch it to {mode}, "
+                             f"{timeout - (now - started):.0f} s left of --reacquire-timeout {timeout:g} s")
+            time.sleep(0.1)
+
+    def _out_of_contact(self, v: Vehicle) -> bool:
+        return v.name in self._outage_open or v.silent_for_s() > self.opt.link_timeout_s
+
+    def _watch_links(self) -> Alarm | None:
+        """The link watch: an alarm (``--on-link-loss abort``, or a vehicle not flying, or never heard), else
+        each flying vehicle's outages opened and closed, said and recorded."""
+        for v in self.vehicles:
+            silent = v.silent_for_s()
+            flying = v.telemetry.armed and v.state in AIRBORNE | {"takeoff"}
+            if self.opt.on_link_loss == "abort" or math.isinf(silent) or (not flying and v.name not in self._outage_open):
+                a = link_alarm(v.name, silent, self.opt.link_timeout_s)
+                if a:
+                    return a
+                continue
+            t = v.telemetry
+            out = self._outage_open.get(v.name)
+            if out is None and silent > self.opt.link_timeout_s:
+                out = {"state": v.state, "mode": t.mode, "seq": t.seq, "start_boot_s": t.boot_s,
+                       "start_plan_s": self.clock.plan_time(v, t.boot_s) if t.boot_s is not None else None,
+                       "start_wall": time.time() - silent, "end_boot_s": None, "end_plan_s": None, "end_wall": None,
+                       "duration_s": None, "_detected": time.monotonic()}
+                self._outage_open[v.name] = out
+                self.outages.setdefault(v.name, []).append(out)
+                v.log("link", f"out of contact since vehicle time {_s(t.boot_s)} s")
+                self.say(f"{v.name}: OUT OF CONTACT (silent {silent:.1f} s, {v.state}, {t.mode}): it flies on, on its "
+                         f"own; separation with it is not watched until it is heard (--on-link-loss continue)")
+            elif out is not None and t.last_position_wall is not None and t.last_position_wall > out["_detected"]:
+                out["end_boot_s"], out["end_wall"] = t.boot_s, time.time()
+                out["end_plan_s"] = self.clock.plan_time(v, t.boot_s) if t.boot_s is not None else None
+                if out["start_boot_s"] is not None and t.boot_s is not None:
+                    out["duration_s"] = t.boot_s - out["start_boot_s"]
+                del out["_detected"]
+                del self._outage_open[v.name]
+                v.log("link", f"heard again at vehicle time {_s(t.boot_s)} s")
+                self.say(f"{v.name}: link back after {_s(out['duration_s'])} s of vehicle time out of contact "
+                         f"(vehicle time {_s(out['start_boot_s'])}-{_s(out['end_boot_s'])} s, {v.state}, {t.mode}, "
+                         f"item {t.seq})")
+            elif out is not None and (tp := self.clock.plan_time(v)) is not None and tp > v.plan.horizon_s + OUT_PAST_END_S:
+                if not out.get("_past_end"):
+                    out["_past_end"] = True
+                    return Alarm(f"{v.name} is still out of contact {tp - v.plan.horizon_s:.0f} s (vehicle time) after the "
+                                 f"end of its schedule", (v.name,))
+        return None
 
     def _safety(self) -> None:
-        for v in self.vehicles:
-            a = link_alarm(v.name, v.silent_for_s(), self.opt.link_timeout_s)
-            if a:
-                self.trigger(a)
-                return
+        a = self._watch_links()
+        if a:
+            self.trigger(a)
+            return
         now = time.monotonic()
         pos = {}
         for v in self.vehicles:
             s = v.samples[-1] if v.samples else None
-            if s is None:
+            if s is None or v.name in self._outage_open:  # the separation of a UAV it cannot hear: the plan's clock
                 continue
             dt = (now - s.wall) * v.clock.rate
             pos[v.name] = (s.enu + s.vel_enu * dt, s.vel_enu, v.state in AIRBORNE)
@@ -692,9 +823,12 @@ class Flight:
                 "release_boot_s": self.release_boot.get(v.name),
                 "speedup": v.clock.rate,
                 "parameters": self.preflight[v.name].parameters if v.name in self.preflight else {},
-                "tuned_for_flight": {k: self.opt.l1_period_s for k in self.tuned.get(v.name, {})},
+                "tuned_for_flight": dict(self.set_for_flight.get(v.name, {})),
+                "link_loss": (None if v.name not in self.preflight or self.preflight[v.name].link_loss is None
+                              else self.preflight[v.name].link_loss.text),  # type: ignore[union-attr]
                 "wind": self.winds[v.name].to_json() if v.name in self.winds else None,
                 "error": self.errors.get(v.name),
+                "outages": [{k: x for k, x in o.items() if not k.startswith("_")} for o in self.outages.get(v.name, [])],
                 "track": {
                     "boot_s": [round(s.boot_s, 3) for s in samples],
                     "enu_m": [[round(float(x), 2) for x in s.enu] for s in samples],
@@ -711,6 +845,9 @@ class Flight:
             "ok": not self.abort.is_set(),
             "alarm": self.alarm.reason if self.alarm else None,
             "on_abort": self.opt.on_abort,
+            "on_link_loss": self.opt.on_link_loss,
+            "outages": [{"uav": n, **{k: x for k, x in o.items() if not k.startswith("_")}}
+                        for n, os_ in self.outages.items() for o in os_],
             "clock_keeping": self.opt.clock_keeping,
             "evaluation": evaluation,
             "vehicles": vehicles,
@@ -735,6 +872,10 @@ class Flight:
             link.close()
         for t in self.tlogs.values():
             t.close()
+
+
+def _s(x: float | None) -> str:
+    return "?" if x is None else f"{x:.1f}"
 
 
 class _Aborted(Exception):

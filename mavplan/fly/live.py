@@ -24,6 +24,11 @@ def fleet_table(flight) -> Table:
         nearest = flight.nearest.get(v.name)
         silent = v.silent_for_s()
         link = "ok" if silent < 1.5 else ("never" if math.isinf(silent) else f"silent {silent:.1f}s")
+        outages = getattr(flight, "outages", {}).get(v.name, [])
+        if v.name in getattr(flight, "_outage_open", {}):
+            link = f"OUT {silent:.0f}s"
+        if outages:
+            link += f" ({len(outages)} outage{'s' if len(outages) > 1 else ''})"
         tp = flight.clock.plan_time(v) if v.name in flight.clock.t0_boot else None
         T = v.plan.horizon_s
         progress = "-" if tp is None else f"{min(max(tp, -999.0), T):.0f}/{T:.0f} s"

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavplan.fly.firmware import Limits
+from mavplan.fly.link_loss import LinkLossVerdict, describe_fix
 from mavplan.fly.vehicle import Vehicle
 from mavplan.link.client import MissionClient, MissionError, Timing
 from mavplan.link.connection import mavlink
@@ -45,6 +46,10 @@ class PreflightResult:
     limits: Limits | None = None
     home_offset_m: float | None = None
     upload_attempts: int = 0
+    #: what the vehicle does if the link drops in AUTO (None: not known for this firmware)
+    link_loss: LinkLossVerdict | None = None
+    #: parameter -> value to set for this flight only (restored after): --link-loss-continue
+    for_flight: dict[str, float] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -65,7 +70,8 @@ def looks_booting(error: str, system_status: int | None, boot_s: float | None) -
 
 def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_settings, *, home_tolerance_m: float,
                   gps_wait_s: float = 60.0, boot_wait_s: float = 60.0, boot_retry_s: float = 3.0,
-                  rebuild: Callable[[dict[str, float]], BuiltMission] | None = None) -> PreflightResult:
+                  rebuild: Callable[[dict[str, float]], BuiltMission] | None = None,
+                  link_failsafe: str = "refuse") -> PreflightResult:
     """Run the checks of the module docstring on ``vehicle``; never raises for a vehicle's failure.
 
     ``rebuild(options)`` builds this UAV's mission again with mission-builder options: where the
@@ -116,6 +122,8 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
     if verdict.problems:
         res.problems += verdict.problems
         return res
+    if not judge_link_loss(res, ap.judge_link_loss(verdict.values), link_failsafe):
+        return res
 
     deadline = time.monotonic() + boot_wait_s
     while True:
@@ -137,6 +145,36 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
             continue
         res.problems.append(f"upload failed: {error}")
         return res
+
+
+#: What ``link_failsafe`` may be: refuse a failsafe that would end the mission, suspend it for the flight
+#: (--link-loss-continue), or keep it as it is (--keep-link-failsafe).
+LINK_FAILSAFE_CHOICES = ("refuse", "suspend", "keep")
+
+
+def judge_link_loss(res: PreflightResult, verdict: LinkLossVerdict | None, link_failsafe: str) -> bool:
+    """Say what the vehicle does if the link drops in AUTO; False (a problem added) when that ends its mission
+    mid-schedule and neither --link-loss-continue nor --keep-link-failsafe says what to do."""
+    if verdict is None:
+        return True
+    res.link_loss = verdict
+    res.notes.append(f"link loss in AUTO: {verdict.text}")
+    if verdict.continues:
+        return True
+    if link_failsafe == "keep":
+        res.notes.append(f"--keep-link-failsafe: a link loss ends its mission ({verdict.action}); the fleet's schedule "
+                         "is not kept by a UAV that leaves it")
+        return True
+    if link_failsafe == "suspend" and verdict.fix:
+        res.for_flight.update(verdict.fix)
+        res.notes.append(f"--link-loss-continue: {describe_fix(verdict.fix, res.parameters)} for this flight only, "
+                         "restored after it")
+        return True
+    fix = describe_fix(verdict.fix, res.parameters) if verdict.fix else "nothing known to set"
+    res.problems.append(f"{verdict.text}: a link loss (a jammer's first target) would end its mission in the middle of "
+                        f"the schedule. --link-loss-continue sets {fix} for this flight only and restores it after; "
+                        "--keep-link-failsafe flies with the failsafe as it is")
+    return False
 
 
 def mission_client(vehicle: Vehicle) -> MissionClient:

@@ -42,6 +42,8 @@ from __future__ import annotations
 import struct
 
 from mavplan.fly.firmware import Autopilot, Command, Limits, ParameterVerdict
+from mavplan.fly.link_loss import PX4_PARAMETERS as LINK_LOSS_PARAMETERS
+from mavplan.fly.link_loss import LinkLossVerdict, px4_link_loss
 from mavplan.link.connection import mavlink
 from mavplan.mission.items import Firmware
 from mavplan.mission.preflight import (
@@ -57,7 +59,7 @@ MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "O
 AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "AUTO", 5: "RTL", 6: "LAND", 8: "FOLLOW", 9: "PRECLAND"}
 _SET = {"AUTO": (4, 4), "LOITER": (4, 3), "RTL": (4, 5)}
 #: PX4 parameters that are INT32 (sent byte-wise in PARAM_VALUE.param_value).
-INT_PARAMETERS = frozenset({"MIS_TKO_LAND_REQ"})
+INT_PARAMETERS = frozenset({"MIS_TKO_LAND_REQ", "NAV_DLL_ACT", "COM_DL_LOSS_T", "COM_DLL_EXCEPT"})
 
 
 def split_custom_mode(custom_mode: int) -> tuple[int, int]:
@@ -125,7 +127,14 @@ class Px4(Autopilot):
         }
 
     def parameter_names(self) -> list[str]:
-        return list(PX4_PARAMETERS)
+        return [*PX4_PARAMETERS, *LINK_LOSS_PARAMETERS]
+
+    def judge_link_loss(self, values: dict[str, float]) -> LinkLossVerdict:
+        """NAV_DLL_ACT after COM_DL_LOSS_T, unless COM_DLL_EXCEPT bit 0 exempts mission mode (mavplan.fly.link_loss)."""
+        return px4_link_loss(values)
+
+    def int_parameter(self, name: str) -> bool:
+        return name in INT_PARAMETERS
 
     def judge_parameters(self, values: dict[str, float], mission, vehicle_settings) -> ParameterVerdict:
         """:func:`mavplan.mission.preflight.px4_mission_problems` on the decoded values; limits for clock keeping."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import queue
+import struct
 import threading
 import time
 from collections import deque
@@ -342,9 +343,12 @@ class Vehicle:
         return got
 
     def set_parameter(self, name: str, value: float, *, timeout_s: float = 2.0, retries: int = 3) -> bool:
-        """PARAM_SET and wait for the PARAM_VALUE echo."""
+        """PARAM_SET and wait for the PARAM_VALUE echo (a PX4 INT32 parameter sent and read bit for bit)."""
+        as_int = self.autopilot.int_parameter(name)
+        wire = struct.unpack("<f", struct.pack("<i", int(round(value))))[0] if as_int else float(value)
+        kind = mavlink.MAV_PARAM_TYPE_INT32 if as_int else mavlink.MAV_PARAM_TYPE_REAL32
         for _attempt in range(retries + 1):
-            self.link.send("param_set", self.sysid, self.compid, name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32)
+            self.link.send("param_set", self.sysid, self.compid, name.encode(), wire, kind)
             deadline = time.monotonic() + timeout_s
             while True:
                 remaining = deadline - time.monotonic()
@@ -355,7 +359,8 @@ class Vehicle:
                 except queue.Empty:
                     break
                 pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode().rstrip("\x00")
-                if pid == name and abs(msg.param_value - value) <= 1e-3 * max(1.0, abs(value)):
+                got = struct.unpack("<i", struct.pack("<f", msg.param_value))[0] if as_int else msg.param_value
+                if pid == name and abs(got - value) <= 1e-3 * max(1.0, abs(value)):
                     self.log("command", f"param {name} = {value:g}")
                     return True
         return False

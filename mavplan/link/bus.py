@@ -36,6 +36,7 @@ class Link:
         source_system: int = GCS_SYSTEM_ID,
         source_component: int = GCS_COMPONENT_ID,
         heartbeat_period: float = 1.0,
+        autoreconnect: bool = False,
     ):
         self.url = url
         self.signing_key = signing_key
@@ -46,6 +47,13 @@ class Link:
             source_system=source_system,
             source_component=source_component,
         )
+        self._open_args: dict[str, Any] = {"baud": baud, "signing_key": signing_key, "source_system": source_system,
+                           "source_component": source_component}
+        #: TCP: open the connection again when the peer closes it (ArduPilot SITL re-executes itself on a reboot)
+        self.autoreconnect = autoreconnect and url.strip().startswith("tcp:")
+        self.reconnects = 0
+        if self.autoreconnect:
+            self._watch_close(self.conn)
         self.source_system = source_system
         self.source_component = source_component
         self._lock = threading.Lock()
@@ -78,6 +86,33 @@ class Link:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    # -- reconnecting (TCP)
+
+    @staticmethod
+    def _watch_close(conn) -> None:
+        """Make pymavlink's TCP connection raise on EOF / reset instead of returning nothing forever."""
+        def closed() -> None:
+            raise _PeerClosed("the peer closed the TCP connection")
+
+        conn.handle_eof = closed
+        conn.handle_disconnect = closed
+
+    def _reconnect(self) -> None:
+        """Open the link again (every 0.5 s until it connects or the link is closed)."""
+        with contextlib.suppress(OSError):
+            self.conn.close()
+        while not self._stop.is_set():
+            try:
+                conn = open_connection(self.url, **self._open_args)
+            except OSError:
+                self._stop.wait(0.5)
+                continue
+            self._watch_close(conn)
+            with self._lock:
+                self.conn = conn
+            self.reconnects += 1
+            return
+
     # -- sending
 
     def send(self, name: str, *args, **kwargs) -> None:
@@ -85,7 +120,10 @@ class Link:
         if self._stop.is_set():
             return
         with self._lock:
-            getattr(self.conn.mav, f"{name}_send")(*args, **kwargs)
+            try:
+                getattr(self.conn.mav, f"{name}_send")(*args, **kwargs)
+            except _PeerClosed:
+                pass  # the reader reconnects
 
     def send_heartbeat(self) -> None:
         self.send(
@@ -119,7 +157,17 @@ class Link:
         return signing.reject_count if signing.secret_key is not None else 0
 
     def _read_loop(self) -> None:
-        conn = self.conn
+        while not self._stop.is_set():
+            try:
+                self._read(self.conn)
+                return
+            except (_PeerClosed, OSError, ValueError):
+                if self._stop.is_set() or not self.autoreconnect:
+                    return
+                self._reconnect()
+
+    def _read(self, conn) -> None:
+        """Read ``conn`` until the link is closed; raises when a reconnecting link's peer goes away."""
         # Receiving and sending share pymavlink state through signing (timestamps) and, on a udpin
         # link, its set of peer addresses (recv adds to it while write iterates over it): lock then.
         # The socket is non-blocking, so the lock is held only while a packet is parsed.
@@ -132,11 +180,15 @@ class Link:
             except (OSError, ValueError):
                 if self._stop.is_set():
                     return
+                if self.autoreconnect:
+                    raise
                 msg = None
             if msg is None:
                 try:
                     conn.select(0.05)
                 except (OSError, ValueError):  # pragma: no cover - socket closed under us
+                    if self.autoreconnect and not self._stop.is_set():
+                        raise
                     return
                 continue
             if msg.get_type() == "BAD_DATA":
@@ -160,3 +212,8 @@ class Link:
     def systems_heard(self) -> list[tuple[int, int, int]]:
         """(sysid, compid, MAV_AUTOPILOT) of every system that sent a heartbeat here."""
         return sorted((s, c, hb.autopilot) for (s, c), hb in list(self.heard.items()))
+
+
+class _PeerClosed(OSError):
+    """A TCP peer closed the connection (raised from pymavlink's EOF / reset handlers on a reconnecting link)."""
+

@@ -83,6 +83,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from mavplan.link.connection import mavlink  # first: forces MAVLink 2
+from mavplan.link.mock_vehicle.failsafe import link_loss_action
 from mavplan.link.mock_vehicle.flight import (
     Airframe,
     Demand,
@@ -277,7 +278,9 @@ class Autopilot:
             overrides.setdefault("SYSID_THISMAV", cfg.sysid)
         else:
             overrides.setdefault("MAV_SYS_ID", cfg.sysid)
-        self.params = Params(self.firmware, overrides)
+        from mavplan.link.mock_vehicle.params import SCRIPTING_PARAMETERS
+
+        self.params = Params(self.firmware, overrides, exclude=() if cfg.scripting else SCRIPTING_PARAMETERS)
         self._px4_wind = cfg.wind or Wind()
         lat, lon, alt = cfg.home
         self.frame = LocalFrame(lat, lon, alt)
@@ -304,6 +307,8 @@ class Autopilot:
         self.streams = {name: _Stream(interval) for name, interval in table.items()}
         self._min_interval = cfg.speedup / cfg.max_stream_hz_wall if cfg.max_stream_hz_wall > 0 else 0.0
         self._start_unix = time.time()
+        self._gcs_heard_sim: float | None = None  # sim s of the last ground-station heartbeat (failsafe.py)
+        self._gcs_failsafe = False
 
     # ------------------------------------------------------------------ derived values
 
@@ -505,9 +510,31 @@ class Autopilot:
             dt_total -= dt
             self._sim += dt
             self._fly(dt)
+            self._check_link_failsafe()
             if dt_total > 1e-9:  # catching up after a stall: each stream still reports at its own rate
                 self._send_streams(wall_now - dt_total / self.clock.speedup, send_mission_current)
         self._send_streams(wall_now, send_mission_current)
+
+    def gcs_seen(self, sysid: int, wall_now: float) -> None:
+        """Any message from the ground station (system 255, ArduPilot's SYSID_MYGCS) keeps its failsafe off."""
+        if sysid != 255:
+            return
+        self._gcs_heard_sim = self.sim_now(wall_now)
+        if self._gcs_failsafe:
+            self._gcs_failsafe = False
+            self.text("GCS Failsafe Cleared", C.MAV_SEVERITY_WARNING)
+
+    def _check_link_failsafe(self) -> None:
+        """The ground-station failsafe (failsafe.py), raised once per silence, airborne and armed only."""
+        if self._gcs_failsafe or self._gcs_heard_sim is None or not self.armed or self.state.on_ground:
+            return
+        action = link_loss_action(self.firmware, self.params, self.behaviour() == MISSION,
+                                  self.clock.at(self.wall()) - self._gcs_heard_sim)
+        if action is None:
+            return
+        self._gcs_failsafe = True
+        self._enter(action.behaviour)
+        self.text(action.text, C.MAV_SEVERITY_WARNING)
 
     def _send_streams(self, wall_now: float, send_mission_current: Callable[[], None]) -> None:
         """Send every stream due at the sim time of wall time ``wall_now``."""
@@ -545,6 +572,8 @@ class Autopilot:
     def handle(self, msg, partner: tuple[int, int], wall_now: float) -> bool:
         """Messages the flight side answers; True when handled."""
         name = msg.get_type()
+        if name == "HEARTBEAT":
+            return True
         if name == "SET_MODE":
             if msg.target_system == self.config.sysid:
                 self._set_mode_custom(msg.custom_mode, None)

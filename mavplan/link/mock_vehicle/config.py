@@ -65,6 +65,10 @@ class MockVehicleConfig:
     boot_offset_s: float = 0.0  # sim s already on the boot clock at start (vehicles booted at other times)
     params: Mapping[str, float] = field(default_factory=dict)  # parameter overrides (names in params.py)
     max_stream_hz_wall: float = 50.0  # cap of each stream's rate in wall Hz (high speedups), 0: none
+    # MAVFTP and Lua scripting (ftp.py; ArduPilot): the SD card's APM/ directory (a board) or SITL's root
+    sd_card: bool = False
+    scripting: bool = True  # False: a firmware built without scripting (no SCR_* parameters)
+    scripting_heap_max: int = 1_000_000  # bytes: a larger SCR_HEAP_SIZE fails at boot ("Unable to allocate ...")
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 255:

@@ -30,7 +30,11 @@ ARDUPILOT_DEFAULTS: dict[str, tuple[float, int]] = {
     "MIN_GNDSPD": (0.0, _REAL), "LAND_DISARMDELAY": (20.0, _REAL),
     "SIM_WIND_SPD": (0.0, _REAL), "SIM_WIND_DIR": (180.0, _REAL), "SIM_WIND_TURB": (0.0, _REAL),
     "SIM_WIND_T_ALT": (60.0, _REAL), "SIM_SPEEDUP": (1.0, _REAL), "SYSID_THISMAV": (1.0, _REAL),
+    "FS_GCS_ENABL": (0.0, _REAL), "FS_SHORT_ACTN": (0.0, _REAL), "FS_LONG_ACTN": (0.0, _REAL),
+    "FS_LONG_TIMEOUT": (5.0, _REAL), "SCR_ENABLE": (0.0, _REAL), "SCR_HEAP_SIZE": (204800.0, _REAL),
 }
+#: Parameters a firmware built without Lua scripting does not have.
+SCRIPTING_PARAMETERS = ("SCR_ENABLE", "SCR_HEAP_SIZE")
 PX4_DEFAULTS: dict[str, tuple[float, int]] = {
     "FW_AIRSPD_MIN": (10.0, _REAL), "FW_AIRSPD_TRIM": (15.0, _REAL), "FW_AIRSPD_MAX": (20.0, _REAL),
     "FW_AIRSPD_STALL": (7.0, _REAL), "NAV_ACC_RAD": (40.0, _REAL), "NAV_LOITER_RAD": (80.0, _REAL),
@@ -40,15 +44,17 @@ PX4_DEFAULTS: dict[str, tuple[float, int]] = {
     "MIS_TKO_LAND_REQ": (2, _INT), "MIS_DIST_1WP": (10000.0, _REAL), "RTL_RETURN_ALT": (100.0, _REAL),
     "RTL_DESCEND_ALT": (100.0, _REAL), "COM_ARM_WO_GPS": (1, _INT), "COM_DISARM_LAND": (2.0, _REAL),
     "FW_LND_ANG": (5.0, _REAL), "MAV_SYS_ID": (1, _INT),
+    "NAV_DLL_ACT": (0, _INT), "COM_DL_LOSS_T": (10, _INT), "COM_DLL_EXCEPT": (0, _INT),
 }
 
 
 class Params:
     """One vehicle's parameter table (ordered, so PARAM_VALUE indices are stable)."""
 
-    def __init__(self, firmware: Firmware, overrides: dict[str, float] | None = None):
+    def __init__(self, firmware: Firmware, overrides: dict[str, float] | None = None, exclude: tuple[str, ...] = ()):
         self.firmware = firmware
-        table = ARDUPILOT_DEFAULTS if firmware is Firmware.ARDUPILOT else PX4_DEFAULTS
+        table = {k: v for k, v in (ARDUPILOT_DEFAULTS if firmware is Firmware.ARDUPILOT else PX4_DEFAULTS).items()
+                 if k not in exclude}
         self._types = {name: kind for name, (_, kind) in table.items()}
         self._values = {name: float(value) for name, (value, _) in table.items()}
         self._names = list(table)

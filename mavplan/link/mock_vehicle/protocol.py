@@ -23,6 +23,7 @@ from mavplan.link.mock_vehicle.firmware import (
     px4_check_for_type,
     px4_item,
 )
+from mavplan.link.mock_vehicle.ftp import FtpServer, VirtualFs
 from mavplan.mission.items import GLOBAL_FRAMES, Firmware, MissionItem, MissionType, deg_to_e7
 
 _MISSION_TYPES = (
@@ -108,6 +109,9 @@ class MockVehicle:
         self.url = ""  # set by the fleet
         self.rejected_signatures = 0  # set by the endpoint
         self._fault_logs: list[list[tuple[str, str]]] = []  # set by the endpoint
+        #: MAVFTP (ftp.py): a virtual filesystem, ``APM/`` on a board's SD card; the Lua scripts seen running
+        self.ftp = FtpServer(VirtualFs(dirs=("/APM",) if config.sd_card else ()))
+        self.scripts_running: list[str] = []
         #: The flying side (``config.fly``): modes, arming, telemetry, mission execution.
         self.autopilot: Autopilot | None = None
         if config.fly:
@@ -319,6 +323,8 @@ class MockVehicle:
                 return
             name = msg.get_type()
             partner = (msg.get_srcSystem(), msg.get_srcComponent())
+            if self.autopilot is not None:
+                self.autopilot.gcs_seen(partner[0], now)
             handler = {
                 "MISSION_COUNT": self._on_count,
                 "MISSION_ITEM_INT": self._on_item,
@@ -331,6 +337,7 @@ class MockVehicle:
                 "MISSION_SET_CURRENT": self._on_set_current,
                 "COMMAND_LONG": self._on_command,
                 "COMMAND_INT": self._on_command,
+                "FILE_TRANSFER_PROTOCOL": self._on_ftp,
             }.get(name)
             if self.autopilot is not None and handler is None and self.autopilot.handle(msg, partner, now):
                 self._changed.notify_all()
@@ -350,6 +357,7 @@ class MockVehicle:
                 self._last_heartbeat = -math.inf
                 if self.autopilot is not None:
                     self.autopilot.reboot()
+                    self._start_scripting()
                 self._changed.notify_all()
             if self.autopilot is not None:
                 if self.config.silent:
@@ -761,6 +769,13 @@ class MockVehicle:
         owned = self.autopilot.command(msg, partner, now) if self.autopilot is not None else None
         if owned is not None:
             result, reply = owned
+        elif cmd == C.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and int(msg.param1) == 1:
+            armed = self.autopilot is not None and self.autopilot.armed
+            result = C.MAV_RESULT_FAILED if armed else C.MAV_RESULT_ACCEPTED
+            if not armed:
+                self._send(C.MAVLink_command_ack_message(cmd, result, 0, 0, partner[0], partner[1]))
+                self._reboot(now, "commanded reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN)")
+                return
         elif cmd == C.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = int(msg.param1)
             if seq == -1:
@@ -784,6 +799,31 @@ class MockVehicle:
         self._send(C.MAVLink_command_ack_message(cmd, result, 0, 0, partner[0], partner[1]))
         if reply is not None:
             self._send(reply)
+
+    def _on_ftp(self, msg, partner, now, mavlink2) -> None:
+        if msg.target_system not in (0, self.sysid):
+            return
+        self._send(mavlink.MAVLink_file_transfer_protocol_message(0, partner[0], partner[1], self.ftp.handle(msg.payload)))
+
+    def _start_scripting(self) -> None:
+        """At boot (ArduPilot, SCR_ENABLE 1): the heap allocated or refused, every ``.lua`` of the scripts
+        directory "run" (the mock runs no Lua: it names each script in a STATUSTEXT, a mock-only text)."""
+        ap = self.autopilot
+        if ap is None or self.firmware is not Firmware.ARDUPILOT or "SCR_ENABLE" not in ap.params:
+            return
+        self.scripts_running = []
+        if int(ap.params["SCR_ENABLE"]) != 1:
+            return
+        if ap.params["SCR_HEAP_SIZE"] > self.config.scripting_heap_max:
+            ap.text("Unable to allocate scripting memory", mavlink.MAV_SEVERITY_CRITICAL)
+            return
+        folder = "/APM/scripts" if self.config.sd_card else "/scripts"
+        self.ftp.fs.dirs.add(folder)
+        for path in sorted(self.ftp.fs.files):
+            if self.ftp.fs.parent(path) == folder and path.endswith(".lua"):
+                name = path.rsplit("/", 1)[1]
+                self.scripts_running.append(name)
+                ap.text(f"Scripting: running {name} (mock)")
 
     def _autopilot_version(self):
         C = mavlink
