@@ -348,7 +348,18 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 @click.option("--home-tolerance", "home_tolerance_m", type=click.FloatRange(min=0.0), default=50.0, show_default=True,
               help="Largest distance (m) of a vehicle's home from the plan's home.")
 @click.option("--link-timeout", "link_timeout_s", type=click.FloatRange(min=0.5), default=5.0, show_default=True,
-              help="Seconds a vehicle may stay silent before the flight is aborted.")
+              help="Seconds a vehicle may stay silent before it is out of contact (see --on-link-loss; before take-off the flight is aborted).")
+@click.option("--on-link-loss", "on_link_loss", type=click.Choice(["continue", "abort"]), default="continue", show_default=True,
+              help="A flying UAV silent for --link-timeout: it flies on and the outage is recorded (continue), or the fleet is aborted (abort).")
+@click.option("--reacquire-timeout", "reacquire_timeout_s", type=click.FloatRange(min=0.0), default=300.0, show_default=True,
+              help="When the fleet is made safe: wall seconds to wait for a UAV out of contact to answer again (said every 10 s).")
+@click.option("--link-loss-continue", is_flag=True,
+              help="Where a vehicle's own link-loss failsafe would end its mission (ArduPlane FS_GCS_ENABL with FS_LONG_ACTN "
+                   "RTL/glide, PX4 NAV_DLL_ACT without COM_DLL_EXCEPT bit 0): set the parameter that lets the mission go on "
+                   "for this flight only (FS_GCS_ENABL 0, COM_DLL_EXCEPT bit 0) and restore it after.")
+@click.option("--keep-link-failsafe", is_flag=True,
+              help="Fly with such a failsafe as it is (a link loss then ends that UAV's mission); without this or "
+                   "--link-loss-continue the preflight refuses it.")
 @click.option("--abort-separation", "abort_separation_m", type=click.FloatRange(min=0.0, min_open=True), default=None,
               metavar="M", help="The hard minimum separation (m): the fleet is aborted only when two UAVs are, or are "
                                 "predicted within 3 s along their paths to be, closer than this. Below the plan's d_min "
@@ -389,6 +400,7 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
                 abort_separation_m, heartbeat_timeout_s, boot_wait_s, arm_timeout_s, launch_timeout_s, takeoff_timeout_s, hold_timeout_s,
                 start_circles, end_timeout_s, home_alt_warn_m, home_alt_max_m,
+                on_link_loss, reacquire_timeout_s, link_loss_continue, keep_link_failsafe,
                 sim_wind, out_dir, l1_period_s, onboard_clock, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
@@ -420,6 +432,9 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
             wind = (parts[0], parts[1] % 360.0, parts[2])
         except ValueError:
             raise InputError(Problem("--sim-wind", sim_wind, "SPEED,FROM_DEG,TURB with SPEED, TURB >= 0 (m/s)")) from None
+    if link_loss_continue and keep_link_failsafe:
+        raise InputError(Problem("--keep-link-failsafe", True, "either --link-loss-continue or --keep-link-failsafe, not both"))
+    link_failsafe = "suspend" if link_loss_continue else ("keep" if keep_link_failsafe else "refuse")
     key = parse_signing_key(signing_key) if signing_key is not None else None
     fleet = load_fleet_plan(path, links=link_map)
     if abort_separation_m is not None and abort_separation_m > fleet.d_min:
@@ -434,7 +449,8 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
                          hold_timeout_s=hold_timeout_s, start_circles=start_circles, end_timeout_s=end_timeout_s,
                          home_alt_warn_m=home_alt_warn_m, home_alt_max_m=home_alt_max_m,
                          live=not no_live, figures=not no_figures, wind=wind, l1_period_s=l1_period_s,
-                         abort_separation_m=abort_separation_m, onboard_clock=onboard_clock)
+                         abort_separation_m=abort_separation_m, onboard_clock=onboard_clock,
+                         on_link_loss=on_link_loss, reacquire_timeout_s=reacquire_timeout_s, link_failsafe=link_failsafe)
     flight = Flight(fleet, options, console=_console())
     result = flight.fly()
     ev = result.summary.get("evaluation", {})
@@ -448,6 +464,10 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
                       f"{_num(ev.get('min_separation_m'))} m (d_min {ev.get('d_min_m'):g}), worst-case throughput "
                       f"{_num(ev.get('throughput_realized_bits_per_hz'), '.3f')} flown vs "
                       f"{_num(ev.get('throughput_planned_bits_per_hz'), '.3f')} planned bit/Hz", highlight=False)
+    for o in result.summary.get("outages", []):
+        _console().print(f"{o['uav']}: out of contact from vehicle time {_num(o['start_boot_s'])} to {_num(o['end_boot_s'])} s "
+                         f"(plan time {_num(o['start_plan_s'])} to {_num(o['end_plan_s'])} s, {_num(o['duration_s'])} s)",
+                         highlight=False)
     _console().print(f"outputs: {out}", highlight=False)
     for name, state in result.states.items():
         _console().print(f"  {name}: {state}", highlight=False)

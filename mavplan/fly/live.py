@@ -44,6 +44,11 @@ def fleet_table(flight) -> Table:
         nearest = flight.nearest.get(v.name)
         silent = v.silent_for_s()
         link = "ok" if silent < 1.5 else ("never" if math.isinf(silent) else f"{silent:.0f}s")
+        outages = getattr(flight, "outages", {}).get(v.name, [])
+        if v.name in getattr(flight, "_outage_open", {}):
+            link = f"OUT {silent:.0f}s"
+        if outages:
+            link += f" {len(outages)}x"
         tp = flight.clock.plan_time(v) if v.name in flight.clock.t0_boot else None
         progress = "-" if tp is None else f"{min(max(tp, -999.0), v.plan.horizon_s):.0f}"
         cmd = _f(v.commanded_airspeed, ".0f")

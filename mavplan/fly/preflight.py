@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavplan.fly.firmware import Limits
+from mavplan.fly.link_loss import LinkLossVerdict, describe_fix
 from mavplan.fly.vehicle import Vehicle
 from mavplan.fly.waits import Wait, WaitBoard, Waiting, WaitTimeout
 from mavplan.link.client import MissionClient, MissionError, Timing
@@ -54,6 +55,10 @@ class PreflightResult:
     home_offset_m: float | None = None
     home_alt_offset_m: float | None = None  # the vehicle's home altitude minus the plan's (m)
     upload_attempts: int = 0
+    #: what the vehicle does if the link drops in AUTO (None: not known for this firmware)
+    link_loss: LinkLossVerdict | None = None
+    #: parameter -> value to set for this flight only (restored after): --link-loss-continue
+    for_flight: dict[str, float] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -76,7 +81,8 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
                   gps_wait_s: float = 60.0, boot_wait_s: float = 60.0, boot_retry_s: float = 3.0,
                   rebuild: Callable[[dict[str, float]], BuiltMission] | None = None,
                   board: WaitBoard | None = None, home_alt_warn_m: float = 10.0,
-                  home_alt_max_m: float = 100.0) -> PreflightResult:
+                  home_alt_max_m: float = 100.0,
+                  link_failsafe: str = "refuse") -> PreflightResult:
     """Run the checks of the module docstring on ``vehicle``; never raises for a vehicle's failure.
 
     ``rebuild(options)`` builds this UAV's mission again with mission-builder options: where the
@@ -88,7 +94,7 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
         _checks(res, vehicle, client, mission, vehicle_settings, home_tolerance_m=home_tolerance_m,
                 gps_wait_s=gps_wait_s, boot_wait_s=boot_wait_s, boot_retry_s=boot_retry_s, rebuild=rebuild,
                 board=board if board is not None else WaitBoard(lambda text: vehicle.log("wait", text)),
-                home_alt_warn_m=home_alt_warn_m, home_alt_max_m=home_alt_max_m)
+                home_alt_warn_m=home_alt_warn_m, home_alt_max_m=home_alt_max_m, link_failsafe=link_failsafe)
     except WaitTimeout as exc:
         res.problems.append(str(exc))
     return res
@@ -97,7 +103,7 @@ def run_preflight(vehicle: Vehicle, client: MissionClient, mission, vehicle_sett
 def _checks(res: PreflightResult, vehicle: Vehicle, client: MissionClient, mission, vehicle_settings, *,
             home_tolerance_m: float, gps_wait_s: float, boot_wait_s: float, boot_retry_s: float,
             rebuild: Callable[[dict[str, float]], BuiltMission] | None, board: WaitBoard,
-            home_alt_warn_m: float, home_alt_max_m: float) -> PreflightResult:
+            home_alt_warn_m: float, home_alt_max_m: float, link_failsafe: str) -> PreflightResult:
     t = vehicle.telemetry
     ap = vehicle.autopilot
     if t.autopilot is not None and t.autopilot != ap.firmware.mav_autopilot:
@@ -160,6 +166,8 @@ def _checks(res: PreflightResult, vehicle: Vehicle, client: MissionClient, missi
     if verdict.problems:
         res.problems += verdict.problems
         return res
+    if not judge_link_loss(res, ap.judge_link_loss(verdict.values), link_failsafe):
+        return res
 
     deadline = time.monotonic() + boot_wait_s
     booting: Waiting | None = None
@@ -190,6 +198,36 @@ def _checks(res: PreflightResult, vehicle: Vehicle, client: MissionClient, missi
             continue
         res.problems.append(f"upload failed: {error}")
         return res
+
+
+#: What ``link_failsafe`` may be: refuse a failsafe that would end the mission, suspend it for the flight
+#: (--link-loss-continue), or keep it as it is (--keep-link-failsafe).
+LINK_FAILSAFE_CHOICES = ("refuse", "suspend", "keep")
+
+
+def judge_link_loss(res: PreflightResult, verdict: LinkLossVerdict | None, link_failsafe: str) -> bool:
+    """Say what the vehicle does if the link drops in AUTO; False (a problem added) when that ends its mission
+    mid-schedule and neither --link-loss-continue nor --keep-link-failsafe says what to do."""
+    if verdict is None:
+        return True
+    res.link_loss = verdict
+    res.notes.append(f"link loss in AUTO: {verdict.text}")
+    if verdict.continues:
+        return True
+    if link_failsafe == "keep":
+        res.notes.append(f"--keep-link-failsafe: a link loss ends its mission ({verdict.action}); the fleet's schedule "
+                         "is not kept by a UAV that leaves it")
+        return True
+    if link_failsafe == "suspend" and verdict.fix:
+        res.for_flight.update(verdict.fix)
+        res.notes.append(f"--link-loss-continue: {describe_fix(verdict.fix, res.parameters)} for this flight only, "
+                         "restored after it")
+        return True
+    fix = describe_fix(verdict.fix, res.parameters) if verdict.fix else "nothing known to set"
+    res.problems.append(f"{verdict.text}: a link loss (a jammer's first target) would end its mission in the middle of "
+                        f"the schedule. --link-loss-continue sets {fix} for this flight only and restores it after; "
+                        "--keep-link-failsafe flies with the failsafe as it is")
+    return False
 
 
 def mission_client(vehicle: Vehicle) -> MissionClient:

@@ -92,6 +92,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from mavplan.link.connection import mavlink  # first: forces MAVLink 2
+from mavplan.link.mock_vehicle.failsafe import link_loss_action
 from mavplan.link.mock_vehicle.flight import (
     Airframe,
     Demand,
@@ -299,7 +300,9 @@ class Autopilot:
             overrides.setdefault("SYSID_THISMAV", cfg.sysid)
         else:
             overrides.setdefault("MAV_SYS_ID", cfg.sysid)
-        self.params = Params(self.firmware, overrides)
+        from mavplan.link.mock_vehicle.params import SCRIPTING_PARAMETERS
+
+        self.params = Params(self.firmware, overrides, exclude=() if cfg.scripting else SCRIPTING_PARAMETERS)
         self._px4_wind = cfg.wind or Wind()
         lat, lon, alt = cfg.vehicle_home
         if self.firmware is _PX4:
@@ -340,6 +343,8 @@ class Autopilot:
 
             path = Path(cfg.lua_script)
             self.script = ScriptRunner(path.read_text(encoding="utf-8"), AutopilotHost(self, path.parent), name=path.name)
+        self._gcs_heard_sim: float | None = None  # sim s of the last ground-station heartbeat (failsafe.py)
+        self._gcs_failsafe = False
 
     # ------------------------------------------------------------------ derived values
 
@@ -587,9 +592,31 @@ class Autopilot:
                     self.script.step()
                 finally:
                     self._script_wall = None
+            self._check_link_failsafe()
             if dt_total > 1e-9:  # catching up after a stall: each stream still reports at its own rate
                 self._send_streams(wall_now - dt_total / self.clock.speedup, send_mission_current)
         self._send_streams(wall_now, send_mission_current)
+
+    def gcs_seen(self, sysid: int, wall_now: float) -> None:
+        """Any message from the ground station (system 255, ArduPilot's SYSID_MYGCS) keeps its failsafe off."""
+        if sysid != 255:
+            return
+        self._gcs_heard_sim = self.sim_now(wall_now)
+        if self._gcs_failsafe:
+            self._gcs_failsafe = False
+            self.text("GCS Failsafe Cleared", C.MAV_SEVERITY_WARNING)
+
+    def _check_link_failsafe(self) -> None:
+        """The ground-station failsafe (failsafe.py), raised once per silence, airborne and armed only."""
+        if self._gcs_failsafe or self._gcs_heard_sim is None or not self.armed or self.state.on_ground:
+            return
+        action = link_loss_action(self.firmware, self.params, self.behaviour() == MISSION,
+                                  self.clock.at(self.wall()) - self._gcs_heard_sim)
+        if action is None:
+            return
+        self._gcs_failsafe = True
+        self._enter(action.behaviour)
+        self.text(action.text, C.MAV_SEVERITY_WARNING)
 
     def _send_streams(self, wall_now: float, send_mission_current: Callable[[], None]) -> None:
         """Send every stream due at the sim time of wall time ``wall_now``."""

@@ -72,6 +72,10 @@ class MockVehicleConfig:
     max_stream_hz_wall: float = 50.0  # cap of each stream's rate in wall Hz (high speedups), 0: none
     #: an ArduPilot Lua script the vehicle runs (fly=True, ArduPilot; lupa): its directory is the vehicle's scripts/
     lua_script: str | None = None
+    # MAVFTP and Lua scripting (ftp.py; ArduPilot): the SD card's APM/ directory (a board) or SITL's root
+    sd_card: bool = False
+    scripting: bool = True  # False: a firmware built without scripting (no SCR_* parameters)
+    scripting_heap_max: int = 1_000_000  # bytes: a larger SCR_HEAP_SIZE fails at boot ("Unable to allocate ...")
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 255:
