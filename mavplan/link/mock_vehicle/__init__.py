@@ -23,6 +23,8 @@ Modules (one idea each; this package re-exports the public names)
 ``params``    the parameters and their real SITL defaults (PARAM_* protocol).
 ``autopilot`` sim clock, arming, modes, commands, streams, mission execution
               (``fly=True``); its docstring lists what was checked on real SITL.
+``lua``       ArduPilot Lua scripts on a flying ArduPilot mock (``lua_script``):
+              a fake of the scripting API under lupa (docs/onboard.md).
 
 Flying vehicles for ``mavplan fly`` (one per plan, own port, own boot clock)::
 
