@@ -253,3 +253,19 @@ def test_plan_writes_the_tables_with_the_settings_fly_gives_the_ground_keeper(fl
             return [ln for ln in text.splitlines() if ln.split()[0] not in ("item", "last_timed")]
 
         assert kept((plane_sitl_dir / f"{u.name}.clock.txt").read_text()) == kept(table_text(fleet, u))
+
+
+@pytest.mark.parametrize("t_pass, rel_s, expect", [
+    (-60.0, 0.0, "wait"),    # 560 m in 60 s: 9.3 m/s, too slow; the next pass (32 s: 17.5 m/s) fits
+    (-32.0, 0.0, "now"),     # 17.5 m/s fits, the next pass (4 s) would not: the latest feasible one
+    (-40.0, 0.0, "now"),     # 14 m/s, 10 % below 15.5, beats the next pass's 47 m/s (90 % above 24.5)
+    (-58.0, 0.0, "wait"),    # 9.7 m/s; the next (30 s: 18.7 m/s) fits
+    (-45.0, 0.0, "now"),     # 12.4 m/s (20 % slow) beats the next pass's 33 m/s (35 % fast)
+    (-10.0, 0.0, "now"),     # 56 m/s: late already, go
+    (5.0, 0.0, "now"),       # past t0
+    (-60.0, -40.0, "wait"),  # MVP_REL_S -40: not before -54
+    (-50.0, -40.0, "now"),
+])
+def test_release_decision(make_applet, t_pass, rel_s, expect):
+    a = make_applet(0)
+    assert a.M.release_decision(t_pass, 560.0, 28.0, 15.5, 24.5, rel_s) == expect
