@@ -76,15 +76,21 @@ def test_the_applet_releases_and_keeps_the_clock_while_the_ground_only_watches(p
     for r in ev["uavs"].values():
         assert r["clock_error_m"]["p95"] <= 80.0, lines
         assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= 5.0, lines
-    # the ground sent neither the release nor any speed command: the applet did both
-    for name in ("uav1", "uav2"):
+    # the ground never released a hold, and sent no speed command once the UAV left its hold: the applet did
+    # both (before the release the ground may still trim the hold airspeed to align the phases, docs/fly.md)
+    fleet_plan = load_fleet_plan(plane_sitl_dir)
+    for u in fleet_plan.uavs:
+        name, hold_seq = u.name, u.mission.release.hold_seq
         conn = mavutil.mavlink_connection(str(out / f"{name}.tlog"))
-        sent, named = [], set()
+        sent, named, seq = [], set(), 0
         while (m := conn.recv_match()) is not None:
+            if m.get_type() == "MISSION_CURRENT" and m.get_srcSystem() != 255:
+                seq = max(seq, m.seq)
             if m.get_type() in ("COMMAND_LONG", "MISSION_SET_CURRENT") and m.get_srcSystem() == 255:
-                if m.get_type() == "MISSION_SET_CURRENT" or m.command in (mavlink.MAV_CMD_DO_CHANGE_SPEED,
-                                                                           mavlink.MAV_CMD_DO_SET_MISSION_CURRENT):
-                    sent.append(m.get_type())
+                if m.get_type() == "MISSION_SET_CURRENT" or m.command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+                    sent.append(("release", seq))
+                elif m.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and seq > hold_seq:
+                    sent.append(("speed", seq))
             if m.get_type() == "NAMED_VALUE_FLOAT" and m.name.startswith("MVP_CMD") and m.value > 0:
                 named.add(m.name)
         assert sent == [], sent
