@@ -141,8 +141,11 @@ def stop_px4_instances(instances: list[Px4Instance]) -> None:
 
 
 def fly_px4_and_judge(root: Path, planned: Path, tmp_path: Path, extra: list[str], *,
-                      speed_factor: int = 4) -> tuple[dict, dict, str]:
-    """Start one PX4 per UAV, fly ``planned`` with ``mavplan fly``, judge from the observers; always stop PX4."""
+                      speed_factor: int = 4, home_alt_offset_m: float = 0.0) -> tuple[dict, dict, str]:
+    """Start one PX4 per UAV, fly ``planned`` with ``mavplan fly``, judge from the observers; always stop PX4.
+
+    ``home_alt_offset_m``: how far the simulators' home (at sea level) is above the plan's; the observers
+    judge the tracks in the relative-altitude missions' own frame (the offset taken off)."""
     fleet = load_fleet_plan(planned)
     homes = []
     for u in fleet.uavs:
@@ -152,7 +155,7 @@ def fly_px4_and_judge(root: Path, planned: Path, tmp_path: Path, extra: list[str
     observers: dict[str, Observer] = {}
     try:
         for u, inst in zip(fleet.uavs, instances):  # first partner of each ground-station link
-            observers[u.name] = Observer(inst.observer_url, fleet.origin).start()
+            observers[u.name] = Observer(inst.observer_url, fleet.origin, alt_offset_m=home_alt_offset_m).start()
         links = []
         for u, inst in zip(fleet.uavs, instances):
             links += ["--link", f"{u.name}={inst.url}"]
