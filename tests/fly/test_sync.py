@@ -262,3 +262,28 @@ def test_phase_keeper_slows_a_uav_that_is_early_and_holds_the_command_at_the_end
     assert late.update(b + 67.0, angle - 0.01, 20.0) is None  # frozen in the last FREEZE_S
     assert not late.release_due(b, angle, 20.0, 1.0)
     assert late.release_due(b, target + 0.01, 20.0, 1.0)  # 0.05 s to go (clockwise: the target angle is below)
+
+
+# ---------------------------------------------------------------- the flight's time-out
+
+
+def test_a_start_not_reached_within_the_bound_and_its_slack_aborts_naming_each_vehicle(fleet, tmp_path):
+    from types import SimpleNamespace
+
+    from mavplan.fly.flight import START_SLACK_CIRCLES, Flight, FlyOptions
+
+    flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
+    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=5.0))  # type: ignore[misc]
+                       for u in fleet.uavs]
+    held = 1000.0
+    flight.holding_wall = {v.name: held - 20.0 * i for i, v in enumerate(flight.vehicles)}
+    circle = max(flight._period_boot_s(v) for v in flight.vehicles)  # type: ignore[arg-type]
+    bound_wall = (3.0 + START_SLACK_CIRCLES) * circle / 5.0  # vehicle seconds at speed-up 5
+    flight._start_overdue(held + bound_wall - 1.0)
+    assert not flight.abort.is_set()
+    flight._start_overdue(held + bound_wall + 1.0)  # counted from the LAST vehicle's hold
+    assert flight.abort.is_set() and flight.alarm is not None
+    reason = flight.alarm.reason
+    assert "no synchronized start within 3 + 2 hold circles" in reason
+    for u in fleet.uavs:
+        assert f"{u.name} holding" in reason
