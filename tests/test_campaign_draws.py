@@ -135,8 +135,8 @@ def test_the_commit_seed_is_the_hash_prefix():
 
 def test_the_flight_bound_grows_with_the_fleet_and_the_schedule():
     small, big = dr.draw(1, 0, max_uavs=2), max(dr.draws(1, 20), key=lambda d: d.uav_count * 1000 + d.horizon_s)
-    assert flight_bound_s(small, "mock", 10.0) < flight_bound_s(big, "mock", 10.0)
-    assert flight_bound_s(small, "arduplane", 5.0) > flight_bound_s(small, "mock", 10.0)
+    assert flight_bound_s(small, 10.0) < flight_bound_s(big, 10.0)
+    assert flight_bound_s(small, 5.0) > flight_bound_s(small, 10.0)
 
 
 def test_a_fleet_holding_past_the_bound_is_a_no_start():

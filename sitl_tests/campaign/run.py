@@ -94,7 +94,7 @@ def plan_draw(d: Draw, work: Path) -> tuple[Path | None, float, str]:
     return out, seconds, ""
 
 
-def flight_bound_s(d: Draw, backend: str, speedup: float) -> float:
+def flight_bound_s(d: Draw, speedup: float) -> float:
     """Wall seconds a flight of ``d`` may take before the campaign stops it.
 
     Vehicle time: 60 s boot and arming, 120 s per UAV of launch (take-off, climb-out, hold, the staggered
@@ -613,7 +613,7 @@ def fly_draw(d: Draw, backend: str, work: Path, *, speedup: float, extra: list[s
 
     fleet = load_fleet_plan(plan_dir)
     _lead_ins(row, fleet)
-    bound = bound_s if bound_s is not None else flight_bound_s(d, backend, speedup)
+    bound = bound_s if bound_s is not None else flight_bound_s(d, speedup)
     row["bound_s"] = round(bound)
     vehicles: Backend
     try:
