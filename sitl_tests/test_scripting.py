@@ -22,7 +22,7 @@ import pytest
 from mavplan.fly.link_loss import ARDUPILOT_PARAMETERS, ardupilot_link_loss
 from mavplan.link.bus import Link
 from mavplan.link.ftp import FtpClient, ardupilot_crc32
-from mavplan.link.params import ParamClient, prepare_scripting
+from mavplan.link.params import ParamClient, ParamError, prepare_scripting
 from sitl_tests.harness import arduplane_paths, start_instances, stop_instances
 
 SCRIPT = b"""-- mavplan sitl test: says hello every 2 s with the GPS time of week
@@ -57,7 +57,11 @@ def test_a_script_uploaded_with_mavftp_runs_after_scripting_is_enabled(tmp_path)
                 assert put.size == len(SCRIPT) and put.crc32 == ardupilot_crc32(SCRIPT) and put.read_back
                 assert (inst.workdir / "scripts" / "mavplan_hello.lua").read_bytes() == SCRIPT  # where SITL keeps it
                 lines.append(f"put {put.path}: {put.size} bytes, CRC32 0x{put.crc32:08x}, {put.seconds:.2f} s")
-                state = prepare_scripting(params, heap_bytes=100_000, say=lines.append, name="sitl")
+                try:
+                    state = prepare_scripting(params, heap_bytes=100_000, say=lines.append, name="sitl")
+                except ParamError as exc:
+                    log = (inst.workdir / "sitl.log").read_text(errors="replace")[-3000:]
+                    raise AssertionError(f"{exc}; link reconnects {link.reconnects}; SITL log tail:\n{log}") from None
                 lines += state.notes
                 assert state.rebooted and state.restore.get("SCR_ENABLE") == 0.0
             deadline = time.monotonic() + 90.0

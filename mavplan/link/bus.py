@@ -97,6 +97,13 @@ class Link:
         conn.handle_eof = closed
         conn.handle_disconnect = closed
 
+    def reconnect_now(self) -> None:
+        """Drop the TCP connection so that the reader opens it again (a peer that restarted without closing
+        it: ArduPilot SITL keeps its old socket open across the re-execution of a reboot)."""
+        if self.autoreconnect:
+            with contextlib.suppress(OSError):
+                self.conn.close()
+
     def _reconnect(self) -> None:
         """Open the link again (every 0.5 s until it connects or the link is closed)."""
         with contextlib.suppress(OSError):

@@ -202,6 +202,10 @@ def reboot(link: Link, target_system: int, target_component: int = 1, *, timeout
                 msg = q.get(timeout=0.2)
             except queue.Empty:
                 if time.monotonic() - last_heard > _SILENT_S:
+                    if not silent_seen and link.autoreconnect:
+                        link.reconnect_now()  # a TCP peer that came back on a new connection (SITL)
+                        if say:
+                            say(f"{name}: silent for {_SILENT_S:g} s after the reboot command: reconnecting {link.url}")
                     silent_seen = True
                 continue
             last_heard = time.monotonic()
