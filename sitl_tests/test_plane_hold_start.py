@@ -48,7 +48,8 @@ START_CIRCLES = 3.0
 SPREAD_S = 1.0
 #: uav1's simulator home is put this far (m) beyond the plan's, away from its hold: on plane_sitl_wind.yaml both
 #: UAVs otherwise reach holds of equal period nearly in phase (a run of 2026-12-24: passes moved by 0.1 s), and
-#: the 10 s longer transit puts their passes out of phase, as in issue 16's flight (9.8 s apart)
+#: the longer transit puts their passes out of phase (runs of 2026-12-24: passes to move -0.6 and +2.6..2.8 s, the
+#: holds moving 2.1-2.3 s of it; released 1.39-1.40 circles after the last hold, spread 0.06-0.27 s)
 HOME_SHIFT_M = 200.0
 #: Wall seconds the whole test may take: boot, take-off, holds, the start and the lead-in at speed-up 5.
 WALL_LIMIT_S = 600.0
