@@ -34,8 +34,41 @@ return update()
 """
 
 
+@pytest.mark.timeout(200)
+def test_mavftp_puts_a_script_verified_by_size_crc32_and_read_back(tmp_path):
+    """Measured 2026-12-24: 210 bytes put and verified in 0.10 s, CRC32 0xeaf01d14 = ardupilot_crc32; SITL's
+    failsafe defaults FS_GCS_ENABL 0, FS_LONG_ACTN 0, FS_LONG_TIMEOUT 5, FS_SHORT_ACTN 0."""
+    paths = arduplane_paths()
+    if paths is None:
+        pytest.skip("MAVPLAN_ARDUPLANE is not set (see sitl_tests/README.md)")
+    instances = start_instances(*paths, tmp_path, [(-35.363261, 149.165230, 584.0)], speedup=5, wipe=False)
+    try:
+        inst = instances[0]
+        with Link(inst.url, autoreconnect=True) as link:
+            deadline = time.monotonic() + 60.0
+            while not any(hb for (s, _c), hb in link.heard.items() if s == 1):
+                assert time.monotonic() < deadline, "no heartbeat from the SITL"
+                time.sleep(0.2)
+            with ParamClient(link, 1) as params, FtpClient(link, 1, timeout_s=2.0) as ftp:
+                failsafe = params.read(list(ARDUPILOT_PARAMETERS))
+                assert set(failsafe) == set(ARDUPILOT_PARAMETERS)
+                print(f"SITL failsafe parameters: {failsafe}; {ardupilot_link_loss(failsafe).text}")
+                folder = ftp.scripts_dir()
+                put = ftp.put(f"{folder}/mavplan_hello.lua", SCRIPT)
+                assert put.size == len(SCRIPT) and put.crc32 == ardupilot_crc32(SCRIPT) and put.read_back
+                assert (inst.workdir / "scripts" / "mavplan_hello.lua").read_bytes() == SCRIPT  # where SITL keeps it
+                ftp.remove(f"{folder}/mavplan_hello.lua")
+                assert not (inst.workdir / "scripts" / "mavplan_hello.lua").exists()
+    finally:
+        stop_instances(instances)
+
+
 @pytest.mark.timeout(400)
 def test_a_script_uploaded_with_mavftp_runs_after_scripting_is_enabled(tmp_path):
+    """Failed here on 2026-12-24 at the reboot (twice): SITL re-executed itself ("Starting sketch" again in its
+    log) and logged our reconnection on 5760, but sent nothing within 90 s after "Waiting for internal clock
+    bits to be set"; not understood yet (restart_scripting, MAV_CMD_SCRIPTING, avoids the reboot when
+    SCR_ENABLE is 1 in the defaults)."""
     paths = arduplane_paths()
     if paths is None:
         pytest.skip("MAVPLAN_ARDUPLANE is not set (see sitl_tests/README.md)")

@@ -220,6 +220,26 @@ def reboot(link: Link, target_system: int, target_component: int = 1, *, timeout
         link.unsubscribe(q)
 
 
+def restart_scripting(link: Link, target_system: int, target_component: int = 1, *, timeout_s: float = 3.0) -> bool:
+    """MAV_CMD_SCRIPTING STOP_AND_RESTART: scripting reloads its scripts directory without a reboot (new scripts
+    uploaded while SCR_ENABLE was already 1); True when ACCEPTED."""
+    q = link.subscribe(target_system)
+    try:
+        link.send("command_long", target_system, target_component, mavlink.MAV_CMD_SCRIPTING, 0,
+                  float(mavlink.SCRIPTING_CMD_STOP_AND_RESTART), 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                msg = q.get(timeout=max(0.01, deadline - time.monotonic()))
+            except queue.Empty:
+                break
+            if msg.get_type() == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_SCRIPTING:
+                return bool(msg.result == mavlink.MAV_RESULT_ACCEPTED)
+        return False
+    finally:
+        link.unsubscribe(q)
+
+
 @dataclass
 class ScriptingState:
     """What :func:`prepare_scripting` found and did; ``restore`` holds the values it changed (to put back)."""

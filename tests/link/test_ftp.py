@@ -15,7 +15,14 @@ import pytest
 from mavplan.link.bus import Link
 from mavplan.link.ftp import FtpClient, FtpError, ardupilot_crc32
 from mavplan.link.mock_vehicle import LinkFaults, MockFleet, MockVehicleConfig
-from mavplan.link.params import ParamClient, ParamError, ScriptingRefused, prepare_scripting, reboot
+from mavplan.link.params import (
+    ParamClient,
+    ParamError,
+    ScriptingRefused,
+    prepare_scripting,
+    reboot,
+    restart_scripting,
+)
 from mavplan.mission.items import Firmware
 
 SCRIPT = b"-- mavplan test\nlocal function update()\n  gcs:send_text(6, 'mavplan hello')\n  return update, 2000\nend\nreturn update()\n"
@@ -139,6 +146,10 @@ def test_prepare_scripting_enables_it_reboots_and_the_script_runs():
         assert "Scripting: running hello.lua (mock)" in fleet.vehicles[0].statustexts()
         again = prepare_scripting(params, heap_bytes=300_000)  # already on: nothing changes, no reboot
         assert not again.rebooted and again.restore == {}
+        assert fleet.vehicles[0].reboots == 1
+        ftp.put("/scripts/second.lua", SCRIPT)  # a new script: scripting restarted, no reboot
+        assert restart_scripting(link, 1)
+        fleet.vehicles[0].wait_for(lambda v: v.scripts_running == ["hello.lua", "second.lua"])
         assert fleet.vehicles[0].reboots == 1
     assert any("SCR_ENABLE 0 -> 1" in line and "rebooting" in line for line in lines)
 

@@ -776,6 +776,13 @@ class MockVehicle:
                 self._send(C.MAVLink_command_ack_message(cmd, result, 0, 0, partner[0], partner[1]))
                 self._reboot(now, "commanded reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN)")
                 return
+        elif cmd == C.MAV_CMD_SCRIPTING and int(msg.param1) == C.SCRIPTING_CMD_STOP_AND_RESTART:
+            ok = self.autopilot is not None and "SCR_ENABLE" in self.autopilot.params
+            result = C.MAV_RESULT_ACCEPTED if ok else C.MAV_RESULT_UNSUPPORTED
+            if ok:
+                self._send(C.MAVLink_command_ack_message(cmd, result, 0, 0, partner[0], partner[1]))
+                self._start_scripting()  # the scripts directory read again, without a reboot
+                return
         elif cmd == C.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = int(msg.param1)
             if seq == -1:
