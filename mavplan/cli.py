@@ -386,9 +386,9 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
               help="Simulators only: set SIM_WIND_SPD/DIR/TURB on each vehicle before take-off (m/s, deg, m/s).")
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where the tlogs, flight.json and figures go (default: DIR/flight).")
-@click.option("--tune-guidance", "l1_period_s", type=click.FloatRange(min=5.0, max=30.0), default=None, metavar="SECONDS",
-              help="ArduPlane only: set NAVL1_PERIOD to SECONDS on every vehicle for this flight (a shorter L1 period "
-                   "follows the plan's turns closer; the preflight advises 9, the SITL bench's best) and restore each vehicle's own value after.")
+@click.option("--tune-guidance", "tune_guidance", default="auto", show_default=True, metavar="auto|off|SECONDS",
+              help="ArduPlane only: NAVL1_PERIOD for this flight, each vehicle's own value restored after. auto: 9 s "
+                   "(the SITL bench's best) on a vehicle whose own is slower; SECONDS (5-30): that on every vehicle; off: leave it.")
 @click.option("--start-circles", "start_circles", type=click.FloatRange(min=1.0, max=20.0), default=3.0, show_default=True,
               help="The start's bound: every UAV leaves its hold within this many of the fleet's longest hold circle "
                    "after the last UAV holds (its hold airspeed moves its phase); 2 circles more without a start abort the flight.")
@@ -401,7 +401,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
                 abort_separation_m, heartbeat_timeout_s, boot_wait_s, arm_timeout_s, launch_timeout_s, takeoff_timeout_s, hold_timeout_s,
                 start_circles, end_timeout_s, home_alt_warn_m, home_alt_max_m,
                 on_link_loss, reacquire_timeout_s, link_loss_continue, keep_link_failsafe,
-                sim_wind, out_dir, l1_period_s, onboard_clock, no_live, no_figures) -> None:
+                sim_wind, out_dir, tune_guidance, onboard_clock, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
     Preflight, launch, synchronized start from the holds, clock keeping by
@@ -432,6 +432,14 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
             wind = (parts[0], parts[1] % 360.0, parts[2])
         except ValueError:
             raise InputError(Problem("--sim-wind", sim_wind, "SPEED,FROM_DEG,TURB with SPEED, TURB >= 0 (m/s)")) from None
+    l1_period_s: float | None = None
+    if tune_guidance not in ("auto", "off"):
+        try:
+            l1_period_s = float(tune_guidance)
+            if not 5.0 <= l1_period_s <= 30.0:
+                raise ValueError
+        except ValueError:
+            raise InputError(Problem("--tune-guidance", tune_guidance, "auto, off, or a period in seconds from 5 to 30")) from None
     if link_loss_continue and keep_link_failsafe:
         raise InputError(Problem("--keep-link-failsafe", True, "either --link-loss-continue or --keep-link-failsafe, not both"))
     link_failsafe = "suspend" if link_loss_continue else ("keep" if keep_link_failsafe else "refuse")
@@ -449,6 +457,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
                          hold_timeout_s=hold_timeout_s, start_circles=start_circles, end_timeout_s=end_timeout_s,
                          home_alt_warn_m=home_alt_warn_m, home_alt_max_m=home_alt_max_m,
                          live=not no_live, figures=not no_figures, wind=wind, l1_period_s=l1_period_s,
+                         auto_guidance=tune_guidance == "auto",
                          abort_separation_m=abort_separation_m, onboard_clock=onboard_clock,
                          on_link_loss=on_link_loss, reacquire_timeout_s=reacquire_timeout_s, link_failsafe=link_failsafe)
     flight = Flight(fleet, options, console=_console())

@@ -108,8 +108,9 @@ class ArduPilot(Autopilot):
         if period is not None and period > L1_PERIOD_ADVICE_S + 1e-6:
             verdict.notes.append(
                 f"NAVL1_PERIOD = {period:g} s: the plan's tight turns are overshot with a slow L1 loop (SITL, 80 m turns: "
-                f"cross-track p95 ~20 m at 15 s, 11-12 m at {L1_PERIOD_ADVICE_S:g} s); --tune-guidance {L1_PERIOD_ADVICE_S:g} "
-                "sets it for this flight only, if your airframe's tuning allows"
+                f"cross-track p95 ~20 m at 15 s, 11-12 m at {L1_PERIOD_ADVICE_S:g} s); `mavplan fly` (--tune-guidance auto, "
+                f"the default) flies {L1_PERIOD_ADVICE_S:g} s for the flight only and restores it; --tune-guidance off "
+                "keeps it, if your airframe's tuning does not allow a faster loop"
             )
         hold = mission.release
         loiter = values.get("WP_LOITER_RAD")

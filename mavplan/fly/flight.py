@@ -43,6 +43,7 @@ import numpy as np
 
 from mavplan.errors import JobError
 from mavplan.fly.analysis import evaluate_fleet
+from mavplan.fly.ardupilot import L1_PERIOD_ADVICE_S
 from mavplan.fly.clock import ClockKeeper, RatioEstimator
 from mavplan.fly.firmware import Limits, autopilot_for
 from mavplan.fly.launch import Airborne, LaunchPlan, plan_launch
@@ -136,8 +137,11 @@ class FlyOptions:
     figures: bool = True
     wind: tuple[float, float, float] | None = None  # SITL only: speed m/s, from deg, turbulence m/s
     max_wall_s: float = 3600.0
-    #: --tune-guidance: NAVL1_PERIOD (s) set on every ArduPlane before take-off, restored after the flight
+    #: --tune-guidance SECONDS: NAVL1_PERIOD (s) set on every ArduPlane before take-off, restored after the flight
     l1_period_s: float | None = None
+    #: --tune-guidance auto (the default, when l1_period_s is None): an ArduPlane whose NAVL1_PERIOD is slower
+    #: than L1_PERIOD_ADVICE_S flies with that period for the flight, restored after; False (off): left alone
+    auto_guidance: bool = True
     #: --start-circles: every UAV is released within this many of the fleet's longest hold circle after the last
     #: one holds (the flight aborts when START_SLACK_CIRCLES more go by without the start)
     start_circles: float = 3.0
@@ -449,13 +453,14 @@ class Flight:
             for name, value in (("SIM_WIND_SPD", spd), ("SIM_WIND_DIR", frm), ("SIM_WIND_TURB", turb)):
                 if not v.set_parameter(name, value):
                     raise CommandFailed(f"{v.name}: {name} could not be set (not a simulator?)")
-        if self.opt.l1_period_s is not None:
+        period, why = self._guidance_for(v)
+        if period is not None:
             user_value = self.preflight[v.name].parameters[GUIDANCE_PARAMETER]
             self.tuned.setdefault(v.name, {})[GUIDANCE_PARAMETER] = user_value
-            self.set_for_flight.setdefault(v.name, {})[GUIDANCE_PARAMETER] = self.opt.l1_period_s
-            if not v.set_parameter(GUIDANCE_PARAMETER, self.opt.l1_period_s):
-                raise CommandFailed(f"{v.name}: {GUIDANCE_PARAMETER} could not be set to {self.opt.l1_period_s:g}")
-            self.say(f"{v.name}: {GUIDANCE_PARAMETER} {user_value:g} -> {self.opt.l1_period_s:g} s for this flight (--tune-guidance)")
+            self.set_for_flight.setdefault(v.name, {})[GUIDANCE_PARAMETER] = period
+            if not v.set_parameter(GUIDANCE_PARAMETER, period):
+                raise CommandFailed(f"{v.name}: {GUIDANCE_PARAMETER} could not be set to {period:g}")
+            self.say(f"{v.name}: {GUIDANCE_PARAMETER} {user_value:g} -> {period:g} s for this flight ({why})")
         for name, value in self.preflight[v.name].for_flight.items():  # --link-loss-continue
             user_value = self.preflight[v.name].parameters[name]
             self.tuned.setdefault(v.name, {})[name] = user_value
@@ -1161,6 +1166,21 @@ class Flight:
             reason = self.alarm.reason if self.alarm else ("interrupted" if interrupted else "aborted")
             return FlightResult(False, reason, states, summary)
         return FlightResult(True, "flown", states, summary)
+
+    def _guidance_for(self, v: Vehicle) -> tuple[float | None, str]:
+        """The L1 period (s) ``v`` flies with for this flight, and why; None: its own is kept.
+
+        ``--tune-guidance SECONDS`` sets it on every ArduPlane. By default (``auto``) an ArduPlane whose
+        NAVL1_PERIOD is slower than L1_PERIOD_ADVICE_S gets that period: the plan's 80 m turns are overshot
+        with a slow L1 loop (SITL: cross-track p95 about 20-25 m at 15 s, 11-12 m at 9 s), and the flight's
+        targets should not hang on the user knowing it. A vehicle without the parameter (PX4) is left alone.
+        """
+        if self.opt.l1_period_s is not None:
+            return self.opt.l1_period_s, "--tune-guidance"
+        own = self.preflight[v.name].parameters.get(GUIDANCE_PARAMETER) if v.name in self.preflight else None
+        if self.opt.auto_guidance and own is not None and own > L1_PERIOD_ADVICE_S + 1e-6:
+            return L1_PERIOD_ADVICE_S, "--tune-guidance auto: a slower L1 loop overshoots the plan's turns; off keeps it"
+        return None, ""
 
     def _restore_tuning(self) -> None:
         """Give every vehicle back the guidance parameters --tune-guidance changed (said when it fails)."""

@@ -182,10 +182,13 @@ def test_upload_to_a_booting_vehicle_is_retried_until_it_takes(plane_sitl_dir, t
 
 
 @pytest.mark.timeout(240)
-def test_tune_guidance_sets_the_l1_period_for_the_flight_and_restores_the_users_value(plane_sitl_dir, tmp_path):
+@pytest.mark.parametrize(("args", "period"), [((), 9.0), (("--tune-guidance", "11"), 11.0)], ids=["auto", "11"])
+def test_tune_guidance_sets_the_l1_period_for_the_flight_and_restores_the_users_value(plane_sitl_dir, tmp_path,
+                                                                                       args, period):
+    """By default (auto) a vehicle slower than 9 s flies 9 s; --tune-guidance SECONDS sets that; both restored."""
     out = tmp_path / "flight"
     with MockFleet(_configs()) as fleet:
-        proc = _fly(plane_sitl_dir, out, fleet, "--no-figures", "--tune-guidance", "11")
+        proc = _fly(plane_sitl_dir, out, fleet, "--no-figures", *args)
         stdout, _ = proc.communicate(timeout=200)
         after = [v.autopilot.params["NAVL1_PERIOD"] for v in fleet.vehicles]
     assert proc.returncode == 0, stdout[-3000:]
@@ -193,10 +196,10 @@ def test_tune_guidance_sets_the_l1_period_for_the_flight_and_restores_the_users_
     report = json.loads((out / "flight.json").read_text())
     for name in ("uav1", "uav2"):
         assert report["vehicles"][name]["parameters"]["NAVL1_PERIOD"] == 15.0
-        assert report["vehicles"][name]["tuned_for_flight"] == {"NAVL1_PERIOD": 11.0}
-        assert f"{name}: NAVL1_PERIOD 15 -> 11 s for this flight" in stdout
+        assert report["vehicles"][name]["tuned_for_flight"] == {"NAVL1_PERIOD": period}
+        assert f"{name}: NAVL1_PERIOD 15 -> {period:g} s for this flight" in stdout
         assert f"{name}: NAVL1_PERIOD restored to 15" in stdout
-    # what went out on the link: 11 before the arming command, 15 after the flight
+    # what went out on the link: the flight's period before the arming command, 15 after the flight
     conn = mavutil.mavlink_connection(str(out / "uav1.tlog"))
     sent = []
     while (m := conn.recv_match()) is not None:
@@ -205,7 +208,7 @@ def test_tune_guidance_sets_the_l1_period_for_the_flight_and_restores_the_users_
         elif m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 == 1:
             sent.append(("arm", None))
     first_arm = sent.index(("arm", None))
-    assert ("set", 11.0) in sent[:first_arm] and sent[-1] == ("set", 15.0), sent
+    assert ("set", period) in sent[:first_arm] and sent[-1] == ("set", 15.0), sent
 
 
 @pytest.fixture(scope="module")

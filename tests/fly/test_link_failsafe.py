@@ -112,7 +112,7 @@ def test_link_loss_continue_suspends_the_failsafe_through_an_outage_and_restores
                               params=RTL_ON_LOSS if i == 1 else {}) for i in (1, 2)]
     with MockFleet(cfgs) as mocks, FaultRelay(mocks.urls[0], outages=[parse_outage(f"seq:{release}+20,+60")]) as relay:
         proc = subprocess.run([sys.executable, "-m", "mavplan", "fly", str(plane_sitl_dir), "--link", f"uav1={relay.url}",
-                               "--link", f"uav2={mocks.urls[1]}", "--no-live", "--no-figures", "--link-timeout", "1",
+                               "--link", f"uav2={mocks.urls[1]}", "--no-live", "--no-figures", "--tune-guidance", "off", "--link-timeout", "1",
                                "--link-loss-continue", "-o", str(out)], capture_output=True, text=True, timeout=300)
         after = mocks.vehicles[0].autopilot.params["FS_GCS_ENABL"]  # type: ignore[union-attr]
         records = relay.records()

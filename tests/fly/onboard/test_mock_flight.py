@@ -48,7 +48,7 @@ def test_the_applet_releases_and_keeps_the_clock_while_the_ground_only_watches(p
     out = tmp_path / "flight"
     with MockFleet(cfgs) as fleet:
         args = [sys.executable, "-m", "mavplan", "fly", str(plane_sitl_dir), "--link", f"uav1={fleet.urls[0]}",
-                "--link", f"uav2={fleet.urls[1]}", "--no-live", "--no-figures", "--onboard-clock", "-o", str(out)]
+                "--link", f"uav2={fleet.urls[1]}", "--no-live", "--no-figures", "--onboard-clock", "--tune-guidance", "off", "-o", str(out)]
         proc = subprocess.run(args, capture_output=True, text=True, timeout=360)
         texts = [v.statustexts() for v in fleet.vehicles]
         params = [(v.autopilot.params["MVP_ENABLE"], v.autopilot.params["MVP_MODE"]) for v in fleet.vehicles]
