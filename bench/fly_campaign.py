@@ -191,6 +191,8 @@ def main() -> int:
                 if again is not None:
                     rows.append(again)
                     print(row_line(again), flush=True)
+                    if args.csv:
+                        write_csv(args.csv, rows)
                 continue
             try:
                 r = fly_draw(d, args.backend, work, speedup=speedup, extra=args.fly_arg, bound_s=args.timeout,
