@@ -421,14 +421,23 @@ class Flight:
         self.say(f"{v.name}: armed")
 
     def _mode(self, v: Vehicle, mode: str, attempts: int = 5) -> None:
+        """Switch ``v`` to ``mode``: done when its HEARTBEAT reports the mode (a lost COMMAND_ACK is not a failure:
+        the campaign saw vehicles already in LOITER called "abort failed" for want of an ACK)."""
+        last: Exception | None = None
         for _ in range(attempts):
-            v.command(v.autopilot.set_mode(mode), timeout_s=2.0, retries=2)
+            if v.telemetry.mode == mode:
+                return
+            try:
+                v.command(v.autopilot.set_mode(mode), timeout_s=2.0, retries=2)
+            except CommandFailed as exc:
+                last = exc
             t_end = time.monotonic() + 3.0
             while time.monotonic() < t_end:
                 if v.telemetry.mode == mode:
                     return
                 time.sleep(0.05)
-        raise CommandFailed(f"{v.name}: mode {mode} not reported after {attempts} requests (mode {v.telemetry.mode})")
+        why = f" ({last})" if last is not None else ""
+        raise CommandFailed(f"{v.name}: mode {mode} not reported after {attempts} requests (mode {v.telemetry.mode}){why}")
 
     def _pilot(self, v: Vehicle) -> None:
         try:
