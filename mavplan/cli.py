@@ -287,7 +287,11 @@ def export_command(solution_path: Path, formats: tuple[str, ...], firmware: str 
 @click.option("--retries", type=click.IntRange(min=0), default=5, show_default=True, help="Re-sends of a lost MISSION_COUNT or request (QGC: 5).")
 @click.option("--signing-key", "signing_key", metavar="HEX|PASSPHRASE", help="MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256 as MAVProxy does.")
 @click.option("--firmware", "waypoints_firmware", type=click.Choice(["ardupilot", "px4"]), help="Firmware of .waypoints files, which do not name it (default: the scenario's, else ardupilot); .plan files carry their own.")
-def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeout, retries, signing_key, waypoints_firmware) -> None:
+@click.option("--onboard-clock", is_flag=True,
+              help="Also put the on-board clock keeper (mavplan_clock.lua and the UAV's <uav>.clock.txt from DIR) into each "
+                   "ArduPlane's scripts/ by MAVFTP, verified, restart scripting and hear it ready (docs/onboard.md).")
+def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeout, retries, signing_key, waypoints_firmware,
+                   onboard_clock) -> None:
     """Upload each UAV's mission, fence and rally from DIR (or one FILE), read them back and compare.
 
     Exit status 0 only when every vehicle's read-back matched what was sent.
@@ -326,10 +330,38 @@ def upload_command(path, udp, udp_out, tcp, serial, baud, sysid, dry_run, timeou
     firmware = Firmware(waypoints_firmware) if waypoints_firmware else scenario.firmware
     plans = load_plans(path, waypoints_firmware=firmware)
     targets = targets_for(plans, url=url, baud=baud, sysid=sysid, scenario=scenario.targets)
+    after = _onboard_clock_installer(plans, directory) if onboard_clock else None
     results = upload_plans(
-        plans, targets, signing_key=key, timeout=timeout, retries=retries, progress=True, dry_run=dry_run, console=_console()
+        plans, targets, signing_key=key, timeout=timeout, retries=retries, progress=True, dry_run=dry_run, console=_console(),
+        after_verified=after,
     )
     require_verified(results)
+
+
+def _onboard_clock_installer(plans, directory: Path):
+    """``upload --onboard-clock``: each plan's table ``<uav>.clock.txt`` from ``directory`` (InputError when a plan is
+    PX4's or its table missing), and the function that puts the applet and it on a vehicle (mavplan.fly.onboard.install)."""
+    from mavplan.errors import Problem
+    from mavplan.fly.onboard.install import install_applet
+    from mavplan.mission.items import Firmware
+
+    problems, tables = [], {}
+    for plan in plans:
+        table = directory / f"{plan.name}.clock.txt"
+        if plan.firmware is not Firmware.ARDUPILOT:
+            problems.append(Problem("--onboard-clock", plan.name, f"an ArduPilot plan ({plan.firmware.value} has no Lua scripting)"))
+        elif not table.is_file():
+            problems.append(Problem("--onboard-clock", str(table), "the UAV's timing table (mavplan plan writes <uav>.clock.txt "
+                                    "beside ArduPilot missions)"))
+        else:
+            tables[plan.name] = table.read_text(encoding="utf-8")
+    if problems:
+        raise InputError(problems)
+
+    def after(name: str, link, sysid: int, compid: int) -> str:
+        return install_applet(link, sysid, compid, name, tables[name]).said()
+
+    return after
 
 
 # --------------------------------------------------------------------------- fly

@@ -75,6 +75,7 @@ from mavplan.fly.wind import WindReading, WindWatch, wind_margin
 from mavplan.link.client import Link, MissionClient, MissionError
 from mavplan.link.connection import mavlink
 from mavplan.mission.builder import BuiltMission, build_vehicle_plans
+from mavplan.mission.items import Firmware
 
 #: Ground speeds the clock keeper may ask for, as fractions of the plan's v_min / v_max: room to catch
 #: up (the airspeed stays inside the vehicle's and the scenario's airspeed limits in any case).
@@ -145,8 +146,8 @@ class FlyOptions:
     #: --start-circles: every UAV is released within this many of the fleet's longest hold circle after the last
     #: one holds (the flight aborts when START_SLACK_CIRCLES more go by without the start)
     start_circles: float = 3.0
-    #: --onboard-clock: the applet mavplan_clock.lua (already in each ArduPlane's scripts/) releases the hold and
-    #: keeps the clock; the ground gives it t0 as a GPS instant and only watches (mavplan.fly.onboard)
+    #: --onboard-clock: the applet mavplan_clock.lua (put in each ArduPlane's scripts/ by the preflight, with its
+    #: table) releases the hold and keeps the clock; the ground gives it t0 as a GPS instant and only watches
     onboard_clock: bool = False
     #: --on-link-loss: "continue" (a flying UAV out of contact flies on, each outage recorded) or "abort"
     #: (a link silent for link_timeout_s aborts the fleet, the behaviour before issue 17)
@@ -293,6 +294,11 @@ class Flight:
             def rebuild(options: dict[str, float]) -> BuiltMission:
                 return self._rebuilt(v, options)
 
+            if self.opt.onboard_clock and v.plan.mission.firmware is not Firmware.ARDUPILOT:
+                self.preflight[v.name] = PreflightResult(v.name, problems=[
+                    f"--onboard-clock: {v.plan.mission.firmware.value} has no Lua scripting: the on-board clock keeper "
+                    "runs on ArduPlane only (fly without --onboard-clock)"])
+                return
             try:
                 self.preflight[v.name] = run_preflight(v, self.clients[v.name], v.plan.mission, vs,
                                                        home_tolerance_m=self.opt.home_tolerance_m,
@@ -301,6 +307,8 @@ class Flight:
                                                        home_alt_warn_m=self.opt.home_alt_warn_m,
                                                        home_alt_max_m=self.opt.home_alt_max_m,
                                                        link_failsafe=self.opt.link_failsafe)
+                if self.opt.onboard_clock and self.preflight[v.name].ok:
+                    self._install_applet(v)
             except Exception as exc:  # a vehicle's failure is reported, never a traceback
                 self.preflight[v.name] = PreflightResult(v.name, problems=[f"{type(exc).__name__}: {exc}"])
 
@@ -601,6 +609,22 @@ class Flight:
             if cmd is not None:
                 v.change_airspeed(cmd)
 
+    def _install_applet(self, v: Vehicle) -> None:
+        """--onboard-clock preflight (PX4 is refused before it): the applet and ``v``'s table put by MAVFTP, verified, scripting
+        restarted and the applet heard ready (mavplan.fly.onboard.install); a refusal is a preflight problem."""
+        from mavplan.fly.onboard.install import InstallRefused, install_applet
+        from mavplan.fly.onboard.table import table_text
+        from mavplan.link.ftp import FtpError
+        from mavplan.link.params import ParamError
+
+        res = self.preflight[v.name]
+        try:
+            done = install_applet(v.link, v.sysid, v.compid, v.name, table_text(self.fleet, v.plan), say=self.say)
+        except (InstallRefused, FtpError, ParamError) as exc:
+            res.problems.append(str(exc).removeprefix(f"{v.name}: "))
+            return
+        self.say(done.said())
+
     def _enable_applet(self, v: Vehicle) -> None:
         """--onboard-clock: the applet must be running (its MVP_ parameters exist); MVP_ENABLE 1, MVP_MODE 1 (lead)."""
         from mavplan.fly.onboard.table import APPLET_PARAMETERS
@@ -608,9 +632,9 @@ class Flight:
         found = v.read_parameters(list(APPLET_PARAMETERS))
         missing = [n for n in APPLET_PARAMETERS if n not in found]
         if missing:
-            raise CommandFailed(f"{v.name}: --onboard-clock: no on-board clock keeper ({', '.join(missing)} unknown): "
-                                "put mavplan_clock.lua and the UAV's clock table (scripts/mavplan_clock.txt) in its "
-                                "scripts/ with SCR_ENABLE 1 (docs/onboard.md)")
+            raise CommandFailed(f"{v.name}: --onboard-clock: no on-board clock keeper ({', '.join(missing)} unknown) "
+                                "although the preflight put it and heard it ready: has scripting been restarted "
+                                "since? (docs/onboard.md)")
         self.tuned.setdefault(v.name, {}).update({n: found[n] for n in ("MVP_ENABLE", "MVP_MODE")})
         for name, value in (("MVP_ENABLE", 1.0), ("MVP_MODE", 1.0)):
             if not v.set_parameter(name, value):
@@ -914,7 +938,6 @@ class Flight:
         An ArduPlane's climb-out is drawn from its heading now (it climbs out on it);
         a PX4's from its mission's take-off item.
         """
-        from mavplan.mission.items import Firmware
 
         headings = {v.name: v.telemetry.heading_deg for v in self.vehicles if v.plan.mission.firmware is Firmware.ARDUPILOT}
         self.launch_plan = plan_launch([(v.name, v.plan.home_enu, v.plan.mission.release) for v in self.vehicles],

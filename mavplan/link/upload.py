@@ -15,7 +15,7 @@ less into a :class:`~mavplan.errors.JobError` (exit status 1).
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,6 +89,7 @@ def upload_plans(
     dry_run: bool = False,
     timing: Timing | None = None,
     console: Console | None = None,
+    after_verified: Callable[[str, Link, int, int], str] | None = None,
 ) -> list[UploadResult]:
     """Upload every plan to its target concurrently; return one result per plan, in order.
 
@@ -98,6 +99,8 @@ def upload_plans(
     With ``progress`` a bar per vehicle and the final table are printed on
     ``console``.  Ctrl-C cancels every running transfer (the vehicles are
     told OPERATION_CANCELLED) and returns what was reached.
+    ``after_verified(name, link, sysid, compid)`` runs for each plan the vehicle has verified, on its link
+    (``upload --onboard-clock``: the applet by MAVFTP); its text is a note, an exception the plan's error.
     """
     check_targets(plans, targets)
     console = console or Console(stderr=True, highlight=False)
@@ -158,7 +161,19 @@ def upload_plans(
 
             def run(index: int) -> None:
                 try:
-                    results[index] = clients[index].upload_plan(plans[index])
+                    result = results[index] = clients[index].upload_plan(plans[index])
+                    if after_verified is not None and result.verified:
+                        client = clients[index]
+                        sysid = result.system_id if result.system_id is not None else client.target_system
+                        try:
+                            note = after_verified(plans[index].name, client.link, int(sysid or 1),
+                                                  int(client.target_component or 1))
+                            result.notes.append(note)
+                            if progress:
+                                bars.console.print(note)
+                        except Exception as exc:  # the mission is on board, what came after it is not
+                            result.error = str(exc)
+                            result.verified = False
                 except Exception as exc:  # a socket or library failure: report it, claim nothing
                     results[index] = UploadResult(
                         vehicle=plans[index].name,

@@ -302,6 +302,9 @@ class Autopilot:
             overrides.setdefault("MAV_SYS_ID", cfg.sysid)
         from mavplan.link.mock_vehicle.params import SCRIPTING_PARAMETERS
 
+        if cfg.lua_script is not None and cfg.scripting:
+            overrides.setdefault("SCR_ENABLE", 1.0)  # a vehicle running a script has scripting on
+
         self.params = Params(self.firmware, overrides, exclude=() if cfg.scripting else SCRIPTING_PARAMETERS)
         self._px4_wind = cfg.wind or Wind()
         lat, lon, alt = cfg.vehicle_home

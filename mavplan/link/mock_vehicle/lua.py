@@ -311,3 +311,21 @@ class AutopilotHost:
                 f = self.scripts_dir / path[len(prefix):]
                 return f.read_text(encoding="utf-8") if f.is_file() else None
         return None
+
+
+class VirtualFsHost(AutopilotHost):
+    """:class:`AutopilotHost` whose scripts directory is a mock's MAVFTP filesystem (``folder`` in ``fs``, a
+    :class:`~mavplan.link.mock_vehicle.ftp.VirtualFs`): scripts put there with MAVFTP read their files from it."""
+
+    def __init__(self, autopilot: Autopilot, fs: Any, folder: str):
+        super().__init__(autopilot, Path(folder))
+        self.fs = fs
+        self.folder = folder.rstrip("/")
+
+    def read_file(self, path: str) -> str | None:
+        path = str(path)
+        for prefix in ("scripts/", "APM/scripts/", "/APM/scripts/"):
+            if path.startswith(prefix):
+                data = self.fs.files.get(f"{self.folder}/{path[len(prefix):]}")
+                return data.decode("utf-8") if data is not None else None
+        return None

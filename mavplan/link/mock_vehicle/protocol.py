@@ -813,8 +813,10 @@ class MockVehicle:
         self._send(mavlink.MAVLink_file_transfer_protocol_message(0, partner[0], partner[1], self.ftp.handle(msg.payload)))
 
     def _start_scripting(self) -> None:
-        """At boot (ArduPilot, SCR_ENABLE 1): the heap allocated or refused, every ``.lua`` of the scripts
-        directory "run" (the mock runs no Lua: it names each script in a STATUSTEXT, a mock-only text)."""
+        """At boot or MAV_CMD_SCRIPTING restart (ArduPilot, SCR_ENABLE 1): the heap allocated or refused, every
+        ``.lua`` of the scripts directory named in a STATUSTEXT (a mock-only text); on a flying mock the first
+        one (by name) is run under lupa, its ``scripts/`` files read from the MAVFTP filesystem, replacing any
+        script run before (``lua_script`` included), as ArduPilot's restart does."""
         ap = self.autopilot
         if ap is None or self.firmware is not Firmware.ARDUPILOT or "SCR_ENABLE" not in ap.params:
             return
@@ -831,6 +833,16 @@ class MockVehicle:
                 name = path.rsplit("/", 1)[1]
                 self.scripts_running.append(name)
                 ap.text(f"Scripting: running {name} (mock)")
+        if self.scripts_running and self.autopilot is not None:
+            from mavplan.link.mock_vehicle.lua import ScriptRunner, VirtualFsHost
+
+            path = f"{folder}/{self.scripts_running[0]}"
+            try:
+                ap.script = ScriptRunner(self.ftp.fs.files[path].decode("utf-8"), VirtualFsHost(ap, self.ftp.fs, folder),
+                                         name=self.scripts_running[0])
+            except Exception as exc:  # a script that does not load: said, as ArduPilot does
+                ap.script = None
+                ap.text(f"Lua: {self.scripts_running[0]}: {exc}", mavlink.MAV_SEVERITY_ERROR)
 
     def _autopilot_version(self):
         C = mavlink
