@@ -142,3 +142,22 @@ def evaluate_fleet(fleet: FleetPlan, tracks: dict[str, tuple[np.ndarray, np.ndar
         "throughput_realized_bits_per_hz": realized,
         "flown": flown,
     }
+
+
+def window_mask(times_s, windows) -> np.ndarray:
+    """True at each time (s) inside any closed window ``(start_s, end_s)``; an ``end_s`` of None runs to the
+    last time.  Used to judge the clock during a link outage: windows on the plan's clock (s from t0)."""
+    t = np.asarray(times_s, dtype=float)
+    mask = np.zeros(t.shape, dtype=bool)
+    for start, end in windows:
+        hi = math.inf if end is None else float(end)
+        mask |= (t >= float(start)) & (t <= hi)
+    return mask
+
+
+def clock_error_during(times_s, clock_error_series_m, windows) -> dict:
+    """Median / p95 / max (m) of a clock-error series (``evaluate_uav``'s ``clock_error_series_m``, None where
+    the track is missing) at the times (s, plan clock) inside ``windows`` (see :func:`window_mask`)."""
+    series = np.array([math.nan if c is None else c for c in clock_error_series_m], dtype=float)
+    mask = window_mask(times_s, windows)
+    return {**_summary(series[mask]), "points": int(np.sum(mask & np.isfinite(series)))}
