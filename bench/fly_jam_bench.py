@@ -61,8 +61,8 @@ from mavplan.fly.plan import FleetPlan, load_fleet_plan  # noqa: E402
 from mavplan.geodesy import GeodeticOrigin, enu_to_geodetic, geodetic_to_enu  # noqa: E402
 from mavplan.link.connection import mavlink, open_connection  # noqa: E402
 from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig  # noqa: E402
-from mavplan.link.mock_vehicle.firmware import Firmware  # noqa: E402
 from mavplan.link.relay import FaultRelay, parse_outage  # noqa: E402
+from mavplan.mission.items import Firmware  # noqa: E402
 
 CASES = {"a": "mid-schedule 60 s, uav1", "b": "mid-schedule 60 s, both", "c": "hold+10 s to the end, uav1"}
 BACKENDS = ("mock-ap", "mock-px4", "arduplane", "px4")
@@ -252,25 +252,28 @@ def fly_mock(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
     """Two mocks, a relay in front of each silenced one, ``mavplan fly`` on them; the mocks' truth recorded."""
     ap = backend == "mock-ap"
     scripts = _scripts(fleet, work) if ap else [None] * len(fleet.uavs)
-    cfgs = [MockVehicleConfig(sysid=i + 1, fly=True, speedup=speedup, boot_offset_s=37.0 * i,
+    cfgs = [MockVehicleConfig(sysid=u.link.sysid or i + 1, fly=True, speedup=speedup,  # type: ignore[union-attr]
+                              boot_offset_s=37.0 * i, home=u.mission.plan.home_lat_lon_alt,
                               firmware=Firmware.ARDUPILOT if ap else Firmware.PX4,
-                              lua_script=None if s is None else str(s)) for i, s in enumerate(scripts)]
+                              lua_script=None if s is None else str(s))
+            for i, (u, s) in enumerate(zip(fleet.uavs, scripts))]
     names = [u.name for u in fleet.uavs]
     with MockFleet(cfgs) as mocks:
         time.sleep(1.0)  # the applet has added its MVP_ parameters
-        before = [{k: v.autopilot.params[k] for k in v.autopilot.params.names()} for v in mocks.vehicles]
+        before = [{k: v.autopilot.params[k] for k in v.autopilot.params.names} for v in mocks.vehicles]
         relays = {n: FaultRelay(url, outages=[parse_outage(specs[n])], name=n).start()
                   for n, url in zip(names, mocks.urls) if n in specs}
         sampler = MockSampler(mocks.vehicles, names, fleet.origin).start()
         try:
             links = {n: relays[n].url if n in relays else url for n, url in zip(names, mocks.urls)}
             rc, stdout = _run_fly(_fly_cmd(plan, links, work / "flight", extra), 900)
+            (work / "fly.log").write_text(stdout)
         finally:
             sampler.stop()
             records = {n: r.records() for n, r in relays.items()}
             for r in relays.values():
                 r.stop()
-        after = [{k: v.autopilot.params[k] for k in v.autopilot.params.names()} for v in mocks.vehicles]
+        after = [{k: v.autopilot.params[k] for k in v.autopilot.params.names} for v in mocks.vehicles]
     left = {n: {k: (b.get(k, math.nan), a[k]) for k in a if k in b and a[k] != b[k]}
             for n, b, a in zip(names, before, after)}
     ev, b0 = judge(fleet, sampler.rec)
@@ -343,6 +346,7 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
         except subprocess.TimeoutExpired:
             proc.kill()
             stdout, _ = proc.communicate()
+        (work / "fly.log").write_text(stdout)
         for r in recorders.values():
             r.stop()
         records = {n: r.records() for n, r in relays.items()}
