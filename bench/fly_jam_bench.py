@@ -93,9 +93,13 @@ class Recorder:
 class MockSampler:
     """Samples each flying mock's true state (``flight()``) every ``period_s`` wall seconds."""
 
-    def __init__(self, vehicles, names: list[str], origin: GeodeticOrigin, period_s: float = 0.02):
+    def __init__(self, vehicles, names: list[str], origin: GeodeticOrigin, period_s: float = 0.05):
         self.vehicles, self.names, self.origin, self.period_s = vehicles, names, origin, period_s
         self.rec = {n: Recorder() for n in names}
+        #: vehicle s the mock's model lost against its own (wall-driven) boot clock: a stalled mock thread catches
+        #: up at most 30 s at once (autopilot.tick), so a longer stall leaves the aircraft behind its own clock
+        self.lost_s = {n: 0.0 for n in names}
+        self._first: dict[str, float] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -111,6 +115,9 @@ class MockSampler:
         while not self._stop.is_set():
             for v, n in zip(self.vehicles, self.names):
                 s = v.flight()
+                behind = s.sim_s - float(getattr(v.autopilot, "_sim", s.sim_s))  # boot offset + growth
+                self._first.setdefault(n, behind)
+                self.lost_s[n] = max(self.lost_s[n], behind - self._first[n])
                 if not s.on_ground:
                     e, nn, u = geodetic_to_enu(s.lat, s.lon, s.alt_amsl, self.origin)
                     self.rec[n].add(s.sim_s, time.monotonic(), float(e), float(nn), float(u))
@@ -209,6 +216,7 @@ class Flight:
     returncode: int
     records: dict[str, list]  # uav -> the relay's OutageRecords
     params_left: dict[str, dict[str, tuple[float, float]]]  # uav -> name -> (before, after)
+    lost_s: float | None = None  # mocks: the most vehicle time a mock's model fell behind its own clock (stalls)
 
 
 def _fly_cmd(plan: Path, links: dict[str, str], out: Path, extra: list[str]) -> list[str]:
@@ -277,7 +285,7 @@ def fly_mock(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
     left = {n: {k: (b.get(k, math.nan), a[k]) for k in a if k in b and a[k] != b[k]}
             for n, b, a in zip(names, before, after)}
     ev, b0 = judge(fleet, sampler.rec)
-    return Flight(ev, b0, _report(work / "flight"), stdout, rc, records, left)
+    return Flight(ev, b0, _report(work / "flight"), stdout, rc, records, left, max(sampler.lost_s.values()))
 
 
 _RESTORED = re.compile(r"^\s*(\S+): (\w+) restored to (\S+)")
@@ -433,6 +441,8 @@ def row(backend: str, case: str, fleet: FleetPlan, f: Flight, specs: dict[str, s
     left = {n: d for n, d in f.params_left.items() if d}
     if left:
         fails.append("params left changed")
+    if f.lost_s is not None and f.lost_s > 1.0:
+        fails.insert(0, f"INVALID: mock stalled, model {f.lost_s:.0f} s behind its clock")
     return {"backend": backend, "case": case, "outage": "; ".join(f"{n} {s}" for n, s in specs.items()),
             "clock_p95_m": p95, "during_p95_m": during_p95,
             "during": "; ".join(f"{n} {_f(d['p95'])} ({d['points']} pts)" for n, d in during.items()),
@@ -440,7 +450,7 @@ def row(backend: str, case: str, fleet: FleetPlan, f: Flight, specs: dict[str, s
             "min_sep_m": ev["min_separation_m"], "d_min_m": ev["d_min_m"], "outages_reported": "; ".join(reported),
             "params_left": "; ".join(f"{n}: " + ", ".join(f"{k} {b:g}->{a:g}" for k, (b, a) in d.items())
                                      for n, d in left.items()) or "none",
-            "fly_exit": f.returncode, "result": "PASS" if not fails else "FAIL: " + ", ".join(fails)}
+            "mock_lost_s": f.lost_s, "fly_exit": f.returncode, "result": "PASS" if not fails else "FAIL: " + ", ".join(fails)}
 
 
 def _f(x, fmt=".1f") -> str:
@@ -501,7 +511,7 @@ def main() -> int:
                                  "spread_s": fl.ev["start_spread_s"], "xtrack_p95_m": max(
                                      r["cross_track_m"]["p95"] for r in fl.ev["uavs"].values()),
                                  "min_sep_m": fl.ev["min_separation_m"], "d_min_m": fl.ev["d_min_m"],
-                                 "outages_reported": "", "params_left": "-", "fly_exit": fl.returncode,
+                                 "outages_reported": "", "params_left": "-", "mock_lost_s": fl.lost_s, "fly_exit": fl.returncode,
                                  "result": "baseline"})
                 except AssertionError as exc:
                     print(f"{backend} baseline failed: {str(exc)[:1500]}", flush=True)
@@ -524,9 +534,9 @@ def main() -> int:
                 print(f"{backend} / {case}: {time.monotonic() - started:.0f} s wall, fly exit {fl.returncode}; "
                       + " | ".join(tail[-8:]), flush=True)
     cols = ("backend", "case", "outage", "clock_p95_m", "during_p95_m", "during", "arrival_s", "spread_s",
-            "xtrack_p95_m", "min_sep_m", "d_min_m", "outages_reported", "params_left", "fly_exit", "result")
+            "xtrack_p95_m", "min_sep_m", "d_min_m", "outages_reported", "params_left", "mock_lost_s", "fly_exit", "result")
     fmts = {"clock_p95_m": ".1f", "during_p95_m": ".1f", "arrival_s": "+.1f", "spread_s": ".2f",
-            "xtrack_p95_m": ".1f", "min_sep_m": ".0f", "d_min_m": "g"}
+            "xtrack_p95_m": ".1f", "min_sep_m": ".0f", "d_min_m": "g", "mock_lost_s": ".1f"}
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     for r in rows:
