@@ -491,7 +491,9 @@ def main() -> int:
             mock = backend.startswith("mock")
             speedup = args.speedup or (10.0 if mock else 5 if backend == "arduplane" else 4)
             # fly's link timeout: 10 s of vehicle time at the speed-up (fly's clock is the wall's)
-            extra = ["--link-timeout", f"{10.0 / speedup:g}"] if mock else []
+            # and the wait for a UAV still silent when the fleet is made safe (case c: silent to the end): 300 s of
+            # vehicle time, not fly's default of 300 wall s
+            extra = ["--link-timeout", f"{10.0 / speedup:g}", "--reacquire-timeout", f"{300.0 / speedup:g}"] if mock else []
             if not px4:
                 extra += ["--onboard-clock", "--tune-guidance", "off"]
             baseline = None
@@ -529,6 +531,7 @@ def main() -> int:
                     continue
                 r = row(backend, case, fleet, fl, specs, baseline)
                 rows.append(r)
+                print("row: " + json.dumps(r, default=str), flush=True)
                 tail = [ln for ln in fl.stdout.splitlines() if "failed" in ln or "OUT OF CONTACT" in ln
                         or "link back" in ln or "restored" in ln or "aborted" in ln or "out of reach" in ln]
                 print(f"{backend} / {case}: {time.monotonic() - started:.0f} s wall, fly exit {fl.returncode}; "
