@@ -6,8 +6,11 @@ UAV) with outages on the vehicle's own clock:
 * ``a``: 60 s of vehicle time in the middle of the schedule, uav1 only
   (``seq:R+X,+60``, R the release item, X = lead-in time + T/2 - 30 s);
 * ``b``: the same for both UAVs;
-* ``c``: from before the release to the end, uav1 only (``seq:H+10``, H the hold item: 10 s after the
-  hold became current, before any release; silent until the relay stops).
+* ``c``: from before the release to the end, uav1 only: silenced 1 s of vehicle time after fly says it gave
+  uav1 its start (ArduPlane: ``uav1: t0 GPS week ...``, t0 on board; PX4: ``start chosen``), so t0 is agreed
+  and the release is still ahead; silent until the relay stops.  (An outage from the hold item on, before
+  the fleet has chosen t0, was tried first: fly waits to see uav1 holding, gives up after --hold-timeout,
+  aborts the fleet and leaves uav1 out of reach in AUTO: there is no start without a t0.)
 
 Backends (``--backend``, comma separated):
 
@@ -200,7 +203,7 @@ def outage_specs(fleet: FleetPlan, case: str) -> dict[str, str]:
             continue
         rel = u.mission.release
         if case == "c":
-            out[u.name] = f"seq:{rel.hold_seq}+10"
+            out[u.name] = LATE
         else:
             start = max(rel.release_to_start_s + u.horizon_s / 2 - 30.0, 5.0)
             out[u.name] = f"seq:{rel.release_seq}+{start:.0f},+60"
@@ -226,15 +229,45 @@ def _fly_cmd(plan: Path, links: dict[str, str], out: Path, extra: list[str]) -> 
     return cmd + extra
 
 
-def _run_fly(cmd: list[str], timeout_s: float) -> tuple[int, str]:
+#: case c's outage starts at run time: once fly says it gave the UAV its start (ArduPlane: t0 on board; PX4: the
+#: fleet's start chosen), i.e. after t0 is agreed and before the release; silent from then to the end
+LATE = "late"
+
+
+def _late_trigger(name: str, onboard: bool) -> str:
+    return f"{name}: t0 GPS week" if onboard else "start chosen: t0"
+
+
+def _run_fly(cmd: list[str], timeout_s: float, relays: dict[str, FaultRelay], late: dict[str, str]) -> tuple[int, str]:
+    """Run fly, reading its output as it comes; a UAV in ``late`` gets its outage (``boot:NOW+1`` to the end) once
+    a line holds its trigger text.  Killed after ``timeout_s`` wall seconds."""
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    pending = dict(late)
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for ln in proc.stdout:
+            lines.append(ln)
+            for n, trigger in list(pending.items()):
+                boot = relays[n].clock.boot_s
+                if trigger in ln and boot is not None:
+                    relays[n].outages.append(parse_outage(f"boot:{boot + 1.0:.1f}"))
+                    lines.append(f"[bench: {n}'s link silenced from vehicle time {boot + 1.0:.1f} s to the end]\n")
+                    del pending[n]
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
     try:
-        stdout, _ = proc.communicate(timeout=timeout_s)
+        proc.wait(timeout=timeout_s)
+        rc = proc.returncode
     except subprocess.TimeoutExpired:
         proc.kill()
-        stdout, _ = proc.communicate()
-        return -9, stdout + f"\n[bench: mavplan fly did not finish in {timeout_s:.0f} s wall: killed]"
-    return proc.returncode, stdout
+        proc.wait()
+        rc = -9
+        lines.append(f"\n[bench: mavplan fly did not finish in {timeout_s:.0f} s wall: killed]")
+    reader.join(timeout=5.0)
+    return rc, "".join(lines)
 
 
 def _report(out: Path) -> dict | None:
@@ -269,12 +302,13 @@ def fly_mock(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
     with MockFleet(cfgs) as mocks:
         time.sleep(1.0)  # the applet has added its MVP_ parameters
         before = [{k: v.autopilot.params[k] for k in v.autopilot.params.names} for v in mocks.vehicles]
-        relays = {n: FaultRelay(url, outages=[parse_outage(specs[n])], name=n).start()
+        relays = {n: FaultRelay(url, outages=[] if specs[n] == LATE else [parse_outage(specs[n])], name=n).start()
                   for n, url in zip(names, mocks.urls) if n in specs}
+        late = {n: _late_trigger(n, ap) for n in specs if specs[n] == LATE}
         sampler = MockSampler(mocks.vehicles, names, fleet.origin).start()
         try:
             links = {n: relays[n].url if n in relays else url for n, url in zip(names, mocks.urls)}
-            rc, stdout = _run_fly(_fly_cmd(plan, links, work / "flight", extra), 900)
+            rc, stdout = _run_fly(_fly_cmd(plan, links, work / "flight", extra), 900, relays, late)
             (work / "fly.log").write_text(stdout)
         finally:
             sampler.stop()
@@ -341,19 +375,20 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
     relays: dict[str, FaultRelay] = {}
     recorders: dict[str, LinkRecorder] = {}
     try:
-        relays = {n: FaultRelay(url, outages=[parse_outage(specs[n])], name=n).start()
+        relays = {n: FaultRelay(url, outages=[] if specs[n] == LATE else [parse_outage(specs[n])], name=n).start()
                   for n, url in zip(names, urls) if n in specs}
+        late = {n: _late_trigger(n, backend == "arduplane") for n in specs if specs[n] == LATE}
         links = {n: relays[n].url if n in relays else url for n, url in zip(names, urls)}
-        proc = subprocess.Popen(_fly_cmd(plan, links, work / "flight", extra), stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
-        time.sleep(3.0)  # ArduPlane SITL starts once fly holds SERIAL0; the recorder joins on SERIAL1
-        for n, ru in zip(names, rec_urls):
-            recorders[n] = LinkRecorder(ru, fleet.origin).start()
-        try:
-            stdout, _ = proc.communicate(timeout=1200)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            stdout, _ = proc.communicate()
+
+        def start_recorders() -> None:
+            time.sleep(3.0)  # ArduPlane SITL starts once fly holds SERIAL0; the recorder joins on SERIAL1
+            for n, ru in zip(names, rec_urls):
+                recorders[n] = LinkRecorder(ru, fleet.origin).start()
+
+        starter = threading.Thread(target=start_recorders, daemon=True)
+        starter.start()
+        rc, stdout = _run_fly(_fly_cmd(plan, links, work / "flight", extra), 1200, relays, late)
+        starter.join(timeout=10.0)
         (work / "fly.log").write_text(stdout)
         for r in recorders.values():
             r.stop()
@@ -376,7 +411,7 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
             left[n].update({k: (tuned[k], now[k]) for k in tuned if k in now and now[k] == tuned[k] != 0
                             and k not in restored[n]})
         ev, b0 = judge(fleet, {n: r.rec for n, r in recorders.items()})
-        return Flight(ev, b0, report, stdout, proc.returncode, records, left)
+        return Flight(ev, b0, report, stdout, rc, records, left)
     finally:
         for r in relays.values():
             r.stop()
