@@ -67,7 +67,7 @@ from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig  # noqa: E402
 from mavplan.link.relay import FaultRelay, parse_outage  # noqa: E402
 from mavplan.mission.items import Firmware  # noqa: E402
 
-CASES = {"a": "mid-schedule 60 s, uav1", "b": "mid-schedule 60 s, both", "c": "hold+10 s to the end, uav1"}
+CASES = {"a": "mid-schedule 60 s, uav1", "b": "mid-schedule 60 s, both", "c": "from t0 given (before the release) to the schedule's end, uav1"}
 BACKENDS = ("mock-ap", "mock-px4", "arduplane", "px4")
 #: parameters read back after a real flight besides those fly says it restored
 WATCHED = {"arduplane": ("SCR_ENABLE", "MVP_ENABLE", "MVP_MODE", "MVP_T0_WK", "FS_GCS_ENABL", "NAVL1_PERIOD"),
@@ -230,8 +230,16 @@ def _fly_cmd(plan: Path, links: dict[str, str], out: Path, extra: list[str]) -> 
 
 
 #: case c's outage starts at run time: once fly says it gave the UAV its start (ArduPlane: t0 on board; PX4: the
-#: fleet's start chosen), i.e. after t0 is agreed and before the release; silent from then to the end
+#: fleet's start chosen), i.e. after t0 is agreed and before the release; silent from then to the end of the
+#: UAV's schedule (its last timed item + 5 s of its time): the link then comes back, so fly can restore its
+#: parameters (a link that never comes back leaves them, and the vehicle out of reach)
 LATE = "late"
+
+
+def _schedule_end(fleet: FleetPlan, name: str) -> str:
+    """The end of case c's outage for ``name``: 5 s of its time after its last timed item became current."""
+    u = next(x for x in fleet.uavs if x.name == name)
+    return f"seq:{u.mission.timed_seqs[-1]}+5"
 
 
 def _late_trigger(name: str, onboard: bool) -> str:
@@ -239,8 +247,9 @@ def _late_trigger(name: str, onboard: bool) -> str:
 
 
 def _run_fly(cmd: list[str], timeout_s: float, relays: dict[str, FaultRelay], late: dict[str, str]) -> tuple[int, str]:
-    """Run fly, reading its output as it comes; a UAV in ``late`` gets its outage (``boot:NOW+1`` to the end) once
-    a line holds its trigger text.  Killed after ``timeout_s`` wall seconds."""
+    """Run fly, reading its output as it comes; a UAV in ``late`` ({uav: (trigger text, end instant)}) gets its
+    outage (``boot:NOW+1`` to the end instant) once a line holds its trigger text.  Killed after ``timeout_s`` wall
+    seconds."""
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     pending = dict(late)
@@ -249,11 +258,11 @@ def _run_fly(cmd: list[str], timeout_s: float, relays: dict[str, FaultRelay], la
         assert proc.stdout is not None
         for ln in proc.stdout:
             lines.append(ln)
-            for n, trigger in list(pending.items()):
+            for n, (trigger, end) in list(pending.items()):
                 boot = relays[n].clock.boot_s
                 if trigger in ln and boot is not None:
-                    relays[n].outages.append(parse_outage(f"boot:{boot + 1.0:.1f}"))
-                    lines.append(f"[bench: {n}'s link silenced from vehicle time {boot + 1.0:.1f} s to the end]\n")
+                    relays[n].outages.append(parse_outage(f"boot:{boot + 1.0:.1f},{end}"))
+                    lines.append(f"[bench: {n}'s link silenced from vehicle time {boot + 1.0:.1f} s to {end}]\n")
                     del pending[n]
 
     reader = threading.Thread(target=read, daemon=True)
@@ -304,7 +313,7 @@ def fly_mock(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
         before = [{k: v.autopilot.params[k] for k in v.autopilot.params.names} for v in mocks.vehicles]
         relays = {n: FaultRelay(url, outages=[] if specs[n] == LATE else [parse_outage(specs[n])], name=n).start()
                   for n, url in zip(names, mocks.urls) if n in specs}
-        late = {n: _late_trigger(n, ap) for n in specs if specs[n] == LATE}
+        late = {n: (_late_trigger(n, ap), _schedule_end(fleet, n)) for n in specs if specs[n] == LATE}
         sampler = MockSampler(mocks.vehicles, names, fleet.origin).start()
         try:
             links = {n: relays[n].url if n in relays else url for n, url in zip(names, mocks.urls)}
@@ -377,7 +386,7 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
     try:
         relays = {n: FaultRelay(url, outages=[] if specs[n] == LATE else [parse_outage(specs[n])], name=n).start()
                   for n, url in zip(names, urls) if n in specs}
-        late = {n: _late_trigger(n, backend == "arduplane") for n in specs if specs[n] == LATE}
+        late = {n: (_late_trigger(n, backend == "arduplane"), _schedule_end(fleet, n)) for n in specs if specs[n] == LATE}
         links = {n: relays[n].url if n in relays else url for n, url in zip(names, urls)}
 
         def start_recorders() -> None:

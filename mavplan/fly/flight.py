@@ -592,6 +592,8 @@ class Flight:
         while True:
             if self.abort.is_set():
                 raise _Aborted()
+            if self.opt.onboard_clock and self._out_of_contact(v):
+                return n_seen  # out of reach: its applet releases on board at its instant (_wait_onboard_release)
             new = v.samples[n_seen:]
             n_seen += len(new)
             for s in new:
@@ -635,7 +637,9 @@ class Flight:
             raise CommandFailed(f"{v.name}: --onboard-clock: no on-board clock keeper ({', '.join(missing)} unknown) "
                                 "although the preflight put it and heard it ready: has scripting been restarted "
                                 "since? (docs/onboard.md)")
-        self.tuned.setdefault(v.name, {}).update({n: found[n] for n in ("MVP_ENABLE", "MVP_MODE")})
+        # every parameter the flight writes goes back: MVP_ENABLE / MVP_MODE here, t0 and release in _give_t0
+        self.tuned.setdefault(v.name, {}).update({n: found[n] for n in ("MVP_ENABLE", "MVP_MODE", "MVP_T0_WK", "MVP_T0_S",
+                                                                        "MVP_T0_MS", "MVP_REL_S") if n in found})
         for name, value in (("MVP_ENABLE", 1.0), ("MVP_MODE", 1.0)):
             if not v.set_parameter(name, value):
                 raise CommandFailed(f"{v.name}: {name} could not be set to {value:g}")
@@ -667,10 +671,17 @@ class Flight:
         t0_boot = self.clock.t0_boot[v.name]
         period = 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
         bound = max(0.0, t0_boot - v.now_boot_s()) + 2 * period
+        planned = self.start_choice.release_boot[v.name] if self.start_choice is not None else t0_boot
+        # out of contact past its planned release: the applet released on board (the link may be jammed at release)
+        unseen = lambda: self._out_of_contact(v) and v.now_boot_s() >= planned  # noqa: E731
         self._wait(self._vehicle_wait(v, "the applet's release (the mission item after the hold)", bound, None,
                                       lambda: f"current item {v.telemetry.seq}, hold item {rel.hold_seq}"),
-                   lambda: (v.telemetry.seq or 0) > rel.hold_seq)
-        v.log("command", f"released on board: current item {v.telemetry.seq}")
+                   lambda: (v.telemetry.seq or 0) > rel.hold_seq or unseen())
+        if (v.telemetry.seq or 0) > rel.hold_seq:
+            v.log("command", f"released on board: current item {v.telemetry.seq}")
+        else:
+            self.say(f"{v.name}: out of contact at its release: its applet releases on board at {planned:.1f} s "
+                     "(vehicle time); the ground hears it again when the link is back")
 
     def _keep_clock(self, v: Vehicle, n_before: int) -> None:
         m = v.plan.mission
@@ -689,9 +700,14 @@ class Flight:
         t0 = self.clock.t0_boot[v.name]
         last_timed = m.timed_seqs[-1]
         # the first position after the release: a link lost here is an outage (--on-link-loss continue)
-        first = Wait(f"{v.name} position after the release", 10.0 if self.opt.on_link_loss == "abort" else self.opt.reacquire_timeout_s,
-                     "wall", option=None if self.opt.on_link_loss == "abort" else "--reacquire-timeout",
-                     sees=lambda: f"silent for {v.silent_for_s():.1f} s", announce=False)
+        # (continue: bounded by the end of its schedule + OUT_PAST_END_S, as any outage in flight)
+        if self.opt.on_link_loss == "abort":
+            first = Wait(f"{v.name} position after the release", 10.0, "wall", option=None,
+                         sees=lambda: f"silent for {v.silent_for_s():.1f} s", announce=False)
+        else:
+            to_end = max(10.0, t0 + v.plan.horizon_s + OUT_PAST_END_S - v.now_boot_s())
+            first = Wait(f"{v.name} position after the release", to_end, "vehicle", option=None,
+                         sees=lambda: f"silent for {v.silent_for_s():.1f} s", announce=False, rate=lambda: v.clock.rate)
         self._wait(first, lambda: len(v.samples) > n_before)
         s0 = v.samples[-1]
         keeper.set_lead_in(s0.boot_s - t0, keeper.remaining_lead_in_m(s0.enu, past_a=False))
@@ -1032,8 +1048,10 @@ class Flight:
 
     def _start_overdue(self, now: float) -> None:
         """Abort when the start has not come within ``start_circles`` + START_SLACK_CIRCLES circles of the last hold."""
-        if len(self.holding_wall) < len(self.vehicles) or all(v.name in self.release_boot for v in self.vehicles):
-            return
+        if len(self.holding_wall) < len(self.vehicles) or all(
+                v.name in self.release_boot or (self.opt.onboard_clock and self.start_set.is_set() and self._out_of_contact(v))
+                for v in self.vehicles):
+            return  # (an on-board keeper out of contact after the start's choice releases itself)
         circle = max(self._period_boot_s(v) for v in self.vehicles)
         rate = max(v.clock.rate for v in self.vehicles)
         bound = (self.opt.start_circles + START_SLACK_CIRCLES) * circle
@@ -1295,7 +1313,7 @@ class Flight:
             "vehicles": vehicles,
             "events": self.events,
         }
-        write_json(self.opt.out_dir / "flight.json", summary)
+        write_json(self.opt.out_dir / "flight.json", _finite(summary))
         if self.opt.figures and tracks:
             try:
                 from mavplan.fly.figures import write_figures
@@ -1329,6 +1347,18 @@ class Flight:
 
 def _s(x: float | None) -> str:
     return "?" if x is None else f"{x:.1f}"
+
+
+def _finite(x: Any) -> Any:
+    """``x`` with every non-finite float as None (JSON has no inf: a figure nothing was measured for, e.g. the
+    separation of a UAV heard only before its t0, must not cost the flight its flight.json)."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
 
 
 class _Aborted(Exception):
