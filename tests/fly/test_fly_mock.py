@@ -309,8 +309,8 @@ def test_a_vehicle_that_never_arms_times_out_names_every_state_and_exits_1(plane
         armed = [v.flight().armed for v in fleet.vehicles]
     assert proc.returncode == 1, stdout[-3000:]
     stdout = " ".join(stdout.split())  # rich wraps the lines at the terminal's width
-    assert "launch order: " in stdout, stdout[-3000:]  # past the preflight
-    first = stdout.split("launch order: ")[1].split(",")[0].strip()
+    assert "launch plan (" in stdout, stdout[-3000:]  # past the preflight
+    first = stdout.split("launch plan (")[1].split(" ->")[0].strip()
     other = "uav2" if first == "uav1" else "uav1"
     assert f"waiting for {first} armed (up to 400 s of vehicle time, --arm-timeout): " in stdout, stdout[-3000:]
     assert f"{first}: arming refused: Arm: Gyros inconsistent (retrying)" in stdout
