@@ -319,7 +319,7 @@ def test_a_vehicle_that_never_arms_times_out_names_every_state_and_exits_1(plane
     assert f"gave up waiting for {first} armed after 400 s of vehicle time, --arm-timeout: disarmed" in said, said
     assert "refused: Arm: Gyros inconsistent" in said
     assert f"{first}: arming (" in said and f"{other}: preflight ok (" in said  # every vehicle's state
-    assert said.endswith("every vehicle: LOITER")
+    assert "; every vehicle: LOITER" in said  # the safe action closes the abort line
     tail = stdout.split("outputs:")[-1]
     assert f"{first}: not launched (disarmed)" in tail and f"{other}: not launched (disarmed)" in tail
     assert "flight aborted: gave up waiting for" in stdout

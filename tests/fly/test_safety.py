@@ -193,6 +193,9 @@ class _StubVehicle:
             p, v = path(t)
             self.samples.append(Sample(float(t), wall_now - (t_now - t), p, v, 20.0, 5, None))
         self.logged: list[str] = []
+        # what the link watch reads: an armed vehicle in AUTO, heard just now (no outage)
+        self.telemetry = type("Telemetry", (), {"armed": True, "mode": "AUTO", "seq": 0, "boot_s": float(t_now),
+                                                "last_position_wall": wall_now})()
 
     def silent_for_s(self):
         return 0.0
