@@ -29,6 +29,7 @@ import pytest
 from mavplan.link.client import Link, MissionClient, MissionError, VehicleInfo, connect
 from mavplan.link.connection import mavlink, parse_signing_key
 from mavplan.mission.items import Firmware
+from sitl_tests.harness import arduplane_paths
 
 
 @dataclass
@@ -104,3 +105,16 @@ def report_dir():
     from pathlib import Path
 
     return Path(os.environ.get("MAVPLAN_SITL_REPORT_DIR", "out/sitl"))
+
+
+@pytest.fixture(scope="module")
+def arduplane():
+    """(binary, defaults) of the ArduPlane SITL named by MAVPLAN_ARDUPLANE: skipped, saying why, when unset;
+    a failure when it names nothing."""
+    paths = arduplane_paths()
+    if paths is None:
+        pytest.skip("MAVPLAN_ARDUPLANE is not set (path of an ArduPlane SITL binary); see sitl_tests/README.md")
+    binary, defaults = paths
+    if not binary.is_file() or not defaults.is_file():
+        pytest.fail(f"MAVPLAN_ARDUPLANE={binary}: binary or defaults {defaults} missing")
+    return paths

@@ -21,22 +21,11 @@ import pytest
 
 from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig
 from mavplan.link.mock_vehicle.holds import HoldRecording, fly_hold, phase_drift_s_per_circle
-from sitl_tests.harness import arduplane_paths, start_instances, stop_instances
+from sitl_tests.harness import start_instances, stop_instances
 
 HOME = (-35.363261, 149.165230, 584.0)
 WIND = (5.0, 0.0, 1.0)
 RADIUS_TOL_M, PERIOD_TOL_REL, DRIFT_MAX_S = 5.0, 0.03, 0.25
-
-
-@pytest.fixture(scope="module")
-def arduplane():
-    paths = arduplane_paths()
-    if paths is None:
-        pytest.skip("MAVPLAN_ARDUPLANE is not set (path of an ArduPlane SITL binary); see sitl_tests/README.md")
-    binary, defaults = paths
-    if not binary.is_file() or not defaults.is_file():
-        pytest.fail(f"MAVPLAN_ARDUPLANE={binary}: binary or defaults {defaults} missing")
-    return paths
 
 
 @pytest.mark.timeout(900)

@@ -25,22 +25,11 @@ import pytest
 from mavplan.fly.onboard import APPLET, TABLE_NAME
 from mavplan.fly.onboard.table import write_tables
 from mavplan.fly.plan import load_fleet_plan
-from sitl_tests.harness import arduplane_paths, fly_and_judge
+from sitl_tests.harness import fly_and_judge
 
 ROOT = Path(__file__).resolve().parents[1]
 BOUNDS = {"start_spread_s": 2.0, "clock_error_p95_m": 45.0, "arrival_s": 5.0}
 SCRIPTING = {"SCR_ENABLE": 1, "SCR_HEAP_SIZE": 200000}
-
-
-@pytest.fixture(scope="module")
-def arduplane():
-    paths = arduplane_paths()
-    if paths is None:
-        pytest.skip("MAVPLAN_ARDUPLANE is not set (path of an ArduPlane SITL binary); see sitl_tests/README.md")
-    binary, defaults = paths
-    if not binary.is_file() or not defaults.is_file():
-        pytest.fail(f"MAVPLAN_ARDUPLANE={binary}: binary or defaults {defaults} missing")
-    return paths
 
 
 @pytest.mark.timeout(900)

@@ -37,7 +37,6 @@ from mavplan.fly.plan import load_fleet_plan
 from mavplan.geodesy import enu_to_geodetic
 from sitl_tests.harness import (
     Observer,
-    arduplane_paths,
     local_wall_at,
     start_instances,
     stop_instances,
@@ -53,17 +52,6 @@ SPREAD_S = 1.0
 HOME_SHIFT_M = 200.0
 #: Wall seconds the whole test may take: boot, take-off, holds, the start and the lead-in at speed-up 5.
 WALL_LIMIT_S = 600.0
-
-
-@pytest.fixture(scope="module")
-def arduplane():
-    paths = arduplane_paths()
-    if paths is None:
-        pytest.skip("MAVPLAN_ARDUPLANE is not set (path of an ArduPlane SITL binary); see sitl_tests/README.md")
-    binary, defaults = paths
-    if not binary.is_file() or not defaults.is_file():
-        pytest.fail(f"MAVPLAN_ARDUPLANE={binary}: binary or defaults {defaults} missing")
-    return paths
 
 
 @pytest.fixture(scope="module")
