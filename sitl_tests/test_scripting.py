@@ -25,7 +25,7 @@ from sitl_tests.harness import arduplane_paths, start_instances, stop_instances
 
 SCRIPT = b"""-- mavplan sitl test: says hello every 2 s with the GPS time of week
 local function update()
-  gcs:send_text(6, string.format("mavplan hello %u", gps:time_week_ms(0)))
+  gcs:send_text(6, "mavplan hello " .. tostring(gps:time_week_ms(0)))
   return update, 2000
 end
 return update()
