@@ -33,9 +33,12 @@ SCRIPTING = {"SCR_ENABLE": 1, "SCR_HEAP_SIZE": 200000}
 
 
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize("scenario, wind", [("plane_sitl", None), ("plane_sitl_wind", "5,0,1")], ids=["still", "wind5"])
-def test_onboard_keepers_start_together_and_keep_the_plans_clock(arduplane, tmp_path, scenario, wind):
-    """Still air, and 5 m/s from the north with 1 m/s turbulence on the plan made for 6 m/s of wind."""
+def test_onboard_keepers_start_together_and_keep_the_plans_clock_in_wind(arduplane, tmp_path):
+    """5 m/s from the north with 1 m/s turbulence, on the plan made for 6 m/s of wind.
+
+    One flight, in wind: the still-air case asks less of the applet (bench/fly_jam_bench.py flies both).
+    """
+    scenario, wind = "plane_sitl_wind", "5,0,1"
     planned = tmp_path / "plan"
     subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / f"missions/{scenario}.yaml"), "-o", str(planned),
                     "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)

@@ -58,14 +58,32 @@ def px4():
 
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
-    out = tmp_path_factory.mktemp("px4_sitl")
-    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/px4_sitl.yaml"), "-o", str(out),
+    """px4_sitl.yaml planned with its home 20 m AMSL, while every SIH home stays at sea level."""
+    out = tmp_path_factory.mktemp("px4_sitl_home20")
+    doc = yaml.safe_load((ROOT / "missions/px4_sitl.yaml").read_text())
+    doc["name"] = "px4_sitl_home20"
+    doc["origin"]["alt_amsl"] = 20.0  # the homes' altitudes are relative to it
+    scenario_file = out / "px4_sitl_home20.yaml"
+    scenario_file.write_text(yaml.safe_dump(doc, sort_keys=False))
+    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(scenario_file), "-o", str(out / "plan"),
                     "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
-    return out
+    return out / "plan"
 
 
-def test_px4_fleet_flies_the_plan_on_its_clock(px4, planned, tmp_path):
-    ev, report, stdout = fly_px4_and_judge(px4, planned, tmp_path, [])
+def test_px4_fleet_flies_the_plan_on_its_clock_with_homes_20_m_below_the_plans(px4, planned, tmp_path):
+    """The relative-altitude missions fly 20 m below the plan's AMSL heights, as they say.
+
+    Before, the hold test compared AMSL heights and never declared a PX4 holding (fly waited in silence).
+    One flight checks both: a home offset changes nothing in the missions' frame, so the fleet's figures
+    stand for both.
+    """
+    ev, report, stdout = fly_px4_and_judge(px4, planned, tmp_path, [], home_alt_offset_m=-20.0)
+    said = [e["text"] for e in report["events"]]
+    for name in ("uav1", "uav2"):
+        note = next(t for t in said if t.startswith(f"{name}: note: home altitude"))
+        assert 18.0 <= float(note.split(" m AMSL, ")[1].split(" m below")[0]) <= 22.0, note
+        assert "below the plan's home (20.0 m), more than --home-alt-warn 10 m" in note, note
+        assert any(t.startswith(f"{name}: holding (radius") for t in said), said
     fleet = load_fleet_plan(planned)
     lines = [f"start spread {ev['start_spread_s']:.2f} s, min separation {ev['min_separation_m']:.0f} m"]
     for n, r in ev["uavs"].items():
@@ -73,13 +91,13 @@ def test_px4_fleet_flies_the_plan_on_its_clock(px4, planned, tmp_path):
                      f"{r['clock_error_m']['p95']:.1f} m, arrival {r['arrival_error_s']} s")
     text = "\n".join(lines) + "\n" + stdout[-2000:]
     print("\n".join(lines))  # the figures, also when the bounds hold (pytest -s, CI logs)
+    assert report["ok"] is True and report["alarm"] is None, report.get("alarm")
     assert ev["start_spread_s"] <= BOUNDS["start_spread_s"], text
     assert ev["min_separation_m"] >= fleet.d_min, text
     for r in ev["uavs"].values():
         assert r["cross_track_m"]["p95"] <= BOUNDS["cross_track_p95_m"], text
         assert r["clock_error_m"]["p95"] <= BOUNDS["clock_error_p95_m"], text
         assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= BOUNDS["arrival_s"], text
-    assert report["ok"] is True and report["alarm"] is None, report.get("alarm")
 
 
 def test_mixed_fleet_one_px4_one_arduplane_flies_together(px4, tmp_path):
@@ -141,39 +159,3 @@ def test_mixed_fleet_one_px4_one_arduplane_flies_together(px4, tmp_path):
     for r in ev["uavs"].values():
         assert r["cross_track_m"]["p95"] <= BOUNDS["cross_track_p95_m"], text
         assert r["clock_error_m"]["p95"] <= BOUNDS["clock_error_p95_m"], text
-
-
-def test_px4_homes_20_m_below_the_plans_are_held_and_flown_in_the_missions_frame(px4, tmp_path):
-    """px4_sitl.yaml planned with its home 20 m AMSL while the SIH's home stays at sea level.
-
-    The relative-altitude missions fly 20 m below the plan's AMSL heights, as they say; before, the hold
-    test compared AMSL heights and never declared a PX4 holding (fly waited in silence).
-    """
-    doc = yaml.safe_load((ROOT / "missions/px4_sitl.yaml").read_text())
-    doc["name"] = "px4_sitl_home20"
-    doc["origin"]["alt_amsl"] = 20.0  # the homes' altitudes are relative to it
-    scenario_file = tmp_path / "px4_sitl_home20.yaml"
-    scenario_file.write_text(yaml.safe_dump(doc, sort_keys=False))
-    planned = tmp_path / "plan"
-    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(scenario_file), "-o", str(planned), "--monte-carlo", "0",
-                    "--no-figures"], check=True, capture_output=True)
-    ev, report, stdout = fly_px4_and_judge(px4, planned, tmp_path, [], home_alt_offset_m=-20.0)
-    said = [e["text"] for e in report["events"]]
-    for name in ("uav1", "uav2"):
-        note = next(t for t in said if t.startswith(f"{name}: note: home altitude"))
-        assert 18.0 <= float(note.split(" m AMSL, ")[1].split(" m below")[0]) <= 22.0, note
-        assert "below the plan's home (20.0 m), more than --home-alt-warn 10 m" in note, note
-        assert any(t.startswith(f"{name}: holding (radius") for t in said), said
-    lines = [f"start spread {ev['start_spread_s']:.2f} s, min separation {ev['min_separation_m']:.0f} m"]
-    for n, r in ev["uavs"].items():
-        lines.append(f"{n}: cross-track p95 {r['cross_track_m']['p95']:.1f} m, clock error p95 "
-                     f"{r['clock_error_m']['p95']:.1f} m, arrival {r['arrival_error_s']} s")
-    print("\n".join(lines))
-    text = "\n".join(lines) + "\n" + stdout[-2000:]
-    assert report["ok"] is True and report["alarm"] is None, report.get("alarm")
-    assert ev["start_spread_s"] <= BOUNDS["start_spread_s"], text
-    assert ev["min_separation_m"] >= load_fleet_plan(planned).d_min, text
-    for r in ev["uavs"].values():
-        assert r["cross_track_m"]["p95"] <= BOUNDS["cross_track_p95_m"], text
-        assert r["clock_error_m"]["p95"] <= BOUNDS["clock_error_p95_m"], text
-        assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= BOUNDS["arrival_s"], text
