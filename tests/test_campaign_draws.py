@@ -19,6 +19,7 @@ from sitl_tests.campaign.run import (
     _no_start_for,
     classify,
     flight_bound_s,
+    start_pass_boot,
     with_links,
 )
 
@@ -189,3 +190,15 @@ def test_a_small_draw_plans_feasibly(tmp_path: Path, firmware: str):
                            "--monte-carlo", "0", "--no-figures"], capture_output=True, text=True, timeout=280)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert (tmp_path / "plan" / "uav1.plan").is_file() and (tmp_path / "plan" / "uav2.plan").is_file()
+
+
+def test_the_start_pass_is_the_first_crossing_of_q0_after_the_release():
+    """A climb-out from a shared home crosses q0's plane near q0 before the hold: that is not the start pass."""
+    trajectory = np.array([[0.0, 0.0, 120.0], [20.0, 0.0, 120.0]])  # the plan starts at the origin, flying east
+    boot = np.arange(0.0, 100.0, 1.0)
+    east = np.where(boot < 10, -50.0 + 10.0 * boot,  # climb-out: crosses x = 0 at boot 5, 0 m north of q0
+                    np.where(boot < 60, -300.0, -300.0 + 20.0 * (boot - 60)))  # on the hold, then the lead-in
+    enu = np.column_stack([east, np.zeros_like(boot), np.full_like(boot, 120.0)])
+    assert start_pass_boot(boot, enu, trajectory, None) == pytest.approx(5.0)
+    assert start_pass_boot(boot, enu, trajectory, 60.0) == pytest.approx(75.0)  # released at 60, 300 m to go at 20 m/s
+    assert start_pass_boot(boot, enu, trajectory, 90.0) is None  # no crossing after a release at 90

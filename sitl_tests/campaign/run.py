@@ -435,9 +435,23 @@ def _hold_figures(track: Track, centre: np.ndarray | None, t_from: float, t_to: 
     return float(np.mean(np.linalg.norm(rel, axis=1))), period
 
 
+def start_pass_boot(boot: np.ndarray, enu: np.ndarray, trajectory: np.ndarray, release_boot: float | None) -> float | None:
+    """Boot time (s) of the start pass: the first crossing of q[0]'s plane, toward q[1], after the release.
+
+    Only after the release: a climb-out from a shared home can cross that plane near q[0] before the
+    hold (campaign flights ap-2414-12 and -13 were judged from such crossings, 98 s apart and 290 s
+    early, while `mavplan fly` itself measured a start spread of 0.0-0.05 s).  Without a known release
+    (None) the whole track is searched.
+    """
+    from mavplan.fly.analysis import crossing_time
+
+    after = boot >= release_boot if release_boot is not None else np.ones(len(boot), bool)
+    return crossing_time(boot[after], enu[after], trajectory[0], trajectory[1] - trajectory[0])
+
+
 def judge(fleet, out: Path, report: dict | None) -> dict:
     """The figures of one flight from its tlogs and flight.json (see the module docstring); missing ones are None."""
-    from mavplan.fly.analysis import crossing_time, evaluate_fleet
+    from mavplan.fly.analysis import evaluate_fleet
 
     vehicles = (report or {}).get("vehicles", {})
     tracks: dict[str, Track] = {}
@@ -492,7 +506,7 @@ def judge(fleet, out: Path, report: dict | None) -> dict:
         t = tracks.get(u.name)
         if t is None:
             continue
-        b = crossing_time(t.boot, t.enu, u.trajectory[0], u.trajectory[1] - u.trajectory[0])
+        b = start_pass_boot(t.boot, t.enu, u.trajectory, _release_boot(vehicles.get(u.name, {})))
         if b is not None:
             passes[u.name] = (b, *t.wall_at(b))
     if len(passes) == len(fleet.uavs):
