@@ -25,13 +25,12 @@ class Problem:
     expected: str
 
     def __str__(self) -> str:
-        value = self.value
-        if isinstance(value, str):
-            shown = repr(value)
-        else:
-            shown = repr(value)
-        if len(shown) > 80:
-            shown = shown[:77] + "..."
+        shown = repr(self.value)
+        # a long value keeps its head and its tail: a path's file name is at its end
+        limit = 160 if isinstance(self.value, str) else 80
+        if len(shown) > limit:
+            keep = (limit - 3) // 2
+            shown = shown[:keep] + "..." + shown[-keep:]
         where = self.path or "<top>"
         return f"{where}: got {shown}, expected {self.expected}"
 

@@ -32,6 +32,17 @@ from mavplan.mission.items import Firmware
 from sitl_tests.harness import arduplane_paths
 
 
+def pytest_collection_modifyitems(config, items):
+    """Every test of sitl_tests/ in one pytest-xdist group: one worker flies them, one after another.
+
+    Two simulator fleets at once would share the machine's two cores and each other's free-port
+    probing; the rest of the suite (mock flights, solver tests) runs on the other workers meanwhile.
+    """
+    for item in items:
+        if "sitl_tests" in item.path.parts:
+            item.add_marker(pytest.mark.xdist_group("sitl"))
+
+
 @dataclass
 class Sitl:
     """A connected simulator: the link, a mission client bound to the vehicle, and what it is."""
