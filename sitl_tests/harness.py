@@ -236,6 +236,22 @@ def judge(fleet, observers: dict[str, Observer]) -> dict:
     return ev
 
 
+def assert_home_offset_noted(report: dict, offset_m: float, plan_home_m: float, *, within_m: float = 2.0) -> None:
+    """Each UAV's preflight noted its home ``offset_m`` above (negative: below) the plan's, and it was held.
+
+    The note names the offset, the plan's home altitude and ``--home-alt-warn``; the hold was recognized
+    ("holding (radius"), i.e. judged above the vehicle's own home, not against the plan's AMSL heights.
+    """
+    said = [e["text"] for e in report["events"]]
+    side = "above" if offset_m > 0 else "below"
+    for name in report["vehicles"]:
+        note = next(t for t in said if t.startswith(f"{name}: note: home altitude"))
+        seen = float(note.split(" m AMSL, ")[1].split(f" m {side}")[0])
+        assert abs(seen - abs(offset_m)) <= within_m, note
+        assert f"{side} the plan's home ({plan_home_m:.1f} m), more than --home-alt-warn 10 m" in note, note
+        assert any(t.startswith(f"{name}: holding (radius") for t in said), said
+
+
 def fly_and_judge(arduplane: tuple[Path, Path], planned: Path, tmp_path: Path, extra: list[str], *, speedup: int = 5,
                   allow_failure: bool = False, params: dict[str, float] | None = None,
                   scripts: list[dict[str, Path]] | None = None,

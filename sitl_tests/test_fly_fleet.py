@@ -35,7 +35,7 @@ from pathlib import Path
 import pytest
 
 from mavplan.fly.plan import load_fleet_plan
-from sitl_tests.harness import fly_and_judge
+from sitl_tests.harness import assert_home_offset_noted, fly_and_judge
 
 ROOT = Path(__file__).resolve().parents[1]
 BOUNDS = {"start_spread_s": 2.0, "cross_track_p95_m": 40.0, "clock_error_p95_m": 60.0, "arrival_s": 5.0,
@@ -86,13 +86,8 @@ def test_fleet_flies_the_plan_on_its_clock_in_still_air_with_homes_20_m_above_th
     both: a home offset changes nothing in the missions' frame, so the still-air figures stand for both.
     """
     ev, report, _ = fly_and_judge(arduplane, planned, tmp_path, [], home_alt_offset_m=20.0)
-    said = [e["text"] for e in report["events"]]
-    for name in ("uav1", "uav2"):
-        note = next(t for t in said if t.startswith(f"{name}: note: home altitude"))
-        # ArduPlane sets its home where it is at arming: 604.1 m AMSL seen for --home ...,604
-        assert 19.0 <= float(note.split(" m AMSL, ")[1].split(" m above")[0]) <= 21.0, note
-        assert "above the plan's home (584.0 m), more than --home-alt-warn 10 m" in note, note
-        assert any(t.startswith(f"{name}: holding (radius") for t in said), said
+    # ArduPlane sets its home where it is at arming: 604.1 m AMSL seen for --home ...,604
+    assert_home_offset_noted(report, 20.0, 584.0, within_m=1.0)
     assert report["ok"] and all(v["state"] == "done" for v in report["vehicles"].values())
     check(ev, load_fleet_plan(planned), "still air, homes 20 m above the plan's")
     for v in report["vehicles"].values():

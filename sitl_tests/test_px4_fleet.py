@@ -33,7 +33,14 @@ import yaml
 
 from mavplan.fly.plan import load_fleet_plan
 from mavplan.geodesy import enu_to_geodetic
-from sitl_tests.harness import Observer, arduplane_paths, judge, start_instances, stop_instances
+from sitl_tests.harness import (
+    Observer,
+    arduplane_paths,
+    assert_home_offset_noted,
+    judge,
+    start_instances,
+    stop_instances,
+)
 from sitl_tests.px4_harness import (
     fly_px4_and_judge,
     px4_root,
@@ -78,12 +85,7 @@ def test_px4_fleet_flies_the_plan_on_its_clock_with_homes_20_m_below_the_plans(p
     stand for both.
     """
     ev, report, stdout = fly_px4_and_judge(px4, planned, tmp_path, [], home_alt_offset_m=-20.0)
-    said = [e["text"] for e in report["events"]]
-    for name in ("uav1", "uav2"):
-        note = next(t for t in said if t.startswith(f"{name}: note: home altitude"))
-        assert 18.0 <= float(note.split(" m AMSL, ")[1].split(" m below")[0]) <= 22.0, note
-        assert "below the plan's home (20.0 m), more than --home-alt-warn 10 m" in note, note
-        assert any(t.startswith(f"{name}: holding (radius") for t in said), said
+    assert_home_offset_noted(report, -20.0, 20.0)
     fleet = load_fleet_plan(planned)
     lines = [f"start spread {ev['start_spread_s']:.2f} s, min separation {ev['min_separation_m']:.0f} m"]
     for n, r in ev["uavs"].items():
