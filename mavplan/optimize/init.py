@@ -225,7 +225,7 @@ def loiter_path(s: Scenario, u: int, gts: list[int], speed_use: float = _LOITER_
     return path
 
 
-def pursuit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
+def pursuit_path(s: Scenario, u: int, gts: list[int], speeds: int = _PURSUIT_SPEEDS) -> np.ndarray | None:
     """Waypoints (N+1, 3) of UAV ``u`` flying over its ground terminals ``gts`` (in passing order), then to its end.
 
     Heading-limited pursuit at a constant speed: each slot the heading turns towards the current
@@ -233,6 +233,7 @@ def pursuit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
     is the first of a grid in ``[v_min, v_max]`` whose last step lands exactly on the end point within
     the speed and turn limits.  A fixed wing's optimum passes (or circles) over its terminals, which
     SCA cannot find from the straight line; this start lets it.  None when no speed fits.
+    ``speeds``: how many speeds of the grid are tried (each simulates N slots).
     """
     lim = s.limits
     n_slots, dt = s.n_slots, s.slot_s
@@ -244,22 +245,24 @@ def pursuit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
     targets = [s.gt_positions[g][:2] for g in gts] + [end[:2]]
     first = targets[0] - start[:2]
     heading0 = math.atan2(first[1], first[0])
-    for frac in np.linspace(0.02, 0.98, _PURSUIT_SPEEDS):
+    tx, ty = [float(t[0]) for t in targets], [float(t[1]) for t in targets]
+    last_target = len(targets) - 1
+    for frac in np.linspace(0.02, 0.98, speeds):
         v = lim.v_min + frac * (lim.v_max - lim.v_min)
         step = math.sqrt(max((v * dt) ** 2 - dz**2, 0.0))
         capture = step / (2.0 * math.sin(min(alpha, math.pi / 2) / 2.0))  # about one turn diameter
-        pos, heading, k = start[:2].copy(), heading0, 0
-        xy = [pos.copy()]
-        for _ in range(n_slots - 1):
-            while k < len(targets) - 1 and np.linalg.norm(targets[k] - pos) < capture:
+        px, py, heading, k = float(start[0]), float(start[1]), heading0, 0
+        xy = [(px, py)]
+        for _ in range(n_slots - 1):  # plain floats: this loop runs N times for each of _PURSUIT_SPEEDS speeds
+            while k < last_target and math.hypot(tx[k] - px, ty[k] - py) < capture:
                 k += 1
-            want = targets[k] - pos
-            delta = (math.atan2(want[1], want[0]) - heading + math.pi) % (2 * math.pi) - math.pi
-            heading += float(np.clip(delta, -alpha, alpha))
-            pos = pos + step * np.array([math.cos(heading), math.sin(heading)])
-            xy.append(pos.copy())
-        if k < len(targets) - 1:
+            delta = (math.atan2(ty[k] - py, tx[k] - px) - heading + math.pi) % (2 * math.pi) - math.pi
+            heading += min(max(delta, -alpha), alpha)
+            px, py = px + step * math.cos(heading), py + step * math.sin(heading)
+            xy.append((px, py))
+        if k < last_target:
             continue
+        pos = np.array([px, py])
         last = end[:2] - pos
         length = math.hypot(float(np.linalg.norm(last)), dz)
         if not (lim.v_min * dt * (1 + 1e-6) <= length <= lim.v_max * dt * (1 - 1e-6)):
@@ -268,7 +271,7 @@ def pursuit_path(s: Scenario, u: int, gts: list[int]) -> np.ndarray | None:
             turn = abs((math.atan2(last[1], last[0]) - heading + math.pi) % (2 * math.pi) - math.pi)
             if math.degrees(turn) > lim.turn_max_deg - 1e-6:
                 continue
-        xy.append(end[:2].copy())
+        xy.append((float(end[0]), float(end[1])))
         path = np.column_stack([np.asarray(xy), start[2] + dz * np.arange(n_slots + 1)])
         path[-1] = end
         if not constraint_violations_single(s, path):

@@ -15,10 +15,11 @@ quick plan, which is computed first and is the incumbent.
 Candidates (``U`` UAVs, ``K`` terminals):
 
 * fixed wings (``v_min > 0``): per UAV, pursuit paths over each ordered
-  sequence of one or two terminals (any of the ``K``), loiter polygons beside
-  each terminal and beside each of its straight line's terminals together;
-  each UAV's options are ranked by their value alone (the UAV by itself),
-  the best ``PER_UAV`` of each are combined;
+  sequence of one or two of the ``NEAR_GTS`` terminals nearest its straight
+  line, loiter polygons beside each of them at three line speeds (how long and
+  how tight it loiters); each UAV's options are ranked by their value alone
+  (the UAV by itself), the best ``PER_UAV`` of each are combined (at most
+  ``combination_limit``, a seeded sample beyond);
 * rotary wings: the visit paths of :func:`mavplan.optimize.init.visit_starts`
   over every association and order (sampled when there are too many);
 * every candidate whose paths come closer than ``d_min`` is separated by
@@ -42,6 +43,7 @@ from mavplan.errors import JobError
 from mavplan.model import NO_GT
 from mavplan.optimize.feasibility import constraint_violations, link_quality
 from mavplan.optimize.init import (
+    _PURSUIT_SPEEDS,
     InitialPoint,
     initial_schedule,
     loiter_path,
@@ -55,8 +57,14 @@ from mavplan.scenario import Scenario
 from mavplan.solution import IterationRecord, Solution
 
 PER_UAV = 6  # options per UAV kept for the combinations (fixed wings)
+NEAR_GTS = 4  # per UAV, its pursuits and loiters consider the terminals nearest its straight line (swarm: 4 of 24)
+PURSUIT_SLOTS = 24_000  # slots a pursuit option simulates over its speeds (N = 600: 40 speeds instead of 200)
+MIN_PURSUIT_SPEEDS = 40
 MAX_COMBINATIONS = 96  # candidate starts scored exactly (a seeded sample beyond)
+SCORING_UAV_SLOTS = 12_000  # ... and at most this many UAV-slots of them (swarm: 16 combinations, mission10min: 8)
+MIN_COMBINATIONS = 8
 REFINE = 4  # candidates refined with BCD/SCA (the best scores not pruned)
+REFINE_UAV_SLOTS = 2_000  # ... and at most this many UAV-slots of them, at least one (swarm: 2, mission10min: 1)
 ROTARY_VISITS = 8  # visit starts per altitude profile (rotary wings)
 LOITER_SPEED_USES = (0.9, 0.8, 0.7)  # fractions of v_max a loiter start's line is flown at
 
@@ -73,9 +81,8 @@ class Candidate:
 
 def _single_score(s: Scenario, u: int, path: np.ndarray) -> float:
     """The value of UAV ``u`` alone on ``path`` (exact schedule and power, the other UAVs silent)."""
-    quality = link_quality(s, np.repeat(path[None], s.n_uavs, axis=0))
-    quality[:, [v for v in range(s.n_uavs) if v != u], :] = 0.0
-    sched = np.full((s.n_slots, s.n_uavs), NO_GT, dtype=int)
+    quality = link_quality(s, path[None])  # (N, 1, K): UAV u alone
+    sched = np.full((s.n_slots, 1), NO_GT, dtype=int)
     p_mean = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
     return schedule_and_power(quality, sched, p_mean, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s).throughput
 
@@ -86,12 +93,13 @@ def fixed_wing_options(s: Scenario, u: int) -> list[tuple[str, np.ndarray]]:
     names = s.gt_names
     line = s.ends[u][:2] - s.starts[u][:2]
     along = (s.gt_positions[:, :2] - s.starts[u][:2]) @ line  # passing order along the straight line
-    orders = [(k,) for k in range(s.n_gts)] + [(a, b) for a, b in itertools.permutations(range(s.n_gts), 2) if along[a] <= along[b]]
+    near = near_gts(s, u)
+    orders = [(k,) for k in near] + [(a, b) for a, b in itertools.permutations(near, 2) if along[a] <= along[b]]
     for order in orders:
-        path = pursuit_path(s, u, list(order))
+        path = pursuit_path(s, u, list(order), speeds=pursuit_speeds(s))
         if path is not None:
             out.append((f"over {'>'.join(names[k] for k in order)}", path))
-    for k in range(s.n_gts):
+    for k in near:
         for use in LOITER_SPEED_USES:  # how long it loiters and how tight: the line flown slower leaves fewer slots
             path = loiter_path(s, u, [k], speed_use=use)
             if path is not None:
@@ -103,6 +111,31 @@ def fixed_wing_options(s: Scenario, u: int) -> list[tuple[str, np.ndarray]]:
         if not any(np.array_equal(path, other) for _, other in unique):
             unique.append((label, path))
     return unique
+
+
+def near_gts(s: Scenario, u: int, count: int = NEAR_GTS) -> list[int]:
+    """The ``count`` ground terminals nearest UAV ``u``'s straight segment (horizontal distance), in index order."""
+    a, b = np.asarray(s.starts[u][:2], float), np.asarray(s.ends[u][:2], float)
+    g = np.asarray(s.gt_positions[:, :2], float)
+    span = b - a
+    t = np.clip((g - a) @ span / max(float(span @ span), 1e-12), 0.0, 1.0)
+    dist = np.linalg.norm(g - (a + t[:, None] * span), axis=1)
+    return sorted(int(k) for k in np.argsort(dist, kind="stable")[:count])
+
+
+def pursuit_speeds(s: Scenario) -> int:
+    """The speeds each pursuit option tries: the quick start's 200, fewer for long horizons (PURSUIT_SLOTS)."""
+    return max(MIN_PURSUIT_SPEEDS, min(_PURSUIT_SPEEDS, PURSUIT_SLOTS // s.n_slots))
+
+
+def combination_limit(s: Scenario) -> int:
+    """How many combinations of the UAVs' options :func:`candidates` scores (SCORING_UAV_SLOTS)."""
+    return max(MIN_COMBINATIONS, min(MAX_COMBINATIONS, SCORING_UAV_SLOTS // (s.n_uavs * s.n_slots)))
+
+
+def refine_limit(s: Scenario, refine: int = REFINE) -> int:
+    """How many candidates :func:`search` refines: at most ``refine``, within REFINE_UAV_SLOTS, at least one."""
+    return max(1, min(refine, REFINE_UAV_SLOTS // (s.n_uavs * s.n_slots)))
 
 
 def candidates(s: Scenario) -> list[Candidate]:
@@ -122,9 +155,10 @@ def candidates(s: Scenario) -> list[Candidate]:
         half = PER_UAV // 2  # both kinds: a pursuit scores higher before SCA, a loiter often ends higher after
         per_uav.append(loiters[:half] + others[: PER_UAV - min(half, len(loiters))])
     combos = list(itertools.product(*(range(len(o)) for o in per_uav)))
-    if len(combos) > MAX_COMBINATIONS:
+    limit = combination_limit(s)
+    if len(combos) > limit:
         rng = np.random.default_rng(0)
-        keep = set(rng.choice(len(combos), MAX_COMBINATIONS - 1, replace=False).tolist()) | {0}
+        keep = set(rng.choice(len(combos), limit - 1, replace=False).tolist()) | {0}
         combos = [combos[i] for i in sorted(keep)]
     for combo in combos:
         raw = np.array([per_uav[u][i][1] for u, i in enumerate(combo)])
@@ -152,8 +186,10 @@ def candidates(s: Scenario) -> list[Candidate]:
 
 def _not_raced(s: Scenario, found: list[Candidate]) -> list[Candidate]:
     """The candidates whose paths are not those of a start the quick optimizer already raced (same basin, same plan)."""
-    from mavplan.optimize.bcd import _alternative_starts
+    from mavplan.optimize.bcd import MULTISTART_MAX_LINKS, _alternative_starts
 
+    if s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS:
+        return found  # a large plan races no other start
     try:
         raced = [start.trajectories for _, start in _alternative_starts(s)]
     except JobError:
@@ -173,17 +209,23 @@ def _interleaved(found: list[Candidate]) -> list[Candidate]:
 
 def _refine(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str) -> dict[str, Any]:
     """BCD/SCA from one start to convergence (runs in a worker process or on a Dask worker)."""
-    from mavplan.optimize.bcd import _Descent
+    from concurrent.futures import ThreadPoolExecutor
+
+    from mavplan.optimize.bcd import MULTISTART_MAX_LINKS, _Descent
+    from mavplan.optimize.blocks import BlockTrajectory, uav_blocks
     from mavplan.optimize.trajectory import TrajectoryProblem
     from mavplan.scenario import parse_scenario
 
     s = parse_scenario(document)
     t0 = time.perf_counter()
-    run = _Descent(s, "joint", "search", InitialPoint(q, schedule, power, []), TrajectoryProblem(s), t0)
-    limit = s.solver.max_iterations
-    while not run.done:
-        run.advance(limit)
-    solves = run.problem.stats.solves if run.problem is not None else 0
+    with ThreadPoolExecutor(_cores()) as pool:  # a large plan's trajectory step per UAV, as the quick optimizer solves it
+        blocks = uav_blocks(s) if s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS else []
+        problem = BlockTrajectory(s, blocks, pool) if len(blocks) > 1 else TrajectoryProblem(s)
+        run = _Descent(s, "joint", "search", InitialPoint(q, schedule, power, []), problem, t0)
+        limit = s.solver.max_iterations
+        while not run.done:
+            run.advance(limit)
+    solves = problem.stats.solves
     return {"label": label, "value": run.value, "q": run.q, "schedule": run.schedule, "power": run.power,
             "iterations": run.iteration, "seconds": time.perf_counter() - t0, "solves": solves}
 
@@ -247,6 +289,7 @@ def search(
         quality, _ = B.best_quality(s)
     chosen: list[Candidate] = []
     pruned = 0
+    refine = refine_limit(s, refine)
     for cand in _interleaved(found):
         if len(chosen) >= refine:
             break

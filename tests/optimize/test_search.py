@@ -111,3 +111,27 @@ def test_refinements_run_on_a_dask_scheduler(fixed_wing):
     local = S._refine(s.document, cands[0].start.trajectories, cands[0].start.schedule, cands[0].start.power_w, cands[0].label)
     assert len(out) == 1 and out[0]["label"] == cands[0].label
     assert out[0]["value"] == pytest.approx(local["value"], rel=1e-9)  # the same descent wherever it runs
+
+
+def test_near_gts_are_the_nearest_to_the_straight_line():
+    doc = copy.deepcopy(FIXED_WING)
+    doc["ground_terminals"] += [{"name": "gt4", "position": [0.0, 900.0, 0.0]}, {"name": "gt5", "position": [2000.0, 200.0, 0.0]}]
+    s = parse_scenario(doc)
+    # uav1 flies y = 200 from x = -500 to 500: gt4 lies 700 m off its line, gt5 1500 m beyond its end
+    assert S.near_gts(s, 0, 3) == [0, 1, 2]
+    assert S.near_gts(s, 0, 4) == [0, 1, 2, 3]
+    options = " ".join(label for label, _ in S.fixed_wing_options(s, 0))
+    assert "gt5" not in options  # beyond the NEAR_GTS nearest
+
+
+def test_search_budgets_shrink_with_the_problem(fixed_wing):
+    import dataclasses
+
+    small = fixed_wing
+    assert S.refine_limit(small) == S.REFINE and S.combination_limit(small) == S.MAX_COMBINATIONS
+    assert S.pursuit_speeds(small) == S._PURSUIT_SPEEDS
+    big = dataclasses.replace(small, horizon_s=1200.0)
+    assert big.n_slots == 600
+    assert S.refine_limit(big) == max(1, S.REFINE_UAV_SLOTS // 1200) and S.refine_limit(big, 1) == 1
+    assert S.combination_limit(big) == S.SCORING_UAV_SLOTS // 1200
+    assert S.pursuit_speeds(big) == S.PURSUIT_SLOTS // 600
