@@ -32,7 +32,7 @@ import itertools
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any
@@ -65,6 +65,10 @@ SCORING_UAV_SLOTS = 12_000  # ... and at most this many UAV-slots of them (swarm
 MIN_COMBINATIONS = 8
 REFINE = 4  # candidates refined with BCD/SCA (the best scores not pruned)
 REFINE_UAV_SLOTS = 2_000  # ... and at most this many UAV-slots of them, at least one (swarm: 2, mission10min: 1)
+# Up to this many UAV-slots the local refinements run in threads of this process, beyond in spawned
+# processes (each imports CVXPY and parses the scenario again, about 1.5 s; a larger problem's
+# canonicalization holds the GIL long enough that processes win).
+THREAD_UAV_SLOTS = 400
 ROTARY_VISITS = 8  # visit starts per altitude profile (rotary wings)
 LOITER_SPEED_USES = (0.9, 0.8, 0.7)  # fractions of v_max a loiter start's line is flown at
 
@@ -209,8 +213,6 @@ def _interleaved(found: list[Candidate]) -> list[Candidate]:
 
 def _refine(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str) -> dict[str, Any]:
     """BCD/SCA from one start to convergence (runs in a worker process or on a Dask worker)."""
-    from concurrent.futures import ThreadPoolExecutor
-
     from mavplan.optimize.bcd import MULTISTART_MAX_LINKS, _Descent
     from mavplan.optimize.blocks import BlockTrajectory, uav_blocks
     from mavplan.optimize.trajectory import TrajectoryProblem
@@ -238,7 +240,7 @@ def _cores() -> int:
 
 
 def _run_refinements(s: Scenario, chosen: list[Candidate], scheduler: str | None) -> list[dict[str, Any]]:
-    """Refine ``chosen`` in parallel: a local process pool (one per core), or the Dask cluster at ``scheduler``."""
+    """Refine ``chosen`` in parallel, one per core: threads (small problems) or spawned processes, or on the Dask cluster at ``scheduler``."""
     args = [(s.document, c.start.trajectories, c.start.schedule, c.start.power_w, c.label) for c in chosen]
     if not args:
         return []
@@ -260,6 +262,9 @@ def _run_refinements(s: Scenario, chosen: list[Candidate], scheduler: str | None
     workers = max(1, min(_cores(), len(args)))
     if workers == 1:
         return [_refine(*a) for a in args]
+    if s.n_uavs * s.n_slots <= THREAD_UAV_SLOTS:  # small: threads (Clarabel releases the GIL), no process to start
+        with ThreadPoolExecutor(workers) as threads:
+            return list(threads.map(_refine, *zip(*args, strict=True)))
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
         return list(pool.map(_refine, *zip(*args, strict=True)))
 
@@ -271,8 +276,14 @@ def search(
     on_iteration: Callable[[IterationRecord], None] | None = None,
     console: Any = None,
     refine: int = REFINE,
+    stages: dict[str, Any] | None = None,
 ) -> Solution:
-    """The thorough plan: the quick plan, then the candidates' best few refined; the best on the true objective."""
+    """The thorough plan: the quick plan, then the candidates' best few refined; the best on the true objective.
+
+    ``stages``, when given, receives where the time went (seconds of wall from the start, counts):
+    quick_s, scored_s, pruned_s, refined_s; candidates, pruned, refined, and per refinement its
+    label, bit/Hz, BCD iterations, SCA solves and seconds inside its worker (``refinements``).
+    """
     from mavplan import bound as B
     from mavplan.optimize.bcd import run_scheme
     from mavplan.optimize.feasibility import true_throughput
@@ -286,7 +297,7 @@ def search(
     # prune by the bound restricted to each candidate's association (the links its start schedules)
     quality = None
     if s.n_uavs * s.n_slots * s.n_gts <= 4 * B.AUTO_MAX_LINKS:
-        quality, _ = B.best_quality(s)
+        quality, _ = B.best_quality(s, tolerance=B.AUTO_TOLERANCE)  # the looser, cheaper bound of auto: still valid
     chosen: list[Candidate] = []
     pruned = 0
     refine = refine_limit(s, refine)
@@ -305,7 +316,12 @@ def search(
     if console is not None:
         console.print(f"  search: {len(found)} candidate starts scored in {t_scored - t_quick:.2f} s, {pruned} pruned by the bound, "
                       f"refining {len(chosen)} ({'Dask ' + scheduler if scheduler else f'{min(_cores(), max(len(chosen), 1))} processes'})")
+    t_pruned = time.perf_counter() - t0
     results = _run_refinements(s, chosen, scheduler)
+    if stages is not None:
+        stages.update(quick_s=t_quick, scored_s=t_scored, pruned_s=t_pruned, refined_s=time.perf_counter() - t0,
+                      candidates=len(found), pruned=pruned, refined=len(results), quick=incumbent,
+                      refinements=[{k: r[k] for k in ("label", "value", "iterations", "solves", "seconds")} for r in results])
     best = max(results, key=lambda r: r["value"], default=None)
     notes = list(quick.notes)
     tried = "; ".join(f"{r['label']}: {r['value']:.6g}" for r in results)

@@ -63,8 +63,14 @@ def test_search_is_never_worse_than_the_quick_plan(fixed_wing):
 
     s = fixed_wing
     quick = run_scheme(s, "joint")
-    plan = S.search(s, refine=2)
+    stages: dict = {}
+    plan = S.search(s, refine=2, stages=stages)
     assert plan.throughput_bits_per_hz >= quick.throughput_bits_per_hz * (1 - 1e-12)
+    # where the time went: stages in order, counts that add up, each refinement's own record
+    assert 0 < stages["quick_s"] <= stages["scored_s"] <= stages["pruned_s"] <= stages["refined_s"]
+    assert stages["refined"] == len(stages["refinements"]) <= 2
+    assert stages["refined"] + stages["pruned"] <= stages["candidates"]
+    assert max([r["value"] for r in stages["refinements"]] + [stages["quick"]]) == pytest.approx(plan.throughput_bits_per_hz)
     assert plan.throughput_bits_per_hz == pytest.approx(true_throughput(s, plan.trajectories, plan.schedule, plan.power_w))
     assert not constraint_violations(s, plan.trajectories)
     assert any("thorough search" in n for n in plan.notes)
