@@ -64,7 +64,7 @@ MAX_COMBINATIONS = 96  # candidate starts scored exactly (a seeded sample beyond
 SCORING_UAV_SLOTS = 12_000  # ... and at most this many UAV-slots of them (swarm: 16 combinations, mission10min: 8)
 MIN_COMBINATIONS = 8
 REFINE = 4  # candidates refined with BCD/SCA (the best scores not pruned)
-REFINE_UAV_SLOTS = 2_000  # ... and at most this many UAV-slots of them, at least one (swarm: 2, mission10min: 1)
+REFINE_UAV_SLOTS = 1_000  # ... and at most this many UAV-slots of them, at least one (plane_sitl: 4, swarm and mission10min: 1)
 # Up to this many UAV-slots the local refinements run in threads of this process, beyond in spawned
 # processes (each imports CVXPY and parses the scenario again, about 1.5 s; a larger problem's
 # canonicalization holds the GIL long enough that processes win).
