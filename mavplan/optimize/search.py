@@ -65,9 +65,10 @@ SCORING_UAV_SLOTS = 12_000  # ... and at most this many UAV-slots of them (swarm
 MIN_COMBINATIONS = 8
 REFINE = 4  # candidates refined with BCD/SCA (the best scores not pruned)
 REFINE_UAV_SLOTS = 1_000  # ... and at most this many UAV-slots of them, at least one (plane_sitl: 4, swarm and mission10min: 1)
-# Up to this many UAV-slots the local refinements run in threads of this process, beyond in spawned
-# processes (each imports CVXPY and parses the scenario again, about 1.5 s; a larger problem's
-# canonicalization holds the GIL long enough that processes win).
+# Up to this many UAV-slots the local refinements run in threads of this process (Clarabel releases
+# the GIL; a plane_sitl refinement is about 1 s, less than a spawned process takes to import CVXPY),
+# beyond in spawned processes, one per core (the Python side of a large refinement then runs in
+# parallel too; swarm's takes 10 s).
 THREAD_UAV_SLOTS = 400
 ROTARY_VISITS = 8  # visit starts per altitude profile (rotary wings)
 LOITER_SPEED_USES = (0.9, 0.8, 0.7)  # fractions of v_max a loiter start's line is flown at

@@ -141,3 +141,15 @@ def test_search_budgets_shrink_with_the_problem(fixed_wing):
     assert S.refine_limit(big) == max(1, S.REFINE_UAV_SLOTS // 1200) and S.refine_limit(big, 1) == 1
     assert S.combination_limit(big) == S.SCORING_UAV_SLOTS // 1200
     assert S.pursuit_speeds(big) == S.PURSUIT_SLOTS // 600
+
+
+def test_refinements_in_processes_give_the_threads_result(fixed_wing, monkeypatch):
+    s = fixed_wing
+    cands = S.candidates(s)[:2]
+    threads = S._run_refinements(s, cands, None)  # 60 UAV-slots: threads
+    monkeypatch.setattr(S, "THREAD_UAV_SLOTS", 0)  # as a large problem: spawned processes
+    processes = S._run_refinements(s, cands, None)
+    assert [r["label"] for r in processes] == [c.label for c in cands]
+    for a, b in zip(threads, processes, strict=True):
+        assert b["value"] == pytest.approx(a["value"], rel=1e-9)
+        assert np.allclose(a["q"], b["q"])
