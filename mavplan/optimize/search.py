@@ -213,7 +213,7 @@ def _interleaved(found: list[Candidate]) -> list[Candidate]:
 
 
 def _refine(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str) -> dict[str, Any]:
-    """BCD/SCA from one start to convergence (runs in a worker process or on a Dask worker)."""
+    """BCD/SCA from one start to convergence (runs in a thread, a worker process or on a Dask worker)."""
     from mavplan.optimize.bcd import MULTISTART_MAX_LINKS, _Descent
     from mavplan.optimize.blocks import BlockTrajectory, uav_blocks
     from mavplan.optimize.trajectory import TrajectoryProblem
@@ -238,6 +238,14 @@ def _cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:
         return os.cpu_count() or 1
+
+
+def _workers_label(s: Scenario, count: int) -> str:
+    """How :func:`_run_refinements` runs ``count`` local refinements ("2 threads", "1 process", ...)."""
+    workers = max(1, min(_cores(), count))
+    if workers == 1:
+        return "in this process"
+    return f"{workers} threads" if s.n_uavs * s.n_slots <= THREAD_UAV_SLOTS else f"{workers} processes"
 
 
 def _run_refinements(s: Scenario, chosen: list[Candidate], scheduler: str | None) -> list[dict[str, Any]]:
@@ -316,7 +324,7 @@ def search(
         chosen.append(cand)
     if console is not None:
         console.print(f"  search: {len(found)} candidate starts scored in {t_scored - t_quick:.2f} s, {pruned} pruned by the bound, "
-                      f"refining {len(chosen)} ({'Dask ' + scheduler if scheduler else f'{min(_cores(), max(len(chosen), 1))} processes'})")
+                      f"refining {len(chosen)} ({'Dask ' + scheduler if scheduler else _workers_label(s, len(chosen))})")
     t_pruned = time.perf_counter() - t0
     results = _run_refinements(s, chosen, scheduler)
     if stages is not None:
