@@ -15,10 +15,11 @@ quick plan, which is computed first and is the incumbent.
 Candidates (``U`` UAVs, ``K`` terminals):
 
 * fixed wings (``v_min > 0``): per UAV, pursuit paths over each ordered
-  sequence of one or two terminals (any of the ``K``), loiter polygons beside
-  each terminal and beside each of its straight line's terminals together;
-  each UAV's options are ranked by their value alone (the UAV by itself),
-  the best ``PER_UAV`` of each are combined;
+  sequence of one or two of the ``NEAR_GTS`` terminals nearest its straight
+  line, loiter polygons beside each of them at three line speeds (how long and
+  how tight it loiters); each UAV's options are ranked by their value alone
+  (the UAV by itself), the best ``PER_UAV`` of each are combined (at most
+  ``combination_limit``, a seeded sample beyond);
 * rotary wings: the visit paths of :func:`mavplan.optimize.init.visit_starts`
   over every association and order (sampled when there are too many);
 * every candidate whose paths come closer than ``d_min`` is separated by
@@ -31,7 +32,7 @@ import itertools
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any
@@ -42,6 +43,7 @@ from mavplan.errors import JobError
 from mavplan.model import NO_GT
 from mavplan.optimize.feasibility import constraint_violations, link_quality
 from mavplan.optimize.init import (
+    _PURSUIT_SPEEDS,
     InitialPoint,
     initial_schedule,
     loiter_path,
@@ -55,8 +57,19 @@ from mavplan.scenario import Scenario
 from mavplan.solution import IterationRecord, Solution
 
 PER_UAV = 6  # options per UAV kept for the combinations (fixed wings)
+NEAR_GTS = 4  # per UAV, its pursuits and loiters consider the terminals nearest its straight line (swarm: 4 of 24)
+PURSUIT_SLOTS = 24_000  # slots a pursuit option simulates over its speeds (N = 600: 40 speeds instead of 200)
+MIN_PURSUIT_SPEEDS = 40
 MAX_COMBINATIONS = 96  # candidate starts scored exactly (a seeded sample beyond)
+SCORING_UAV_SLOTS = 12_000  # ... and at most this many UAV-slots of them (swarm: 16 combinations, mission10min: 8)
+MIN_COMBINATIONS = 8
 REFINE = 4  # candidates refined with BCD/SCA (the best scores not pruned)
+REFINE_UAV_SLOTS = 1_000  # ... and at most this many UAV-slots of them, at least one (plane_sitl: 4, swarm and mission10min: 1)
+# Up to this many UAV-slots the local refinements run in threads of this process (Clarabel releases
+# the GIL; a plane_sitl refinement is about 1 s, less than a spawned process takes to import CVXPY),
+# beyond in spawned processes, one per core (the Python side of a large refinement then runs in
+# parallel too; swarm's takes 10 s).
+THREAD_UAV_SLOTS = 400
 ROTARY_VISITS = 8  # visit starts per altitude profile (rotary wings)
 LOITER_SPEED_USES = (0.9, 0.8, 0.7)  # fractions of v_max a loiter start's line is flown at
 
@@ -73,9 +86,8 @@ class Candidate:
 
 def _single_score(s: Scenario, u: int, path: np.ndarray) -> float:
     """The value of UAV ``u`` alone on ``path`` (exact schedule and power, the other UAVs silent)."""
-    quality = link_quality(s, np.repeat(path[None], s.n_uavs, axis=0))
-    quality[:, [v for v in range(s.n_uavs) if v != u], :] = 0.0
-    sched = np.full((s.n_slots, s.n_uavs), NO_GT, dtype=int)
+    quality = link_quality(s, path[None])  # (N, 1, K): UAV u alone
+    sched = np.full((s.n_slots, 1), NO_GT, dtype=int)
     p_mean = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
     return schedule_and_power(quality, sched, p_mean, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s).throughput
 
@@ -86,12 +98,13 @@ def fixed_wing_options(s: Scenario, u: int) -> list[tuple[str, np.ndarray]]:
     names = s.gt_names
     line = s.ends[u][:2] - s.starts[u][:2]
     along = (s.gt_positions[:, :2] - s.starts[u][:2]) @ line  # passing order along the straight line
-    orders = [(k,) for k in range(s.n_gts)] + [(a, b) for a, b in itertools.permutations(range(s.n_gts), 2) if along[a] <= along[b]]
+    near = near_gts(s, u)
+    orders = [(k,) for k in near] + [(a, b) for a, b in itertools.permutations(near, 2) if along[a] <= along[b]]
     for order in orders:
-        path = pursuit_path(s, u, list(order))
+        path = pursuit_path(s, u, list(order), speeds=pursuit_speeds(s))
         if path is not None:
             out.append((f"over {'>'.join(names[k] for k in order)}", path))
-    for k in range(s.n_gts):
+    for k in near:
         for use in LOITER_SPEED_USES:  # how long it loiters and how tight: the line flown slower leaves fewer slots
             path = loiter_path(s, u, [k], speed_use=use)
             if path is not None:
@@ -103,6 +116,31 @@ def fixed_wing_options(s: Scenario, u: int) -> list[tuple[str, np.ndarray]]:
         if not any(np.array_equal(path, other) for _, other in unique):
             unique.append((label, path))
     return unique
+
+
+def near_gts(s: Scenario, u: int, count: int = NEAR_GTS) -> list[int]:
+    """The ``count`` ground terminals nearest UAV ``u``'s straight segment (horizontal distance), in index order."""
+    a, b = np.asarray(s.starts[u][:2], float), np.asarray(s.ends[u][:2], float)
+    g = np.asarray(s.gt_positions[:, :2], float)
+    span = b - a
+    t = np.clip((g - a) @ span / max(float(span @ span), 1e-12), 0.0, 1.0)
+    dist = np.linalg.norm(g - (a + t[:, None] * span), axis=1)
+    return sorted(int(k) for k in np.argsort(dist, kind="stable")[:count])
+
+
+def pursuit_speeds(s: Scenario) -> int:
+    """The speeds each pursuit option tries: the quick start's 200, fewer for long horizons (PURSUIT_SLOTS)."""
+    return max(MIN_PURSUIT_SPEEDS, min(_PURSUIT_SPEEDS, PURSUIT_SLOTS // s.n_slots))
+
+
+def combination_limit(s: Scenario) -> int:
+    """How many combinations of the UAVs' options :func:`candidates` scores (SCORING_UAV_SLOTS)."""
+    return max(MIN_COMBINATIONS, min(MAX_COMBINATIONS, SCORING_UAV_SLOTS // (s.n_uavs * s.n_slots)))
+
+
+def refine_limit(s: Scenario, refine: int = REFINE) -> int:
+    """How many candidates :func:`search` refines: at most ``refine``, within REFINE_UAV_SLOTS, at least one."""
+    return max(1, min(refine, REFINE_UAV_SLOTS // (s.n_uavs * s.n_slots)))
 
 
 def candidates(s: Scenario) -> list[Candidate]:
@@ -122,9 +160,10 @@ def candidates(s: Scenario) -> list[Candidate]:
         half = PER_UAV // 2  # both kinds: a pursuit scores higher before SCA, a loiter often ends higher after
         per_uav.append(loiters[:half] + others[: PER_UAV - min(half, len(loiters))])
     combos = list(itertools.product(*(range(len(o)) for o in per_uav)))
-    if len(combos) > MAX_COMBINATIONS:
+    limit = combination_limit(s)
+    if len(combos) > limit:
         rng = np.random.default_rng(0)
-        keep = set(rng.choice(len(combos), MAX_COMBINATIONS - 1, replace=False).tolist()) | {0}
+        keep = set(rng.choice(len(combos), limit - 1, replace=False).tolist()) | {0}
         combos = [combos[i] for i in sorted(keep)]
     for combo in combos:
         raw = np.array([per_uav[u][i][1] for u, i in enumerate(combo)])
@@ -152,8 +191,10 @@ def candidates(s: Scenario) -> list[Candidate]:
 
 def _not_raced(s: Scenario, found: list[Candidate]) -> list[Candidate]:
     """The candidates whose paths are not those of a start the quick optimizer already raced (same basin, same plan)."""
-    from mavplan.optimize.bcd import _alternative_starts
+    from mavplan.optimize.bcd import MULTISTART_MAX_LINKS, _alternative_starts
 
+    if s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS:
+        return found  # a large plan races no other start
     try:
         raced = [start.trajectories for _, start in _alternative_starts(s)]
     except JobError:
@@ -172,18 +213,22 @@ def _interleaved(found: list[Candidate]) -> list[Candidate]:
 
 
 def _refine(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str) -> dict[str, Any]:
-    """BCD/SCA from one start to convergence (runs in a worker process or on a Dask worker)."""
-    from mavplan.optimize.bcd import _Descent
+    """BCD/SCA from one start to convergence (runs in a thread, a worker process or on a Dask worker)."""
+    from mavplan.optimize.bcd import MULTISTART_MAX_LINKS, _Descent
+    from mavplan.optimize.blocks import BlockTrajectory, uav_blocks
     from mavplan.optimize.trajectory import TrajectoryProblem
     from mavplan.scenario import parse_scenario
 
     s = parse_scenario(document)
     t0 = time.perf_counter()
-    run = _Descent(s, "joint", "search", InitialPoint(q, schedule, power, []), TrajectoryProblem(s), t0)
-    limit = s.solver.max_iterations
-    while not run.done:
-        run.advance(limit)
-    solves = run.problem.stats.solves if run.problem is not None else 0
+    with ThreadPoolExecutor(_cores()) as pool:  # a large plan's trajectory step per UAV, as the quick optimizer solves it
+        blocks = uav_blocks(s) if s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS else []
+        problem = BlockTrajectory(s, blocks, pool) if len(blocks) > 1 else TrajectoryProblem(s)
+        run = _Descent(s, "joint", "search", InitialPoint(q, schedule, power, []), problem, t0)
+        limit = s.solver.max_iterations
+        while not run.done:
+            run.advance(limit)
+    solves = problem.stats.solves
     return {"label": label, "value": run.value, "q": run.q, "schedule": run.schedule, "power": run.power,
             "iterations": run.iteration, "seconds": time.perf_counter() - t0, "solves": solves}
 
@@ -195,8 +240,16 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
+def _workers_label(s: Scenario, count: int) -> str:
+    """How :func:`_run_refinements` runs ``count`` local refinements ("2 threads", "1 process", ...)."""
+    workers = max(1, min(_cores(), count))
+    if workers == 1:
+        return "in this process"
+    return f"{workers} threads" if s.n_uavs * s.n_slots <= THREAD_UAV_SLOTS else f"{workers} processes"
+
+
 def _run_refinements(s: Scenario, chosen: list[Candidate], scheduler: str | None) -> list[dict[str, Any]]:
-    """Refine ``chosen`` in parallel: a local process pool (one per core), or the Dask cluster at ``scheduler``."""
+    """Refine ``chosen`` in parallel, one per core: threads (small problems) or spawned processes, or on the Dask cluster at ``scheduler``."""
     args = [(s.document, c.start.trajectories, c.start.schedule, c.start.power_w, c.label) for c in chosen]
     if not args:
         return []
@@ -218,6 +271,9 @@ def _run_refinements(s: Scenario, chosen: list[Candidate], scheduler: str | None
     workers = max(1, min(_cores(), len(args)))
     if workers == 1:
         return [_refine(*a) for a in args]
+    if s.n_uavs * s.n_slots <= THREAD_UAV_SLOTS:  # small: threads (Clarabel releases the GIL), no process to start
+        with ThreadPoolExecutor(workers) as threads:
+            return list(threads.map(_refine, *zip(*args, strict=True)))
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
         return list(pool.map(_refine, *zip(*args, strict=True)))
 
@@ -229,8 +285,14 @@ def search(
     on_iteration: Callable[[IterationRecord], None] | None = None,
     console: Any = None,
     refine: int = REFINE,
+    stages: dict[str, Any] | None = None,
 ) -> Solution:
-    """The thorough plan: the quick plan, then the candidates' best few refined; the best on the true objective."""
+    """The thorough plan: the quick plan, then the candidates' best few refined; the best on the true objective.
+
+    ``stages``, when given, receives where the time went (seconds of wall from the start, counts):
+    quick_s, scored_s, pruned_s, refined_s; candidates, pruned, refined, and per refinement its
+    label, bit/Hz, BCD iterations, SCA solves and seconds inside its worker (``refinements``).
+    """
     from mavplan import bound as B
     from mavplan.optimize.bcd import run_scheme
     from mavplan.optimize.feasibility import true_throughput
@@ -244,9 +306,10 @@ def search(
     # prune by the bound restricted to each candidate's association (the links its start schedules)
     quality = None
     if s.n_uavs * s.n_slots * s.n_gts <= 4 * B.AUTO_MAX_LINKS:
-        quality, _ = B.best_quality(s)
+        quality, _ = B.best_quality(s, tolerance=B.AUTO_TOLERANCE)  # the looser, cheaper bound of auto: still valid
     chosen: list[Candidate] = []
     pruned = 0
+    refine = refine_limit(s, refine)
     for cand in _interleaved(found):
         if len(chosen) >= refine:
             break
@@ -261,8 +324,13 @@ def search(
         chosen.append(cand)
     if console is not None:
         console.print(f"  search: {len(found)} candidate starts scored in {t_scored - t_quick:.2f} s, {pruned} pruned by the bound, "
-                      f"refining {len(chosen)} ({'Dask ' + scheduler if scheduler else f'{min(_cores(), max(len(chosen), 1))} processes'})")
+                      f"refining {len(chosen)} ({'Dask ' + scheduler if scheduler else _workers_label(s, len(chosen))})")
+    t_pruned = time.perf_counter() - t0
     results = _run_refinements(s, chosen, scheduler)
+    if stages is not None:
+        stages.update(quick_s=t_quick, scored_s=t_scored, pruned_s=t_pruned, refined_s=time.perf_counter() - t0,
+                      candidates=len(found), pruned=pruned, refined=len(results), quick=incumbent,
+                      refinements=[{k: r[k] for k in ("label", "value", "iterations", "solves", "seconds")} for r in results])
     best = max(results, key=lambda r: r["value"], default=None)
     notes = list(quick.notes)
     tried = "; ".join(f"{r['label']}: {r['value']:.6g}" for r in results)

@@ -63,8 +63,14 @@ def test_search_is_never_worse_than_the_quick_plan(fixed_wing):
 
     s = fixed_wing
     quick = run_scheme(s, "joint")
-    plan = S.search(s, refine=2)
+    stages: dict = {}
+    plan = S.search(s, refine=2, stages=stages)
     assert plan.throughput_bits_per_hz >= quick.throughput_bits_per_hz * (1 - 1e-12)
+    # where the time went: stages in order, counts that add up, each refinement's own record
+    assert 0 < stages["quick_s"] <= stages["scored_s"] <= stages["pruned_s"] <= stages["refined_s"]
+    assert stages["refined"] == len(stages["refinements"]) <= 2
+    assert stages["refined"] + stages["pruned"] <= stages["candidates"]
+    assert max([r["value"] for r in stages["refinements"]] + [stages["quick"]]) == pytest.approx(plan.throughput_bits_per_hz)
     assert plan.throughput_bits_per_hz == pytest.approx(true_throughput(s, plan.trajectories, plan.schedule, plan.power_w))
     assert not constraint_violations(s, plan.trajectories)
     assert any("thorough search" in n for n in plan.notes)
@@ -111,3 +117,39 @@ def test_refinements_run_on_a_dask_scheduler(fixed_wing):
     local = S._refine(s.document, cands[0].start.trajectories, cands[0].start.schedule, cands[0].start.power_w, cands[0].label)
     assert len(out) == 1 and out[0]["label"] == cands[0].label
     assert out[0]["value"] == pytest.approx(local["value"], rel=1e-9)  # the same descent wherever it runs
+
+
+def test_near_gts_are_the_nearest_to_the_straight_line():
+    doc = copy.deepcopy(FIXED_WING)
+    doc["ground_terminals"] += [{"name": "gt4", "position": [0.0, 900.0, 0.0]}, {"name": "gt5", "position": [2000.0, 200.0, 0.0]}]
+    s = parse_scenario(doc)
+    # uav1 flies y = 200 from x = -500 to 500: gt4 lies 700 m off its line, gt5 1500 m beyond its end
+    assert S.near_gts(s, 0, 3) == [0, 1, 2]
+    assert S.near_gts(s, 0, 4) == [0, 1, 2, 3]
+    options = " ".join(label for label, _ in S.fixed_wing_options(s, 0))
+    assert "gt5" not in options  # beyond the NEAR_GTS nearest
+
+
+def test_search_budgets_shrink_with_the_problem(fixed_wing):
+    import dataclasses
+
+    small = fixed_wing
+    assert S.refine_limit(small) == S.REFINE and S.combination_limit(small) == S.MAX_COMBINATIONS
+    assert S.pursuit_speeds(small) == S._PURSUIT_SPEEDS
+    big = dataclasses.replace(small, horizon_s=1200.0)
+    assert big.n_slots == 600
+    assert S.refine_limit(big) == max(1, S.REFINE_UAV_SLOTS // 1200) and S.refine_limit(big, 1) == 1
+    assert S.combination_limit(big) == S.SCORING_UAV_SLOTS // 1200
+    assert S.pursuit_speeds(big) == S.PURSUIT_SLOTS // 600
+
+
+def test_refinements_in_processes_give_the_threads_result(fixed_wing, monkeypatch):
+    s = fixed_wing
+    cands = S.candidates(s)[:2]
+    threads = S._run_refinements(s, cands, None)  # 60 UAV-slots: threads
+    monkeypatch.setattr(S, "THREAD_UAV_SLOTS", 0)  # as a large problem: spawned processes
+    processes = S._run_refinements(s, cands, None)
+    assert [r["label"] for r in processes] == [c.label for c in cands]
+    for a, b in zip(threads, processes, strict=True):
+        assert b["value"] == pytest.approx(a["value"], rel=1e-9)
+        assert np.allclose(a["q"], b["q"])
