@@ -37,6 +37,15 @@ class Limits:
     roll_limit_deg: float | None = None
 
 
+@dataclass(frozen=True)
+class FlightParameter:
+    """A vehicle parameter ``mavplan fly`` sets before take-off and restores after the flight (its unit's)."""
+
+    name: str
+    value: float
+    why: str
+
+
 @dataclass
 class ParameterVerdict:
     """The parameters read from one vehicle and what is wrong with them for this mission."""
@@ -117,6 +126,11 @@ class Autopilot(ABC):
         """Mission-builder options that make ``mission`` match the vehicle's parameters ``values``, where it
         was built for other values the builder can follow (empty: fly it as built)."""
         return {}
+
+    def flight_parameters(self, values: dict[str, float], mission) -> list[FlightParameter]:
+        """Parameters to set for this flight only (restored after it), from the vehicle's decoded ``values`` and
+        ``mission`` (a BuiltMission); none by default."""
+        return []
 
     def booting(self, status_text: str) -> bool:
         """True when a refusal text means "not ready yet" (retry), not "refused" (stop)."""

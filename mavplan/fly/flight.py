@@ -486,6 +486,13 @@ class Flight:
                 raise CommandFailed(f"{v.name}: {name} could not be set to {value:g} (--link-loss-continue)")
             self.say(f"{v.name}: {name} {user_value:g} -> {value:g} for this flight: a link loss does not end its "
                      "mission (--link-loss-continue)")
+        for fp in v.autopilot.flight_parameters(self.preflight[v.name].parameters, m):  # PX4: heights (mavplan.fly.px4)
+            user_value = self.preflight[v.name].parameters[fp.name]
+            self.tuned.setdefault(v.name, {})[fp.name] = user_value
+            self.set_for_flight.setdefault(v.name, {})[fp.name] = fp.value
+            if not v.set_parameter(fp.name, fp.value):
+                raise CommandFailed(f"{v.name}: {fp.name} could not be set to {fp.value:g}")
+            self.say(f"{v.name}: {fp.name} {user_value:g} -> {fp.value:g} for this flight ({fp.why})")
         if self.opt.onboard_clock:
             self._enable_applet(v)
         self._arm(v)
@@ -1233,7 +1240,8 @@ class Flight:
         return None, ""
 
     def _restore_tuning(self) -> None:
-        """Give every vehicle back the guidance parameters --tune-guidance changed (said when it fails)."""
+        """Give every vehicle back the parameters set for the flight (--tune-guidance, --link-loss-continue, the
+        adapter's flight_parameters); said when it fails."""
         for v in self.vehicles:
             for name, value in self.tuned.get(v.name, {}).items():
                 if v.set_parameter(name, value):

@@ -34,14 +34,39 @@ What PX4 does, as measured in PX4 v1.17-dev SITL with its SIH fixed wing
   sent to them after boot (later clients from other ports get nothing), so a
   ground station that reconnects must keep its port: listen with
   ``udpin:127.0.0.1:14540+N`` (the API link sends there from boot) rather
-  than ``udpout`` from a fresh port.
+  than ``udpout`` from a fresh port;
+* heights (issue 16; PX4's fixed-wing mode manager and navigator): a
+  waypoint counts as reached only within NAV_FW_ALT_RAD (10 m) of its
+  height, and a UAV laterally within its switch distance of the current
+  waypoint but more than NAV_FW_ALT_RAD off in height is switched to a
+  *loiter about that waypoint* (radius NAV_LOITER_RAD, 80 m) until the
+  height is reached.  In the campaign (seeds 2412/2413) 6 of 8 flights did
+  that in the first 3-35 s of the schedule, in the plan's descent from the
+  start height (ORBIT_EXECUTION_STATUS about a timed waypoint; up to 60 m
+  cross-track, 83 m clock error), because TECS descends at only
+  FW_T_SINK_R_SP (2 m/s) in AUTO where the plan asks up to 2.7 m/s (8 deg at
+  19 m/s) and lags 10-13 m.  ``fly`` therefore sets NAV_FW_ALT_RAD
+  (:data:`ALT_ACCEPTANCE_M`) and FW_T_SINK_R_SP / FW_T_CLMB_R_SP
+  (:data:`VERTICAL_RATE_MARGIN` times the mission's steepest timed leg, up to
+  FW_T_SINK_MAX / FW_T_CLMB_MAX) for the flight and restores them after
+  (:meth:`Px4.flight_parameters`); the landing is not affected (PX4 uses
+  NAV_FW_ALTL_RAD before a landing, and a fixed-wing take-off completes on its
+  height alone);
+* airspeed response: the airspeed follows a DO_CHANGE_SPEED as a first-order
+  lag of about 5 s (fitted to 16 campaign flights, rms 0.8 m/s; TECS's
+  FW_T_TAS_TC 5 s behind a 1 m/s^2 setpoint slew), i.e. an 8 m/s step of the
+  plan takes about 10 s: the clock keeper follows the plan averaged over
+  that (:attr:`Px4.speed_change_m_s2`) and commands 4 s ahead
+  (:attr:`Px4.command_lead_s`).  Replayed on the 16 campaign plans with that
+  response, the along-track clock error p95 falls from 13.6 m (mean; the law
+  before: the plan's steps, 6 s ahead) to 10.0 m.
 """
 
 from __future__ import annotations
 
 import struct
 
-from mavplan.fly.firmware import Autopilot, Command, Limits, ParameterVerdict
+from mavplan.fly.firmware import Autopilot, Command, FlightParameter, Limits, ParameterVerdict
 from mavplan.fly.link_loss import PX4_PARAMETERS as LINK_LOSS_PARAMETERS
 from mavplan.fly.link_loss import LinkLossVerdict, px4_link_loss
 from mavplan.link.connection import mavlink
@@ -58,6 +83,14 @@ MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "O
 #: AUTO sub modes (PX4_CUSTOM_SUB_MODE_AUTO_*); the names mavplan fly uses for the three it commands.
 AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "AUTO", 5: "RTL", 6: "LAND", 8: "FOLLOW", 9: "PRECLAND"}
 _SET = {"AUTO": (4, 4), "LOITER": (4, 3), "RTL": (4, 5)}
+#: PX4 parameters ``fly`` may set for the flight (:func:`px4_flight_parameters`), read in the preflight.
+FLIGHT_PARAMETERS = ("NAV_FW_ALT_RAD", "FW_T_SINK_R_SP", "FW_T_CLMB_R_SP")
+#: NAV_FW_ALT_RAD (m) for the flight: far more than the 10-13 m a descent lagged in the campaign, so a height
+#: error never makes PX4 loiter about a timed waypoint or hold on to it (its heights are still flown by TECS).
+ALT_ACCEPTANCE_M = 50.0
+#: FW_T_SINK_R_SP / FW_T_CLMB_R_SP for the flight: this times the steepest sink / climb of the mission's timed
+#: and lead-in legs (m/s), so TECS keeps up with the plan's heights and can make up a lag.
+VERTICAL_RATE_MARGIN = 1.5
 #: PX4 parameters that are INT32 (sent byte-wise in PARAM_VALUE.param_value).
 INT_PARAMETERS = frozenset({"MIS_TKO_LAND_REQ", "NAV_DLL_ACT", "COM_DL_LOSS_T", "COM_DLL_EXCEPT"})
 
@@ -76,6 +109,10 @@ class Px4(Autopilot):
     """PX4 fixed wing (MAV_AUTOPILOT_PX4, MAV_TYPE_FIXED_WING); see the module docstring."""
 
     firmware = Firmware.PX4
+    #: The airspeed lags a DO_CHANGE_SPEED by a first-order ~5 s (module docstring): 8 m/s in ~10 s.
+    speed_change_m_s2 = 0.8
+    #: Seconds ahead the keeper commands the plan's speed (best of 3-6 s replayed with that response).
+    command_lead_s = 4.0
 
     def mode_name(self, custom_mode: int, base_mode: int) -> str:
         if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -127,7 +164,7 @@ class Px4(Autopilot):
         }
 
     def parameter_names(self) -> list[str]:
-        return [*PX4_PARAMETERS, *LINK_LOSS_PARAMETERS]
+        return [*PX4_PARAMETERS, *LINK_LOSS_PARAMETERS, *FLIGHT_PARAMETERS]
 
     def judge_link_loss(self, values: dict[str, float]) -> LinkLossVerdict:
         """NAV_DLL_ACT after COM_DL_LOSS_T, unless COM_DLL_EXCEPT bit 0 exempts mission mode (mavplan.fly.link_loss)."""
@@ -164,6 +201,45 @@ class Px4(Autopilot):
             return {}
         return {"switch_distance_m": float(acc)}
 
+    def flight_parameters(self, values: dict[str, float], mission) -> list[FlightParameter]:
+        """:func:`px4_flight_parameters` (the module docstring's heights)."""
+        return px4_flight_parameters(values, mission)
+
     def booting(self, status_text: str) -> bool:
         text = status_text.lower()
         return any(w in text for w in ("preflight fail", "estimate not stable", "ekf", "gps", "not ready", "calibrat"))
+
+
+def steepest_rates(mission) -> tuple[float, float]:
+    """(climb, sink) m/s, both >= 0: the steepest of ``mission``'s timed and lead-in legs (its flyability legs)."""
+    legs = [leg for leg in mission.flyability.legs if leg.kind in ("timed", "lead-in")]
+    climb = max((leg.climb_rate_m_s for leg in legs), default=0.0)
+    sink = -min((leg.climb_rate_m_s for leg in legs), default=0.0)
+    return max(climb, 0.0), max(sink, 0.0)
+
+
+def px4_flight_parameters(values: dict[str, float], mission) -> list[FlightParameter]:
+    """What a PX4 fixed wing flies ``mission`` with, from its decoded parameters ``values`` (restored after).
+
+    * NAV_FW_ALT_RAD raised to :data:`ALT_ACCEPTANCE_M` (m) where it is smaller;
+    * FW_T_SINK_R_SP / FW_T_CLMB_R_SP raised to :data:`VERTICAL_RATE_MARGIN` times the mission's steepest sink /
+      climb (:func:`steepest_rates`), at most FW_T_SINK_MAX / FW_T_CLMB_MAX, where they are smaller.
+
+    A parameter not read is left alone (nothing to restore it to); none is ever lowered.
+    """
+    out: list[FlightParameter] = []
+    alt = values.get("NAV_FW_ALT_RAD")
+    if alt is not None and alt < ALT_ACCEPTANCE_M:
+        out.append(FlightParameter("NAV_FW_ALT_RAD", ALT_ACCEPTANCE_M,
+                                   "a height error over it makes PX4 loiter about a timed waypoint"))
+    climb, sink = steepest_rates(mission)
+    for name, cap_name, needed, what in (("FW_T_SINK_R_SP", "FW_T_SINK_MAX", sink, "sink"),
+                                         ("FW_T_CLMB_R_SP", "FW_T_CLMB_MAX", climb, "climb")):
+        own, cap = values.get(name), values.get(cap_name)
+        if own is None or cap is None or needed <= 0:
+            continue
+        want = round(min(VERTICAL_RATE_MARGIN * needed, cap), 2)
+        if want > own + 1e-3:
+            out.append(FlightParameter(name, want, f"the plan's steepest {what} is {needed:.2f} m/s; TECS flies "
+                                                   f"AUTO heights at {own:g} m/s"))
+    return out

@@ -9,8 +9,17 @@ import numpy as np
 import pytest
 import yaml
 
+from mavplan.fly.ardupilot import ArduPilot
 from mavplan.fly.firmware import autopilot_for
-from mavplan.fly.px4 import Px4, decode_int_parameter, split_custom_mode
+from mavplan.fly.px4 import (
+    ALT_ACCEPTANCE_M,
+    VERTICAL_RATE_MARGIN,
+    Px4,
+    decode_int_parameter,
+    px4_flight_parameters,
+    split_custom_mode,
+    steepest_rates,
+)
 from mavplan.link.connection import mavlink
 from mavplan.mission.builder import build_vehicle_plans
 from mavplan.mission.items import Firmware
@@ -97,3 +106,59 @@ def test_a_mission_built_for_another_switch_distance_is_rebuilt_for_the_vehicles
     assert Px4().rebuild_options(SIH_READ | {"NAV_ACC_RAD": 60.0}, mission) == {"switch_distance_m": 60.0}
     assert Px4().judge_parameters(SIH_READ | {"NAV_ACC_RAD": 60.0}, mission, scenario.vehicle).problems  # as built: refused
     assert autopilot_for(Firmware.ARDUPILOT).rebuild_options({"WP_RADIUS": 90.0}, mission) == {}
+
+
+# -- heights and the clock keeper for the flight (issue 16: PX4 SIH campaign flights missed the targets)
+
+def _descending_px4_mission(drop_m: float):
+    """The px4_sitl two-UAV scenario with uav1 descending ``drop_m`` over its first 6 slots (12 s at 15 m/s), then level."""
+    doc = yaml.safe_load((ROOT / "missions/px4_sitl.yaml").read_text())
+    doc["time"] = {"horizon": 40.0, "slot": 2.0}
+    doc["uavs"][0].update(start=[-300, 600, 140], end=[300, 600, 140 - drop_m])
+    doc["uavs"][1].update(start=[-300, -600, 100], end=[300, -600, 100])
+    scenario = parse_scenario(doc)
+    f = np.linspace(0.0, 1.0, 21)[:, None]
+    traj = np.array([s + f * (e - s) for s, e in zip(scenario.starts, scenario.ends)])
+    k = np.minimum(np.arange(21), 6) / 6.0  # uav1: the whole drop in the first 6 slots
+    traj[0, :, 2] = 140.0 - drop_m * k
+    solution = Solution(scenario_name=scenario.name, scheme="joint", slot_s=2.0, uav_names=list(scenario.uav_names),
+                        trajectories=traj, gt_names=list(scenario.gt_names), schedule=np.full((20, 2), NO_GT),
+                        power_w=np.zeros((scenario.n_gts, 20)), throughput_bits_per_hz=0.0)
+    return build_vehicle_plans(solution, scenario, Firmware.PX4)
+
+
+#: What PX4 v1.17 SIH (airframe 10046) reads for the parameters fly sets for the flight (stock defaults).
+SIH_FLIGHT_READ = SIH_READ | {"NAV_FW_ALT_RAD": 10.0, "FW_T_SINK_R_SP": 2.0, "FW_T_CLMB_R_SP": 3.0}
+
+
+def test_px4_flies_with_a_wide_altitude_acceptance_and_tecs_rates_for_the_plans_steepest_leg():
+    """The campaign's PX4 flights loitered about timed waypoints in the plan's descent (NAV_FW_ALT_RAD 10 m, sink 2 m/s)."""
+    descending, level = _descending_px4_mission(30.0)  # 2.5 m/s down over 12 s
+    climb, sink = steepest_rates(descending)
+    assert sink == pytest.approx(2.5, abs=0.05) and climb == pytest.approx(0.0, abs=1e-6)
+    assert steepest_rates(level) == (0.0, 0.0)
+    values = Px4().judge_parameters(SIH_FLIGHT_READ, descending, _px4_mission()[0].vehicle).values
+    got = {p.name: p.value for p in Px4().flight_parameters(values, descending)}
+    assert got == {"NAV_FW_ALT_RAD": ALT_ACCEPTANCE_M, "FW_T_SINK_R_SP": pytest.approx(VERTICAL_RATE_MARGIN * sink, abs=0.01)}
+    assert {p.name for p in px4_flight_parameters(SIH_FLIGHT_READ, level)} == {"NAV_FW_ALT_RAD"}  # no rate needed
+    assert all(p.why for p in px4_flight_parameters(SIH_FLIGHT_READ, descending))
+
+
+def test_px4_flight_parameters_never_lower_a_value_and_stay_inside_the_tecs_limits():
+    descending, _level = _descending_px4_mission(60.0)  # 5 m/s down: 7.5 wanted, FW_T_SINK_MAX 5 caps it
+    got = {p.name: p.value for p in px4_flight_parameters(SIH_FLIGHT_READ, descending)}
+    assert got["FW_T_SINK_R_SP"] == 5.0
+    generous = SIH_FLIGHT_READ | {"NAV_FW_ALT_RAD": 80.0, "FW_T_SINK_R_SP": 5.0}
+    assert px4_flight_parameters(generous, descending) == []  # the user's wider values are kept
+    unread = {k: v for k, v in SIH_FLIGHT_READ.items() if k not in ("NAV_FW_ALT_RAD", "FW_T_SINK_R_SP")}
+    assert px4_flight_parameters(unread, descending) == []  # nothing to restore to: left alone
+    assert "NAV_FW_ALT_RAD" in Px4().parameter_names() and "FW_T_SINK_R_SP" in Px4().parameter_names()
+    assert autopilot_for(Firmware.ARDUPILOT).flight_parameters({"NAVL1_PERIOD": 15.0}, descending) == []
+
+
+def test_px4_clock_keeper_follows_the_averaged_plan_for_its_airspeed_response():
+    """PX4's airspeed lags a DO_CHANGE_SPEED ~5 s: the keeper averages the plan's 8 m/s steps over 10 s, commands 4 s ahead."""
+    px4 = Px4()
+    assert px4.speed_change_m_s2 == pytest.approx(0.8) and px4.command_lead_s == pytest.approx(4.0)
+    assert (ArduPilot.speed_change_m_s2, ArduPilot.command_lead_s, ArduPilot.airspeed_from_wind) == (0.8, 3.0, True)
+    assert px4.airspeed_from_wind is False  # SIH has no wind

@@ -53,7 +53,10 @@ WP_RADIUS) - "Reached waypoint #N dist Dm" - or on crossing the line through
 it perpendicular to the leg - "Passed waypoint #N dist Dm" - and announces
 each item ("Mission: N WP", "Takeoff complete at 50.29m", "Set airspeed N
 m/s").  PX4 switches at max(param2, NAV_ACC_RAD) ("Executing Mission",
-"Takeoff detected").  Take-off: the
+"Takeoff detected"), only within NAV_FW_ALT_RAD of the waypoint's height:
+inside the switch distance but farther off in height it circles the
+waypoint (NAV_LOITER_RAD) until it is, and its heights change at
+FW_T_CLMB_R_SP / FW_T_SINK_R_SP (TECS in AUTO).  Take-off: the
 aircraft rolls along its heading, lifts off at the minimum airspeed and
 climbs to the item's altitude (ArduPilot ignores its latitude / longitude).
 Loiters circle the item's radius (ArduPilot LOITER_TIME: WP_LOITER_RAD);
@@ -88,7 +91,7 @@ import math
 import random
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from mavplan.link.connection import mavlink  # first: forces MAVLink 2
@@ -181,6 +184,9 @@ _DT = 0.05  # physics step, sim seconds
 #: 5.714 m/s^2 of lateral acceleration at a mean bank of 37.97 deg (g tan(bank) = 7.655 m/s^2), and
 #: its bank followed the L1 demand to 0.1 deg (38.08 deg demanded): it turns at 0.747 of a coordinated turn.
 SITL_PLANE_TURN_RESPONSE = 0.747
+#: PX4 SIH's airspeed after a DO_CHANGE_SPEED: a first-order lag of this many seconds (fitted to 16 campaign
+#: flights of airframe 10046, rms 0.8 m/s; TECS's FW_T_TAS_TC 5 s).
+PX4_AIRSPEED_TAU_S = 5.0
 #: Its ground speed over its reported airspeed in still air: 23.527 / 22.002 = 1.069 at 704 m AMSL, of
 #: which ISA's EAS2TAS is 1.034; the rest, 1.034, is taken as SITL's airspeed model (any altitude).
 SITL_PLANE_AIRSPEED_FACTOR = 1.0693 / isa_eas2tas(704.0)
@@ -248,6 +254,7 @@ class _Nav:
     on_circle_s: float | None = None  # sim time the loiter circle was joined
     turn_angle_deg: float = 90.0  # ArduPlane: the turn at this waypoint onto the next leg (setup_turn_angle)
     turned: float = 0.0  # rad turned on the circle (LOITER_TURNS)
+    alt_loiter: bool = False  # PX4: circling a waypoint to reach its height (NAV_FW_ALT_RAD)
     done: bool = False
 
 
@@ -364,7 +371,8 @@ class Autopilot:
             return Airframe(p["AIRSPEED_MIN"], p["AIRSPEED_MAX"], p["ROLL_LIMIT_DEG"], p["TECS_CLMB_MAX"],
                             p["TECS_SINK_MAX"], turn_response=SITL_PLANE_TURN_RESPONSE,
                             tas_per_eas=self.eas2tas() * SITL_PLANE_AIRSPEED_FACTOR)
-        return Airframe(p["FW_AIRSPD_MIN"], p["FW_AIRSPD_MAX"], p["FW_R_LIM"], p["FW_T_CLMB_MAX"], p["FW_T_SINK_MAX"])
+        return Airframe(p["FW_AIRSPD_MIN"], p["FW_AIRSPD_MAX"], p["FW_R_LIM"], p["FW_T_CLMB_MAX"], p["FW_T_SINK_MAX"],
+                        airspeed_tau_s=PX4_AIRSPEED_TAU_S)
 
     def wind(self) -> Wind:
         if self.firmware is _AP:
@@ -1091,6 +1099,26 @@ class Autopilot:
             return Demand(airspeed=0.0, ground=True)
         return self._circle(t.center, t.radius, t.clockwise, t.up, v, wind)
 
+    def _px4_waypoint(self, item: MissionItem, nav: _Nav, point: tuple[float, float], up: float, radius: float,
+                      track, v: float, wind: Wind) -> Demand:
+        """A PX4 NAV_WAYPOINT: the leg at the waypoint's height, TECS's AUTO rates FW_T_CLMB_R_SP / FW_T_SINK_R_SP.
+
+        As PX4's fixed-wing mode manager and navigator do: the waypoint is reached within ``radius`` only within
+        NAV_FW_ALT_RAD of its height; laterally inside ``radius`` but farther off in height, the vehicle circles
+        the waypoint (NAV_LOITER_RAD, clockwise) until the height is within NAV_FW_ALT_RAD (PX4 SIH: the
+        campaign's flights of issue 16 did so in the plan's descents, with FW_T_SINK_R_SP 2 m/s).
+        """
+        p = self.params
+        climb, sink = p["FW_T_CLMB_R_SP"], p["FW_T_SINK_R_SP"]
+        height_ok = abs(self.state.up - up) <= p["NAV_FW_ALT_RAD"]
+        if (track.to_b <= radius or nav.alt_loiter) and not height_ok:
+            nav.alt_loiter = True
+            circle = self._circle(point, abs(p["NAV_LOITER_RAD"]), p["NAV_LOITER_RAD"] >= 0, up, v, wind)
+            return replace(circle, climb_limit=climb, sink_limit=sink)
+        if track.to_b <= radius or nav.alt_loiter:
+            self._reached(item, nav.seq, None)
+        return Demand(airspeed=v, lateral_accel=self._leg(nav.start, point, wind), up=up, climb_limit=climb, sink_limit=sink)
+
     def _takeoff_demand(self, up: float, toward: tuple[float, float] | None, airframe: Airframe,
                         pitch_deg: float = 15.0) -> Demand:
         s = self.state
@@ -1138,12 +1166,14 @@ class Autopilot:
                     radius = self._turn_distance(self.params["WP_RADIUS"], nav.turn_angle_deg)
             else:
                 radius = max(item.param2, self.params["NAV_ACC_RAD"])
+            if not ap:
+                return self._px4_waypoint(item, nav, point, up, radius, track, v, wind)
             accel = self._leg(nav.start, point, wind)
             frac = min(1.0, max(0.0, track.along / track.length)) if track.length > 1.0 else 1.0
-            target_up = nav.start_up + (up - nav.start_up) * frac if ap else up
+            target_up = nav.start_up + (up - nav.start_up) * frac
             if track.to_b <= radius:
                 self._reached(item, nav.seq, f"Reached waypoint #{nav.seq} dist {track.to_b:.0f}m")
-            elif ap and track.length > 1.0 and track.along >= track.length:
+            elif track.length > 1.0 and track.along >= track.length:
                 self._reached(item, nav.seq, f"Passed waypoint #{nav.seq} dist {track.to_b:.0f}m")
             return Demand(airspeed=v, lateral_accel=accel, up=target_up)
         if cmd == C.MAV_CMD_NAV_LAND:

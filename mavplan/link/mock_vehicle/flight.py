@@ -15,7 +15,8 @@ point mass whose
   the true airspeed ``tas_per_eas`` times that (``isa_eas2tas`` of the
   altitude, and for ArduPlane SITL a measured factor of its airspeed model);
 * climb rate follows the altitude demand, bounded by ``climb_max`` /
-  ``sink_max`` (TECS limits);
+  ``sink_max`` (TECS limits; a demand may bound it tighter, as PX4's TECS
+  does in AUTO with FW_T_CLMB_R_SP / FW_T_SINK_R_SP);
 * ground velocity is the horizontal air velocity plus the wind: a steady
   wind (``Wind``: speed, the direction it blows *from*, like ArduPilot's
   SIM_WIND_DIR) scaled linearly from 0 on the ground to full strength at
@@ -179,7 +180,8 @@ class Demand:
     airspeed: float  # m/s, equivalent airspeed (flown as Airframe.tas_per_eas times it)
     lateral_accel: float = 0.0  # m/s^2, positive = turn right
     up: float | None = None  # target height above home (m); None: hold the climb at 0
-    climb_limit: float | None = None  # m/s, overrides Airframe.climb_max (take-off)
+    climb_limit: float | None = None  # m/s, overrides Airframe.climb_max (take-off; PX4 AUTO: FW_T_CLMB_R_SP)
+    sink_limit: float | None = None  # m/s, overrides Airframe.sink_max (PX4 AUTO: FW_T_SINK_R_SP)
     ground: bool = False  # stay on the ground (roll along the heading, no lift-off)
 
 
@@ -213,7 +215,8 @@ def step(state: FlightState, demand: Demand, airframe: Airframe, wind: Wind, dt:
     # Vertical: climb toward the altitude demand inside the climb / sink limits.
     climb_max = demand.climb_limit if demand.climb_limit is not None else airframe.climb_max
     climb_demand = 0.0 if demand.up is None else airframe.altitude_gain * (demand.up - state.up)
-    climb_demand = max(-airframe.sink_max, min(climb_max, climb_demand, v * 0.9))
+    sink_max = demand.sink_limit if demand.sink_limit is not None else airframe.sink_max
+    climb_demand = max(-sink_max, min(climb_max, climb_demand, v * 0.9))
     state.climb += (climb_demand - state.climb) * min(1.0, dt / airframe.climb_tau_s)
 
     # Turbulence: first-order Gauss-Markov gusts, stationary rms wind.turbulence (turbulence / sqrt 2 per axis).
