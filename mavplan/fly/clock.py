@@ -57,6 +57,10 @@ import numpy as np
 
 from mavplan.fly.plan import UavPlan
 
+#: With ``end_feedforward``: the latest plan time (s before T) the feed-forward reads; the averaged plan's
+#: speed there is still the last slot's (its window, at most 1.5 s, stays inside a slot of 2 s or more).
+END_FEEDFORWARD_S = 0.5
+
 
 @dataclass
 class ClockState:
@@ -99,9 +103,13 @@ class ClockKeeper:
     def __init__(self, plan: UavPlan, *, airspeed_min: float, airspeed_max: float, v_min: float, v_max: float,
                  tau_s: float = 6.0, lead_s: float = 6.0, integral_s: float = 40.0, min_change: float = 0.3,
                  refresh_s: float = 2.0, ratio: RatioEstimator | None = None, smooth_s: float = 0.0,
-                 still_ratio: float | None = None):
+                 still_ratio: float | None = None, end_feedforward: bool = False):
         self.plan = plan
         self.smooth_s = smooth_s
+        #: True: the feed-forward looks no further than the schedule's end, so in its last ``lead_s`` seconds
+        #: it is the plan's last speed; False (ArduPlane, as its on-board applet): the averaged plan's speed
+        #: there, which falls to 0 past T (the command then drops toward v_min for the last ``lead_s``)
+        self.end_feedforward = end_feedforward
         self.still_ratio = still_ratio
         #: the wind (east, north m/s the air moves toward), set by the flight as it measures it; None: unknown
         self.wind_ne: tuple[float, float] | None = None
@@ -233,6 +241,8 @@ class ClockKeeper:
         r = self.ratio.value or 1.0
         st.ratio = r
         ahead = t + self.lead_s
+        if self.end_feedforward and t >= 0:
+            ahead = min(ahead, self.plan.horizon_s - END_FEEDFORWARD_S)
         v_ff = self.reference(ahead)[1] if ahead >= 0 else self._lead_remaining(ahead)[1]
         error = st.along_error_m
         if t >= 0 and self.smooth_s > 0:

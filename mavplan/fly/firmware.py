@@ -105,6 +105,8 @@ class Autopilot(ABC):
     command_lead_s: float = 6.0
     #: True: airspeed commands from the wind triangle with the measured wind (else ground speed / measured ratio)
     airspeed_from_wind: bool = False
+    #: True: the keeper's feed-forward stops at the schedule's end (the plan's last speed; ClockKeeper.end_feedforward)
+    end_feedforward: bool = False
 
     # -- telemetry
 

@@ -699,7 +699,7 @@ class Flight:
         smooth_s = 0.0 if not rate else min(SMOOTH_MAX_S, max(0.0, (sc.v_max - sc.v_min) / rate))
         keeper = ClockKeeper(v.plan, airspeed_min=lim.airspeed_min, airspeed_max=lim.airspeed_max,
                              v_min=CATCH_UP_LOW * sc.v_min, v_max=CATCH_UP_HIGH * sc.v_max, ratio=self.ratios[v.name],
-                             lead_s=v.autopilot.command_lead_s, smooth_s=smooth_s,
+                             lead_s=v.autopilot.command_lead_s, smooth_s=smooth_s, end_feedforward=v.autopilot.end_feedforward,
                              still_ratio=float(self.fleet.scenario.vehicle.groundspeed_ratio)  # type: ignore[attr-defined]
                              if v.autopilot.airspeed_from_wind else None)
         watch = self.winds.get(v.name)

@@ -113,6 +113,9 @@ class Px4(Autopilot):
     speed_change_m_s2 = 0.8
     #: Seconds ahead the keeper commands the plan's speed (best of 3-6 s replayed with that response).
     command_lead_s = 4.0
+    #: The averaged plan's speed falls to 0 past T: 4 s ahead the command sank to FW_AIRSPD_MIN for the last
+    #: 4 s (mock: arrival +0.6/+0.8 s); the plan's last speed instead
+    end_feedforward = True
 
     def mode_name(self, custom_mode: int, base_mode: int) -> str:
         if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

@@ -164,3 +164,20 @@ def test_on_the_smoothed_plan_the_keeper_commands_its_speed_through_the_wind_tri
     assert k.airspeed_for(20.0, 0.0, None) is not None
     k.wind_ne = None
     assert k.airspeed_for(20.0, t) is None  # no wind known: the measured ratio is used
+
+
+def test_with_end_feedforward_the_last_seconds_command_the_plans_last_speed(fleet):
+    """The averaged plan's speed falls to 0 past T: a keeper leading it by 4 s commanded v_min in the last 4 s
+    (PX4 mock: arrival 0.6-0.8 s late); with ``end_feedforward`` (PX4) it commands the plan's last speed."""
+    u = fleet.uavs[0]
+    T = u.horizon_s
+    v_last = u.speed_at(T - 0.1)
+    cmds = {}
+    for end in (False, True):
+        k = ClockKeeper(u, airspeed_min=5, airspeed_max=40, v_min=5, v_max=40, lead_s=4.0, smooth_s=12.0,
+                        end_feedforward=end)
+        t = T - 2.0
+        p = u.position_at(t)  # on time
+        cmds[end] = k.update(100.0, t, p, v_last, v_last)
+    assert cmds[True] == pytest.approx(v_last, abs=0.15)
+    assert cmds[False] == pytest.approx(5.0, abs=0.15)  # what ArduPlane (and its applet) still do

@@ -142,3 +142,69 @@ def test_sim_clock_runs_speedup_times_the_wall_clock_from_its_own_boot():
     assert clock.now() == 0.0
     with pytest.raises(ValueError):
         SimClock(0.0)
+
+
+def test_a_demand_bounds_the_sink_rate_tighter_than_the_airframe():
+    """PX4's TECS descends at FW_T_SINK_R_SP in AUTO, below FW_T_SINK_MAX."""
+    s = airborne()
+    for _ in range(2000):
+        step(s, Demand(airspeed=20.0, up=0.0, sink_limit=2.0), AIRFRAME, Wind(), 0.01)
+        assert s.climb >= -2.0 - 1e-9
+    assert s.climb == pytest.approx(-2.0, abs=0.01)
+
+
+def _px4_descent_flight(params: dict[str, float]) -> tuple[float, float]:
+    """A PX4 mock flies level north at 120 m, then to a waypoint 100 m on 40 m lower, then north at 80 m.
+
+    Returns (largest distance east of the line m, height m) once the last waypoint is current; stepped offline.
+    """
+    from mavplan.link.connection import mavlink as C
+    from mavplan.link.mock_vehicle import MockVehicleConfig
+    from mavplan.link.mock_vehicle.autopilot import PX4_AUTO, PX4_MISSION, Autopilot
+    from mavplan.mission.items import Firmware, MissionItem, deg_to_e7
+
+    home = (47.397742, 8.545594, 0.0)
+    frame = LocalFrame(*home)
+    rel = C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+
+    def wp(seq: int, north: float, up: float) -> MissionItem:
+        lat, lon = frame.to_lat_lon(north, 0.0)
+        return MissionItem(seq=seq, frame=rel, command=C.MAV_CMD_NAV_WAYPOINT, param2=40.0,
+                           x=deg_to_e7(lat), y=deg_to_e7(lon), z=up)
+
+    lat, lon = frame.to_lat_lon(300.0, 0.0)
+    items = [MissionItem(seq=0, frame=rel, command=C.MAV_CMD_NAV_TAKEOFF, current=1, x=deg_to_e7(lat), y=deg_to_e7(lon), z=120.0),
+             wp(1, 900.0, 120.0), wp(2, 1000.0, 80.0), wp(3, 2000.0, 80.0)]
+    clock, current, sent = [0.0], [0], []
+    pilot = Autopilot(MockVehicleConfig(sysid=1, firmware=Firmware.PX4, fly=True, home=home, arm_delay_s=1.0),
+                      send=sent.append, items=lambda: items, get_current=lambda: current[0],
+                      set_current=lambda seq: current.__setitem__(0, seq), statustext_log=[], wall=lambda: clock[0])
+    for name, value in params.items():
+        pilot.handle(C.MAVLink_param_set_message(1, 1, name.encode(), float(value), C.MAV_PARAM_TYPE_REAL32), (255, 190), 0.0)
+
+    def command(cmd: int, *p: float) -> None:
+        pilot.command(C.MAVLink_command_long_message(1, 1, cmd, 0, *(list(p) + [0.0] * (7 - len(p)))), (255, 190), clock[0])
+
+    east_max, armed = 0.0, False
+    while clock[0] < 400.0:
+        clock[0] += 0.1
+        pilot.tick(clock[0], lambda: None)
+        sent.clear()
+        if not armed:
+            command(C.MAV_CMD_DO_SET_MODE, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_AUTO, PX4_MISSION)
+            command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            armed = pilot.armed
+        if current[0] >= 2:
+            east_max = max(east_max, abs(pilot.state.east))
+        if current[0] >= 3 and pilot.state.north > 1150.0:
+            return east_max, pilot.state.up
+    raise AssertionError(f"the mock did not reach the last leg in 400 s (item {current[0]}, north {pilot.state.north:.0f} m)")
+
+
+def test_px4_circles_a_waypoint_it_reaches_too_high_and_flies_on_with_a_wide_altitude_acceptance():
+    """PX4 (NAV_FW_ALT_RAD 10 m, FW_T_SINK_R_SP 2 m/s) loiters about a waypoint it comes to more than 10 m high;
+    with the values ``mavplan fly`` sets for the flight (mavplan.fly.px4) it stays on its line."""
+    stock_east, _ = _px4_descent_flight({})
+    assert stock_east > 50.0  # a loiter of NAV_LOITER_RAD 80 m about the waypoint (on the line)
+    east, up = _px4_descent_flight({"NAV_FW_ALT_RAD": 50.0, "FW_T_SINK_R_SP": 5.0})
+    assert east < 5.0 and up == pytest.approx(80.0, abs=10.0)
