@@ -46,9 +46,9 @@ What PX4 does, as measured in PX4 v1.17-dev SITL with its SIH fixed wing
   cross-track, 83 m clock error), because TECS descends at only
   FW_T_SINK_R_SP (2 m/s) in AUTO where the plan asks up to 2.7 m/s (8 deg at
   19 m/s) and lags 10-13 m.  ``fly`` therefore sets NAV_FW_ALT_RAD
-  (:data:`ALT_ACCEPTANCE_M`) and FW_T_SINK_R_SP / FW_T_CLMB_R_SP
-  (:data:`VERTICAL_RATE_MARGIN` times the mission's steepest timed leg, up to
-  FW_T_SINK_MAX / FW_T_CLMB_MAX) for the flight and restores them after
+  (:data:`ALT_ACCEPTANCE_M`) and FW_T_SINK_R_SP / FW_T_CLMB_R_SP (the
+  mission's steepest timed leg where that is more, up to FW_T_SINK_MAX /
+  FW_T_CLMB_MAX: :data:`VERTICAL_RATE_MARGIN`) for the flight and restores them after
   (:meth:`Px4.flight_parameters`); the landing is not affected (PX4 uses
   NAV_FW_ALTL_RAD before a landing, and a fixed-wing take-off completes on its
   height alone);
@@ -89,8 +89,10 @@ FLIGHT_PARAMETERS = ("NAV_FW_ALT_RAD", "FW_T_SINK_R_SP", "FW_T_CLMB_R_SP")
 #: error never makes PX4 loiter about a timed waypoint or hold on to it (its heights are still flown by TECS).
 ALT_ACCEPTANCE_M = 50.0
 #: FW_T_SINK_R_SP / FW_T_CLMB_R_SP for the flight: this times the steepest sink / climb of the mission's timed
-#: and lead-in legs (m/s), so TECS keeps up with the plan's heights and can make up a lag.
-VERTICAL_RATE_MARGIN = 1.5
+#: and lead-in legs (m/s), so TECS's height reference keeps up with the plan's.  Not more: SIH flights with
+#: 1.5 times it (sinks of 3.3-4.6 m/s) lost 1-3 m/s of airspeed in the descent (throttle swinging 33-93 %,
+#: 14.4-20.5 m/s at 20 commanded) where 2 m/s cost 0.5-2 (16.7-18.3 m/s), and fell 27-28 m behind.
+VERTICAL_RATE_MARGIN = 1.0
 #: PX4 parameters that are INT32 (sent byte-wise in PARAM_VALUE.param_value).
 INT_PARAMETERS = frozenset({"MIS_TKO_LAND_REQ", "NAV_DLL_ACT", "COM_DL_LOSS_T", "COM_DLL_EXCEPT"})
 

@@ -133,7 +133,7 @@ SIH_FLIGHT_READ = SIH_READ | {"NAV_FW_ALT_RAD": 10.0, "FW_T_SINK_R_SP": 2.0, "FW
 
 def test_px4_flies_with_a_wide_altitude_acceptance_and_tecs_rates_for_the_plans_steepest_leg():
     """The campaign's PX4 flights loitered about timed waypoints in the plan's descent (NAV_FW_ALT_RAD 10 m, sink 2 m/s)."""
-    descending, level = _descending_px4_mission(30.0)  # 2.5 m/s down over 12 s
+    descending, level = _descending_px4_mission(30.0)  # 2.5 m/s down over 12 s (stock FW_T_SINK_R_SP 2)
     climb, sink = steepest_rates(descending)
     assert sink == pytest.approx(2.5, abs=0.05) and climb == pytest.approx(0.0, abs=1e-6)
     assert steepest_rates(level) == (0.0, 0.0)
@@ -145,9 +145,9 @@ def test_px4_flies_with_a_wide_altitude_acceptance_and_tecs_rates_for_the_plans_
 
 
 def test_px4_flight_parameters_never_lower_a_value_and_stay_inside_the_tecs_limits():
-    descending, _level = _descending_px4_mission(60.0)  # 5 m/s down: 7.5 wanted, FW_T_SINK_MAX 5 caps it
-    got = {p.name: p.value for p in px4_flight_parameters(SIH_FLIGHT_READ, descending)}
-    assert got["FW_T_SINK_R_SP"] == 5.0
+    descending, _level = _descending_px4_mission(60.0)  # 5 m/s down
+    got = {p.name: p.value for p in px4_flight_parameters(SIH_FLIGHT_READ | {"FW_T_SINK_MAX": 4.0}, descending)}
+    assert got["FW_T_SINK_R_SP"] == 4.0  # FW_T_SINK_MAX caps it
     generous = SIH_FLIGHT_READ | {"NAV_FW_ALT_RAD": 80.0, "FW_T_SINK_R_SP": 5.0}
     assert px4_flight_parameters(generous, descending) == []  # the user's wider values are kept
     unread = {k: v for k, v in SIH_FLIGHT_READ.items() if k not in ("NAV_FW_ALT_RAD", "FW_T_SINK_R_SP")}
