@@ -37,6 +37,15 @@ class Limits:
     roll_limit_deg: float | None = None
 
 
+@dataclass(frozen=True)
+class FlightParameter:
+    """A vehicle parameter ``mavplan fly`` sets before take-off and restores after the flight (its unit's)."""
+
+    name: str
+    value: float
+    why: str
+
+
 @dataclass
 class ParameterVerdict:
     """The parameters read from one vehicle and what is wrong with them for this mission."""
@@ -96,6 +105,8 @@ class Autopilot(ABC):
     command_lead_s: float = 6.0
     #: True: airspeed commands from the wind triangle with the measured wind (else ground speed / measured ratio)
     airspeed_from_wind: bool = False
+    #: True: the keeper's feed-forward stops at the schedule's end (the plan's last speed; ClockKeeper.end_feedforward)
+    end_feedforward: bool = False
 
     # -- telemetry
 
@@ -117,6 +128,11 @@ class Autopilot(ABC):
         """Mission-builder options that make ``mission`` match the vehicle's parameters ``values``, where it
         was built for other values the builder can follow (empty: fly it as built)."""
         return {}
+
+    def flight_parameters(self, values: dict[str, float], mission) -> list[FlightParameter]:
+        """Parameters to set for this flight only (restored after it), from the vehicle's decoded ``values`` and
+        ``mission`` (a BuiltMission); none by default."""
+        return []
 
     def booting(self, status_text: str) -> bool:
         """True when a refusal text means "not ready yet" (retry), not "refused" (stop)."""
