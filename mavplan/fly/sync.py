@@ -351,7 +351,8 @@ def choose_start(holds: list[HoldState], now_wall: float, *, max_circles: float 
     best = float(np.min(worst))
     if not best <= 1.0:
         return None
-    i = int(np.argmax(worst <= max(best + 0.05, EASY_USAGE)))
+    # never past the planned authority: within 0.05 of a best of 0.97 would be 1.02 (n=5-6 equal holds did)
+    i = int(np.argmax(worst <= min(1.0, max(best + 0.05, EASY_USAGE))))
     out: dict[str, dict[str, float]] = {key: {} for key in ("t0", "rel", "ang", "v", "d", "c")}
     for h, (t0, d, ks, passes) in zip(holds, per):
         p_k, angle = passes[int(ks[i])]

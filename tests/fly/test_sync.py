@@ -157,6 +157,8 @@ EXAMPLES = 60
 @example(n=2, equal=True, same_phase=True, seed=510)  # exactly equal holds, periods and phases
 @example(n=8, equal=True, same_phase=True, seed=134217729)
 @example(n=8, equal=True, same_phase=False, seed=6)
+@example(n=5, equal=True, same_phase=False, seed=762924766)  # a best usage of 0.97: the earliest start within 0.05 of it was over 1
+@example(n=6, equal=True, same_phase=False, seed=762924766)
 def test_start_always_converges_within_the_bound_for_any_phases_and_periods(n, equal, same_phase, seed):
     holds, releases, leads, bands, offsets, rng = _scenario(n, equal, same_phase, seed)
     choice, passed, _, states = fly_start(holds, releases, leads, bands, offsets, rng)
@@ -167,8 +169,11 @@ def test_start_always_converges_within_the_bound_for_any_phases_and_periods(n, e
         pass_boot = passed[s.name]
         assert abs(pass_boot - choice.release_boot[s.name]) <= 1.0, (s.name, pass_boot, choice.release_boot[s.name])
         assert pass_boot - off <= bound + 1.0  # within max_circles of the fleet's longest circle after the last hold
+        # the chosen lead-in lies in the window; flown from a pass up to 1 s off, it moves by that second's share
+        assert s.v_lo - 1e-6 <= choice.lead_in_speed[s.name] <= s.v_hi + 1e-6, (s.name, choice.lead_in_speed, s.v_lo, s.v_hi)
+        tau = choice.t0_boot[s.name] - choice.release_boot[s.name]
         v = s.lead_in_m / (choice.t0_boot[s.name] - pass_boot)
-        assert s.v_lo - 0.3 <= v <= s.v_hi + 0.3, (s.name, v, s.v_lo, s.v_hi)
+        assert s.v_lo * tau / (tau + 1.0) - 0.3 <= v <= s.v_hi * tau / (tau - 1.0) + 0.3, (s.name, v, s.v_lo, s.v_hi, tau)
     # one instant on every clock
     walls = {n_: choice.t0_boot[s.name] - off for n_, (s, off) in enumerate(zip(states, offsets))}
     assert max(walls.values()) - min(walls.values()) == pytest.approx(0.0, abs=1e-6)
