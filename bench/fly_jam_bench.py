@@ -325,7 +325,8 @@ def fly_mock(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
             for r in relays.values():
                 r.stop()
         after = [{k: v.autopilot.params[k] for k in v.autopilot.params.names} for v in mocks.vehicles]
-    left = {n: {k: (b.get(k, math.nan), a[k]) for k in a if k in b and a[k] != b[k]}
+    # SIM_* (the simulated wind of --wind) is the bench's own setting of the world, not a flight parameter
+    left = {n: {k: (b.get(k, math.nan), a[k]) for k in a if k in b and a[k] != b[k] and not k.startswith("SIM_")}
             for n, b, a in zip(names, before, after)}
     ev, b0 = judge(fleet, sampler.rec)
     return Flight(ev, b0, _report(work / "flight"), stdout, rc, records, left, max(sampler.lost_s.values()))
@@ -509,6 +510,9 @@ def main() -> int:
                     help="mock sim s per wall s (default 10); ArduPlane --speedup (5); PX4_SIM_SPEED_FACTOR (4)")
     ap.add_argument("--csv", type=Path, default=None, help="write the rows here")
     ap.add_argument("--work", type=Path, default=None, help="keep plans, flights and logs here")
+    ap.add_argument("--wind", default=None, metavar="SPEED,FROM_DEG,TURB",
+                    help="ArduPilot backends: fly missions/plane_sitl_wind.yaml (planned for 6 m/s) in this wind "
+                         "(mavplan fly --sim-wind, m/s, deg, m/s), e.g. 5,0,1; PX4 SIH has no wind")
     args = ap.parse_args()
     backends = args.backend.split(",")
     cases = args.cases.split(",")
@@ -522,7 +526,8 @@ def main() -> int:
         tmp = (args.work or Path(scratch)).resolve()
         tmp.mkdir(parents=True, exist_ok=True)
         plans: dict[str, Path] = {}
-        for scenario in ("plane_sitl", "px4_sitl"):
+        ardupilot_scenario = "plane_sitl_wind" if args.wind else "plane_sitl"
+        for scenario in (ardupilot_scenario, "px4_sitl"):
             if not any((b in ("mock-px4", "px4")) == (scenario == "px4_sitl") for b in backends):
                 continue
             plans[scenario] = tmp / f"plan_{scenario}"
@@ -530,7 +535,7 @@ def main() -> int:
                             str(plans[scenario]), "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
         for backend in backends:
             px4 = backend in ("mock-px4", "px4")
-            plan = plans["px4_sitl" if px4 else "plane_sitl"]
+            plan = plans["px4_sitl" if px4 else ardupilot_scenario]
             fleet = load_fleet_plan(plan)
             mock = backend.startswith("mock")
             speedup = args.speedup or (10.0 if mock else 5 if backend == "arduplane" else 4)
@@ -539,7 +544,7 @@ def main() -> int:
             # vehicle time, not fly's default of 300 wall s
             extra = ["--link-timeout", f"{10.0 / speedup:g}", "--reacquire-timeout", f"{300.0 / speedup:g}"] if mock else []
             if not px4:
-                extra += ["--onboard-clock", "--tune-guidance", "off"]
+                extra += ["--onboard-clock", "--tune-guidance", "off"] + (["--sim-wind", args.wind] if args.wind else [])
             baseline = None
             if px4:
                 work = tmp / f"{backend}_baseline"
