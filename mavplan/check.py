@@ -145,6 +145,44 @@ class MonteCarloSummary:
         return {k: (v if not (isinstance(v, float) and not math.isfinite(v)) else None) for k, v in d.items()}
 
 
+@dataclass(frozen=True)
+class Separation:
+    """The plan's closest approach (m) of any two UAVs, in continuous time, against d_min and the margin planned.
+
+    ``margin_planned_m`` is ``vehicle.separation_margin`` (the optimizer kept every pair
+    ``d_min + margin`` apart); ``margin_kept_m = closest_approach_m - d_min_m`` is what the
+    plan really leaves for flight tracking error (C8 itself is judged against ``d_min_m``).
+    """
+
+    d_min_m: float
+    margin_planned_m: float
+    closest_approach_m: float
+    pair: str  # "uav1-uav2"
+    slot: int  # 1-based slot of the closest approach
+
+    @property
+    def margin_kept_m(self) -> float:
+        return self.closest_approach_m - self.d_min_m
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["margin_kept_m"] = self.margin_kept_m
+        return d
+
+
+#: A plan whose closest approach is within this (m) of d_min, with no separation margin, gets a note.
+CLOSE_TO_D_MIN_M = 5.0
+
+
+def separation_note(sep: Separation | None) -> str | None:
+    """A note when the plan passes within :data:`CLOSE_TO_D_MIN_M` of d_min with no ``vehicle.separation_margin``."""
+    if sep is None or sep.margin_planned_m > 0 or sep.d_min_m <= 0 or sep.margin_kept_m >= CLOSE_TO_D_MIN_M:
+        return None
+    return (f"{sep.pair} pass {sep.closest_approach_m:.1f} m apart (slot {sep.slot}), {sep.margin_kept_m:.1f} m above "
+            f"d_min {sep.d_min_m:g} m, with no separation margin planned: both aircraft's tracking error in flight "
+            f"can break d_min (up to 13 m in the SITL campaigns); plan with vehicle.separation_margin (e.g. 20) to keep it")
+
+
 @dataclass
 class CheckReport:
     """Everything the checker found; ``feasible`` is true when there is no violation."""
@@ -159,6 +197,8 @@ class CheckReport:
     #: the worst-case rate (bit/s/Hz) of each UAV's scheduled link per slot, (N, U), as recomputed here
     #: (None when the schedule names no valid GT); not part of ``to_json``: the schedule table reuses it
     slot_rates: np.ndarray | None = field(default=None, repr=False)
+    #: C8 against the plan's margin (:class:`Separation`); None for a single UAV or a malformed solution
+    separation: Separation | None = None
 
     @property
     def feasible(self) -> bool:
@@ -188,6 +228,7 @@ class CheckReport:
             "margins": [m.to_json() for m in self.margins],
             "monte_carlo": self.monte_carlo.to_json() if self.monte_carlo else None,
             "notes": list(self.notes),
+            "separation": self.separation.to_json() if self.separation else None,
         }
 
     def render(self, max_violations: int = 20):
@@ -225,6 +266,11 @@ class CheckReport:
                 f"{mc.min:.4f} / {mc.mean:.4f} / {mc.max:.4f} bit/Hz = "
                 f"{mc.min_ratio:.4f} / {mc.mean_ratio:.4f} x worst case; below worst case: {mc.below_worst_case}\n"
             )
+        if self.separation is not None:
+            sep = self.separation
+            thr.append(f"closest approach: {sep.closest_approach_m:.2f} m ({sep.pair} slot {sep.slot}), "
+                       f"{sep.margin_kept_m:.2f} m above d_min {sep.d_min_m:g} m; separation margin planned "
+                       f"{sep.margin_planned_m:g} m (vehicle.separation_margin)\n")
         for note in self.notes:
             thr.append(f"note: {note}\n")
         parts.append(thr)
@@ -269,6 +315,7 @@ class _Findings:
         self.violations: list[Violation] = []
         self.margins: list[Margin] = []
         self.notes: list[str] = []
+        self.separation: Separation | None = None
 
     def add(self, **kw) -> None:
         self.violations.append(Violation(**kw))
@@ -305,7 +352,7 @@ def check_solution(
     if monte_carlo > 0 and recomputed is not None:  # None: a SCHEDULE violation, no rate to realize
         mc = _monte_carlo(q, solution, scenario, monte_carlo, seed, tol, f)
     return CheckReport(f.violations, sorted(f.margins, key=_constraint_order), recomputed, solution.throughput_bits_per_hz, tol, mc, f.notes,
-                       slot_rates=rates)
+                       slot_rates=rates, separation=f.separation)
 
 
 def _constraint_order(m: Margin) -> int:
@@ -488,8 +535,11 @@ def _check_separation(q: np.ndarray, s: Scenario, sol: Solution, tol: Tolerances
                             f"{names[a]}-{names[b]} waypoint {n}"))
     p, n = _argext(between, largest=False)
     a, b = pairs[p]
+    margin = float(getattr(s.vehicle, "separation_margin", 0.0))
     f.margins.append(Margin("C8", "min U2U between waypoints", float(between[p, n]), d_min, ">=", tol.distance_m, "m",
-                            f"{names[a]}-{names[b]} slot {n + 1}"))
+                            f"{names[a]}-{names[b]} slot {n + 1}",
+                            f"planned with vehicle.separation_margin {margin:g} m" if margin > 0 else ""))
+    f.separation = Separation(d_min, margin, float(between[p, n]), f"{names[a]}-{names[b]}", int(n + 1))
     low_wp = at_wp < d_min - tol.distance_m
     for p, n in zip(*np.nonzero(low_wp)):
         a, b = pairs[p]

@@ -74,7 +74,7 @@ def run_plan(
     started = time.perf_counter()
     scenario = prepare_scenario(scenario_file, radius_scale=radius_scale, no_angle=no_angle)
 
-    from mavplan.check import check_solution
+    from mavplan.check import check_solution, separation_note
     from mavplan.optimize import optimize
 
     out_dir = ensure_writable_dir(Path(out_dir) if out_dir is not None else Path("out") / scenario.name)
@@ -102,6 +102,10 @@ def run_plan(
         console.print(f"  note: {note}")
 
     report = check_solution(solution, scenario, monte_carlo=monte_carlo)
+    close = separation_note(report.separation)
+    if close is not None:
+        solution.notes.append(close)
+        console.print(f"  note: {close}")
     solution.check = report.to_json()
     _attach_bound(solution, scenario, bound, bound_future.result(), console)
     bound_pool.shutdown()

@@ -172,6 +172,7 @@ _VEHICLE = _model(
     max_climb_rate=(_float(gt=0), 5.0),
     groundspeed_ratio=(_float(ge=0.5, le=2.0), 1.0),
     wind_max=(_float(ge=0), 0.0),
+    separation_margin=(_float(ge=0), 0.0),
     takeoff_alt=(_float(gt=0), 60.0),
     end=(_literal("loiter", "rtl", "land"), "loiter"),
     home=(_position, [0.0, 0.0, 0.0]),
@@ -331,6 +332,7 @@ class Vehicle:
     end: str
     home_enu: np.ndarray  # (3,) m
     wind_max: float = 0.0  # m/s: the strongest wind the plan must stay flyable in (vehicle.wind_max)
+    separation_margin: float = 0.0  # m: planned on top of limits.d_min for flight tracking error (vehicle.separation_margin)
 
 
 @dataclass(frozen=True)
@@ -369,11 +371,17 @@ class Scenario:
 
     @property
     def notes(self) -> list[str]:
-        """Derived settings worth telling the user (the wind-narrowed speed band), one sentence each."""
+        """Derived settings worth telling the user (the wind-narrowed speed band, the separation margin), one sentence each."""
         lim = self.limits
+        out = []
+        margin = self.vehicle.separation_margin
+        if margin > 0 and self.n_uavs > 1:
+            out.append(f"vehicle.separation_margin {margin:g} m: every pair planned at least {lim.d_min + margin:g} m apart "
+                       f"(limits.d_min {lim.d_min:g} m + the margin), room for both aircraft's tracking error in flight; "
+                       f"the check holds the plan to limits.d_min")
         if not lim.narrowed_by_wind:
-            return []
-        return [f"vehicle.wind_max {lim.wind_max:g} m/s: planned ground speeds {lim.v_min:.2f}..{lim.v_max:.2f} m/s "
+            return out
+        return out + [f"vehicle.wind_max {lim.wind_max:g} m/s: planned ground speeds {lim.v_min:.2f}..{lim.v_max:.2f} m/s "
                 f"(limits.v_min..v_max {lim.v_min_set:g}..{lim.v_max_set:g} m/s), so that airspeeds "
                 f"{self.vehicle.airspeed_min:g}..{self.vehicle.airspeed_max:g} m/s fly them in any wind up to "
                 f"{lim.wind_max:g} m/s"]
@@ -415,6 +423,20 @@ class Scenario:
         if problems:
             raise InputError(problems, f"with --radius-scale {scale:g}")
         return scaled
+
+    def for_planning(self) -> Scenario:
+        """The scenario the optimizer plans with: every pair ``limits.d_min + vehicle.separation_margin`` apart.
+
+        The margin is folded into ``limits.d_min`` (and set to 0, so a second call changes
+        nothing); the document stays the user's, so a solution's embedded scenario, and the
+        checker reading it, still judge C8 against ``limits.d_min``.  Without a margin (or with
+        a single UAV) this is the scenario itself.
+        """
+        margin = self.vehicle.separation_margin
+        if margin <= 0 or self.n_uavs < 2:
+            return self
+        return replace(self, limits=replace(self.limits, d_min=self.limits.d_min + margin),
+                       vehicle=replace(self.vehicle, separation_margin=0.0))
 
     def without_angle_limits(self) -> Scenario:
         """The same scenario with no turning (180 deg) or climbing (90 deg) limit."""
@@ -509,6 +531,7 @@ def parse_scenario(document: Any, source: str | None = None) -> Scenario:
             end=v["end"],
             home_enu=_ro(vehicle_home),
             wind_max=v["wind_max"],
+            separation_margin=v["separation_margin"],
         ),
         document=doc,
         uav_firmwares=tuple(u["firmware"] or v["firmware"] for u in uavs),
@@ -601,12 +624,17 @@ def physics_problems(s: Scenario) -> list[Problem]:
         span = float(np.linalg.norm(s.ends[u] - s.starts[u]))
         if span > reach + 1e-9:
             out.append(Problem(f"uavs[{u}].end", s.ends[u].round(3).tolist(), f"reachable from the start within v_max*T = {reach:g} m (C2), is {span:.2f} m away"))
+    margin = s.vehicle.separation_margin
     for key, pts in (("start", s.starts), ("end", s.ends)):
         for a in range(s.n_uavs):
             for b in range(a + 1, s.n_uavs):
                 d = float(np.linalg.norm(pts[a] - pts[b]))
                 if d < lim.d_min - 1e-9:
                     out.append(Problem(f"uavs[{b}].{key}", pts[b].round(3).tolist(), f"at least d_min={lim.d_min:g} m from uavs[{a}].{key} (C8), is {d:.2f} m"))
+                elif d < lim.d_min + margin - 1e-9:
+                    out.append(Problem("vehicle.separation_margin", margin,
+                                       f"at most {d - lim.d_min:.2f} m: uavs[{a}].{key} and uavs[{b}].{key} are {d:.2f} m apart, "
+                                       f"and the plan keeps every pair d_min + separation_margin = {lim.d_min + margin:g} m apart"))
     for j in range(s.n_jammers):
         if s.jammer_positions[j][2] > lim.h_min + 1e-9:
             out.append(Problem(f"jammers[{j}].position", s.jammer_positions[j].round(3).tolist(), f"height <= h_min={lim.h_min:g} m (the worst-case distance assumes UAVs above the estimate)"))

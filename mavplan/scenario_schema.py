@@ -112,6 +112,7 @@ class VehicleModel(_Strict):
     max_climb_rate: Annotated[float, Field(gt=0)] = 5.0
     groundspeed_ratio: Annotated[float, Field(ge=0.5, le=2.0)] = 1.0
     wind_max: Annotated[float, Field(ge=0)] = 0.0
+    separation_margin: Annotated[float, Field(ge=0)] = 0.0
     takeoff_alt: Annotated[float, Field(gt=0)] = 60.0
     end: Literal["loiter", "rtl", "land"] = "loiter"
     home: Position = [0.0, 0.0, 0.0]

@@ -45,6 +45,9 @@ def test_every_draw_is_a_scenario_mavplan_accepts(sample):
         for d in ds:
             s = parse_scenario(with_links(d), source=d.label)  # schema and physics checks; raises on a problem
             assert s.vehicle.firmware == fw and len(s.uav_names) == d.uav_count
+            # planned for flight: every pair d_min + the margin apart, judged against d_min as drawn
+            assert s.vehicle.separation_margin == dr.SEPARATION_MARGIN_M == 20.0
+            assert s.for_planning().limits.d_min == d.d_min_m + 20.0 and s.limits.d_min == d.d_min_m
 
 
 def test_the_draws_cover_the_layouts_the_issue_names(sample):
@@ -190,6 +193,9 @@ def test_a_small_draw_plans_feasibly(tmp_path: Path, firmware: str):
                            "--monte-carlo", "0", "--no-figures"], capture_output=True, text=True, timeout=280)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert (tmp_path / "plan" / "uav1.plan").is_file() and (tmp_path / "plan" / "uav2.plan").is_file()
+    sep = json.loads((tmp_path / "plan" / "solution.json").read_text())["check"]["separation"]
+    assert sep["margin_planned_m"] == dr.SEPARATION_MARGIN_M and sep["d_min_m"] == d.d_min_m
+    assert sep["closest_approach_m"] >= d.d_min_m + dr.SEPARATION_MARGIN_M - 0.05
 
 
 def test_the_start_pass_is_the_first_crossing_of_q0_after_the_release():

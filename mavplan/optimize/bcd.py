@@ -71,6 +71,7 @@ def run_scheme(
 ) -> Solution:
     """Plan ``s`` with ``scheme`` ("joint": Algorithm 1; "only-traj": trajectory only; "no-opt": the initial point)."""
     t_start = time.perf_counter()
+    s = s.for_planning()  # vehicle.separation_margin on top of d_min; the solution keeps the user's document
     start = initial_point(s)
     large = s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS
     if scheme == "joint" and large and s.limits.v_min > 0:

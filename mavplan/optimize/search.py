@@ -298,6 +298,7 @@ def search(
     from mavplan.optimize.feasibility import true_throughput
 
     t0 = time.perf_counter()
+    s = s.for_planning()  # every candidate keeps d_min + vehicle.separation_margin (run_scheme does the same)
     quick = run_scheme(s, "joint", on_iteration=on_iteration)
     incumbent = quick.throughput_bits_per_hz
     t_quick = time.perf_counter() - t0
