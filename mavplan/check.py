@@ -174,6 +174,17 @@ class Separation:
 CLOSE_TO_D_MIN_M = 5.0
 
 
+def closest_approach(trajectories: np.ndarray, names: list[str] | tuple[str, ...], d_min: float,
+                     margin: float = 0.0) -> Separation | None:
+    """The :class:`Separation` of trajectories ``(U, N+1, 3)`` m (straight, constant-speed slots); None for one UAV."""
+    pairs, between = model.pair_min_distance_between_waypoints(np.asarray(trajectories, dtype=float))
+    if not pairs:
+        return None
+    p, n = _argext(between, largest=False)
+    a, b = pairs[p]
+    return Separation(float(d_min), float(margin), float(between[p, n]), f"{names[a]}-{names[b]}", int(n + 1))
+
+
 def separation_note(sep: Separation | None) -> str | None:
     """A note when the plan passes within :data:`CLOSE_TO_D_MIN_M` of d_min with no ``vehicle.separation_margin``."""
     if sep is None or sep.margin_planned_m > 0 or sep.d_min_m <= 0 or sep.margin_kept_m >= CLOSE_TO_D_MIN_M:
@@ -539,7 +550,7 @@ def _check_separation(q: np.ndarray, s: Scenario, sol: Solution, tol: Tolerances
     f.margins.append(Margin("C8", "min U2U between waypoints", float(between[p, n]), d_min, ">=", tol.distance_m, "m",
                             f"{names[a]}-{names[b]} slot {n + 1}",
                             f"planned with vehicle.separation_margin {margin:g} m" if margin > 0 else ""))
-    f.separation = Separation(d_min, margin, float(between[p, n]), f"{names[a]}-{names[b]}", int(n + 1))
+    f.separation = Separation(d_min, margin, float(between[p, n]), f"{names[a]}-{names[b]}", int(n + 1))  # = closest_approach
     low_wp = at_wp < d_min - tol.distance_m
     for p, n in zip(*np.nonzero(low_wp)):
         a, b = pairs[p]

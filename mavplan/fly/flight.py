@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from mavplan.check import closest_approach, separation_note
 from mavplan.errors import JobError
 from mavplan.fly.analysis import evaluate_fleet
 from mavplan.fly.ardupilot import L1_PERIOD_ADVICE_S
@@ -337,6 +338,12 @@ class Flight:
                 failed += [f"{v.name}: {p}" for p in res.problems]
         if failed:
             raise JobError("preflight failed, nothing armed: " + "; ".join(failed))
+        sc: Any = self.fleet.scenario  # a plan without vehicle.separation_margin and close to d_min: say so
+        close = separation_note(closest_approach(np.array([u.trajectory for u in self.fleet.uavs]),
+                                                 [u.name for u in self.fleet.uavs], self.fleet.d_min,
+                                                 float(getattr(sc.vehicle, "separation_margin", 0.0))))
+        if close is not None:
+            self.say(f"note: {close}")
         if self.opt.on_link_loss == "continue":
             self.say("on a link loss a UAV flies on, out of contact: its separation from the others rests on every UAV "
                      "keeping the plan's clock (the plan keeps d_min); --on-link-loss abort aborts the fleet instead")

@@ -122,3 +122,18 @@ def test_a_single_uav_has_no_separation_to_report():
     assert s.for_planning() is s
     sol = optimize(s, "no-opt")
     assert isinstance(sol, Solution) and check_solution(sol, s).separation is None
+
+
+def test_closest_approach_is_the_continuous_time_minimum_of_any_pair():
+    import numpy as np
+
+    from mavplan.check import closest_approach
+
+    q = np.array([[[-100.0, 0.0, 100.0], [100.0, 0.0, 100.0]],  # crossing at the origin 10 m apart in height
+                  [[0.0, -100.0, 110.0], [0.0, 100.0, 110.0]]])
+    sep = closest_approach(q, ["a", "b"], 10.0)
+    assert sep is not None and sep.closest_approach_m == pytest.approx(10.0) and sep.pair == "a-b" and sep.slot == 1
+    assert separation_note(sep) is not None  # 0 m over d_min, no margin planned
+    assert separation_note(closest_approach(q, ["a", "b"], 4.0)) is None  # 6 m over d_min
+    assert separation_note(closest_approach(q, ["a", "b"], 10.0, margin=5.0)) is None  # planned with a margin
+    assert closest_approach(q[:1], ["a"], 10.0) is None
