@@ -14,9 +14,10 @@ What is asserted, from the flight's own tlogs (sitl_tests/campaign/run.py):
 * it starts: every UAV passes its start point, within ``START_CIRCLES``
   hold circles of the last one holding (the target is 3);
 * it is not aborted on a false alarm, and it is flown to its end;
-* the separation in the timed part is never below ``SEPARATION_SHARE`` of d_min (0.8: the plan may hold
-  two UAVs exactly d_min apart, and each flies a few metres off its path: a CI draw on PX4 came to 49.92 m
-  at d_min 50; the bench's target is d_min itself, and the abort's hard minimum is d_min / 2);
+* the separation in the timed part is never below ``SEPARATION_SHARE`` of d_min (0.8; the draws plan
+  every pair d_min + 20 m apart, ``vehicle.separation_margin``, so that the bench's target, d_min itself,
+  holds against flown shortfalls of up to 13.2 m; this bound leaves room for a loaded machine, as the
+  others do, and the abort's hard minimum is d_min / 2);
 * the targets with room for one flight on a loaded machine (as
   sitl_tests/test_fly_fleet.py): cross-track p95 40 m, clock error p95 60 m,
   arrival within 5 s, start spread 2 s (the bench's targets: 15 m, 30 m, 2 s, 1 s).
