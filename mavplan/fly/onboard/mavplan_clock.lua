@@ -497,7 +497,7 @@ end
 
 local S = {state = ST_OFF, keeping = false, err = 0.0, cmd = 0.0, n = 0, loaded = false, failed = nil,
            tracker = nil, last_eval_boot = -1e9, released = false, lead_set = false, keeper = nil,
-           ground_silent = false, done = false}
+           ground_silent = false, done = false, prev_to_pass = nil}
 
 -- plan time now (s since t0) from the GPS clock, or nil without GPS time or t0
 function M.plan_time_s()
@@ -660,7 +660,13 @@ function M.step()
         local sign = omega > 0 and 1 or -1
         local delta = ((theta_r - angle) * sign) % TWO_PI
         local to_pass = delta / math.abs(omega)
-        if to_pass <= RELEASE_LATENCY_S and boot_s - S.last_eval_boot > period / 2 then
+        -- a pass is due within the firmware's reaction time, or was just flown past between two updates
+        -- (a busy simulator ran the script less often than once per RELEASE_LATENCY_S: a pass was skipped
+        -- in SITL and the release came one circle late); then it is judged as the pass it was, a moment ago
+        local crossed = S.prev_to_pass ~= nil and to_pass > S.prev_to_pass + period / 2
+        S.prev_to_pass = to_pass
+        if crossed then to_pass = to_pass - period end
+        if (to_pass <= RELEASE_LATENCY_S or crossed) and boot_s - S.last_eval_boot > period / 2 then
           S.last_eval_boot = boot_s
           local at = {p.hold_c[1] + r_flown * math.cos(theta_r), p.hold_c[2] + r_flown * math.sin(theta_r), p.hold_c[3]}
           local d = dist3(p.a, at) + p.lead_in_m

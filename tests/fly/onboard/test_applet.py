@@ -104,8 +104,12 @@ def test_applet_trims_airspeed_as_the_ground_keeper_does(make_applet, fleet):
     assert h.named["MVP_CMD"][-1][1] == pytest.approx(h.commands[-1][2])
 
 
-def _hold(a, u, *, t0_boot: float, start_boot: float, radius: float = 95.0, speed: float = 21.3, until_boot: float):
-    """Circle the hold clockwise at ``radius`` (m) and ``speed`` (m/s) until released or ``until_boot``."""
+def _hold(a, u, *, t0_boot: float, start_boot: float, radius: float = 95.0, speed: float = 21.3, until_boot: float,
+          tick_ms: int = 100):
+    """Circle the hold clockwise at ``radius`` (m) and ``speed`` (m/s) until released or ``until_boot``.
+
+    ``tick_ms``: vehicle time between two runs of the script (100 ms as it asks; more on a busy simulator).
+    """
     h = a.host
     rel = u.mission.release
     c = rel.hold_centre_enu
@@ -115,11 +119,11 @@ def _hold(a, u, *, t0_boot: float, start_boot: float, radius: float = 95.0, spee
     h.params.update(h.boot_of_plan_time(t0_boot))
     theta0 = math.atan2(*(rel.release_point_enu - c)[1::-1]) + 2.0  # start 2 rad (about 9 s) before the release point
     while not h.set_currents and h.now_ms < until_boot * 1000:
-        th = theta0 + omega * (h.now_ms / 1000.0 - start_boot)
+        th = theta0 + omega * ((h.now_ms + tick_ms) / 1000.0 - start_boot)  # where it is when the script runs
         h.enu = np.array([c[0] + radius * math.cos(th), c[1] + radius * math.sin(th), c[2]])
         h.vel_enu = speed * np.array([math.sin(th), -math.cos(th), 0.0])
         h.air = speed / RATIO
-        a.tick()
+        a.tick(tick_ms)
     return theta0, omega
 
 
@@ -186,6 +190,28 @@ def test_applet_releases_at_the_planned_release_instant(make_applet, fleet):
     b = make_applet(0, ENABLE=1, MODE=1, REL_S=latest - period - t0_boot)
     _hold(b, u, t0_boot=t0_boot, start_boot=100.0, until_boot=t0_boot)
     assert b.host.set_currents[0][0] / 1000.0 == pytest.approx(latest - period, abs=1.0)
+
+
+@pytest.mark.parametrize("tick_ms", [1500, 2500])
+def test_applet_releases_at_its_pass_even_when_its_runs_skip_the_release_window(make_applet, fleet, tick_ms):
+    """A busy simulator runs the script less often than its 1-s release window: the pass is judged all the same.
+
+    Seen in ArduPlane SITL under load: no run fell inside the window of the planned pass, and the hold was
+    released one circle (20 s) late.  Now a pass flown past between two runs releases at the next run.
+    """
+    u = fleet.uavs[0]
+    t0_boot = 400.0
+    a = make_applet(0, ENABLE=1, MODE=1)
+    theta0, omega = _hold(a, u, t0_boot=t0_boot, start_boot=100.0, until_boot=t0_boot)
+    planned = a.host.set_currents[0][0] / 1000.0  # about 1 s before the pass it takes when it runs every 100 ms
+    the_pass = min(_passes(u, theta0, omega, 100.0), key=lambda p: abs(p - planned - 1.0))
+    b = make_applet(0, ENABLE=1, MODE=1, REL_S=the_pass - t0_boot)
+    _hold(b, u, t0_boot=t0_boot, start_boot=100.0, until_boot=t0_boot, tick_ms=tick_ms)
+    assert b.host.set_currents, b.host.texts
+    released = b.host.set_currents[0][0] / 1000.0
+    # at that pass: up to 1 s before it (the window), or at the first run after it (never a circle late)
+    assert the_pass - 1.1 <= released <= the_pass + tick_ms / 1000.0 + 0.1, (the_pass, released, b.host.texts[-4:])
+    assert any(t.startswith("MVP: release at t") for t in b.host.texts), b.host.texts
 
 
 def test_applet_in_standby_neither_releases_nor_commands(make_applet, fleet):
