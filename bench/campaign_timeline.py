@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mavplan.fly.analysis import crossing_time, evaluate_fleet
+from mavplan.fly.analysis import evaluate_fleet
 from mavplan.fly.plan import load_fleet_plan
 from mavplan.link.connection import mavutil
 
@@ -73,23 +73,19 @@ def _spans(orbits: list, b0: float, t_end: float, gap_s: float = 1.0) -> list[tu
 
 
 def timeline(work: Path, every_s: float | None, quiet: bool) -> str:
-    from sitl_tests.campaign.run import read_tlog_track
+    from sitl_tests.campaign.run import fleet_clock, read_tracks, start_passes
 
     fleet = load_fleet_plan(work / "plan")
     report = json.loads((work / "flight" / "flight.json").read_text())
     vehicles = report["vehicles"]
-    tracks, passes = {}, {}
-    for u in fleet.uavs:
-        t = read_tlog_track(work / "flight" / f"{u.name}.tlog", vehicles[u.name]["sysid"], fleet.origin, float(u.home_enu[2]))
-        if t is None:
-            return f"{work.name}: no track of {u.name}"
-        tracks[u.name] = t
-        b = crossing_time(t.boot, t.enu, u.trajectory[0], u.trajectory[1] - u.trajectory[0])
-        if b is None:
-            return f"{work.name}: {u.name} never passed its start"
-        passes[u.name] = (b, *t.wall_at(b))
-    w0 = float(np.mean([w for _b, w, _r in passes.values()]))
-    b0 = {n: b - (w - w0) * r for n, (b, w, r) in passes.items()}
+    tracks = read_tracks(fleet, work / "flight", vehicles)
+    missing = [u.name for u in fleet.uavs if u.name not in tracks]
+    if missing:
+        return f"{work.name}: no track of {missing[0]}"
+    b0 = fleet_clock(start_passes(fleet, tracks, vehicles))
+    late = [u.name for u in fleet.uavs if u.name not in b0]
+    if late:
+        return f"{work.name}: {late[0]} never passed its start"
     ev = evaluate_fleet(fleet, {n: (tracks[n].boot - b0[n], tracks[n].enu) for n in tracks})
     summary = [f"{work.name}: separation {ev['min_separation_m']:.1f} m at t {ev['min_separation_at_s']:.1f} s "
                f"(d_min {fleet.d_min:g})"]

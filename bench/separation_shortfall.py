@@ -37,23 +37,11 @@ def on_clock(work: Path):
     out = work / "flight"
     report = json.loads((out / "flight.json").read_text()) if (out / "flight.json").is_file() else {}
     vehicles = report.get("vehicles", {})
-    tracks = {}
-    for i, u in enumerate(fleet.uavs):
-        sysid = vehicles.get(u.name, {}).get("sysid") or (u.link.sysid if u.link else None) or i + 1
-        t = R.read_tlog_track(out / f"{u.name}.tlog", sysid, fleet.origin, float(u.home_enu[2]))
-        if t is not None:
-            tracks[u.name] = t
-    passes = {}
-    for u in fleet.uavs:
-        t = tracks.get(u.name)
-        if t is not None:
-            b = R.start_pass_boot(t.boot, t.enu, u.trajectory, R._release_boot(vehicles.get(u.name, {})))
-            if b is not None:
-                passes[u.name] = (b, *t.wall_at(b))
-    if len(passes) != len(fleet.uavs):
+    tracks = R.read_tracks(fleet, out, vehicles)
+    b0 = R.fleet_clock(R.start_passes(fleet, tracks, vehicles))
+    if len(b0) != len(fleet.uavs):
         return fleet, None
-    w0 = float(np.mean([w for _b, w, _r in passes.values()]))
-    return fleet, {name: (tracks[name].boot - (b - (w - w0) * r), tracks[name].enu) for name, (b, w, r) in passes.items()}
+    return fleet, {name: (tracks[name].boot - b0[name], tracks[name].enu) for name in b0}
 
 
 def main(argv: list[str] | None = None) -> int:

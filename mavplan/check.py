@@ -546,7 +546,7 @@ def _check_separation(q: np.ndarray, s: Scenario, sol: Solution, tol: Tolerances
                             f"{names[a]}-{names[b]} waypoint {n}"))
     p, n = _argext(between, largest=False)
     a, b = pairs[p]
-    margin = float(getattr(s.vehicle, "separation_margin", 0.0))
+    margin = s.vehicle.separation_margin
     f.margins.append(Margin("C8", "min U2U between waypoints", float(between[p, n]), d_min, ">=", tol.distance_m, "m",
                             f"{names[a]}-{names[b]} slot {n + 1}",
                             f"planned with vehicle.separation_margin {margin:g} m" if margin > 0 else ""))

@@ -338,10 +338,10 @@ class Flight:
                 failed += [f"{v.name}: {p}" for p in res.problems]
         if failed:
             raise JobError("preflight failed, nothing armed: " + "; ".join(failed))
-        sc: Any = self.fleet.scenario  # a plan without vehicle.separation_margin and close to d_min: say so
+        # a plan without vehicle.separation_margin and close to d_min: say so
         close = separation_note(closest_approach(np.array([u.trajectory for u in self.fleet.uavs]),
                                                  [u.name for u in self.fleet.uavs], self.fleet.d_min,
-                                                 float(getattr(sc.vehicle, "separation_margin", 0.0))))
+                                                 self.fleet.scenario.vehicle.separation_margin))  # type: ignore[attr-defined]
         if close is not None:
             self.say(f"note: {close}")
         if self.opt.on_link_loss == "continue":
@@ -479,27 +479,12 @@ class Flight:
                     raise CommandFailed(f"{v.name}: {name} could not be set (not a simulator?)")
         period, why = self._guidance_for(v)
         if period is not None:
-            user_value = self.preflight[v.name].parameters[GUIDANCE_PARAMETER]
-            self.tuned.setdefault(v.name, {})[GUIDANCE_PARAMETER] = user_value
-            self.set_for_flight.setdefault(v.name, {})[GUIDANCE_PARAMETER] = period
-            if not v.set_parameter(GUIDANCE_PARAMETER, period):
-                raise CommandFailed(f"{v.name}: {GUIDANCE_PARAMETER} could not be set to {period:g}")
-            self.say(f"{v.name}: {GUIDANCE_PARAMETER} {user_value:g} -> {period:g} s for this flight ({why})")
+            self._set_for_flight(v, GUIDANCE_PARAMETER, period, said=f" s for this flight ({why})")
         for name, value in self.preflight[v.name].for_flight.items():  # --link-loss-continue
-            user_value = self.preflight[v.name].parameters[name]
-            self.tuned.setdefault(v.name, {})[name] = user_value
-            self.set_for_flight.setdefault(v.name, {})[name] = value
-            if not v.set_parameter(name, value):
-                raise CommandFailed(f"{v.name}: {name} could not be set to {value:g} (--link-loss-continue)")
-            self.say(f"{v.name}: {name} {user_value:g} -> {value:g} for this flight: a link loss does not end its "
-                     "mission (--link-loss-continue)")
+            self._set_for_flight(v, name, value, failed=" (--link-loss-continue)",
+                                 said=" for this flight: a link loss does not end its mission (--link-loss-continue)")
         for fp in v.autopilot.flight_parameters(self.preflight[v.name].parameters, m):  # PX4: heights (mavplan.fly.px4)
-            user_value = self.preflight[v.name].parameters[fp.name]
-            self.tuned.setdefault(v.name, {})[fp.name] = user_value
-            self.set_for_flight.setdefault(v.name, {})[fp.name] = fp.value
-            if not v.set_parameter(fp.name, fp.value):
-                raise CommandFailed(f"{v.name}: {fp.name} could not be set to {fp.value:g}")
-            self.say(f"{v.name}: {fp.name} {user_value:g} -> {fp.value:g} for this flight ({fp.why})")
+            self._set_for_flight(v, fp.name, fp.value, said=f" for this flight ({fp.why})")
         if self.opt.onboard_clock:
             self._enable_applet(v)
         self._arm(v)
@@ -1245,6 +1230,16 @@ class Flight:
         if self.opt.auto_guidance and own is not None and own > L1_PERIOD_ADVICE_S + 1e-6:
             return L1_PERIOD_ADVICE_S, "--tune-guidance auto: a slower L1 loop overshoots the plan's turns; off keeps it"
         return None, ""
+
+    def _set_for_flight(self, v: Vehicle, name: str, value: float, *, said: str, failed: str = "") -> None:
+        """Set parameter ``name`` to ``value`` for this flight only: the user's value is kept for
+        :meth:`_restore_tuning`, the change said (``said`` follows ``user -> value``)."""
+        user_value = self.preflight[v.name].parameters[name]
+        self.tuned.setdefault(v.name, {})[name] = user_value
+        self.set_for_flight.setdefault(v.name, {})[name] = value
+        if not v.set_parameter(name, value):
+            raise CommandFailed(f"{v.name}: {name} could not be set to {value:g}{failed}")
+        self.say(f"{v.name}: {name} {user_value:g} -> {value:g}{said}")
 
     def _restore_tuning(self) -> None:
         """Give every vehicle back the parameters set for the flight (--tune-guidance, --link-loss-continue, the

@@ -449,17 +449,44 @@ def start_pass_boot(boot: np.ndarray, enu: np.ndarray, trajectory: np.ndarray, r
     return crossing_time(boot[after], enu[after], trajectory[0], trajectory[1] - trajectory[0])
 
 
-def judge(fleet, out: Path, report: dict | None) -> dict:
-    """The figures of one flight from its tlogs and flight.json (see the module docstring); missing ones are None."""
-    from mavplan.fly.analysis import evaluate_fleet
-
-    vehicles = (report or {}).get("vehicles", {})
+def read_tracks(fleet, out: Path, vehicles: dict) -> dict[str, Track]:
+    """Each UAV's :class:`Track` from ``out/<uav>.tlog`` (its sysid from flight.json's ``vehicles``, else the plan's)."""
     tracks: dict[str, Track] = {}
     for i, u in enumerate(fleet.uavs):
         sysid = vehicles.get(u.name, {}).get("sysid") or (u.link.sysid if u.link else None) or i + 1
         t = read_tlog_track(out / f"{u.name}.tlog", sysid, fleet.origin, float(u.home_enu[2]))
         if t is not None:
             tracks[u.name] = t
+    return tracks
+
+
+def start_passes(fleet, tracks: dict[str, Track], vehicles: dict) -> dict[str, tuple[float, float, float]]:
+    """Per UAV that passed its start after its release: (boot s, wall s, vehicle s per wall s) of that pass."""
+    passes = {}
+    for u in fleet.uavs:
+        t = tracks.get(u.name)
+        if t is None:
+            continue
+        b = start_pass_boot(t.boot, t.enu, u.trajectory, _release_boot(vehicles.get(u.name, {})))
+        if b is not None:
+            passes[u.name] = (b, *t.wall_at(b))
+    return passes
+
+
+def fleet_clock(passes: dict[str, tuple[float, float, float]]) -> dict[str, float]:
+    """Each UAV's boot second of the fleet's t = 0: the mean wall instant of the start passes, on its own clock."""
+    if not passes:
+        return {}
+    w0 = float(np.mean([w for _b, w, _r in passes.values()]))
+    return {name: b - (w - w0) * r for name, (b, w, r) in passes.items()}
+
+
+def judge(fleet, out: Path, report: dict | None) -> dict:
+    """The figures of one flight from its tlogs and flight.json (see the module docstring); missing ones are None."""
+    from mavplan.fly.analysis import evaluate_fleet
+
+    vehicles = (report or {}).get("vehicles", {})
+    tracks = read_tracks(fleet, out, vehicles)
     res: dict = {"started": False}
     if len(tracks) >= 2:
         res["min_separation_flight_m"] = _flight_separation(tracks)
@@ -501,21 +528,11 @@ def judge(fleet, out: Path, report: dict | None) -> dict:
         if period:
             res["start_circles"] = wait / period
     # the timed part, on the fleet's clock from the start passes
-    passes = {}
-    for u in fleet.uavs:
-        t = tracks.get(u.name)
-        if t is None:
-            continue
-        b = start_pass_boot(t.boot, t.enu, u.trajectory, _release_boot(vehicles.get(u.name, {})))
-        if b is not None:
-            passes[u.name] = (b, *t.wall_at(b))
+    passes = start_passes(fleet, tracks, vehicles)
+    b0 = fleet_clock(passes)
     if len(passes) == len(fleet.uavs):
         res["started"] = True
-        w0 = float(np.mean([w for _b, w, _r in passes.values()]))
-        on_clock = {}
-        for name, (b, w, r) in passes.items():
-            b0 = b - (w - w0) * r
-            on_clock[name] = (tracks[name].boot - b0, tracks[name].enu)
+        on_clock = {name: (tracks[name].boot - b0[name], tracks[name].enu) for name in b0}
         ev = evaluate_fleet(fleet, on_clock)
         ev.pop("flown", None)
         per = ev["uavs"].values()
