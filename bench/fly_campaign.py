@@ -24,7 +24,7 @@ start spread, minimum separation in the timed part and over the whole
 airborne flight, flown / planned throughput, outcome and reason), then a
 summary: the share of flights meeting each target (cross-track p95 <= 15 m,
 clock error p95 <= 30 m, arrival within 2 s, start spread <= 1 s,
-separation >= d_min, start within 3 circles of the last hold), the outcomes
+separation >= d_min, start within 3 of the fleet's longest hold circles after the last UAV holds), the outcomes
 (aborts named true or false against the hard minimum, ``--hard-min``,
 default d_min / 2) and the worst cases.  ``--csv`` writes every row.
 """

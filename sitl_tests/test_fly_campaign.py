@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -55,6 +56,31 @@ def commit_seed() -> int:
     return seed_from_commit(sha)
 
 
+def _meets_bounds(row: dict, d_min_m: float) -> bool:
+    """Whether the flight passes every assertion below (so only a failing flight pays for its diagnosis)."""
+    def le(key: str, bound: float) -> bool:
+        return row[key] is not None and abs(row[key]) <= bound
+    return (row["outcome"] == "flown" and bool(row["started"]) and le("start_circles", START_CIRCLES)
+            and row["min_separation_m"] is not None and row["min_separation_m"] >= SEPARATION_SHARE * d_min_m
+            and le("cross_track_p95_m", BOUNDS["cross_track_p95_m"]) and le("clock_error_p95_m", BOUNDS["clock_error_p95_m"])
+            and le("arrival_error_s", BOUNDS["arrival_s"]) and le("start_spread_s", BOUNDS["start_spread_s"]))
+
+
+def where_it_went_wrong(work: Path) -> str:
+    """For a failing flight: the end of ``mavplan fly``'s output (its own judgement) and the flight's timeline
+    on the fleet's clock (bench/campaign_timeline.py every 10 plan seconds: speeds, commands, mission item,
+    along-track, cross-track and clock errors), so CI's log says where the plan was lost."""
+    log = work / "fly.log"
+    tail = "\n".join(log.read_text(errors="replace").splitlines()[-25:]) if log.exists() else "(no fly.log)"
+    try:
+        out = subprocess.run([sys.executable, str(ROOT / "bench" / "campaign_timeline.py"), "--every", "10", str(work)],
+                             capture_output=True, text=True, timeout=120)
+        timeline = out.stdout + out.stderr
+    except subprocess.TimeoutExpired:
+        timeline = "(the timeline took longer than 120 s)"
+    return f"--- mavplan fly, last lines:\n{tail}\n--- timeline:\n{timeline}"
+
+
 @pytest.mark.timeout(BOUND_S + 180)
 @pytest.mark.parametrize("backend", ["arduplane", "px4"])
 def test_a_drawn_flight_starts_and_flies_to_its_end_in_real_sitl(backend: str, tmp_path: Path):
@@ -72,6 +98,8 @@ def test_a_drawn_flight_starts_and_flies_to_its_end_in_real_sitl(backend: str, t
             f"clock p95 {row['clock_error_p95_m']}, arrival {row['arrival_error_s']}, spread {row['start_spread_s']}, "
             f"separation {row['min_separation_m']} (d_min {d.d_min_m:g}); logs {tmp_path}")
     print("\n" + text)
+    if not _meets_bounds(row, d.d_min_m):
+        text += "\n" + where_it_went_wrong(Path(row["work"]))
     assert row["outcome"] != "plan failed", text
     assert not row["outcome"].startswith("abort: separation (false)"), text
     assert row["started"], text

@@ -736,7 +736,10 @@ class Flight:
             if self.start_choice is not None and time.monotonic() < self.start_choice.wall and not self.opt.onboard_clock:
                 # until the start, follow the start's wall instant on this vehicle's clock as its fit
                 # improves (a simulator's speed drifts with the machine's load); fixed from t0 on
-                t0 = v.clock.boot_at(self.start_choice.wall)
+                # but only within what its lead-in can still fly: a mock slowed by its machine's load once moved
+                # that instant 25 s earlier on its clock, so t0 had "passed" 0.4 s after the release
+                t0 = keeper.reachable_t0(v.clock.boot_at(self.start_choice.wall), s.boot_s, s.enu,
+                                         past_a=(s.seq or 0) > rel.release_seq)
                 self.clock.t0_boot[v.name] = t0
             t = s.boot_s - t0
             past_a = (s.seq if s.seq is not None else 0) > rel.release_seq
@@ -1109,17 +1112,19 @@ class Flight:
         if holds is None:
             self._say_start(now)
             return
-        choice = choose_start(holds, now, max_circles=self.opt.start_circles)
+        # the bound counts from the last UAV holding, not from this choice (a turn may have gone to measuring)
+        circle = max(h.profile.period_s for h in holds)
+        elapsed = (now - max(self.holding_wall.values())) * max(h.rate for h in holds) / circle
+        within = self.opt.start_circles - elapsed
+        choice = choose_start(holds, now, max_circles=within) if within > 0 else None
         if choice is None:  # not within the planned authority: the slack circles, before the time-out
-            circle = max(h.profile.period_s for h in holds)
-            elapsed = (now - max(self.holding_wall.values())) * max(h.rate for h in holds) / circle
             slack = self.opt.start_circles + START_SLACK_CIRCLES - elapsed - 0.3
-            choice = choose_start(holds, now, max_circles=slack) if slack > self.opt.start_circles else None
+            choice = choose_start(holds, now, max_circles=slack) if slack > 0 else None
             if choice is None:
                 self._say_start(now)
                 return
-            self.say(f"start: no release within {self.opt.start_circles:g} circles at {100 * AUTHORITY_USED:.0f} % of the "
-                     f"airspeed authority; within {slack:.1f} circles (the slack)")
+            self.say(f"start: no release within {self.opt.start_circles:g} circles of the last hold at "
+                     f"{100 * AUTHORITY_USED:.0f} % of the airspeed authority; within {slack + elapsed:.1f} (the slack)")
         for h in holds:
             lo, hi = h.band()
             self.phase_keepers[h.name] = PhaseKeeper(h.profile, choice.release_angle[h.name], choice.release_boot[h.name],

@@ -517,7 +517,8 @@ def judge(fleet, out: Path, report: dict | None) -> dict:
     rate = float(np.mean([t.wall_at(t.boot[-1])[1] for t in tracks.values()])) if tracks else 1.0
     if len(holding_wall) == len(fleet.uavs):
         last = max(holding_wall, key=holding_wall.__getitem__)
-        period = periods.get(last) or res.get("hold_period_s")
+        # circles of the fleet's longest hold, as fly's --start-circles bound counts them
+        period = max(periods.values()) if periods else None
         if len(release_wall) == len(fleet.uavs):
             wait = (max(release_wall.values()) - holding_wall[last]) * rate
         else:  # never started: the wait so far is a lower bound

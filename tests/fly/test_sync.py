@@ -292,3 +292,27 @@ def test_a_start_not_reached_within_the_bound_and_its_slack_aborts_naming_each_v
     assert "no synchronized start within 3 + 2 hold circles" in reason
     for u in fleet.uavs:
         assert f"{u.name} holding" in reason
+
+
+def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(fleet, tmp_path, monkeypatch):
+    """A turn spent measuring the holds comes off the bound: the release is sought within 3 circles of the last
+    hold (then within its 2 circles of slack), never 3 circles from the moment of the choice."""
+    from types import SimpleNamespace
+
+    import mavplan.fly.flight as flight_module
+    from mavplan.fly.flight import START_SLACK_CIRCLES, Flight, FlyOptions
+
+    flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
+    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=5.0))  # type: ignore[misc]
+                       for u in fleet.uavs]
+    period, rate, held = 25.0, 5.0, 1000.0
+    flight.holding_wall = {v.name: held - 20.0 * i for i, v in enumerate(flight.vehicles)}
+    holds = [SimpleNamespace(name=v.name, rate=rate, profile=SimpleNamespace(period_s=period)) for v in flight.vehicles]
+    monkeypatch.setattr(flight, "_hold_states", lambda now: holds)
+    asked: list[float] = []
+    monkeypatch.setattr(flight_module, "choose_start", lambda holds, now, max_circles: asked.append(max_circles))
+    now = held + 1.2 * period / rate  # 1.2 circles after the last UAV held
+    monkeypatch.setattr(flight_module.time, "monotonic", lambda: now)
+    flight._try_start()
+    assert asked == [pytest.approx(3.0 - 1.2), pytest.approx(3.0 + START_SLACK_CIRCLES - 1.2 - 0.3)]
+    assert not flight.start_set.is_set()

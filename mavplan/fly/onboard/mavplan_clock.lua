@@ -32,6 +32,7 @@ local WEEK_MS = 604800000
 local TABLE_PATHS = {'scripts/mavplan_clock.txt', 'APM/scripts/mavplan_clock.txt', '/APM/scripts/mavplan_clock.txt'}
 local RELEASE_LATENCY_S = 1.0 -- release this long before the release point (the firmware's reaction)
 local HOLD_WINDOW_S = 40.0 -- angular-rate window on the hold
+local HOLD_SETTLED_S = 25.0 -- on the circle this long, the hold is measured (the ground's hold_settle_boot_s)
 local RATIO_TAU_S = 10.0
 local WIND_TAU_S = 20.0
 local T0_AHEAD_MAX_S = 3600.0 -- a t0 further than this from now is no flight's (e.g. MVP_T0_* half set)
@@ -635,7 +636,12 @@ function M.step()
   local angle, radius = nil, nil
   if pos ~= nil and nav == p.hold_seq then -- the hold is tracked from the start, with or without t0
     angle, radius = polar(p, pos)
-    if math.abs(radius - p.hold_r) < 0.35 * math.max(p.hold_r, radius) and math.abs(pos[3] - p.hold_c[3]) < 10 then
+    local near = math.abs(radius - p.hold_r) < 0.35 * math.max(p.hold_r, radius) and math.abs(pos[3] - p.hold_c[3]) < 10
+    local _, _, span = M.hold_rate(S.tracker)
+    -- a hold measured for HOLD_SETTLED_S keeps its samples through an excursion off the band (the height sags
+    -- at a hold airspeed step, a gust), as the ground's does once it holds: dropping it there left too little
+    -- measured by the planned pass, which was skipped (SITL, 5 m/s wind: released one circle late)
+    if near or span >= HOLD_SETTLED_S then
       M.track(S.tracker, boot_s, angle, radius)
       M.add_ratio(k, boot_s, ground, air)
     else

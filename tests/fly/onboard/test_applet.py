@@ -105,10 +105,11 @@ def test_applet_trims_airspeed_as_the_ground_keeper_does(make_applet, fleet):
 
 
 def _hold(a, u, *, t0_boot: float, start_boot: float, radius: float = 95.0, speed: float = 21.3, until_boot: float,
-          tick_ms: int = 100):
+          tick_ms: int = 100, height_off=lambda boot_s: 0.0):
     """Circle the hold clockwise at ``radius`` (m) and ``speed`` (m/s) until released or ``until_boot``.
 
-    ``tick_ms``: vehicle time between two runs of the script (100 ms as it asks; more on a busy simulator).
+    ``tick_ms``: vehicle time between two runs of the script (100 ms as it asks; more on a busy simulator);
+    ``height_off(boot_s)``: the height flown off the hold's (m).
     """
     h = a.host
     rel = u.mission.release
@@ -120,7 +121,7 @@ def _hold(a, u, *, t0_boot: float, start_boot: float, radius: float = 95.0, spee
     theta0 = math.atan2(*(rel.release_point_enu - c)[1::-1]) + 2.0  # start 2 rad (about 9 s) before the release point
     while not h.set_currents and h.now_ms < until_boot * 1000:
         th = theta0 + omega * ((h.now_ms + tick_ms) / 1000.0 - start_boot)  # where it is when the script runs
-        h.enu = np.array([c[0] + radius * math.cos(th), c[1] + radius * math.sin(th), c[2]])
+        h.enu = np.array([c[0] + radius * math.cos(th), c[1] + radius * math.sin(th), c[2] + height_off(h.now_ms / 1000.0)])
         h.vel_enu = speed * np.array([math.sin(th), -math.cos(th), 0.0])
         h.air = speed / RATIO
         a.tick(tick_ms)
@@ -295,3 +296,24 @@ def test_plan_writes_the_tables_with_the_settings_fly_gives_the_ground_keeper(fl
 def test_release_decision(make_applet, t_pass, rel_s, expect):
     a = make_applet(0)
     assert a.M.release_decision(t_pass, 560.0, 28.0, 15.5, 24.5, rel_s) == expect
+
+
+def test_applet_releases_at_its_pass_when_the_height_sags_off_the_hold_before_it(make_applet, fleet):
+    """A hold airspeed step sags the height by more than the hold's 10 m for a few seconds (TECS trading
+    height for speed; gusts): the measured hold survives it and the planned pass is taken.
+
+    Seen in ArduPlane SITL in 5 m/s wind: the applet dropped its measured hold at the excursion, had too little
+    of a circle measured again by the planned pass, and released one circle late (start spread about 17 s).
+    """
+    u = fleet.uavs[0]
+    t0_boot = 400.0
+    a = make_applet(0, ENABLE=1, MODE=1)
+    theta0, omega = _hold(a, u, t0_boot=t0_boot, start_boot=100.0, until_boot=t0_boot)
+    planned = a.host.set_currents[0][0] / 1000.0
+    the_pass = min(_passes(u, theta0, omega, 100.0), key=lambda p: abs(p - planned - 1.0))
+    sag = lambda boot_s: -16.0 if the_pass - 12.0 <= boot_s <= the_pass - 6.0 else 0.0  # noqa: E731
+    b = make_applet(0, ENABLE=1, MODE=1, REL_S=the_pass - t0_boot)
+    _hold(b, u, t0_boot=t0_boot, start_boot=100.0, until_boot=t0_boot, height_off=sag)
+    assert b.host.set_currents, b.host.texts
+    released = b.host.set_currents[0][0] / 1000.0
+    assert the_pass - 1.1 <= released <= the_pass + 0.2, (the_pass, released, b.host.texts[-4:])
