@@ -61,6 +61,7 @@ from mavplan.fly.analysis import clock_error_during, crossing_time, evaluate_fle
 from mavplan.fly.onboard import APPLET, TABLE_NAME  # noqa: E402
 from mavplan.fly.onboard.table import write_tables  # noqa: E402
 from mavplan.fly.plan import FleetPlan, load_fleet_plan  # noqa: E402
+from mavplan.fly.px4 import decode_int_parameter  # noqa: E402
 from mavplan.geodesy import GeodeticOrigin, enu_to_geodetic, geodetic_to_enu  # noqa: E402
 from mavplan.link.connection import mavlink, open_connection  # noqa: E402
 from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig  # noqa: E402
@@ -335,20 +336,39 @@ def fly_mock(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
 _RESTORED = re.compile(r"^\s*(\S+): (\w+) restored to (\S+)")
 
 
-def _read_params(url: str, names: list[str], timeout_s: float = 5.0) -> dict[str, float]:
-    """Read ``names`` one by one (PARAM_REQUEST_READ), each waited for up to ``timeout_s``; missing names left out."""
+def _read_params(url: str, names: list[str], timeout_s: float = 5.0, list_timeout_s: float = 30.0) -> dict[str, float]:
+    """Read ``names`` one by one (PARAM_REQUEST_READ), each waited for up to ``timeout_s``; then, for any still
+    unanswered (PX4 SIH once left NAV_FW_ALT_RAD unanswered on its second link), the whole list
+    (PARAM_REQUEST_LIST, up to ``list_timeout_s``).  Missing names are left out."""
     conn = open_connection(url)
     got: dict[str, float] = {}
+
+    bytewise = False  # PX4 sends an integer parameter's bits in the float (ArduPilot its value)
+
+    def take(m) -> None:
+        pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+        integer = m.param_type in (1, 2, 3, 4, 5, 6)  # MAV_PARAM_TYPE_UINT8 .. INT32
+        got[pid.rstrip("\x00")] = float(decode_int_parameter(m.param_value)) if bytewise and integer else float(m.param_value)
+
     try:
-        conn.wait_heartbeat(timeout=10)
+        conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)  # a udpout peer hears us first
+        hb = conn.wait_heartbeat(timeout=10)
+        bytewise = hb is not None and hb.autopilot == 12  # MAV_AUTOPILOT_PX4
+        system, component = conn.target_system, 1  # the autopilot, whichever component's heartbeat came first
         for name in names:
             deadline = time.monotonic() + timeout_s
             while time.monotonic() < deadline and name not in got:
-                conn.mav.param_request_read_send(conn.target_system, conn.target_component, name.encode(), -1)
+                conn.mav.param_request_read_send(system, component, name.encode(), -1)
                 m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
                 if m is not None:
-                    pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
-                    got[pid.rstrip("\x00")] = float(m.param_value)
+                    take(m)
+        if any(n not in got for n in names):
+            conn.mav.param_request_list_send(system, component)
+            deadline = time.monotonic() + list_timeout_s
+            while time.monotonic() < deadline and any(n not in got for n in names):
+                m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+                if m is not None:
+                    take(m)
     finally:
         conn.close()
     return got
