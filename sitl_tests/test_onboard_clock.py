@@ -33,10 +33,6 @@ SCRIPTING = {"SCR_ENABLE": 1, "SCR_HEAP_SIZE": 200000}
 
 
 @pytest.mark.timeout(900)
-@pytest.mark.xfail(strict=False, reason=(
-    "known open bug (issue 17): in 5 m/s wind the applet sometimes misses the planned release pass and releases one "
-    "circle late (start spread ~17 s; 2 of 3 CI rehearsals on 2026-12-24, the pass-skip fix in e0daf43 did not cure "
-    "it). It still flies and reports here; XPASS when it keeps the clock."))
 def test_onboard_keepers_start_together_and_keep_the_plans_clock_in_wind(arduplane, tmp_path):
     """5 m/s from the north with 1 m/s turbulence, on the plan made for 6 m/s of wind.
 
