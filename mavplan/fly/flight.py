@@ -100,6 +100,8 @@ END_RECORD_S = 5.0
 START_REPORT_S = 10.0
 #: Hold circles of slack the start may take beyond ``--start-circles`` before the flight gives up on it.
 START_SLACK_CIRCLES = 2.0
+#: A start choice that took longer than this (wall s) to make is made again from the holds as they are then.
+STALE_CHOICE_S = 2.0
 #: Vehicle seconds after the end of its schedule a UAV may stay out of contact before the fleet is made safe.
 OUT_PAST_END_S = 60.0
 #: States in which the wind is judged against the plan's margin (at the plan's height, before and during the timed part).
@@ -1112,6 +1114,7 @@ class Flight:
         if holds is None:
             self._say_start(now)
             return
+        measured = time.monotonic()
         # the bound counts from the last UAV holding, not from this choice (a turn may have gone to measuring)
         circle = max(h.profile.period_s for h in holds)
         elapsed = (now - max(self.holding_wall.values())) * max(h.rate for h in holds) / circle
@@ -1125,6 +1128,11 @@ class Flight:
                 return
             self.say(f"start: no release within {self.opt.start_circles:g} circles of the last hold at "
                      f"{100 * AUTHORITY_USED:.0f} % of the airspeed authority; within {slack + elapsed:.1f} (the slack)")
+        took = time.monotonic() - now
+        if took > STALE_CHOICE_S:  # chosen from holds as they were `took` ago: its passes may be gone; again
+            self.say(f"start: the choice took {took:.1f} s of wall time (holds {measured - now:.1f} s, search "
+                     f"{time.monotonic() - measured:.1f} s; a starved machine?): choosing again")
+            return
         for h in holds:
             lo, hi = h.band()
             self.phase_keepers[h.name] = PhaseKeeper(h.profile, choice.release_angle[h.name], choice.release_boot[h.name],

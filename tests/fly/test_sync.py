@@ -316,3 +316,27 @@ def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(
     flight._try_start()
     assert asked == [pytest.approx(3.0 - 1.2), pytest.approx(3.0 + START_SLACK_CIRCLES - 1.2 - 0.3)]
     assert not flight.start_set.is_set()
+
+
+def test_a_start_choice_that_took_too_long_to_make_is_made_again(fleet, tmp_path, monkeypatch):
+    """Chosen from holds measured seconds ago (a starved ground station: 31 s once, with three PX4 SIH on two
+    cores), its release passes may be gone: it is said, and chosen again from the holds as they are then."""
+    from types import SimpleNamespace
+
+    import mavplan.fly.flight as flight_module
+    from mavplan.fly.flight import STALE_CHOICE_S, Flight, FlyOptions
+
+    said: list[str] = []
+    flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
+    monkeypatch.setattr(flight, "say", said.append)
+    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=5.0))  # type: ignore[misc]
+                       for u in fleet.uavs]
+    flight.holding_wall = {v.name: 1000.0 for v in flight.vehicles}
+    holds = [SimpleNamespace(name=v.name, rate=5.0, profile=SimpleNamespace(period_s=25.0)) for v in flight.vehicles]
+    monkeypatch.setattr(flight, "_hold_states", lambda now: holds)
+    monkeypatch.setattr(flight_module, "choose_start", lambda holds, now, max_circles: object())
+    clock = iter([1001.0, 1001.1, 1001.0 + STALE_CHOICE_S + 5.0, 1001.0 + STALE_CHOICE_S + 5.1])
+    monkeypatch.setattr(flight_module.time, "monotonic", lambda: next(clock))
+    flight._try_start()
+    assert not flight.start_set.is_set() and flight.start_choice is None
+    assert any("the choice took 7.0 s of wall time" in s and "choosing again" in s for s in said), said
