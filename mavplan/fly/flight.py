@@ -570,6 +570,8 @@ class Flight:
             return
         client = self.clients[v.name]
         n_before = len(v.samples)
+        if self.abort.is_set():  # made safe while the release came due
+            raise _Aborted()
         try:
             client.set_current(rel.release_seq)
             self.release_boot[v.name] = v.now_boot_s()
@@ -578,6 +580,10 @@ class Flight:
             if not self._out_of_contact(v):
                 raise
             self.say(f"{v.name}: release not confirmed ({exc}): out of contact; sent again once it is heard")
+        if self.abort.is_set():
+            # the fleet was made safe while the release went out (a new current item leaves LOITER as it is):
+            # its state stays the abort's, not "lead-in" (PX4 SIH x3 ended "uav1: lead-in" in an aborted flight)
+            raise _Aborted()
         v.set_state("lead-in")
         self._keep_clock(v, n_before)
 
