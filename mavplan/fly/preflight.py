@@ -68,6 +68,16 @@ class PreflightResult:
 _BOOT_STATES = {mavlink.MAV_STATE_UNINIT, mavlink.MAV_STATE_BOOT, mavlink.MAV_STATE_CALIBRATING}
 
 
+#: Uploads tried again, said, after a failure that a busy vehicle also gives (:func:`_transient`).
+TRANSIENT_UPLOAD_RETRIES = 2
+
+
+def _transient(error: str) -> bool:
+    """An upload failure a starved or busy vehicle gives as well as a broken one: PX4's generic MAV_MISSION_ERROR
+    (its transfer timed out) or a transfer the vehicle stopped requesting."""
+    return "MAV_MISSION_ERROR" in error or "stopped requesting" in error
+
+
 def looks_booting(error: str, system_status: int | None, boot_s: float | None) -> bool:
     """True when an upload failure means "not ready yet": the vehicle says it is booting, or it is
     in its first minute and answers NO_SPACE / nothing (ArduPlane's storage is not up yet)."""
@@ -195,6 +205,13 @@ def _checks(res: PreflightResult, vehicle: Vehicle, client: MissionClient, missi
                                           sees=lambda: seen["upload"], option="--boot-wait"))
             booting.tick()
             time.sleep(boot_retry_s)
+            continue
+        if _transient(error) and res.upload_attempts <= TRANSIENT_UPLOAD_RETRIES:
+            # PX4 answers MAV_MISSION_ERROR when its transfer times out (4 PX4 SIH on 2 cores did, at other
+            # items each time); a stalled transfer is the same on ArduPilot: again, said, at most twice
+            vehicle.log("upload", f"attempt {res.upload_attempts} failed ({error}); uploading again")
+            board.say(f"{vehicle.name}: upload attempt {res.upload_attempts} failed ({error}); uploading again")
+            time.sleep(1.0)
             continue
         res.problems.append(f"upload failed: {error}")
         return res

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -179,6 +180,30 @@ def test_upload_to_a_booting_vehicle_is_retried_until_it_takes(plane_sitl_dir, t
     assert any("still booting" in e.text for e in flight.vehicles[0].events)
     assert flight.preflight["uav2"].upload_attempts == 1
     assert all(r.ok for r in flight.preflight.values())
+
+
+def test_an_upload_rejected_with_a_generic_error_is_tried_again_twice_then_refused(plane_sitl_dir, tmp_path):
+    """MAV_MISSION_ERROR is what a starved PX4 answers when its transfer times out: up to 2 more attempts, said;
+    an error that persists is still a refusal naming it."""
+    fleet_plan = load_fleet_plan(plane_sitl_dir)
+    bad_item = Rejection(mavlink.MAV_MISSION_ERROR, seq=3, mission_type=mavlink.MAV_MISSION_TYPE_MISSION)
+    cfgs = [MockVehicleConfig(sysid=1, fly=True, speedup=4.0, reject=replace(bad_item, times=1)),
+            MockVehicleConfig(sysid=2, fly=True, speedup=4.0, reject=bad_item)]
+    with MockFleet(cfgs) as fleet:
+        for u, url in zip(fleet_plan.uavs, fleet.urls):
+            u.link = type(u.link)(url, u.link.sysid, u.link.compid)  # type: ignore[union-attr, misc]
+        flight = Flight(fleet_plan, FlyOptions(out_dir=tmp_path / "f", live=False, figures=False))
+        try:
+            flight.connect()
+            with pytest.raises(JobError, match="uav2: upload failed: .*MAV_MISSION_ERROR"):
+                flight.run_preflight()
+        finally:
+            flight._close()
+    once, always = flight.preflight["uav1"], flight.preflight["uav2"]
+    assert once.ok and once.upload_attempts == 2
+    assert any(e.text.startswith("attempt 1 failed") and "uploading again" in e.text for e in flight.vehicles[0].events)
+    assert not always.ok and always.upload_attempts == 3
+    assert any("MAV_MISSION_ERROR" in p for p in always.problems), always.problems
 
 
 @pytest.mark.timeout(240)
