@@ -100,6 +100,8 @@ END_RECORD_S = 5.0
 START_REPORT_S = 10.0
 #: Hold circles of slack the start may take beyond ``--start-circles`` before the flight gives up on it.
 START_SLACK_CIRCLES = 2.0
+#: Vehicle seconds out of AUTO on the way to the hold (a firmware failsafe) before the flight says so and stops.
+LEFT_AUTO_S = 5.0
 #: A start choice that took longer than this (wall s) to make is made again from the holds as they are then.
 STALE_CHOICE_S = 2.0
 #: Vehicle seconds after the end of its schedule a UAV may stay out of contact before the fleet is made safe.
@@ -519,7 +521,9 @@ class Flight:
             on = 0.0 if settled_since is None else s.boot_s - settled_since
             return (f"r {r:.0f} m (hold {rel.hold_radius_m:.0f} m, +-{0.35 * rel.hold_radius_m:.0f}), height "
                     f"{s.enu[2]:.0f} m (hold {alt:.0f} m, +-10, {v.height_frame}), "
-                    f"on the circle {on:.0f} of {self.opt.hold_settle_boot_s:g} s")
+                    f"on the circle {on:.0f} of {self.opt.hold_settle_boot_s:g} s, {v.telemetry.mode}")
+
+        left_auto_since: float | None = None
 
         waiting = self.board.open(self._vehicle_wait(v, "holding", self.opt.hold_timeout_s, "--hold-timeout", hold_sees))
         while True:
@@ -542,6 +546,15 @@ class Flight:
                     tracker = HoldTracker(rel.hold_centre_enu)
                     self.trackers[v.name] = tracker
             n_seen = len(v.samples)
+            # a firmware failsafe on the way (PX4's geofence: Hold) never reaches the hold: said at once
+            now_boot = v.samples[-1].boot_s
+            ours = v.name in self.watch.loitering()  # our own LOITER_HERE (a separation warning)
+            left_auto_since = None if v.telemetry.mode == "AUTO" or ours else (left_auto_since or now_boot)
+            if left_auto_since is not None and now_boot - left_auto_since >= LEFT_AUTO_S:
+                said = "; ".join(e.text for e in v.events if e.kind == "statustext" and (e.boot_s or 0.0) >= left_auto_since - 5.0)
+                raise CommandFailed(f"{v.name} left AUTO for {v.telemetry.mode} on its way to the hold, "
+                                    f"{now_boot - left_auto_since:.0f} s ago (vehicle time), without a command from "
+                                    f"mavplan; the vehicle said: {said or 'nothing'}")
             if settled_since is not None and v.samples[-1].boot_s - settled_since >= self.opt.hold_settle_boot_s:
                 break
         waiting.close()

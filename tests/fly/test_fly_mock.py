@@ -207,6 +207,27 @@ def test_an_upload_rejected_with_a_generic_error_is_tried_again_twice_then_refus
 
 
 @pytest.mark.timeout(240)
+def test_a_firmware_failsafe_on_the_way_to_the_hold_is_said_at_once_not_waited_out(plane_sitl_dir, tmp_path):
+    """PX4 SIH x3 once hit its geofence on the way to the hold and went to Hold: fly then waited out its
+    300-s --hold-timeout.  Out of AUTO without a command from mavplan for 5 s, the flight stops and says why."""
+    out = tmp_path / "flight"
+    with MockFleet(_configs()) as fleet:
+        proc = _fly(plane_sitl_dir, out, fleet, "--no-figures")
+        uav1 = fleet.vehicles[0]
+        hold_seq = load_fleet_plan(plane_sitl_dir).uavs[0].mission.release.hold_seq
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (uav1.flight().mode == "AUTO" and uav1.current_seq >= hold_seq):
+            time.sleep(0.05)
+        assert uav1.current_seq >= hold_seq, "uav1 never flew toward its hold"
+        uav1.failsafe("Geofence: approaching or outside geofence")
+        stdout, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1, stdout[-3000:]
+    assert "uav1 left AUTO for LOITER on its way to the hold" in stdout, stdout[-3000:]
+    assert "Geofence: approaching or outside geofence" in stdout
+    assert "gave up waiting for uav1 holding" not in stdout  # said, not waited out
+
+
+@pytest.mark.timeout(240)
 @pytest.mark.parametrize(("args", "period"), [((), 9.0), (("--tune-guidance", "11"), 11.0)], ids=["auto", "11"])
 def test_tune_guidance_sets_the_l1_period_for_the_flight_and_restores_the_users_value(plane_sitl_dir, tmp_path,
                                                                                        args, period):

@@ -462,6 +462,12 @@ class Autopilot:
             wind_ne=wind.velocity_ne(s.up),
         )
 
+    def failsafe(self, text: str) -> None:
+        """Fault injection: the firmware leaves its mode on its own (PX4's geofence failsafe: Hold), says ``text``
+        and loiters where it is."""
+        self.text(text, C.MAV_SEVERITY_CRITICAL)
+        self._enter(LOITER)
+
     # ------------------------------------------------------------------ sending
 
     def text(self, text: str, severity: int = C.MAV_SEVERITY_INFO) -> None:

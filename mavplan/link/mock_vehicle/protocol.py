@@ -134,6 +134,13 @@ class MockVehicle:
                 raise RuntimeError(f"sysid {self.sysid} does not fly (MockVehicleConfig.fly=False)")
             return self.autopilot.snapshot()
 
+    def failsafe(self, text: str) -> None:
+        """Fault injection: a firmware failsafe (says ``text``, loiters where it is; see Autopilot.failsafe)."""
+        with self._lock:
+            if self.autopilot is None:
+                raise RuntimeError(f"sysid {self.sysid} does not fly (MockVehicleConfig.fly=False)")
+            self.autopilot.failsafe(text)
+
     def set_param(self, name: str, value: float) -> None:
         """Set a parameter as a PARAM_SET would (e.g. SIM_WIND_SPD mid-flight)."""
         with self._lock:
