@@ -784,6 +784,7 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     fence_items, decisions = jammer_fence(
         geometry, scenario.jammer_names, scenario.jammer_positions, scenario.jammer_radii,
         scenario.limits.jammer_margin, origin, fw,
+        predict_m=2.0 * radius if fw is Firmware.PX4 else 0.0,
     )
     for dcs in decisions:
         if not dcs.included:

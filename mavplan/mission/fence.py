@@ -8,6 +8,9 @@ lead-in, timed legs, end) stays out of the circle's *vertical cylinder*: a
 fence reaches from the ground up, while the optimizer only keeps UAVs out of
 the half-ball (MODEL.md C10), so a path may legally pass over a region.  A
 circle the path enters is left out and a note says which UAV came how close.
+On PX4 a circle is also left out where the path passes within 2 loiter
+radii of it: with GF_PREDICT (default on) PX4 tests its fence that far ahead
+of a fixed wing and goes to Hold on a predicted breach.
 Frames: ``MAV_FRAME_GLOBAL_INT`` for ArduPilot (accepted by its fence loader),
 ``MAV_FRAME_GLOBAL`` for PX4, which is what QGC and MAVSDK write for fence
 items (MAVLINK.md 3.1); x/y are degE7 in both.  ArduPilot only enforces them
@@ -79,10 +82,17 @@ class FenceDecision:
     included: bool
     clearance_m: float  # least horizontal distance of the flown path from the centre
     closest_part: str
+    predict_m: float = 0.0  # how far ahead the firmware tests its fence (PX4 GF_PREDICT: 2 loiter radii)
 
     def note(self, uav: str) -> str:
         if self.included:
             return f"fence: jammer {self.jammer} exclusion circle r={self.radius_m:g} m included ({uav} stays {self.clearance_m - self.radius_m:.1f} m outside)"
+        if self.clearance_m > self.radius_m:
+            return (
+                f"fence: jammer {self.jammer} exclusion circle r={self.radius_m:g} m left out: {uav}'s flown path "
+                f"({self.closest_part}) passes {self.clearance_m - self.radius_m:.1f} m outside it, within the "
+                f"{self.predict_m:.0f} m ahead where PX4 predicts a breach (2 x the loiter radius): it would go to Hold there"
+            )
         return (
             f"fence: jammer {self.jammer} exclusion circle r={self.radius_m:g} m left out: {uav}'s flown path "
             f"({self.closest_part}) comes within {self.clearance_m:.1f} m of its centre, "
@@ -98,16 +108,20 @@ def jammer_fence(
     margin_m: float,
     origin: GeodeticOrigin,
     firmware: Firmware,
+    predict_m: float = 0.0,
 ) -> tuple[list[MissionItem], list[FenceDecision]]:
-    """Exclusion circles for the jammers whose cylinder the flown path never enters."""
+    """Exclusion circles for the jammers whose cylinder the flown path never enters, nor comes within
+    ``predict_m`` of: PX4 with GF_PREDICT tests a point 2 loiter radii ahead of a fixed wing along its course
+    (navigator's geofence_breach_check) and goes to Hold when that point is inside (PX4 SIH did, on a route
+    that passed 12 m outside a circle)."""
     frame = mavlink.MAV_FRAME_GLOBAL_INT if firmware is Firmware.ARDUPILOT else mavlink.MAV_FRAME_GLOBAL
     items: list[MissionItem] = []
     decisions: list[FenceDecision] = []
     for name, pos, q in zip(jammer_names, np.asarray(jammer_positions).reshape(-1, 3), np.asarray(jammer_radii)):
         radius = float(q) + float(margin_m)
         clearance, part = geometry.horizontal_clearance(pos)
-        included = clearance > radius
-        decisions.append(FenceDecision(name, radius, included, clearance, part))
+        included = clearance > radius + predict_m
+        decisions.append(FenceDecision(name, radius, included, clearance, part, predict_m))
         if included:
             lat, lon, _h = enu_points_to_geodetic(pos, origin)[0]
             items.append(

@@ -33,6 +33,22 @@ def test_jammers_the_path_stays_clear_of_become_exclusion_circles(firmware, fram
         assert (e7_to_deg(it.x), e7_to_deg(it.y)) == (pytest.approx(lat, abs=1e-7), pytest.approx(lon, abs=1e-7))
 
 
+def test_on_px4_a_circle_within_its_breach_prediction_of_the_path_is_left_out_saying_why():
+    """PX4 tests its fence 2 loiter radii ahead of a fixed wing (GF_PREDICT) and goes to Hold on a predicted
+    breach: a route passing 12 m outside a circle did, in PX4 SIH.  ArduPlane's fence has no prediction."""
+    geometry = _geometry([[-500, 100, 150], [1000, 100, 150]])  # 100 m north of j1 (r 30): 70 m outside it
+    _, on_ardupilot = jammer_fence(geometry, *JAMMERS, margin_m=0.0, origin=ORIGIN, firmware=Firmware.ARDUPILOT)
+    items, on_px4 = jammer_fence(geometry, *JAMMERS, margin_m=0.0, origin=ORIGIN, firmware=Firmware.PX4, predict_m=160.0)
+    assert on_ardupilot[0].included and not on_px4[0].included
+    assert [it.param1 for it in items] == []  # j2 (r 60) is 200 m off the route: within 160 m of its edge too
+    assert on_px4[0].note("uav1") == ("fence: jammer j1 exclusion circle r=30 m left out: uav1's flown path (timed path) "
+                                      "passes 70.0 m outside it, within the 160 m ahead where PX4 predicts a breach "
+                                      "(2 x the loiter radius): it would go to Hold there")
+    far = _geometry([[-500, 400, 150], [1000, 400, 150]])  # 400 m from j1, 100 m from j2 (r 60)
+    _, decisions = jammer_fence(far, *JAMMERS, margin_m=0.0, origin=ORIGIN, firmware=Firmware.PX4, predict_m=160.0)
+    assert [d.included for d in decisions] == [True, False]
+
+
 def test_a_circle_the_path_passes_over_is_left_out_with_a_note_saying_how_close():
     # 150 m above j1: outside its 30 m half-ball, inside its vertical cylinder
     geometry = _geometry([[-500, 12, 150], [1000, 12, 150]])
