@@ -929,7 +929,8 @@ class Flight:
                     continue
                 if d < self.min_separation[0]:
                     self.min_separation = (d, now)
-                result = self.watch.assess(na, ma, age_a, va.state, nb, mb, age_b, vb.state, now * va.clock.rate)
+                # (the watch's clock: uav a's last report, in its vehicle seconds)
+                result = self.watch.assess(na, ma, age_a, va.state, nb, mb, age_b, vb.state, va.samples[-1].boot_s)
                 if isinstance(result, Alarm):
                     self.trigger(result)
                     return

@@ -14,8 +14,9 @@
     episode, with an avoidance step (:data:`STEPS`) chosen from the two
     vehicles' states (:func:`avoidance_step`);
   - **abort** only when the pair is closer than the hard minimum
-    ``abort_m`` (``--abort-separation``, default ``d_min / 2``) now, or is
-    predicted to be within ``abort_horizon_s``.  ``d_min`` alone never aborts.
+    ``abort_m`` (``--abort-separation``, default ``d_min / 2``) now, or has
+    been predicted for ``confirm_s`` to be within ``abort_horizon_s``.
+    ``d_min`` alone never aborts.
 
   A pair is watched once both vehicles are past their take-off.
 * Link: a vehicle silent for more than ``link_timeout_s`` wall seconds.
@@ -190,7 +191,12 @@ class SeparationWatch:
     the hard minimum (m), the only separation abort; ``horizon_s`` /
     ``abort_horizon_s``: prediction horizons (vehicle s) of the warning and
     of the abort; ``clear_s``: how long (vehicle s) a pair must be predicted
-    clear before its warning ends.
+    clear before its warning ends; ``confirm_s``: how long (vehicle s) a
+    predicted approach below the hard minimum must stand before it aborts
+    (a distance below it aborts at once).  ArduPlane SITL in 6 m/s wind: one
+    cycle's turn-rate fit predicted 19.9 m in 3 s for a pair 139 m apart that
+    then passed 36.5 m apart, and the fleet was aborted; true approaches stand
+    for seconds.
     """
 
     d_min: float
@@ -199,8 +205,10 @@ class SeparationWatch:
     abort_horizon_s: float = 3.0
     window_s: float = 3.0
     clear_s: float = 3.0
+    confirm_s: float = 1.0
     active: dict[tuple[str, str], SeparationWarning] = field(default_factory=dict)
     _clear_since: dict[tuple[str, str], float] = field(default_factory=dict)
+    _predicted_since: dict[tuple[str, str], float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.abort_m) and 0 < self.abort_m <= self.d_min):
@@ -220,9 +228,14 @@ class SeparationWatch:
             return Alarm(f"{pair} are {now:.0f} m apart, below the hard minimum {self.abort_m:g} m "
                          f"(--abort-separation; d_min {self.d_min:g} m)", key)
         if soon < self.abort_m:
-            return Alarm(f"{pair} would be {soon:.0f} m apart in {soon_at:.1f} s along their paths (turn rates "
-                         f"{math.degrees(ma.turn_rate):.1f} / {math.degrees(mb.turn_rate):.1f} deg/s), below the hard "
-                         f"minimum {self.abort_m:g} m (--abort-separation; d_min {self.d_min:g} m)", key)
+            since = self._predicted_since.setdefault(key, now_s)
+            if now_s - since >= self.confirm_s:
+                return Alarm(f"{pair} would be {soon:.0f} m apart in {soon_at:.1f} s along their paths (turn rates "
+                             f"{math.degrees(ma.turn_rate):.1f} / {math.degrees(mb.turn_rate):.1f} deg/s, predicted "
+                             f"for {now_s - since:.1f} s), below the hard minimum {self.abort_m:g} m "
+                             f"(--abort-separation; d_min {self.d_min:g} m)", key)
+        else:
+            self._predicted_since.pop(key, None)
         if min(now, ahead) < self.d_min:
             self._clear_since.pop(key, None)
             if key in self.active:

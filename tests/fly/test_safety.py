@@ -124,6 +124,30 @@ def test_a_head_on_converge_warns_first_then_aborts_below_the_hard_minimum():
     assert "below d_min 40 m" in w.text
 
 
+def test_a_predicted_approach_below_the_hard_minimum_must_stand_for_confirm_s_to_abort():
+    """ArduPlane SITL in 6 m/s wind: one cycle's turn-rate fit predicted 19.9 m in 3 s for a pair 139 m apart that
+    then passed 36.5 m apart, and the fleet was aborted.  A predicted approach aborts once it has stood for
+    confirm_s (1 s of vehicle time); one that lapses is forgotten."""
+    a = _line([0.0, 0.0, 120.0], [20.0, 0.0, 0.0])
+    b = _line([105.0, 5.0, 120.0], [-20.0, 0.0, 0.0])  # at t = 0: 105 m apart, closing at 40 m/s
+    far = _line([2000.0, 5.0, 120.0], [20.0, 0.0, 0.0])
+    rng = np.random.default_rng(3)
+
+    def motion(path):
+        return estimate_motion(*_reports(path, 0.0, rng))
+
+    watch = SeparationWatch(d_min=40.0, abort_m=20.0)
+    ma, closing, clear = motion(a), motion(b), motion(far)
+    assert not isinstance(watch.assess("uav1", ma, 0.0, "timed", "uav2", closing, 0.0, "timed", 10.0), Alarm)
+    assert not isinstance(watch.assess("uav1", ma, 0.0, "timed", "uav2", closing, 0.0, "timed", 10.6), Alarm)
+    alarm = watch.assess("uav1", ma, 0.0, "timed", "uav2", closing, 0.0, "timed", 11.0)
+    assert isinstance(alarm, Alarm) and "predicted for 1.0 s" in alarm.reason, alarm
+    lapsing = SeparationWatch(d_min=40.0, abort_m=20.0)
+    assert not isinstance(lapsing.assess("uav1", ma, 0.0, "timed", "uav2", closing, 0.0, "timed", 20.0), Alarm)
+    assert not isinstance(lapsing.assess("uav1", ma, 0.0, "timed", "uav2", clear, 0.0, "timed", 20.4), Alarm)
+    assert not isinstance(lapsing.assess("uav1", ma, 0.0, "timed", "uav2", closing, 0.0, "timed", 21.2), Alarm)
+
+
 def test_d_min_alone_warns_and_never_aborts():
     """Two UAVs flying side by side 30 m apart: below d_min 40, above the hard minimum 20."""
     a = _line([0.0, 0.0, 120.0], [20.0, 0.0, 0.0])
@@ -227,8 +251,10 @@ def test_the_flights_watch_aborts_a_head_on_below_the_hard_minimum_and_names_it(
     a = _line([0.0, 0.0, 120.0], [20.0, 0.0, 0.0])
     b = _line([2000.0, 5.0, 120.0], [-20.0, 0.0, 0.0])
     said = []
+    watch = None  # one watch for the whole flight (a predicted approach must stand for its confirm_s)
     for t_now in np.arange(3.0, 60.0, 0.2):
         flight = _flight_with(fleet, tmp_path, (a, b), ("timed", "timed"), float(t_now), abort_separation_m=25.0)
+        watch = flight.watch = watch or flight.watch
         flight.say = said.append  # type: ignore[method-assign]
         flight._safety()
         if flight.abort.is_set():
