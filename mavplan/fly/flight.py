@@ -102,8 +102,8 @@ START_REPORT_S = 10.0
 START_SLACK_CIRCLES = 2.0
 #: Vehicle seconds out of AUTO on the way to the hold (a firmware failsafe) before the flight says so and stops.
 LEFT_AUTO_S = 5.0
-#: A start choice that took longer than this (wall s) to make is made again from the holds as they are then.
-STALE_CHOICE_S = 2.0
+#: A start choice is made again when, by the time it is made, a UAV's release is less than this ahead (vehicle s).
+STALE_CHOICE_AHEAD_S = 6.0
 #: Vehicle seconds after the end of its schedule a UAV may stay out of contact before the fleet is made safe.
 OUT_PAST_END_S = 60.0
 #: States in which the wind is judged against the plan's margin (at the plan's height, before and during the timed part).
@@ -196,6 +196,8 @@ class Flight:
         self.start_choice: StartChoice | None = None
         self.phase_keepers: dict[str, PhaseKeeper] = {}
         self.holding_wall: dict[str, float] = {}  # vehicle -> local monotonic time it was declared holding
+        #: vehicle -> its own boot time when the last UAV was declared holding (the start's bound counts from it)
+        self.last_hold_boot: dict[str, float] = {}
         self.start_info: dict[str, Any] = {}
         self._start_said = -math.inf
         self.nearest: dict[str, float] = {}
@@ -560,6 +562,8 @@ class Flight:
         waiting.close()
         v.set_state("holding")
         self.holding_wall[v.name] = time.monotonic()
+        if len(self.holding_wall) == len(self.vehicles):  # the last one: every clock's reading of this moment
+            self.last_hold_boot = {u.name: u.now_boot_s() for u in self.vehicles}
         self.say(f"{v.name}: holding (radius {tracker.radius:.0f} m, {2 * math.pi / abs(tracker.omega):.1f} s per circle, "
                  f"ground/air speed ratio {ratio.value:.3f})")
         while not self.start_set.is_set():
@@ -1077,15 +1081,22 @@ class Flight:
                 for v in self.vehicles):
             return  # (an on-board keeper out of contact after the start's choice releases itself)
         circle = max(self._period_boot_s(v) for v in self.vehicles)
-        rate = max(v.clock.rate for v in self.vehicles)
         bound = (self.opt.start_circles + START_SLACK_CIRCLES) * circle
-        since = (now - max(self.holding_wall.values())) * rate
+        since = self._since_last_hold_s()
         if since <= bound:
             return
         states = "; ".join(f"{v.name} {v.state}" + (f", {self._align_text(v)}" if v.name in self.phase_keepers else "")
                            for v in self.vehicles)
         self.trigger(Alarm(f"no synchronized start within {self.opt.start_circles:g} + {START_SLACK_CIRCLES:g} hold circles "
                            f"({bound:.0f} s of vehicle time) after the last UAV held: {states}", ()))
+
+    def _since_last_hold_s(self) -> float:
+        """Vehicle seconds since the last UAV was declared holding: the least any vehicle's own clock has run
+        (wall seconds times a fitted rate overcount when a loaded simulator slows down: a mock fleet at nice 15
+        beside four PX4 SIH was aborted at '5 circles' while its clocks had run under 4)."""
+        if not self.last_hold_boot:
+            return 0.0
+        return min(v.now_boot_s() - self.last_hold_boot[v.name] for v in self.vehicles if v.name in self.last_hold_boot)
 
     def _align_text(self, v: Vehicle) -> str:
         """How ``v``'s alignment stands: its radius, phase gap and circles (for the start's progress lines)."""
@@ -1137,11 +1148,11 @@ class Flight:
         measured = time.monotonic()
         # the bound counts from the last UAV holding, not from this choice (a turn may have gone to measuring)
         circle = max(h.profile.period_s for h in holds)
-        elapsed = (now - max(self.holding_wall.values())) * max(h.rate for h in holds) / circle
+        elapsed = self._since_last_hold_s() / circle
         within = self.opt.start_circles - elapsed
         choice = choose_start(holds, now, max_circles=within) if within > 0 else None
-        if choice is None:  # not within the planned authority: the slack circles, before the time-out
-            slack = self.opt.start_circles + START_SLACK_CIRCLES - elapsed - 0.3
+        if choice is None:  # not within the planned authority: the slack, a circle short of the time-out
+            slack = self.opt.start_circles + START_SLACK_CIRCLES - elapsed - 1.0
             choice = choose_start(holds, now, max_circles=slack) if slack > 0 else None
             if choice is None:
                 self._say_start(now)
@@ -1149,9 +1160,12 @@ class Flight:
             self.say(f"start: no release within {self.opt.start_circles:g} circles of the last hold at "
                      f"{100 * AUTHORITY_USED:.0f} % of the airspeed authority; within {slack + elapsed:.1f} (the slack)")
         took = time.monotonic() - now
-        if took > STALE_CHOICE_S:  # chosen from holds as they were `took` ago: its passes may be gone; again
+        late = [h.name for h in holds
+                if choice.release_boot[h.name] - self._vehicle(h.name).now_boot_s() < STALE_CHOICE_AHEAD_S]
+        if late:  # chosen from holds as they were `took` ago, and a release pass is (nearly) gone: again
             self.say(f"start: the choice took {took:.1f} s of wall time (holds {measured - now:.1f} s, search "
-                     f"{time.monotonic() - measured:.1f} s; a starved machine?): choosing again")
+                     f"{time.monotonic() - measured:.1f} s; a starved machine?) and {', '.join(late)}'s release "
+                     f"is less than {STALE_CHOICE_AHEAD_S:g} s ahead now: choosing again")
             return
         for h in holds:
             lo, hi = h.band()

@@ -278,15 +278,20 @@ def test_a_start_not_reached_within_the_bound_and_its_slack_aborts_naming_each_v
     from mavplan.fly.flight import START_SLACK_CIRCLES, Flight, FlyOptions
 
     flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
-    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=5.0))  # type: ignore[misc]
-                       for u in fleet.uavs]
+    boot = {"t": 0.0}  # every vehicle's clock reads this much after the last hold (the least of them counts)
+    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=5.0),  # type: ignore[misc]
+                                       now_boot_s=lambda i=i: 500.0 + 37.0 * i + boot["t"] + 3.0 * i)
+                       for i, u in enumerate(fleet.uavs)]
     held = 1000.0
     flight.holding_wall = {v.name: held - 20.0 * i for i, v in enumerate(flight.vehicles)}
+    flight.last_hold_boot = {v.name: v.now_boot_s() for v in flight.vehicles}
     circle = max(flight._period_boot_s(v) for v in flight.vehicles)  # type: ignore[arg-type]
-    bound_wall = (3.0 + START_SLACK_CIRCLES) * circle / 5.0  # vehicle seconds at speed-up 5
-    flight._start_overdue(held + bound_wall - 1.0)
+    bound = (3.0 + START_SLACK_CIRCLES) * circle  # vehicle seconds
+    boot["t"] = bound - 1.0
+    flight._start_overdue(held)
     assert not flight.abort.is_set()
-    flight._start_overdue(held + bound_wall + 1.0)  # counted from the LAST vehicle's hold
+    boot["t"] = bound + 1.0  # counted from the LAST vehicle's hold, on the vehicles' own clocks
+    flight._start_overdue(held)
     assert flight.abort.is_set() and flight.alarm is not None
     reason = flight.alarm.reason
     assert "no synchronized start within 3 + 2 hold circles" in reason
@@ -303,10 +308,12 @@ def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(
     from mavplan.fly.flight import START_SLACK_CIRCLES, Flight, FlyOptions
 
     flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
-    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=5.0))  # type: ignore[misc]
-                       for u in fleet.uavs]
     period, rate, held = 25.0, 5.0, 1000.0
+    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=rate),  # type: ignore[misc]
+                                       now_boot_s=lambda i=i: 200.0 * i + 1.2 * period)  # 1.2 circles after the hold
+                       for i, u in enumerate(fleet.uavs)]
     flight.holding_wall = {v.name: held - 20.0 * i for i, v in enumerate(flight.vehicles)}
+    flight.last_hold_boot = {v.name: 200.0 * i for i, v in enumerate(flight.vehicles)}
     holds = [SimpleNamespace(name=v.name, rate=rate, profile=SimpleNamespace(period_s=period)) for v in flight.vehicles]
     monkeypatch.setattr(flight, "_hold_states", lambda now: holds)
     asked: list[float] = []
@@ -314,28 +321,36 @@ def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(
     now = held + 1.2 * period / rate  # 1.2 circles after the last UAV held
     monkeypatch.setattr(flight_module.time, "monotonic", lambda: now)
     flight._try_start()
-    assert asked == [pytest.approx(3.0 - 1.2), pytest.approx(3.0 + START_SLACK_CIRCLES - 1.2 - 0.3)]
+    assert asked == [pytest.approx(3.0 - 1.2), pytest.approx(3.0 + START_SLACK_CIRCLES - 1.2 - 1.0)]
     assert not flight.start_set.is_set()
 
 
-def test_a_start_choice_that_took_too_long_to_make_is_made_again(fleet, tmp_path, monkeypatch):
-    """Chosen from holds measured seconds ago (a starved ground station: 31 s once, with three PX4 SIH on two
-    cores), its release passes may be gone: it is said, and chosen again from the holds as they are then."""
+def test_a_start_choice_whose_releases_are_gone_by_the_time_it_is_made_is_made_again(fleet, tmp_path, monkeypatch):
+    """Chosen from holds measured a while ago (a starved ground station: 31 s once, with three PX4 SIH on two
+    cores), a release pass may be gone by the time the choice is made: said, and chosen again from the holds as
+    they are then.  A choice whose passes are all still ahead stands, however long it took."""
     from types import SimpleNamespace
 
     import mavplan.fly.flight as flight_module
-    from mavplan.fly.flight import STALE_CHOICE_S, Flight, FlyOptions
+    from mavplan.fly.flight import STALE_CHOICE_AHEAD_S, Flight, FlyOptions
 
     said: list[str] = []
     flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
     monkeypatch.setattr(flight, "say", said.append)
-    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=5.0))  # type: ignore[misc]
-                       for u in fleet.uavs]
+    boot = {"now": 100.0}
+    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=5.0),  # type: ignore[misc]
+                                       now_boot_s=lambda: boot["now"]) for u in fleet.uavs]
     flight.holding_wall = {v.name: 1000.0 for v in flight.vehicles}
     holds = [SimpleNamespace(name=v.name, rate=5.0, profile=SimpleNamespace(period_s=25.0)) for v in flight.vehicles]
     monkeypatch.setattr(flight, "_hold_states", lambda now: holds)
-    monkeypatch.setattr(flight_module, "choose_start", lambda holds, now, max_circles: object())
-    clock = iter([1001.0, 1001.1, 1001.0 + STALE_CHOICE_S + 5.0, 1001.0 + STALE_CHOICE_S + 5.1])
+    release = {v.name: 130.0 for v in flight.vehicles}
+
+    def choose(holds, now, max_circles):
+        boot["now"] = 130.0 - STALE_CHOICE_AHEAD_S + 1.0  # the search ran long: a release is nearly due
+        return SimpleNamespace(release_boot=release)
+
+    monkeypatch.setattr(flight_module, "choose_start", choose)
+    clock = iter([1001.0, 1001.1, 1008.0, 1008.1])
     monkeypatch.setattr(flight_module.time, "monotonic", lambda: next(clock))
     flight._try_start()
     assert not flight.start_set.is_set() and flight.start_choice is None
