@@ -39,6 +39,7 @@ no outage (the baseline row); the target is a during-outage clock p95 at most ha
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
@@ -141,10 +142,20 @@ class LinkRecorder:
         self._thread.start()
         return self
 
-    def stop(self) -> None:
+    def stop(self, close: bool = True) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
-        self._conn.close()
+        if close:
+            self._conn.close()
+
+    def read_parameters(self, names: list[str]) -> dict[str, float]:
+        """``names`` read on this recorder's own socket, then closed: PX4 answers a UDP link's first partner only
+        (a new socket to the same port got no answer at all: every read-back was missing)."""
+        self.stop(close=False)
+        try:
+            return _read_params_on(self._conn, names)
+        finally:
+            self._conn.close()
 
     def _run(self) -> None:
         conn, last = self._conn, 0.0
@@ -337,10 +348,17 @@ _RESTORED = re.compile(r"^\s*(\S+): (\w+) restored to (\S+)")
 
 
 def _read_params(url: str, names: list[str], timeout_s: float = 5.0, list_timeout_s: float = 30.0) -> dict[str, float]:
-    """Read ``names`` one by one (PARAM_REQUEST_READ), each waited for up to ``timeout_s``; then, for any still
-    unanswered (PX4 SIH once left NAV_FW_ALT_RAD unanswered on its second link), the whole list
-    (PARAM_REQUEST_LIST, up to ``list_timeout_s``).  Missing names are left out."""
+    """:func:`_read_params_on` a new connection to ``url`` (ArduPilot answers any partner), closed after."""
     conn = open_connection(url)
+    try:
+        return _read_params_on(conn, names, timeout_s, list_timeout_s)
+    finally:
+        conn.close()
+
+
+def _read_params_on(conn, names: list[str], timeout_s: float = 5.0, list_timeout_s: float = 30.0) -> dict[str, float]:
+    """Read ``names`` one by one (PARAM_REQUEST_READ), each waited for up to ``timeout_s``; then, for any still
+    unanswered, the whole list (PARAM_REQUEST_LIST, up to ``list_timeout_s``).  Missing names are left out."""
     got: dict[str, float] = {}
 
     bytewise = False  # PX4 sends an integer parameter's bits in the float (ArduPilot its value)
@@ -350,27 +368,24 @@ def _read_params(url: str, names: list[str], timeout_s: float = 5.0, list_timeou
         integer = m.param_type in (1, 2, 3, 4, 5, 6)  # MAV_PARAM_TYPE_UINT8 .. INT32
         got[pid.rstrip("\x00")] = float(decode_int_parameter(m.param_value)) if bytewise and integer else float(m.param_value)
 
-    try:
-        conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)  # a udpout peer hears us first
-        hb = conn.wait_heartbeat(timeout=10)
-        bytewise = hb is not None and hb.autopilot == 12  # MAV_AUTOPILOT_PX4
-        system, component = conn.target_system, 1  # the autopilot, whichever component's heartbeat came first
-        for name in names:
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline and name not in got:
-                conn.mav.param_request_read_send(system, component, name.encode(), -1)
-                m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
-                if m is not None:
-                    take(m)
-        if any(n not in got for n in names):
-            conn.mav.param_request_list_send(system, component)
-            deadline = time.monotonic() + list_timeout_s
-            while time.monotonic() < deadline and any(n not in got for n in names):
-                m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
-                if m is not None:
-                    take(m)
-    finally:
-        conn.close()
+    conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)  # a udpout peer hears us first
+    hb = conn.wait_heartbeat(timeout=10)
+    bytewise = hb is not None and hb.autopilot == 12  # MAV_AUTOPILOT_PX4
+    system, component = conn.target_system, 1  # the autopilot, whichever component's heartbeat came first
+    for name in names:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and name not in got:
+            conn.mav.param_request_read_send(system, component, name.encode(), -1)
+            m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+            if m is not None:
+                take(m)
+    if any(n not in got for n in names):
+        conn.mav.param_request_list_send(system, component)
+        deadline = time.monotonic() + list_timeout_s
+        while time.monotonic() < deadline and any(n not in got for n in names):
+            m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+            if m is not None:
+                take(m)
     return got
 
 
@@ -421,7 +436,7 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
         starter.join(timeout=10.0)
         (work / "fly.log").write_text(stdout)
         for r in recorders.values():
-            r.stop()
+            r.stop(close=False)  # (their sockets read the parameters back below)
         records = {n: r.records() for n, r in relays.items()}
         for r in relays.values():
             r.stop()
@@ -435,7 +450,10 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
         for n, ru in zip(names, rec_urls):
             tuned = (report or {}).get("vehicles", {}).get(n, {}).get("tuned_for_flight", {})
             want = sorted(set(WATCHED[backend]) | set(restored[n]) | set(tuned))
-            now = _read_params(ru, want)
+            now = recorders[n].read_parameters(want) if n in recorders else _read_params(ru, want)
+            if not now:
+                left[n] = {"(read-back)": (math.nan, math.nan)}  # nothing answered: unproven, said
+                continue
             left[n] = {k: (restored[n][k], now[k]) for k in restored[n] if k in now and now[k] != restored[n][k]}
             left[n].update({k: (math.nan, math.nan) for k in tuned if k not in now})  # could not read back
             left[n].update({k: (tuned[k], now[k]) for k in tuned if k in now and now[k] == tuned[k] != 0
@@ -446,8 +464,8 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
         for r in relays.values():
             r.stop()
         for lr in recorders.values():
-            if not lr._stop.is_set():
-                lr.stop()
+            with contextlib.suppress(OSError):
+                lr.stop()  # (again after a read-back: closing twice is harmless)
         stop(instances)
 
 
