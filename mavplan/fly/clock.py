@@ -188,21 +188,6 @@ class ClockKeeper:
         d = (self._q0 - self._a) / max(self._lead_in_m, 1e-9)
         return float(np.dot(self._q0 - p, d))
 
-    def reachable_t0(self, t0_boot: float, now_boot: float, p, *, past_a: bool) -> float:
-        """``t0_boot`` (vehicle s) moved into what the lead-in can still fly from ``p`` by now: between arriving
-        at q0 at the fastest ground speed (the airspeed maximum at the measured ground/air ratio, at most v_max)
-        and at the slowest.
-
-        The fleet's t0 is one wall instant put on each vehicle's clock, and a simulator's clock rate drifts with
-        its machine's load: a t0 that moves out of reach has the UAV cross q0 late and then run ahead of its
-        crossing for the rest of the schedule.
-        """
-        left = self.remaining_lead_in_m(p, past_a)
-        ratio = self.ratio.value or 1.0
-        fastest = min(self.v_max, self.airspeed_max * ratio)
-        slowest = max(self.v_min, self.airspeed_min * ratio, 1.0)
-        return min(max(t0_boot, now_boot + left / fastest), now_boot + left / slowest)
-
     def measure(self, t: float, p, *, past_a: bool = True) -> ClockState:
         """Update :attr:`state` for plan time ``t`` (s) and position ``p`` (ENU m), without commanding."""
         st = self.state

@@ -761,10 +761,7 @@ class Flight:
             if self.start_choice is not None and time.monotonic() < self.start_choice.wall and not self.opt.onboard_clock:
                 # until the start, follow the start's wall instant on this vehicle's clock as its fit
                 # improves (a simulator's speed drifts with the machine's load); fixed from t0 on
-                # but only within what its lead-in can still fly: a mock slowed by its machine's load once moved
-                # that instant 25 s earlier on its clock, so t0 had "passed" 0.4 s after the release
-                t0 = keeper.reachable_t0(v.clock.boot_at(self.start_choice.wall), s.boot_s, s.enu,
-                                         past_a=(s.seq or 0) > rel.release_seq)
+                t0 = v.clock.boot_at(self.start_choice.wall)
                 self.clock.t0_boot[v.name] = t0
             t = s.boot_s - t0
             past_a = (s.seq if s.seq is not None else 0) > rel.release_seq

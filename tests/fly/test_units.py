@@ -85,22 +85,6 @@ def test_clock_keeper_commands_the_plan_speed_on_time_and_more_when_behind(fleet
     assert k3.update(100.0, t, u.position_at(t - 20.0), 20.0, 20.0) == 22.0  # clipped to the vehicle's limit
 
 
-def test_a_t0_that_drifts_out_of_the_lead_ins_reach_is_held_where_it_can_still_be_met(fleet):
-    """The fleet's t0 is a wall instant on each vehicle's clock; a simulator slowed by its machine moves it.
-    Within reach it is left alone; too early it becomes the fastest arrival, too late the slowest."""
-    u = fleet.uavs[0]
-    k = ClockKeeper(u, airspeed_min=12, airspeed_max=25, v_min=14, v_max=26, ratio=RatioEstimator())
-    k.ratio.value = 1.1
-    a = np.asarray(u.mission.release.lead_in_start_enu, dtype=float)
-    left = k.remaining_lead_in_m(a, past_a=False)  # at A: the lead-in itself
-    now = 500.0
-    fastest, slowest = min(26.0, 25 * 1.1), max(14.0, 12 * 1.1)
-    within = now + left / 20.0
-    assert k.reachable_t0(within, now, a, past_a=False) == pytest.approx(within)
-    assert k.reachable_t0(now + 0.4, now, a, past_a=False) == pytest.approx(now + left / fastest)
-    assert k.reachable_t0(now + 1e4, now, a, past_a=False) == pytest.approx(now + left / slowest)
-
-
 def test_ratio_estimator_follows_ground_over_air_speed():
     r = RatioEstimator(tau_s=2.0)
     for i in range(200):
