@@ -311,7 +311,10 @@ def test_error_ack_stops_the_upload_and_names_the_result(make_vehicle, connect, 
     name = mavlink.enums["MAV_MISSION_RESULT"][code].name
     assert not result.verified
     assert name in result.error and "item 4 (MAV_CMD_NAV_WAYPOINT)" in result.error
-    assert client.reports[-1].requests == 5  # nothing after the rejected item
+    report = client.reports[-1]
+    # nothing after the rejected item: seqs 0-4 requested (a repeat request, when the vehicle's own timer fires on a
+    # loaded machine, is counted apart: a CI rehearsal saw requests=6, duplicate_requests=1)
+    assert report.requests - report.duplicate_requests == 5, report
 
 
 def test_vehicle_that_falls_silent_mid_transfer_is_given_up_after_its_timeout(make_vehicle, connect):
