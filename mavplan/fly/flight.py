@@ -102,8 +102,6 @@ START_REPORT_S = 10.0
 START_SLACK_CIRCLES = 2.0
 #: Vehicle seconds out of AUTO on the way to the hold (a firmware failsafe) before the flight says so and stops.
 LEFT_AUTO_S = 5.0
-#: A start choice is made again when, by the time it is made, a UAV's release is less than this ahead (vehicle s).
-STALE_CHOICE_AHEAD_S = 6.0
 #: Vehicle seconds after the end of its schedule a UAV may stay out of contact before the fleet is made safe.
 OUT_PAST_END_S = 60.0
 #: States in which the wind is judged against the plan's margin (at the plan's height, before and during the timed part).
@@ -1142,7 +1140,6 @@ class Flight:
         if holds is None:
             self._say_start(now)
             return
-        measured = time.monotonic()
         # the bound counts from the last UAV holding, not from this choice (a turn may have gone to measuring)
         circle = max(h.profile.period_s for h in holds)
         elapsed = self._since_last_hold_s() / circle
@@ -1156,14 +1153,6 @@ class Flight:
                 return
             self.say(f"start: no release within {self.opt.start_circles:g} circles of the last hold at "
                      f"{100 * AUTHORITY_USED:.0f} % of the airspeed authority; within {slack + elapsed:.1f} (the slack)")
-        took = time.monotonic() - now
-        late = [h.name for h in holds
-                if choice.release_boot[h.name] - self._vehicle(h.name).now_boot_s() < STALE_CHOICE_AHEAD_S]
-        if late:  # chosen from holds as they were `took` ago, and a release pass is (nearly) gone: again
-            self.say(f"start: the choice took {took:.1f} s of wall time (holds {measured - now:.1f} s, search "
-                     f"{time.monotonic() - measured:.1f} s; a starved machine?) and {', '.join(late)}'s release "
-                     f"is less than {STALE_CHOICE_AHEAD_S:g} s ahead now: choosing again")
-            return
         for h in holds:
             lo, hi = h.band()
             self.phase_keepers[h.name] = PhaseKeeper(h.profile, choice.release_angle[h.name], choice.release_boot[h.name],

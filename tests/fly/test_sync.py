@@ -323,35 +323,3 @@ def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(
     flight._try_start()
     assert asked == [pytest.approx(3.0 - 1.2), pytest.approx(3.0 + START_SLACK_CIRCLES - 1.2 - 1.0)]
     assert not flight.start_set.is_set()
-
-
-def test_a_start_choice_whose_releases_are_gone_by_the_time_it_is_made_is_made_again(fleet, tmp_path, monkeypatch):
-    """Chosen from holds measured a while ago (a starved ground station: 31 s once, with three PX4 SIH on two
-    cores), a release pass may be gone by the time the choice is made: said, and chosen again from the holds as
-    they are then.  A choice whose passes are all still ahead stands, however long it took."""
-    from types import SimpleNamespace
-
-    import mavplan.fly.flight as flight_module
-    from mavplan.fly.flight import STALE_CHOICE_AHEAD_S, Flight, FlyOptions
-
-    said: list[str] = []
-    flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
-    monkeypatch.setattr(flight, "say", said.append)
-    boot = {"now": 100.0}
-    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=5.0),  # type: ignore[misc]
-                                       now_boot_s=lambda: boot["now"]) for u in fleet.uavs]
-    flight.holding_wall = {v.name: 1000.0 for v in flight.vehicles}
-    holds = [SimpleNamespace(name=v.name, rate=5.0, profile=SimpleNamespace(period_s=25.0)) for v in flight.vehicles]
-    monkeypatch.setattr(flight, "_hold_states", lambda now: holds)
-    release = {v.name: 130.0 for v in flight.vehicles}
-
-    def choose(holds, now, max_circles):
-        boot["now"] = 130.0 - STALE_CHOICE_AHEAD_S + 1.0  # the search ran long: a release is nearly due
-        return SimpleNamespace(release_boot=release)
-
-    monkeypatch.setattr(flight_module, "choose_start", choose)
-    clock = iter([1001.0, 1001.1, 1008.0, 1008.1])
-    monkeypatch.setattr(flight_module.time, "monotonic", lambda: next(clock))
-    flight._try_start()
-    assert not flight.start_set.is_set() and flight.start_choice is None
-    assert any("the choice took 7.0 s of wall time" in s and "choosing again" in s for s in said), said
