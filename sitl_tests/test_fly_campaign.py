@@ -56,16 +56,6 @@ def commit_seed() -> int:
     return seed_from_commit(sha)
 
 
-def _meets_bounds(row: dict, d_min_m: float) -> bool:
-    """Whether the flight passes every assertion below (so only a failing flight pays for its diagnosis)."""
-    def le(key: str, bound: float) -> bool:
-        return row[key] is not None and abs(row[key]) <= bound
-    return (row["outcome"] == "flown" and bool(row["started"]) and le("start_circles", START_CIRCLES)
-            and row["min_separation_m"] is not None and row["min_separation_m"] >= SEPARATION_SHARE * d_min_m
-            and le("cross_track_p95_m", BOUNDS["cross_track_p95_m"]) and le("clock_error_p95_m", BOUNDS["clock_error_p95_m"])
-            and le("arrival_error_s", BOUNDS["arrival_s"]) and le("start_spread_s", BOUNDS["start_spread_s"]))
-
-
 def where_it_went_wrong(work: Path) -> str:
     """For a failing flight: the end of ``mavplan fly``'s output (its own judgement) and the flight's timeline
     on the fleet's clock (bench/campaign_timeline.py every 10 plan seconds: speeds, commands, mission item,
@@ -98,14 +88,20 @@ def test_a_drawn_flight_starts_and_flies_to_its_end_in_real_sitl(backend: str, t
             f"clock p95 {row['clock_error_p95_m']}, arrival {row['arrival_error_s']}, spread {row['start_spread_s']}, "
             f"separation {row['min_separation_m']} (d_min {d.d_min_m:g}); logs {tmp_path}")
     print("\n" + text)
-    if not _meets_bounds(row, d.d_min_m):
-        text += "\n" + where_it_went_wrong(Path(row["work"]))
+    try:
+        _check(row, d.d_min_m, text)
+    except AssertionError as exc:  # only a failing flight pays for its diagnosis
+        raise AssertionError(f"{exc}\n{where_it_went_wrong(Path(row['work']))}") from None
+
+
+def _check(row: dict, d_min_m: float, text: str) -> None:
+    """The flight's assertions (module docstring): started, flown to its end, and within the bounds."""
     assert row["outcome"] != "plan failed", text
     assert not row["outcome"].startswith("abort: separation (false)"), text
     assert row["started"], text
     assert row["start_circles"] is not None and row["start_circles"] <= START_CIRCLES, text
     assert row["outcome"] == "flown", text
-    assert row["min_separation_m"] is not None and row["min_separation_m"] >= SEPARATION_SHARE * d.d_min_m, text
+    assert row["min_separation_m"] is not None and row["min_separation_m"] >= SEPARATION_SHARE * d_min_m, text
     assert row["cross_track_p95_m"] is not None and row["cross_track_p95_m"] <= BOUNDS["cross_track_p95_m"], text
     assert row["clock_error_p95_m"] is not None and row["clock_error_p95_m"] <= BOUNDS["clock_error_p95_m"], text
     assert row["arrival_error_s"] is not None and abs(row["arrival_error_s"]) <= BOUNDS["arrival_s"], text
