@@ -307,6 +307,24 @@ def wind_triangle_airspeed(ground: float, course, wind_ne, still_ratio: float) -
     return math.sqrt((ground * ce - we) ** 2 + (ground * cn - wn) ** 2 + (ground * cu) ** 2) / still_ratio
 
 
+def wind_triangle_ground_speed(airspeed: float, course_ne, wind_ne, still_ratio: float) -> float:
+    """Ground speed (m/s) along the unit horizontal ``course_ne`` (east, north) at ``airspeed`` (command units).
+
+    The inverse of :func:`wind_triangle_airspeed` in the horizontal plane: with
+    true airspeed ``A = still_ratio * airspeed`` and the wind split into ``w_a``
+    along the course and ``w_c`` across it, ``w_a + sqrt(A^2 - w_c^2)``; 0 when
+    the wind across the course is stronger than ``A`` (the course cannot be held).
+    """
+    ce, cn = (float(c) for c in course_ne)
+    we, wn = float(wind_ne[0]), float(wind_ne[1])
+    along = we * ce + wn * cn
+    across = we * cn - wn * ce
+    air = still_ratio * airspeed
+    if air <= abs(across):
+        return 0.0
+    return max(0.0, along + math.sqrt(air * air - across * across))
+
+
 def along_track_rule(error_m: float, integral_m_s: float, v_ff: float, ratio: float, limits: RuleLimits, *,
                      course=None, wind_ne=None, still_ratio: float | None = None) -> RuleOutput:
     """The clock keeper's command, a pure function (the on-board applet mavplan_clock.lua has the same).

@@ -69,6 +69,7 @@ from mavplan.fly.sync import (
     StartChoice,
     angle_of,
     choose_start,
+    lead_in_window,
 )
 from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
 from mavplan.fly.waits import Wait, WaitAborted, WaitBoard, Waiting, WaitTimeout
@@ -1051,10 +1052,13 @@ class Flight:
             theta = angle_of(rel.release_point_enu, rel.hold_centre_enu)
             on_circle = rel.hold_centre_enu[:2] + prof.radius_m * np.array([math.cos(theta), math.sin(theta)])
             p_rel = np.array([on_circle[0], on_circle[1], rel.hold_centre_enu[2]])
-            lead = float(np.linalg.norm(rel.lead_in_start_enu - p_rel)) + rel.lead_in_m
-            # keep 1.5 m/s of authority at both ends for the lead-in trim (wind, release timing)
-            v_hi = min(sc.v_max, lim.airspeed_max * ratio) - 1.5
-            v_lo = max(sc.v_min, lim.airspeed_min * ratio) + 1.5
+            to_a = rel.lead_in_start_enu - p_rel
+            lead = float(np.linalg.norm(to_a)) + rel.lead_in_m
+            watch = self.winds.get(v.name)
+            course = to_a[:2] / max(float(np.linalg.norm(to_a[:2])), 1e-9)
+            v_lo, v_hi = lead_in_window(sc.v_min, sc.v_max, lim.airspeed_min, lim.airspeed_max, ratio, course_ne=course,
+                                        wind_ne=watch.estimate_ne if watch is not None else None,
+                                        still_ratio=watch.ratio if watch is not None else None)
             v_nom = float(np.clip(rel.ground_speed_m_s, v_lo, v_hi))
             air = v.commanded_airspeed if v.commanded_airspeed is not None else float(v.plan.mission.speed.commands[0].airspeed_m_s)
             holds.append(HoldState(v.name, prof, theta, lead, v_nom, v_lo, v_hi, air, lim.airspeed_min, lim.airspeed_max,

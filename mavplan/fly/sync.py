@@ -46,6 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavplan.fly.clock import wind_triangle_ground_speed
+
 TWO_PI = 2.0 * math.pi
 #: The fraction of the airspeed band (hold airspeed to AIRSPEED_MIN, and to AIRSPEED_MAX) the start plans to use.
 AUTHORITY_USED = 0.6
@@ -215,6 +217,36 @@ class HoldTracker:
         return [prof.end_boot_s + prof.time_to_turn(prof.end_angle, turn0 + TWO_PI * k) for k in range(count)]
 
 
+#: Ground speed (m/s) the lead-in window keeps in hand at each end for the clock keeper's trim.
+LEAD_IN_AUTHORITY_M_S = 1.5
+
+
+def lead_in_window(v_min: float, v_max: float, airspeed_min: float, airspeed_max: float, ratio: float, *,
+                   course_ne=None, wind_ne=None, still_ratio: float | None = None) -> tuple[float, float]:
+    """The lead-in ground speeds ``(v_lo, v_hi)`` (m/s) the start may plan with.
+
+    The plan's band ``v_min..v_max`` met with what the airframe can fly along
+    the lead-in's course: the wind triangle at ``airspeed_min`` and
+    ``airspeed_max`` when the course, the wind (m/s toward east, north) and the
+    still-air ratio are known, else the airspeeds times the measured
+    ground/air ``ratio`` (a hold's average, blind to which way the lead-in
+    points: a UAV planned at the top of that window into a headwind arrives
+    late).  :data:`LEAD_IN_AUTHORITY_M_S` is kept at each end; a window the
+    wind closes shrinks to 0.5 m/s around its middle.
+    """
+    if course_ne is not None and wind_ne is not None and still_ratio:
+        g_lo = wind_triangle_ground_speed(airspeed_min, course_ne, wind_ne, still_ratio)
+        g_hi = wind_triangle_ground_speed(airspeed_max, course_ne, wind_ne, still_ratio)
+    else:
+        g_lo, g_hi = airspeed_min * ratio, airspeed_max * ratio
+    v_lo = max(v_min, g_lo) + LEAD_IN_AUTHORITY_M_S
+    v_hi = min(v_max, g_hi) - LEAD_IN_AUTHORITY_M_S
+    if v_hi - v_lo < 0.5:
+        mid = 0.5 * (v_lo + v_hi)
+        v_lo, v_hi = mid - 0.25, mid + 0.25
+    return v_lo, v_hi
+
+
 @dataclass(frozen=True)
 class HoldState:
     """One holding UAV as :func:`choose_start` sees it (the vehicle's own seconds, rad, m, m/s).
@@ -263,10 +295,24 @@ class StartChoice:
     usage: float
 
 
+def _positive_root(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The root ``x >= 0`` of ``a x^2 + b x - c = 0`` for ``a, c >= 0``, without cancellation (``c / b`` when ``a`` is 0)."""
+    root = np.sqrt(np.maximum(b * b + 4.0 * a * c, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.where(b >= 0, 2.0 * c / (b + root), (root - b) / (2.0 * a))
+    return np.nan_to_num(x, nan=0.0, posinf=0.0)
+
+
 def _usage(h: HoldState, now_boot: float, t0: np.ndarray, p_k: float, margin_s: float, horizon_s: float):
     """(usage, hold shift s) of releasing ``h`` at pass ``p_k`` (moved) for t0 ``t0`` (array, its boot s).
 
-    A pass moved later stays within ``horizon_s`` of now.
+    The pass may move by ``d`` (s): later by up to ``later`` (a slower hold), earlier by up to
+    ``earlier``; what the move leaves of ``e``, the shift that would need no lead-in change, the
+    lead-in makes up.  The hold's usage grows linearly in ``|d|`` and the lead-in's falls to 0 at
+    ``d = e``, so the largest of the two is least where they cross: a quadratic in ``d``, solved in
+    closed form (a pass moved later stays within ``horizon_s`` of now).  In closed form because
+    the search runs beside busy telemetry threads, where each numpy call can wait a whole GIL
+    switch interval: the bisection this replaced took 40 times as many calls and seconds of wall time.
     """
     a_lo, a_hi = h.band()
     a = h.airspeed_ref
@@ -276,32 +322,30 @@ def _usage(h: HoldState, now_boot: float, t0: np.ndarray, p_k: float, margin_s: 
     fast = 1.0 + SPEED_SENSITIVITY * (a_hi / a - 1.0)
     later = min(trim * (1.0 / slow - 1.0) if slow > 0 else 0.0, max(0.0, now_boot + horizon_s - p_k))
     earlier = trim * (1.0 - 1.0 / fast)
-    e = (t0 - h.lead_in_m / h.v_nominal) - p_k  # the shift that would need no lead-in change
-
-    def hold_use(d):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.where(d >= 0, d / later if later > 0 else np.where(d > 0, np.inf, 0.0),
-                         -d / earlier if earlier > 0 else np.where(d < 0, np.inf, 0.0))
-        return np.nan_to_num(u, nan=0.0, posinf=1e9)
-
-    def lead_use(d):
-        tau = t0 - (p_k + d)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            v = np.where(tau > 0, h.lead_in_m / np.maximum(tau, 1e-9), np.inf)
-            u = np.where(v >= h.v_nominal, (v - h.v_nominal) / max(h.v_hi - h.v_nominal, 1e-9),
-                         (h.v_nominal - v) / max(h.v_nominal - h.v_lo, 1e-9))
-        return np.nan_to_num(u, nan=1e9, posinf=1e9)
-
-    lo = np.minimum(0.0, e)
-    hi = np.maximum(0.0, e)
-    # hold_use grows from 0 toward the shift e, lead_use falls to 0 there: bisect for their crossing
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        more = hold_use(mid) < lead_use(mid)
-        lo = np.where(more == (e >= 0), mid, lo)
-        hi = np.where(more == (e >= 0), hi, mid)
-    d = 0.5 * (lo + hi)
-    u = np.maximum(hold_use(d), lead_use(d))
+    L, vn = h.lead_in_m, h.v_nominal
+    below, above = max(vn - h.v_lo, 1e-9), max(h.v_hi - vn, 1e-9)
+    e = (t0 - L / vn) - p_k
+    lead_s = e + L / vn  # the lead-in's time if the pass does not move
+    # e >= 0, d in [0, e]:  d / later = (vn - L / (lead_s - d)) / below
+    #   <=>  below d^2 - (below lead_s + later vn) d + later vn e = 0, the smaller root
+    # e < 0, x = -d in [0, -e]:  x / earlier = (L / (lead_s + x) - vn) / above
+    #   <=>  above x^2 + (above lead_s + earlier vn) x - earlier (L - vn lead_s) = 0, the positive root
+    b_late = below * lead_s + later * vn
+    disc = np.maximum(b_late * b_late - 4.0 * below * later * vn * np.maximum(e, 0.0), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d_late = np.nan_to_num(2.0 * later * vn * np.maximum(e, 0.0) / (b_late + np.sqrt(disc)), nan=0.0)
+    x_early = _positive_root(np.full_like(e, above), above * lead_s + earlier * vn, earlier * np.maximum(-vn * e, 0.0))
+    d = np.where(e >= 0, np.minimum(d_late, e), -np.minimum(x_early, -e))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hold_u = np.where(d >= 0, d / later if later > 0 else np.where(d > 0, np.inf, 0.0),
+                          -d / earlier if earlier > 0 else np.where(d < 0, np.inf, 0.0))
+        tau = lead_s - d
+        v = np.where(tau > 0, L / np.maximum(tau, 1e-9), np.inf)
+        lead_u = np.where(v >= vn, (v - vn) / above, (vn - v) / below)
+    u = np.maximum(np.nan_to_num(hold_u, nan=0.0, posinf=1e9), np.nan_to_num(lead_u, nan=1e9, posinf=1e9))
+    # a pass the hold cannot move toward e is not used, even where the lead-in alone could absorb e: so a
+    # pass in the next RESPONSE_TAU_S + FREEZE_S is never taken (as with the bisection this replaced)
+    u = np.where(((e > 0) & (later <= 0)) | ((e < 0) & (earlier <= 0)), 1e9, u)
     u = np.where(p_k - now_boot >= margin_s, u, 1e9)
     return u, d
 

@@ -20,6 +20,7 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+from mavplan.fly.clock import wind_triangle_airspeed, wind_triangle_ground_speed
 from mavplan.fly.sync import (
     AUTHORITY_USED,
     TWO_PI,
@@ -27,6 +28,7 @@ from mavplan.fly.sync import (
     HoldTracker,
     PhaseKeeper,
     choose_start,
+    lead_in_window,
 )
 
 #: ArduPlane SITL's airspeed response (m/s^2), and the lag and delay of the model
@@ -203,6 +205,37 @@ def test_no_start_when_the_band_leaves_no_authority():
     states = [HoldState(f"u{i}", tr.profile(1.0), 0.3, 500.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0,  # type: ignore[arg-type]
                         lambda w: w, 1.0) for i, tr in enumerate(trackers)]
     assert choose_start(states, 40.0) is None
+
+
+# ---------------------------------------------------------------- the lead-in window
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(10.0, 30.0), st.floats(0.0, TWO_PI), st.floats(0.0, 8.0), st.floats(0.0, TWO_PI), st.floats(0.8, 1.2))
+def test_ground_speed_along_a_course_inverts_the_airspeed_of_the_wind_triangle(air, heading, wind, wind_dir, ratio):
+    course = (math.sin(heading), math.cos(heading))
+    w = (wind * math.sin(wind_dir), wind * math.cos(wind_dir))
+    g = wind_triangle_ground_speed(air, course, w, ratio)
+    if air * ratio > wind + 1.0:  # the course can be held
+        assert wind_triangle_airspeed(g, (*course, 0.0), w, ratio) == pytest.approx(air, rel=1e-9)
+
+
+def test_the_lead_in_window_is_the_airframe_band_along_the_lead_in_course_in_the_wind():
+    # airspeeds 14..22 m/s (still-air ratio 1), plan band 12..25 m/s, a 6 m/s wind blowing toward the north
+    band = dict(v_min=12.0, v_max=25.0, airspeed_min=14.0, airspeed_max=22.0, ratio=1.0)
+    into = lead_in_window(**band, course_ne=(0.0, -1.0), wind_ne=(0.0, 6.0), still_ratio=1.0)
+    down = lead_in_window(**band, course_ne=(0.0, 1.0), wind_ne=(0.0, 6.0), still_ratio=1.0)
+    across = lead_in_window(**band, course_ne=(1.0, 0.0), wind_ne=(0.0, 6.0), still_ratio=1.0)
+    assert into == pytest.approx((12.0 + 1.5, 22.0 - 6.0 - 1.5))   # a headwind takes 6 m/s off the top
+    assert down == pytest.approx((14.0 + 6.0 + 1.5, 25.0 - 1.5))   # a tailwind adds to the bottom, the plan caps the top
+    assert across[1] == pytest.approx(math.sqrt(22.0**2 - 36.0) - 1.5)
+    # without a wind estimate the hold's measured ratio stands in, whichever way the lead-in points
+    assert lead_in_window(**band) == pytest.approx((14.0 + 1.5, 22.0 - 1.5))
+
+
+def test_a_lead_in_window_the_wind_closes_keeps_a_narrow_window_in_its_middle():
+    lo, hi = lead_in_window(12.0, 25.0, 14.0, 16.0, 1.0, course_ne=(0.0, -1.0), wind_ne=(0.0, 6.0), still_ratio=1.0)
+    assert hi - lo == pytest.approx(0.5) and lo < hi
 
 
 # ---------------------------------------------------------------- HoldTracker
