@@ -69,6 +69,7 @@ from mavplan.fly.sync import (
     StartChoice,
     angle_of,
     choose_start,
+    followed_t0,
     lead_in_window,
 )
 from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
@@ -758,9 +759,9 @@ class Flight:
                     self.clients[v.name].set_current(rel.release_seq)
                     self.say(f"{v.name}: released late, after its outage (item {rel.release_seq})")
             if self.start_choice is not None and time.monotonic() < self.start_choice.wall and not self.opt.onboard_clock:
-                # until the start, follow the start's wall instant on this vehicle's clock as its fit
-                # improves (a simulator's speed drifts with the machine's load); fixed from t0 on
-                t0 = v.clock.boot_at(self.start_choice.wall)
+                # until the start, follow the start's wall instant as the vehicles' clocks drift apart
+                # (mavplan.fly.sync.followed_t0); fixed from t0 on
+                t0 = self._followed_t0(v)
                 self.clock.t0_boot[v.name] = t0
             t = s.boot_s - t0
             past_a = (s.seq if s.seq is not None else 0) > rel.release_seq
@@ -1064,6 +1065,15 @@ class Flight:
             holds.append(HoldState(v.name, prof, theta, lead, v_nom, v_lo, v_hi, air, lim.airspeed_min, lim.airspeed_max,
                                    v.clock.boot_at, v.clock.rate))
         return holds
+
+    def _followed_t0(self, v: Vehicle) -> float:
+        """``v``'s t0 (boot s) before the start: :func:`~mavplan.fly.sync.followed_t0` over the fleet's clocks."""
+        choice = self.start_choice
+        assert choice is not None
+        fleet = [u for u in self.vehicles if u.name in choice.t0_boot]
+        t0 = followed_t0({u.name: choice.t0_boot[u.name] for u in fleet},
+                         {u.name: u.clock.boot_at(choice.wall) for u in fleet}, {u.name: u.clock.rate for u in fleet})
+        return t0[v.name]
 
     def _period_boot_s(self, v: Vehicle) -> float:
         """``v``'s hold circle (vehicle s): as measured, else as planned."""

@@ -412,6 +412,28 @@ def choose_start(holds: list[HoldState], now_wall: float, *, max_circles: float 
                        lead_in_speed=out["v"], hold_shift_s=out["d"], circles=out["c"], usage=float(worst[i]))
 
 
+def followed_t0(chosen: dict[str, float], now_at_wall: dict[str, float], rates: dict[str, float]) -> dict[str, float]:
+    """Each vehicle's t0 (its boot s) until the start, following only how the vehicles' clocks drift *apart*.
+
+    ``chosen``: t0 as chosen, the boot time each vehicle's clock fit gave the
+    start's wall instant then; ``now_at_wall``: what the fit gives that wall
+    instant now; ``rates``: vehicle seconds per wall second.  A simulator's
+    speed moves with the machine's load, so the wall instant drifts on every
+    vehicle's clock; ``delta_u = (now_at_wall_u - chosen_u) / rate_u`` is that
+    drift in wall seconds.  What the fleet shares (the mean drift) is left out:
+    the UAVs fly their lead-ins on their own clocks, so a drift they share
+    changes nothing between them, while following it moved t0 away from the
+    lead-in the UAVs were flying (two PX4 SIH that sped up together from a
+    loaded start: t0 followed the wall 49 s of vehicle time later and both
+    passed q0 34 s early).  What differs between them (a PX4 beside an
+    ArduPlane, each slowed by the load its own way) is followed, so the fleet
+    still passes q0 at one wall instant.  One vehicle keeps its t0 as chosen.
+    """
+    drift = {n: (now_at_wall[n] - chosen[n]) / max(rates[n], 1e-9) for n in chosen}
+    shared = sum(drift.values()) / len(drift) if drift else 0.0
+    return {n: chosen[n] + (drift[n] - shared) * rates[n] for n in chosen}
+
+
 class PhaseKeeper:
     """Hold airspeed commands that bring one UAV to its release pass at ``target_boot`` (vehicle s).
 

@@ -28,6 +28,7 @@ from mavplan.fly.sync import (
     HoldTracker,
     PhaseKeeper,
     choose_start,
+    followed_t0,
     lead_in_window,
 )
 
@@ -236,6 +237,33 @@ def test_the_lead_in_window_is_the_airframe_band_along_the_lead_in_course_in_the
 def test_a_lead_in_window_the_wind_closes_keeps_a_narrow_window_in_its_middle():
     lo, hi = lead_in_window(12.0, 25.0, 14.0, 16.0, 1.0, course_ne=(0.0, -1.0), wind_ne=(0.0, 6.0), still_ratio=1.0)
     assert hi - lo == pytest.approx(0.5) and lo < hi
+
+
+# ---------------------------------------------------------------- t0 until the start
+
+
+def test_t0_stays_on_the_vehicles_clocks_when_their_simulators_speed_up_together():
+    # two PX4 SIH fitted at 2.45x when the start was chosen 35 s of wall before it, both at 3.87x since:
+    # the start's wall instant is now 49.7 vehicle s later on each clock; the UAVs fly their lead-ins on those clocks
+    chosen = {"uav1": 206.2 - 49.7, "uav2": 206.4 - 49.7}
+    now = {"uav1": 206.2, "uav2": 206.4}
+    t0 = followed_t0(chosen, now, {"uav1": 3.87, "uav2": 3.87})
+    assert t0 == pytest.approx(chosen)
+
+
+def test_t0_follows_the_wall_instant_where_the_vehicles_clocks_drift_apart():
+    # a PX4 at 2x and an ArduPlane at 5x: the PX4 slowed, its clock now puts the wall instant 10 s (5 wall s) earlier
+    chosen = {"px4": 300.0, "ap": 900.0}
+    t0 = followed_t0(chosen, {"px4": 290.0, "ap": 900.0}, {"px4": 2.0, "ap": 5.0})
+    # the fleet's drift apart (5 wall s) is split: each clock moves by its share, so both still meet at one wall instant
+    drift_px4 = (t0["px4"] - 290.0) / 2.0   # wall seconds from the instant as each clock sees it now
+    drift_ap = (t0["ap"] - 900.0) / 5.0
+    assert drift_px4 == pytest.approx(drift_ap)
+    assert t0["px4"] == pytest.approx(295.0) and t0["ap"] == pytest.approx(912.5)
+
+
+def test_one_vehicle_keeps_its_t0_as_chosen():
+    assert followed_t0({"uav1": 50.0}, {"uav1": 80.0}, {"uav1": 3.0}) == {"uav1": 50.0}
 
 
 # ---------------------------------------------------------------- HoldTracker
