@@ -1177,6 +1177,8 @@ class Flight:
         self.start_info = {"usage": round(choice.usage, 3), "max_circles": self.opt.start_circles,
                            "chosen_after_last_hold_s": (now - max(self.holding_wall.values())) * self.vehicles[0].clock.rate,
                            "release_target_boot_s": choice.release_boot, "hold_shift_s": choice.hold_shift_s,
+                           # t0 as chosen; each vehicle's t0_boot_s says where it ended (mavplan.fly.sync.followed_t0)
+                           "t0_chosen_boot_s": dict(choice.t0_boot),
                            "circles": choice.circles, "lead_in_speed_m_s": choice.lead_in_speed,
                            "longest_circle_s": max(h.profile.period_s for h in holds),
                            # how far each release pass had to move from its natural one: the hold's part plus the lead-in's
