@@ -41,7 +41,7 @@ import numpy as np
 
 from mavplan.scenario import Scenario
 
-BOUND_METHODS = ("auto", "reachable", "path", "none")
+BOUND_METHODS = ("auto", "reachable", "path", "heading", "none")
 #: "auto" computes the reachable bound up to this many (UAV, slot, GT) links, the size at which it costs
 #: well under a tenth of the plan (missions/plane_sitl.yaml: 960 links); beyond, it is skipped unless asked for.
 AUTO_MAX_LINKS = 2000
@@ -426,6 +426,20 @@ def _cell_of(p: np.ndarray, x: np.ndarray, y: np.ndarray, cell: float) -> tuple[
             int(np.clip(np.floor((p[1] - (y[0] - cell / 2)) / cell), 0, len(y) - 1)))
 
 
+def _uav_grid(lo: np.ndarray, hi: np.ndarray, step: float, max_cells: int, cell: float | None = None
+              ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Cell centres ``x``, ``y`` and width (m) of a grid over a UAV's reachable boxes ``lo, hi`` (N, 3) plus one step.
+
+    Every waypoint ``1..N-1`` lies in its slot's box, so in a cell of the grid.  ``cell`` None: the
+    larger of ``step / 4`` and the width that gives about ``max_cells`` cells.
+    """
+    x0, y0 = lo[:, :2].min(axis=0) - step
+    x1, y1 = hi[:, :2].max(axis=0) + step
+    if cell is None:
+        cell = max(step / 4.0, float(np.sqrt((x1 - x0) * (y1 - y0) / max_cells)))
+    return np.arange(x0, x1 + cell, cell), np.arange(y0, y1 + cell, cell), float(cell)
+
+
 def path_bound(s: Scenario, prices: np.ndarray, max_cells: int = 250_000, layers: int = 6) -> float:
     """The Lagrangian bound with each UAV's slots coupled by the speed limit (dynamic programming on a grid).
 
@@ -441,11 +455,7 @@ def path_bound(s: Scenario, prices: np.ndarray, max_cells: int = 250_000, layers
     step = s.limits.v_max * s.slot_s
     total = float(np.sum(prices) * s.n_slots * s.radio.p_mean_w)
     for u in range(s.n_uavs):
-        x0, y0 = lo[u, :, :2].min(axis=0) - step
-        x1, y1 = hi[u, :, :2].max(axis=0) + step
-        cell = max(step / 4.0, float(np.sqrt((x1 - x0) * (y1 - y0) / max_cells)))
-        x = np.arange(x0, x1 + cell, cell)
-        y = np.arange(y0, y1 + cell, cell)
+        x, y, cell = _uav_grid(lo[u], hi[u], step, max_cells)
         earn = _slot_value(_cell_quality(s, x, y, cell, layers), prices, s)  # (X, Y) bit/Hz per slot
         a, b = _octagon(step / cell)
 
@@ -462,12 +472,194 @@ def path_bound(s: Scenario, prices: np.ndarray, max_cells: int = 250_000, layers
     return total
 
 
+# --------------------------------------------------------------------------- 5. the heading bound: turning and minimum speed kept
+
+
+def _min_horizontal_step(s: Scenario, length_tol: float, angle_tol: float) -> float:
+    """A proven lower bound (m) on every step's horizontal length ``||h_u[n]||`` (0 when none can be proven).
+
+    C9 gives ``||d|| >= v_min dt`` (the checker accepts ``length_tol`` less), C7 gives
+    ``|d_z| <= tan(phi) ||h||``, so ``||h|| >= ||d|| cos(phi)`` (``phi`` plus ``angle_tol``), and C3 gives
+    ``|d_z| <= h_max - h_min``, so ``||h||^2 >= ||d||^2 - (h_max - h_min)^2``; both grow with ``||d||``.
+    """
+    lim = s.limits
+    d_min = max(0.0, lim.v_min * s.slot_s - length_tol)
+    phi = min(np.radians(lim.climb_max_deg) + angle_tol, np.pi / 2)
+    band = lim.h_max - lim.h_min + 2 * length_tol
+    return float(max(d_min * np.cos(phi) if phi < np.pi / 2 else 0.0, np.sqrt(max(0.0, d_min**2 - band**2))))
+
+
+def _clip(poly: list[tuple[float, float]], nx: float, ny: float, slack: float) -> list[tuple[float, float]]:
+    """The part of the convex polygon ``poly`` with ``nx x + ny y >= -slack`` (Sutherland-Hodgman, one edge)."""
+    out: list[tuple[float, float]] = []
+    for i, p in enumerate(poly):
+        q = poly[(i + 1) % len(poly)]
+        fp, fq = nx * p[0] + ny * p[1] + slack, nx * q[0] + ny * q[1] + slack
+        if fp >= 0:
+            out.append(p)
+        if (fp >= 0) != (fq >= 0):
+            w = fp / (fp - fq)
+            out.append((p[0] + w * (q[0] - p[0]), p[1] + w * (q[1] - p[1])))
+    return out
+
+
+def _radial_range(poly: list[tuple[float, float]]) -> tuple[float, float]:
+    """The smallest and largest distance from the origin over the convex polygon ``poly`` (counter-clockwise)."""
+    r_max = max(float(np.hypot(*p)) for p in poly)
+    inside = len(poly) >= 3
+    r_min = np.inf
+    for i, p in enumerate(poly):
+        q = poly[(i + 1) % len(poly)]
+        ex, ey = q[0] - p[0], q[1] - p[1]
+        if ex * (-p[1]) - ey * (-p[0]) < -1e-12:  # the origin is right of this edge: outside
+            inside = False
+        e2 = ex * ex + ey * ey
+        w = 0.0 if e2 == 0 else min(1.0, max(0.0, -(p[0] * ex + p[1] * ey) / e2))
+        r_min = min(r_min, float(np.hypot(p[0] + w * ex, p[1] + w * ey)))
+    return (0.0 if inside else r_min), r_max
+
+
+def _step_offsets(cell: float, bins: int, step_min: float, step_max: float) -> list[np.ndarray]:
+    """Per heading bin ``b`` (directions ``[b w, (b+1) w]``, ``w = 2 pi / bins``; ``bins = 1``: any direction),
+    every cell offset ``(di, dj)`` (M_b, 2) between two cells holding points ``p``, ``p'`` with
+    ``step_min <= ||p' - p|| <= step_max`` and the direction of ``p' - p`` in the bin.
+
+    ``p' - p`` ranges over the square ``cell (di, dj) + [-cell, cell]^2`` exactly (the Minkowski
+    difference of the two cells).  The square is clipped to the bin's wedge (two half-planes,
+    ``w < pi``); the clipped polygon is convex, hence connected, so the distance from the origin
+    takes every value between its smallest and largest there, and the offset is kept iff that
+    range meets ``[step_min, step_max]``: exact, with 1e-9 m of slack towards keeping.
+    """
+    eps = 1e-9
+    reach = int(np.ceil(step_max / cell)) + 1
+    width = 2 * np.pi / bins
+    out: list[list[tuple[int, int]]] = [[] for _ in range(bins)]
+    for di in range(-reach, reach + 1):
+        for dj in range(-reach, reach + 1):
+            x0, x1 = cell * (di - 1) - eps, cell * (di + 1) + eps
+            y0, y1 = cell * (dj - 1) - eps, cell * (dj + 1) + eps
+            square = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+            lo, hi = _radial_range(square)
+            if lo > step_max + eps or hi < step_min - eps:
+                continue
+            if bins == 1:
+                out[0].append((di, dj))
+                continue
+            for b in range(bins):
+                a0, a1 = b * width, (b + 1) * width
+                # left of the ray at a0 and right of the ray at a1: cross(u0, p) >= 0, cross(p, u1) >= 0
+                poly = _clip(_clip(square, -np.sin(a0), np.cos(a0), eps), np.sin(a1), -np.cos(a1), eps)
+                if not poly:
+                    continue
+                lo, hi = _radial_range(poly)
+                if lo <= step_max + eps and hi >= step_min - eps:
+                    out[b].append((di, dj))
+    return [np.array(o, dtype=int).reshape(-1, 2) for o in out]
+
+
+def _shift_max(values: np.ndarray, offsets: list[np.ndarray]) -> np.ndarray:
+    """``out[b, i, j] = max over (di, dj) in offsets[b] of values[b, i - di, j - dj]`` (``-inf`` off the grid)."""
+    n_bins, nx, ny = values.shape
+    reach = max([int(np.abs(o).max()) for o in offsets if o.size] + [0])
+    padded = np.full((n_bins, nx + 2 * reach, ny + 2 * reach), -np.inf)
+    padded[:, reach:reach + nx, reach:reach + ny] = values
+    out = np.full(values.shape, -np.inf)
+    for b, off in enumerate(offsets):
+        for di, dj in off:
+            np.maximum(out[b], padded[b, reach - di:reach - di + nx, reach - dj:reach - dj + ny], out=out[b])
+    return out
+
+
+def heading_path_bound(s: Scenario, prices: np.ndarray, cell: float | None = None, bins: int = 72,
+                       max_cells: int = 250_000, layers: int = 6) -> float:
+    """The Lagrangian bound of :func:`path_bound` with the turning limit (C6) and the minimum speed (C9) kept.
+
+    The dynamic programme's state after step ``n`` is (the cell of ``q_u[n]``, the heading bin of
+    ``h_u[n]``), bin ``b`` holding the directions ``[b w, (b+1) w]``, ``w = 360 deg / bins``.  Each
+    dilation holds every feasible pair of consecutive steps (docs/model.md, "The heading bound"):
+
+    1. **Step lengths.**  C2: ``||h|| <= ||d|| <= v_max dt``.  C9 with C7 (and C3):
+       ``||h|| >= l_min`` (:func:`_min_horizontal_step`).  The checker's tolerances (1e-3 m, 1e-4 rad)
+       are granted, so the bound also holds for every plan the checker accepts.
+    2. **Cells to bin.**  With ``q[n-1]`` in cell ``c`` and ``q[n]`` in cell ``c'``, ``h[n]`` lies in
+       the square ``cell (c' - c) + [-cell, cell]^2``; the transition ``c -> c'`` is allowed into bin
+       ``b'`` iff that square has a point of length in ``[l_min, v_max dt]`` in the bin's wedge
+       (:func:`_step_offsets`, exact on the square).  So every bin the step's true direction can
+       fall in is allowed, and the true one is among them.
+    3. **Bin to bin.**  C6 says the directions of ``h[n-1]`` and ``h[n]`` differ by at most
+       ``alpha_max``.  Two bins ``m`` apart (circularly) hold directions at least ``(m - 1) w`` apart,
+       so ``m <= 1 + floor(alpha_max / w)`` is allowed (``alpha_max`` plus the checker's 1e-4 rad).
+       C6 exempts a turn whose horizontal step is under 1e-3 m; when ``l_min`` does not exceed
+       that, or ``alpha_max = 180`` deg, no turn is limited and a single bin (any direction) is used.
+    4. **The ends.**  ``q[0]`` is the start and ``q[N]`` the end (C1); the scenario fixes no heading,
+       so the first step may take any bin its offset allows; the last step into the end's cell is a
+       transition like any other (its turn is limited too: C6 holds for ``n = 2..N``).
+    5. **Earnings.**  As in :func:`path_bound`: waypoint ``n = 1..N-1`` earns the best slot value
+       over its cell's column at ``prices``; slot ``N`` is served from the end point itself.
+
+    The relaxation's best value is a longest path, solved exactly; ``sum_k lambda_k N p_mean`` plus
+    the sum over UAVs bounds every plan for any prices >= 0 (weak duality).  ``cell`` (m) None:
+    :func:`path_bound`'s grid, so the value is at most the path bound's (the offsets are a subset
+    of its octagon); finer cells tighten it.  Memory: about 4 arrays of ``cells x bins`` floats.
+    """
+    from scipy.ndimage import maximum_filter1d
+
+    from mavplan.check import Tolerances
+
+    if bins < 4:
+        raise ValueError(f"heading bins {bins}: at least 4 are needed (each bin narrower than 180 deg)")
+    tol = Tolerances()
+    lim = s.limits
+    sets = reachable_sets(s)
+    lo, hi = sets.boxes()
+    step = lim.v_max * s.slot_s
+    step_max = step + tol.distance_m
+    step_min = _min_horizontal_step(s, tol.distance_m, tol.angle_rad)
+    turning = lim.has_turn_limit and step_min > tol.distance_m
+    n_bins = bins if turning else 1
+    reach_bins = 1 + int(np.floor((np.radians(lim.turn_max_deg) + tol.angle_rad) / (2 * np.pi / bins) + 1e-9))
+    total = float(np.sum(prices) * s.n_slots * s.radio.p_mean_w)
+    offsets_at: dict[float, list[np.ndarray]] = {}
+    for u in range(s.n_uavs):
+        x, y, width = _uav_grid(lo[u], hi[u], step, max_cells, cell)
+        if width not in offsets_at:
+            offsets_at[width] = _step_offsets(width, n_bins, step_min, step_max)
+        offsets = offsets_at[width]
+        earn = _slot_value(_cell_quality(s, x, y, width, layers), prices, s)  # (X, Y) bit/Hz per slot
+
+        def turn(v: np.ndarray) -> np.ndarray:  # the best value of a bin within reach_bins of each bin
+            if n_bins == 1 or 2 * reach_bins + 1 >= n_bins:
+                return np.broadcast_to(v.max(axis=0), v.shape)
+            return maximum_filter1d(v, size=2 * reach_bins + 1, axis=0, mode="wrap")
+
+        first = np.full((n_bins,) + earn.shape, -np.inf)
+        first[(slice(None),) + _cell_of(s.starts[u], x, y, width)] = 0.0
+        value = _shift_max(first, offsets) + earn  # waypoint 1: any heading from the start
+        for _ in range(2, s.n_slots):  # waypoints 2 .. N-1
+            value = _shift_max(turn(value), offsets) + earn
+        came = turn(value)
+        ei, ej = _cell_of(s.ends[u], x, y, width)
+        last = -np.inf
+        for b, off in enumerate(offsets):  # the last step, into the end's cell
+            i, j = ei - off[:, 0], ej - off[:, 1]
+            ok = (i >= 0) & (i < earn.shape[0]) & (j >= 0) & (j < earn.shape[1])
+            if ok.any():
+                last = max(last, float(came[b, i[ok], j[ok]].max()))
+        end_quality = _quality_at(np.broadcast_to(s.ends[u], (s.n_gts, 3)), s.gt_positions, s)
+        total += last + float(_slot_value(end_quality[:, None], prices, s)[0])
+    return total
+
+
 # --------------------------------------------------------------------------- the bound
 
 
 def throughput_bound(s: Scenario, method: str = "reachable", tolerance: float = _DEFAULT_TOLERANCE,
                      allowed: np.ndarray | None = None) -> ThroughputBound | None:
     """The upper bound of ``method`` for scenario ``s``: "reachable"; "auto" (reachable up to AUTO_MAX_LINKS); "none".
+
+    "path" also runs :func:`path_bound`, "heading" :func:`heading_path_bound` (turning and minimum speed
+    kept; tens of seconds on missions/plane_sitl.yaml), each at the reachable bound's prices scaled by
+    1, 0.7 and 1.4 (any prices are valid), the smallest value kept.
 
     Returns None when no bound is computed.  ``allowed`` (U, K) bool restricts which GT each UAV may
     serve (then it bounds that family of plans only).
@@ -482,10 +674,11 @@ def throughput_bound(s: Scenario, method: str = "reachable", tolerance: float = 
     quality, gap = best_quality(s, tolerance=tolerance, allowed=allowed)
     value, prices = dual_bound(quality, s)
     name = "reachable"
-    if method == "path" and allowed is None:
-        tried = [path_bound(s, prices * f) for f in (1.0, 0.7, 1.4)]  # any prices are valid: the smallest counts
+    if method in ("path", "heading") and allowed is None:
+        relaxed = path_bound if method == "path" else heading_path_bound
+        tried = [relaxed(s, prices * f) for f in (1.0, 0.7, 1.4)]  # any prices are valid: the smallest counts
         if min(tried) < value:
-            value, name = min(tried), "path"
+            value, name = min(tried), method
     return ThroughputBound(name, value, time.perf_counter() - t0, [float(p) for p in prices], gap,
                            None if allowed is None else "association")
 
