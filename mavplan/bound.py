@@ -570,6 +570,27 @@ def _shift_max(values: np.ndarray, offsets: list[np.ndarray]) -> np.ndarray:
     return out
 
 
+def heading_relaxation(s: Scenario, bins: int) -> tuple[int, int, float, float]:
+    """The heading bound's step model: ``(n_bins, reach_bins, step_min, step_max)``.
+
+    Heading bins used (``bins``, or 1 when no turn can be limited), how many bins apart two
+    consecutive steps' bins may be, and the proven range (m) of a step's horizontal length, with
+    the checker's tolerances granted (C2 ``+ 1e-3`` m, C9 ``- 1e-3`` m, C6/C7 ``+ 1e-4`` rad).
+    """
+    from mavplan.check import Tolerances
+
+    if bins < 4:
+        raise ValueError(f"heading bins {bins}: at least 4 are needed (each bin narrower than 180 deg)")
+    tol = Tolerances()
+    lim = s.limits
+    step_max = lim.v_max * s.slot_s + tol.distance_m
+    step_min = _min_horizontal_step(s, tol.distance_m, tol.angle_rad)
+    turning = lim.has_turn_limit and step_min > tol.distance_m  # C6 exempts horizontal steps under 1e-3 m
+    n_bins = bins if turning else 1
+    reach_bins = 1 + int(np.floor((np.radians(lim.turn_max_deg) + tol.angle_rad) / (2 * np.pi / bins) + 1e-9))
+    return n_bins, (reach_bins if turning else 0), step_min, step_max
+
+
 def heading_path_bound(s: Scenario, prices: np.ndarray, cell: float | None = None, bins: int = 72,
                        max_cells: int = 250_000, layers: int = 6) -> float:
     """The Lagrangian bound of :func:`path_bound` with the turning limit (C6) and the minimum speed (C9) kept.
@@ -604,20 +625,10 @@ def heading_path_bound(s: Scenario, prices: np.ndarray, cell: float | None = Non
     """
     from scipy.ndimage import maximum_filter1d
 
-    from mavplan.check import Tolerances
-
-    if bins < 4:
-        raise ValueError(f"heading bins {bins}: at least 4 are needed (each bin narrower than 180 deg)")
-    tol = Tolerances()
-    lim = s.limits
+    n_bins, reach_bins, step_min, step_max = heading_relaxation(s, bins)
     sets = reachable_sets(s)
     lo, hi = sets.boxes()
-    step = lim.v_max * s.slot_s
-    step_max = step + tol.distance_m
-    step_min = _min_horizontal_step(s, tol.distance_m, tol.angle_rad)
-    turning = lim.has_turn_limit and step_min > tol.distance_m
-    n_bins = bins if turning else 1
-    reach_bins = 1 + int(np.floor((np.radians(lim.turn_max_deg) + tol.angle_rad) / (2 * np.pi / bins) + 1e-9))
+    step = s.limits.v_max * s.slot_s
     total = float(np.sum(prices) * s.n_slots * s.radio.p_mean_w)
     offsets_at: dict[float, list[np.ndarray]] = {}
     for u in range(s.n_uavs):

@@ -222,6 +222,7 @@ def test_tiny_single_uav_exhaustive(name):
     found = B.throughput_bound(s, "reachable", tolerance=0.005)
     assert optimum <= found.bits_per_hz
     assert optimum <= B.path_bound(s, np.array(found.prices))  # the speed-coupled bound is valid too
+    assert optimum <= B.heading_path_bound(s, np.array(found.prices))  # and the heading bound (one bin: v_min = 0)
     plan = optimize(s, "joint").throughput_bits_per_hz
     assert plan <= found.bits_per_hz
     assert plan >= 0.98 * optimum, f"{name}: plan {plan:.4f} vs grid optimum {optimum:.4f}"
@@ -274,3 +275,194 @@ def test_check_prints_the_bound_and_json_carries_it(tmp_path):
     assert block["gap"] == pytest.approx(1 - plan.throughput_bits_per_hz / block["bits_per_hz"])
     none = runner.invoke(cli, ["check", str(tmp_path), "--monte-carlo", "0", "--json", "--bound", "none"])
     assert json.loads(none.output)["bound"] is None
+
+
+# --------------------------------------------------------------------------- the heading bound (fixed wings)
+
+
+def _plane(n_slots: int = 12, dist: float = 220.0, v_min: float = 18.0, v_max: float = 25.0, turn: float = 20.0,
+           gts: tuple = ((100.0, 60.0, 0.0), (180.0, -40.0, 0.0))) -> object:
+    """A tiny one-UAV fixed wing: 1-s slots, altitude 100-120 m, climb <= 10 deg, a terminal off the straight line."""
+    doc = {
+        "version": 1, "name": "tinyplane",
+        "time": {"horizon": float(n_slots), "slot": 1.0},
+        "limits": {"v_max": v_max, "v_min": v_min, "h_min": 100.0, "h_max": 120.0, "d_min": 0.0,
+                   "turn_max_deg": turn, "climb_max_deg": 10.0},
+        "radio": {"p_mean": 0.2, "p_peak": 0.5, "noise_dbm_per_hz": -169.0, "beta0_db": -30.0},
+        "uavs": [{"name": "uav1", "start": [0.0, 0.0, 100.0], "end": [dist, 0.0, 100.0]}],
+        "ground_terminals": [{"name": f"gt{i + 1}", "position": list(g)} for i, g in enumerate(gts)],
+        "jammers": [{"name": "j1", "position": [80.0, -200.0, 0.0], "radius": 20.0, "power": 0.4}],
+        "solver": {"tolerance": 1e-4, "max_iterations": 50, "sca_steps": 10},
+    }
+    return parse_scenario(doc)
+
+
+PLANES = {  # (slots, distance m, v_min, v_max, turn deg): 12 slots too short for a loop; 24 slots hold a 12-slot one
+    "straightish": (12, 220.0, 18.0, 25.0, 20.0),
+    "room-to-loop": (24, 250.0, 15.0, 25.0, 30.0),
+}
+
+
+def _turning_paths(s, rng: np.random.Generator, count: int) -> list[np.ndarray]:
+    """Random one-UAV paths (N+1, 3) at h_min meeting C1-C3, C6, C7, C9: random heading sequences whose turns stay
+    within 0.98 alpha_max (steady turns up to a loop, wiggles, straights), step lengths from a linear programme that closes
+    the path at the end point within [1.001 v_min dt, 0.999 v_max dt]; sequences it cannot close are dropped."""
+    from scipy.optimize import linprog
+
+    lim, n, dt = s.limits, s.n_slots, s.slot_s
+    start, end = s.starts[0], s.ends[0]
+    alpha = np.radians(lim.turn_max_deg) * 0.98
+    bounds = [(lim.v_min * dt * 1.001, lim.v_max * dt * 0.999)] * n
+    out: list[np.ndarray] = []
+    for _ in range(200 * count):
+        if len(out) == count:
+            break
+        rate = rng.uniform(-1.0, 1.0) * alpha
+        turns = rate * (rng.random(n - 1) < rng.random()) + rng.normal(0.0, 0.4 * alpha, n - 1)
+        if rng.random() < 0.5:  # a steady turn, up to a full loop
+            first = int(rng.integers(0, n - 1))
+            turns[first:first + int(rng.integers(1, int(2 * np.pi / alpha) + 2))] = np.sign(rate) * alpha
+        turns = np.clip(turns, -alpha, alpha)
+        theta = rng.uniform(-1.2, 1.2) + np.concatenate(([0.0], np.cumsum(turns)))
+        a_eq = np.vstack((np.cos(theta), np.sin(theta)))
+        res = linprog(rng.normal(size=n), A_eq=a_eq, b_eq=(end - start)[:2], bounds=bounds)
+        if not res.success:
+            continue
+        q = np.empty((n + 1, 3))
+        q[0] = start
+        q[1:, :2] = start[:2] + np.cumsum(res.x[:, None] * a_eq.T, axis=0)
+        q[1:, 2] = start[2]
+        q[-1] = end
+        out.append(q)
+    return out
+
+
+def _lagrangian(s, path: np.ndarray, prices: np.ndarray) -> float:
+    """The relaxed objective the heading bound maximizes, at one UAV's true path: the prices' budget plus, per slot,
+    the best price-adjusted rate at the true waypoint (above the plan's throughput: weak duality)."""
+    pts = path[1:]
+    quality = np.stack([B._quality_at(pts, np.broadcast_to(g, pts.shape), s) for g in s.gt_positions])  # (K, N)
+    return float(np.sum(prices) * s.n_slots * s.radio.p_mean_w + B._slot_value(quality, prices, s).sum())
+
+
+def _checked(s, q: np.ndarray):
+    """The best schedule and power for path ``q`` (one UAV), as a Solution the checker passes (asserted)."""
+    from mavplan.check import check_solution
+    from mavplan.solution import Solution
+
+    traj = q[None]
+    power = np.full((s.n_gts, s.n_slots), s.radio.p_mean_w)
+    best = schedule_and_power(_quality(s, traj), np.full((s.n_slots, 1), NO_GT), power,
+                              s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
+    sol = Solution(scenario_name=s.name, scheme="no-opt", slot_s=s.slot_s, uav_names=list(s.uav_names),
+                   trajectories=traj, gt_names=list(s.gt_names), schedule=best.schedule, power_w=best.power_w,
+                   throughput_bits_per_hz=best.throughput, scenario_document=s.document)
+    report = check_solution(sol, s)
+    assert report.feasible, [str(v) for v in report.violations]
+    return sol
+
+
+def test_step_offsets_hold_every_feasible_step():
+    """Dilation steps 1-2: two points in cells (di, dj) apart, a step of length in [l_min, v_max dt] between them
+    whose direction is in bin b, always have (di, dj) among bin b's offsets; far and short offsets are not."""
+    cell, bins, l_min, l_max = 7.0, 36, 27.7, 52.0
+    offsets = B._step_offsets(cell, bins, l_min, l_max)
+    kept = [set(map(tuple, o.tolist())) for o in offsets]
+    rng = np.random.default_rng(5)
+    p = rng.uniform(-100.0, 100.0, (20_000, 2))
+    length, theta = rng.uniform(l_min, l_max, 20_000), rng.uniform(0.0, 2 * np.pi, 20_000)
+    length[:500], length[500:1000] = l_min, l_max  # the band's edges
+    theta[1000:1500] = np.round(theta[1000:1500] / (2 * np.pi / bins)) * (2 * np.pi / bins)  # on bin edges
+    q = p + length[:, None] * np.column_stack((np.cos(theta), np.sin(theta)))
+    cp, cq = np.floor(p / cell).astype(int), np.floor(q / cell).astype(int)
+    d = q - p
+    b = (np.floor((np.arctan2(d[:, 1], d[:, 0]) % (2 * np.pi)) / (2 * np.pi / bins)).astype(int)) % bins
+    missing = [i for i in range(len(p)) if tuple((cq[i] - cp[i]).tolist()) not in kept[b[i]]]
+    assert not missing, f"{len(missing)} feasible steps outside the offsets, e.g. {missing[:3]}"
+    assert all((0, 0) not in k for k in kept)  # a 27.7 m step never stays in its 7 m cell's neighbourhood
+    assert all(max(abs(i) for i in off) <= 1 + l_max / cell for k in kept for off in k)
+    east = kept[0]  # directions 0..10 deg: nothing goes west
+    assert east and all(di >= 0 for di, _ in east)
+
+
+def test_heading_relaxation_holds_the_turns_of_feasible_paths():
+    """Dilation step 3 and the step model: along every random turn-limited path, consecutive steps' heading bins
+    are at most reach_bins apart and each step's length is in [step_min, step_max]; a turn twice the limit is not."""
+    s = _plane(*PLANES["room-to-loop"])
+    n_bins, reach, step_min, step_max = B.heading_relaxation(s, 72)
+    assert n_bins == 72 and reach == 1 + 6  # 30 deg over 5-deg bins
+    rng = np.random.default_rng(3)
+    paths = _turning_paths(s, rng, 30)
+    assert len(paths) == 30
+    for q in paths:
+        h = np.diff(q, axis=0)[:, :2]
+        assert np.all((np.linalg.norm(h, axis=1) >= step_min) & (np.linalg.norm(h, axis=1) <= step_max))
+        b = (np.floor((np.arctan2(h[:, 1], h[:, 0]) % (2 * np.pi)) / (2 * np.pi / n_bins)).astype(int)) % n_bins
+        apart = np.abs(np.diff(b))
+        assert np.all(np.minimum(apart, n_bins - apart) <= reach)
+    too_sharp = np.floor(np.radians(60.0) / (2 * np.pi / n_bins)) - 1
+    assert too_sharp > reach
+    assert B.heading_relaxation(_plane(turn=180.0), 72)[:2] == (1, 0)  # no turn limit: one bin, any direction
+    assert B.heading_relaxation(_plane(v_min=0.0), 72)[:2] == (1, 0)  # v_min = 0: no positive step, C6 hollow
+
+
+@pytest.mark.parametrize("name", sorted(PLANES))
+def test_heading_bound_above_feasible_fixed_wing_paths(name):
+    """Random checker-feasible turn-limited paths and the optimizer's plan: their throughput and their relaxed
+    objective at several prices (what the dynamic programme maximizes) stay below the heading bound."""
+    from mavplan.check import check_solution
+    from mavplan.optimize import optimize
+
+    s = _plane(*PLANES[name])
+    found = B.throughput_bound(s, "reachable")
+    prices = np.array(found.prices)
+    plan = optimize(s, "joint")
+    assert check_solution(plan, s).feasible
+    paths = _turning_paths(s, np.random.default_rng(7), 25)
+    assert len(paths) == 25
+    for f in (0.0, 1.0, 2.5):
+        bound = B.heading_path_bound(s, prices * f)
+        assert _lagrangian(s, plan.trajectories[0], prices * f) <= bound
+        assert plan.throughput_bits_per_hz < bound
+        for q in paths:
+            assert _lagrangian(s, q, prices * f) <= bound
+    bound = B.heading_path_bound(s, prices)
+    for q in paths[:8]:
+        assert _checked(s, q).throughput_bits_per_hz < bound
+
+
+def test_heading_bound_below_the_path_bound():
+    """Same grid: never above the plain path bound (its offsets are inside the octagon) by more than rounding, on
+    rotary (one bin) and fixed-wing instances; strictly below where the path bound hovers over a terminal."""
+    tiny = _tiny(1, [[30.0, 60.0, 0.0], [100.0, 20.0, 0.0]], 4, p_mean=0.2)
+    for s in (tiny, _plane(*PLANES["straightish"]), _plane(*PLANES["room-to-loop"])):
+        prices = np.array(B.throughput_bound(s, "reachable").prices)
+        for f in (0.0, 1.0, 3.0):
+            assert B.heading_path_bound(s, prices * f) <= B.path_bound(s, prices * f) * (1 + 1e-12) + 1e-9
+    s = _plane(*PLANES["straightish"])
+    prices = np.array(B.throughput_bound(s, "reachable").prices)
+    plain = B.path_bound(s, prices)
+    assert B.heading_path_bound(s, prices) < 0.995 * plain
+    assert B.heading_path_bound(s, prices, cell=4.0) < 0.98 * plain  # finer cells: tighter
+
+
+def test_heading_bound_without_turn_limit_is_looser_and_valid():
+    """alpha_max = 180 deg: one heading bin (minimum speed only), at least as loose as with the limit, still above
+    the plan and at most the path bound; the method "heading" reports the smallest of the reachable bound and
+    the heading bound at three price scalings, between the plan and "path"."""
+    from mavplan.optimize import optimize
+
+    s = _plane(*PLANES["straightish"])
+    free = _plane(*PLANES["straightish"][:4], turn=180.0)
+    prices = np.array(B.throughput_bound(s, "reachable").prices)
+    plan = optimize(s, "joint")
+    limited, loose = B.heading_path_bound(s, prices), B.heading_path_bound(free, prices)
+    assert _lagrangian(s, plan.trajectories[0], prices) <= limited <= loose * (1 + 1e-12)
+    assert loose <= B.path_bound(free, prices) * (1 + 1e-12) + 1e-9
+    heading, path = B.throughput_bound(s, "heading"), B.throughput_bound(s, "path")
+    reach = B.throughput_bound(s, "reachable")
+    tried = [B.heading_path_bound(s, np.array(reach.prices) * f) for f in (1.0, 0.7, 1.4)]
+    assert "heading" in B.BOUND_METHODS
+    assert heading.bits_per_hz == pytest.approx(min(reach.bits_per_hz, *tried), rel=1e-12)  # the smallest valid one
+    assert heading.method == ("heading" if min(tried) < reach.bits_per_hz else "reachable")
+    assert plan.throughput_bits_per_hz < heading.bits_per_hz <= path.bits_per_hz
