@@ -570,6 +570,65 @@ def _shift_max(values: np.ndarray, offsets: list[np.ndarray]) -> np.ndarray:
     return out
 
 
+Runs = list[tuple[int, list[tuple[int, int, int]]]]  # per bin: (axis, [(first, length, other), ...])
+
+
+def _offset_runs(offsets: list[np.ndarray]) -> Runs:
+    """Each bin's offsets as runs of consecutive ones along one axis (the axis giving fewer runs).
+
+    ``(0, [(a, L, dj)])``: the offsets ``(a .. a + L - 1, dj)``; ``(1, [(a, L, di)])``: ``(di, a .. a + L - 1)``.
+    """
+    out: Runs = []
+    for off in offsets:
+        best: tuple[int, list[tuple[int, int, int]]] | None = None
+        for axis in (0, 1):
+            runs: list[tuple[int, int, int]] = []
+            for other in sorted(set(off[:, 1 - axis].tolist())):
+                along = sorted(off[off[:, 1 - axis] == other, axis].tolist())
+                first = prev = along[0]
+                for v in along[1:] + [None]:
+                    if v is not None and v == prev + 1:
+                        prev = v
+                        continue
+                    runs.append((first, prev - first + 1, other))
+                    if v is not None:
+                        first = prev = v
+            if best is None or len(runs) < len(best[1]):
+                best = (axis, runs)
+        out.append(best if best is not None else (0, []))
+    return out
+
+
+def _shift_max_runs(values: np.ndarray, runs: Runs, reach: int) -> np.ndarray:
+    """:func:`_shift_max` with the offsets given as runs (:func:`_offset_runs`; ``|offset| <= reach``): one
+    running maximum (``maximum_filter1d``, window ``[r - L//2, r - L//2 + L - 1]``) per run length, then one
+    shifted maximum per run, instead of one per offset.  The same values exactly (max is exact)."""
+    from scipy.ndimage import maximum_filter1d
+
+    n_bins, nx, ny = values.shape
+    pad = 3 * reach + 2
+    padded = np.full((nx + 2 * pad, ny + 2 * pad), -np.inf)
+    out = np.full(values.shape, -np.inf)
+    for b, (axis, bin_runs) in enumerate(runs):
+        if not bin_runs:
+            continue
+        padded[pad:pad + nx, pad:pad + ny] = values[b]
+        filtered: dict[int, np.ndarray] = {}
+        for first, length, other in bin_runs:
+            if length not in filtered:
+                filtered[length] = (padded if length == 1 else
+                                    maximum_filter1d(padded, length, axis=axis, mode="constant", cval=-np.inf))
+            f = filtered[length]
+            # out[i, j] = max_t values[i - first - t, j - other] (axis 0) = f[pad + i - first - (L - 1) + L // 2, pad + j - other]
+            along = pad - first - (length - 1) + length // 2
+            across = pad - other
+            if axis == 0:
+                np.maximum(out[b], f[along:along + nx, across:across + ny], out=out[b])
+            else:
+                np.maximum(out[b], f[across:across + nx, along:along + ny], out=out[b])
+    return out
+
+
 def heading_relaxation(s: Scenario, bins: int) -> tuple[int, int, float, float]:
     """The heading bound's step model: ``(n_bins, reach_bins, step_min, step_max)``.
 
@@ -636,6 +695,8 @@ def heading_path_bound(s: Scenario, prices: np.ndarray, cell: float | None = Non
         if width not in offsets_at:
             offsets_at[width] = _step_offsets(width, n_bins, step_min, step_max)
         offsets = offsets_at[width]
+        runs = _offset_runs(offsets)
+        reach = max([int(np.abs(o).max()) for o in offsets if o.size] + [0])
         earn = _slot_value(_cell_quality(s, x, y, width, layers), prices, s)  # (X, Y) bit/Hz per slot
 
         def turn(v: np.ndarray) -> np.ndarray:  # the best value of a bin within reach_bins of each bin
@@ -645,9 +706,9 @@ def heading_path_bound(s: Scenario, prices: np.ndarray, cell: float | None = Non
 
         first = np.full((n_bins,) + earn.shape, -np.inf)
         first[(slice(None),) + _cell_of(s.starts[u], x, y, width)] = 0.0
-        value = _shift_max(first, offsets) + earn  # waypoint 1: any heading from the start
+        value = _shift_max_runs(first, runs, reach) + earn  # waypoint 1: any heading from the start
         for _ in range(2, s.n_slots):  # waypoints 2 .. N-1
-            value = _shift_max(turn(value), offsets) + earn
+            value = _shift_max_runs(turn(value), runs, reach) + earn
         came = turn(value)
         ei, ej = _cell_of(s.ends[u], x, y, width)
         last = -np.inf

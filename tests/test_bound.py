@@ -385,6 +385,17 @@ def test_step_offsets_hold_every_feasible_step():
     assert east and all(di >= 0 for di, _ in east)
 
 
+def test_runs_dilate_like_the_offsets():
+    """The fast dilation (runs of offsets, running maxima) gives exactly the offset-by-offset maximum."""
+    rng = np.random.default_rng(11)
+    for cell, bins in ((7.0, 36), (3.0, 16), (20.0, 8)):
+        offsets = B._step_offsets(cell, bins, 27.7, 52.0)
+        reach = max(int(np.abs(o).max()) for o in offsets if o.size)
+        values = rng.random((bins, 40, 47))
+        values[values < 0.4] = -np.inf
+        assert np.array_equal(B._shift_max_runs(values, B._offset_runs(offsets), reach), B._shift_max(values, offsets))
+
+
 def test_heading_relaxation_holds_the_turns_of_feasible_paths():
     """Dilation step 3 and the step model: along every random turn-limited path, consecutive steps' heading bins
     are at most reach_bins apart and each step's length is in [step_min, step_max]; a turn twice the limit is not."""
