@@ -629,6 +629,22 @@ def _shift_max_runs(values: np.ndarray, runs: Runs, reach: int) -> np.ndarray:
     return out
 
 
+Window = tuple[int, int, int, int]  # cell index ranges [i0, i1) x [j0, j1) of a grid
+
+
+def _step_into(came: np.ndarray, at: Window, to: Window, runs: Runs, reach: int, earn: np.ndarray) -> np.ndarray:
+    """One step of the heading bound's programme: from values ``came`` (bins, cells of window ``at``; already
+    turned) to the values over window ``to`` (their best predecessor plus ``earn``, the whole grid's)."""
+    i0, i1, j0, j1 = to
+    wide = np.full((came.shape[0], i1 - i0 + 2 * reach, j1 - j0 + 2 * reach), -np.inf)
+    a0, a1, b0, b1 = max(at[0], i0 - reach), min(at[1], i1 + reach), max(at[2], j0 - reach), min(at[3], j1 + reach)
+    if a0 < a1 and b0 < b1:  # the predecessors that can reach the window: within ``reach`` cells of it
+        wide[:, a0 - i0 + reach:a1 - i0 + reach, b0 - j0 + reach:b1 - j0 + reach] = \
+            came[:, a0 - at[0]:a1 - at[0], b0 - at[2]:b1 - at[2]]
+    out = _shift_max_runs(wide, runs, reach)[:, reach:reach + i1 - i0, reach:reach + j1 - j0]
+    return out + earn[i0:i1, j0:j1]
+
+
 def heading_relaxation(s: Scenario, bins: int) -> tuple[int, int, float, float]:
     """The heading bound's step model: ``(n_bins, reach_bins, step_min, step_max)``.
 
@@ -680,7 +696,9 @@ def heading_path_bound(s: Scenario, prices: np.ndarray, cell: float | None = Non
     The relaxation's best value is a longest path, solved exactly; ``sum_k lambda_k N p_mean`` plus
     the sum over UAVs bounds every plan for any prices >= 0 (weak duality).  ``cell`` (m) None:
     :func:`path_bound`'s grid, so the value is at most the path bound's (the offsets are a subset
-    of its octagon); finer cells tighten it.  Memory: about 4 arrays of ``cells x bins`` floats.
+    of its octagon, but for an offset whose cells are within the 1e-3 m C2 tolerance beyond
+    ``v_max dt``); finer cells and more bins tighten it, coarse ones stay valid.  Memory: about
+    4 arrays of ``cells x bins`` floats.
     """
     from scipy.ndimage import maximum_filter1d
 
@@ -704,19 +722,29 @@ def heading_path_bound(s: Scenario, prices: np.ndarray, cell: float | None = Non
                 return np.broadcast_to(v.max(axis=0), v.shape)
             return maximum_filter1d(v, size=2 * reach_bins + 1, axis=0, mode="wrap")
 
-        first = np.full((n_bins,) + earn.shape, -np.inf)
-        first[(slice(None),) + _cell_of(s.starts[u], x, y, width)] = 0.0
-        value = _shift_max_runs(first, runs, reach) + earn  # waypoint 1: any heading from the start
-        for _ in range(2, s.n_slots):  # waypoints 2 .. N-1
-            value = _shift_max_runs(turn(value), runs, reach) + earn
+        # waypoint n's cells: those meeting its reachable box, widened by the C2 tolerance over N steps and one
+        # cell more; no waypoint lies elsewhere (cells left out are -inf: nothing feasible is lost)
+        edge_x, edge_y = x[0] - width / 2, y[0] - width / 2
+        m = 1 + int(np.ceil(s.n_slots * (step_max - step) / width))
+        windows = [(max(0, int(np.floor((lo[u, n - 1, 0] - edge_x) / width)) - m),
+                    min(len(x), int(np.floor((hi[u, n - 1, 0] - edge_x) / width)) + 1 + m),
+                    max(0, int(np.floor((lo[u, n - 1, 1] - edge_y) / width)) - m),
+                    min(len(y), int(np.floor((hi[u, n - 1, 1] - edge_y) / width)) + 1 + m)) for n in range(1, s.n_slots)]
+
+        si, sj = _cell_of(s.starts[u], x, y, width)
+        first = np.zeros((n_bins, 1, 1))
+        value = _step_into(first, (si, si + 1, sj, sj + 1), windows[0], runs, reach, earn)  # waypoint 1: any heading from the start
+        for n in range(2, s.n_slots):  # waypoints 2 .. N-1
+            value = _step_into(turn(value), windows[n - 2], windows[n - 1], runs, reach, earn)
         came = turn(value)
+        i0, i1, j0, j1 = windows[-1]
         ei, ej = _cell_of(s.ends[u], x, y, width)
         last = -np.inf
         for b, off in enumerate(offsets):  # the last step, into the end's cell
             i, j = ei - off[:, 0], ej - off[:, 1]
-            ok = (i >= 0) & (i < earn.shape[0]) & (j >= 0) & (j < earn.shape[1])
+            ok = (i >= i0) & (i < i1) & (j >= j0) & (j < j1)
             if ok.any():
-                last = max(last, float(came[b, i[ok], j[ok]].max()))
+                last = max(last, float(came[b, i[ok] - i0, j[ok] - j0].max()))
         end_quality = _quality_at(np.broadcast_to(s.ends[u], (s.n_gts, 3)), s.gt_positions, s)
         total += last + float(_slot_value(end_quality[:, None], prices, s)[0])
     return total
