@@ -1,7 +1,7 @@
 """The heading bound (mavplan.bound.heading_path_bound) of a fixed-wing scenario, at the plan's energy prices
 and scalings of them (run by hand; prints figures, asserts nothing).
 
-    python bench/heading_bound_bench.py                                  # missions/plane_sitl.yaml
+    python bench/heading_bound_bench.py --cell 13 --cell 6.5 --target 1287   # missions/plane_sitl.yaml
     python bench/heading_bound_bench.py missions/px4_sitl.yaml --cell 6.5 --bins 72
 
 Unlike bench/optimality_bench.py (a path search: an estimate from below of the relaxation's value),
@@ -41,6 +41,7 @@ def main() -> None:
     parser.add_argument("--bins", type=int, default=72, help="heading bins (360 / bins deg each)")
     parser.add_argument("--scale", type=float, action="append", help="price scalings of the plan's prices (default 1, 0.8, 1.25)")
     parser.add_argument("--no-dual", action="store_true", help="skip the reachable bound's prices")
+    parser.add_argument("--target", type=float, help="a throughput target to compare with (plane_sitl's 1.10x: 1287)")
     args = parser.parse_args()
     s = load_scenario(args.scenario)
     cells: list[float | None] = list(args.cell) if args.cell else [None]
@@ -71,9 +72,11 @@ def main() -> None:
             print(f"| {name} | {shown} | {args.bins} | {value:.2f} | {time.perf_counter() - w0:.1f} | "
                   f"{time.process_time() - c0:.1f} |", flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+    verdict = "" if args.target is None else (
+        f"; target {args.target:g}: " + ("above the bound: proven out of reach" if best < args.target
+                                          else "not decided (the bound is above it)"))
     print(f"smallest heading bound {best:.2f} bit/Hz: plan {plan.throughput_bits_per_hz:.2f} is within "
-          f"{100 * (1 - plan.throughput_bits_per_hz / best):.1f} % of it; 1.10 x target {1287:.0f}: "
-          f"{'below: proven out of reach' if best < 1287 else 'not decided (bound above it)'}; peak RSS {peak:.2f} GiB")
+          f"{100 * (1 - plan.throughput_bits_per_hz / best):.1f} % of it{verdict}; peak RSS {peak:.2f} GiB")
 
 
 if __name__ == "__main__":
