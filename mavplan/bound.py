@@ -675,8 +675,9 @@ def heading_path_bound(s: Scenario, prices: np.ndarray, cell: float | None = Non
     dilation holds every feasible pair of consecutive steps (docs/model.md, "The heading bound"):
 
     1. **Step lengths.**  C2: ``||h|| <= ||d|| <= v_max dt``.  C9 with C7 (and C3):
-       ``||h|| >= l_min`` (:func:`_min_horizontal_step`).  The checker's tolerances (1e-3 m, 1e-4 rad)
-       are granted, so the bound also holds for every plan the checker accepts.
+       ``||h|| >= l_min`` (:func:`_min_horizontal_step`).  The step model also grants the checker's
+       tolerances on C2, C6, C7 and C9 (1e-3 m, 1e-4 rad); C1, C3 and C5 are taken exactly, as in
+       :func:`path_bound`, so the proof is for exactly feasible plans.
     2. **Cells to bin.**  With ``q[n-1]`` in cell ``c`` and ``q[n]`` in cell ``c'``, ``h[n]`` lies in
        the square ``cell (c' - c) + [-cell, cell]^2``; the transition ``c -> c'`` is allowed into bin
        ``b'`` iff that square has a point of length in ``[l_min, v_max dt]`` in the bin's wedge
