@@ -41,6 +41,7 @@ def main() -> None:
     parser.add_argument("--bins", type=int, default=72, help="heading bins (360 / bins deg each)")
     parser.add_argument("--scale", type=float, action="append", help="price scalings of the plan's prices (default 1, 0.8, 1.25)")
     parser.add_argument("--no-dual", action="store_true", help="skip the reachable bound's prices")
+    parser.add_argument("--dual-only", action="store_true", help="only the reachable bound's prices (no plan prices)")
     parser.add_argument("--target", type=float, help="a throughput target to compare with (plane_sitl's 1.10x: 1287)")
     args = parser.parse_args()
     s = load_scenario(args.scenario)
@@ -58,7 +59,8 @@ def main() -> None:
     reach, dual = B.dual_bound(quality, s)
     print(f"reachable bound {reach:.2f} ({time.perf_counter() - t0:.1f} s); "
           f"path bound at its prices {B.path_bound(s, dual):.2f}", flush=True)
-    tried = [(f"plan x {f:g}", own * f) for f in scales] + ([] if args.no_dual else [("reachable's", dual)])
+    tried = ([] if args.dual_only else [(f"plan x {f:g}", own * f) for f in scales]) + \
+        ([] if args.no_dual else [("reachable's", dual)])
     print(f"l_min (proven horizontal step) {B._min_horizontal_step(s, 1e-3, 1e-4):.3f} m")
     print("| prices | cell m | bins | heading bound bit/Hz | wall s | CPU s |")
     print("| --- | --- | --- | --- | --- | --- |")
