@@ -431,15 +431,14 @@ def test_heading_bound_above_feasible_fixed_wing_paths(name):
     assert check_solution(plan, s).feasible
     paths = _turning_paths(s, np.random.default_rng(7), 25)
     assert len(paths) == 25
+    plans = [_checked(s, q) for q in paths]  # each passes mavplan.check (asserted inside)
     for f in (0.0, 1.0, 2.5):
         bound = B.heading_path_bound(s, prices * f)
         assert _lagrangian(s, plan.trajectories[0], prices * f) <= bound
         assert plan.throughput_bits_per_hz < bound
-        for q in paths:
+        for q, checked in zip(paths, plans, strict=True):
             assert _lagrangian(s, q, prices * f) <= bound
-    bound = B.heading_path_bound(s, prices)
-    for q in paths[:8]:
-        assert _checked(s, q).throughput_bits_per_hz < bound
+            assert checked.throughput_bits_per_hz < bound
 
 
 def test_heading_bound_below_the_path_bound():
