@@ -130,9 +130,11 @@ def _print_iteration(record) -> None:
 @click.option("--no-missions", is_flag=True, help="Skip mission building and export.")
 @click.option("--upload-mock", is_flag=True,
               help="Start a mock vehicle per UAV on loopback, upload the missions over MAVLink and verify them.")
-@click.option("--bound", "bound", type=click.Choice(["auto", "reachable", "path", "none"]), default="auto", show_default=True,
+@click.option("--bound", "bound", type=click.Choice(["auto", "reachable", "path", "heading", "none"]), default="auto",
+              show_default=True,
               help="Upper bound on the throughput beside the plan (docs/model.md); auto = reachable for small problems; "
-                   "path = also the slower speed-coupled bound, the smaller kept.")
+                   "path = also the slower speed-coupled bound, the smaller kept; heading = the speed-coupled bound "
+                   "with the fixed wing's turning and minimum speed kept (seconds more).")
 @click.option("--effort", type=click.Choice(["quick", "thorough"]), default="quick", show_default=True,
               help="quick: today's optimizer; thorough: also search the associations and loiter placements (joint only).")
 @click.option("--scheduler", metavar="ADDRESS", default=None,
@@ -172,7 +174,8 @@ def plan(scenario_file: Path, out_dir: Path | None, scheme: str, radius_scale: f
               help="Random actual jammer positions (uniform in each uncertainty half-ball) to realize the throughput for; 0 = none.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the Monte Carlo draws.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (the solution.json 'check' block) instead of a table.")
-@click.option("--bound", "bound", type=click.Choice(["auto", "reachable", "path", "none"]), default="auto", show_default=True,
+@click.option("--bound", "bound", type=click.Choice(["auto", "reachable", "path", "heading", "none"]), default="auto",
+              show_default=True,
               help="Also compute the upper bound on the throughput and the plan's gap to it (docs/model.md); "
                    "auto = reachable for small problems.")
 def check_command(solution_path, monte_carlo, seed, as_json, bound) -> None:
