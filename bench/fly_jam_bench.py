@@ -254,8 +254,12 @@ def _schedule_end(fleet: FleetPlan, name: str) -> str:
     return f"seq:{u.mission.timed_seqs[-1]}+5"
 
 
-def _late_trigger(name: str, onboard: bool) -> str:
-    return f"{name}: t0 GPS week" if onboard else "start chosen: t0"
+def _late_trigger(name: str, onboard: bool, timed_hold: bool = False) -> str:
+    """The line of fly's after which case c silences ``name``: t0 given on board (ArduPlane), its timed hold set
+    (PX4 with --timed-hold), else the fleet's start chosen."""
+    if onboard:
+        return f"{name}: t0 GPS week"
+    return f"{name}: timed hold set" if timed_hold else "start chosen: t0"
 
 
 def _run_fly(cmd: list[str], timeout_s: float, relays: dict[str, FaultRelay], late: dict[str, str]) -> tuple[int, str]:
@@ -325,7 +329,8 @@ def fly_mock(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
         before = [{k: v.autopilot.params[k] for k in v.autopilot.params.names} for v in mocks.vehicles]
         relays = {n: FaultRelay(url, outages=[] if specs[n] == LATE else [parse_outage(specs[n])], name=n).start()
                   for n, url in zip(names, mocks.urls) if n in specs}
-        late = {n: (_late_trigger(n, ap), _schedule_end(fleet, n)) for n in specs if specs[n] == LATE}
+        late = {n: (_late_trigger(n, ap, "--timed-hold" in extra), _schedule_end(fleet, n)) for n in specs
+                if specs[n] == LATE}
         sampler = MockSampler(mocks.vehicles, names, fleet.origin).start()
         try:
             links = {n: relays[n].url if n in relays else url for n, url in zip(names, mocks.urls)}
@@ -422,7 +427,8 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
     try:
         relays = {n: FaultRelay(url, outages=[] if specs[n] == LATE else [parse_outage(specs[n])], name=n).start()
                   for n, url in zip(names, urls) if n in specs}
-        late = {n: (_late_trigger(n, backend == "arduplane"), _schedule_end(fleet, n)) for n in specs if specs[n] == LATE}
+        late = {n: (_late_trigger(n, backend == "arduplane", "--timed-hold" in extra), _schedule_end(fleet, n))
+                for n in specs if specs[n] == LATE}
         links = {n: relays[n].url if n in relays else url for n, url in zip(names, urls)}
 
         def start_recorders() -> None:
@@ -551,6 +557,9 @@ def main() -> int:
     ap.add_argument("--wind", default=None, metavar="SPEED,FROM_DEG,TURB",
                     help="ArduPilot backends: fly missions/plane_sitl_wind.yaml (planned for 6 m/s) in this wind "
                          "(mavplan fly --sim-wind, m/s, deg, m/s), e.g. 5,0,1; PX4 SIH has no wind")
+    ap.add_argument("--timed-hold", action="store_true",
+                    help="PX4 backends: fly with mavplan fly --timed-hold (the hold ends on board at the release "
+                         "instant); case c's outage then starts 1 s after fly says the UAV's timed hold is set")
     args = ap.parse_args()
     backends = args.backend.split(",")
     cases = args.cases.split(",")
@@ -583,6 +592,8 @@ def main() -> int:
             extra = ["--link-timeout", f"{10.0 / speedup:g}", "--reacquire-timeout", f"{300.0 / speedup:g}"] if mock else []
             if not px4:
                 extra += ["--onboard-clock", "--tune-guidance", "off"] + (["--sim-wind", args.wind] if args.wind else [])
+            elif args.timed_hold:
+                extra += ["--timed-hold"]
             baseline = None
             if px4:
                 work = tmp / f"{backend}_baseline"

@@ -430,13 +430,17 @@ def _onboard_clock_installer(plans, directory: Path):
 @click.option("--onboard-clock", is_flag=True,
               help="ArduPlane with mavplan_clock.lua in its scripts/: the applet releases the hold at t0's pass and keeps "
                    "the clock on board; the ground gives it t0 as a GPS instant and only watches (docs/onboard.md).")
+@click.option("--timed-hold", is_flag=True,
+              help="PX4: once the start is chosen, upload each mission again (read back) with its hold as a NAV_LOITER_TIME "
+                   "that ends at the UAV's release instant, so a UAV whose link is gone then still leaves on time; "
+                   "the ground releases it when the link is up (docs/fly.md).")
 @click.option("--no-live", is_flag=True, help="No live table (log lines only).")
 @click.option("--no-figures", is_flag=True, help="Skip the figures.")
 def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_tolerance_m, link_timeout_s,
                 abort_separation_m, heartbeat_timeout_s, boot_wait_s, arm_timeout_s, launch_timeout_s, takeoff_timeout_s, hold_timeout_s,
                 start_circles, end_timeout_s, home_alt_warn_m, home_alt_max_m,
                 on_link_loss, reacquire_timeout_s, link_loss_continue, keep_link_failsafe,
-                sim_wind, out_dir, tune_guidance, onboard_clock, no_live, no_figures) -> None:
+                sim_wind, out_dir, tune_guidance, onboard_clock, timed_hold, no_live, no_figures) -> None:
     """Fly DIR (what `mavplan plan` wrote) with the whole fleet, on the plan's clock.
 
     Preflight, launch, synchronized start from the holds, clock keeping by
@@ -451,6 +455,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
     from mavplan.fly.flight import Flight, FlyOptions
     from mavplan.fly.plan import load_fleet_plan
     from mavplan.link.connection import parse_signing_key
+    from mavplan.mission.items import Firmware
 
     link_map: dict[str, str] = {}
     for text in links:
@@ -478,8 +483,13 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
     if link_loss_continue and keep_link_failsafe:
         raise InputError(Problem("--keep-link-failsafe", True, "either --link-loss-continue or --keep-link-failsafe, not both"))
     link_failsafe = "suspend" if link_loss_continue else ("keep" if keep_link_failsafe else "refuse")
+    if timed_hold and onboard_clock:
+        raise InputError(Problem("--timed-hold", True, "either --timed-hold (PX4) or --onboard-clock (ArduPlane), not both"))
     key = parse_signing_key(signing_key) if signing_key is not None else None
     fleet = load_fleet_plan(path, links=link_map)
+    if timed_hold and all(u.mission.firmware is not Firmware.PX4 for u in fleet.uavs):
+        raise InputError(Problem("--timed-hold", True, "a plan with a PX4 UAV (the timed hold is PX4's; on ArduPlane "
+                                 "--onboard-clock releases on board)"))
     if abort_separation_m is not None and abort_separation_m > fleet.d_min:
         raise InputError(Problem("--abort-separation", abort_separation_m,
                                  f"a distance in (0, d_min = {fleet.d_min:g}] m (the plan's separation)"))
@@ -493,7 +503,7 @@ def fly_command(path, links, on_abort, signing_key, no_clock_keeping, home_toler
                          home_alt_warn_m=home_alt_warn_m, home_alt_max_m=home_alt_max_m,
                          live=not no_live, figures=not no_figures, wind=wind, l1_period_s=l1_period_s,
                          auto_guidance=tune_guidance == "auto",
-                         abort_separation_m=abort_separation_m, onboard_clock=onboard_clock,
+                         abort_separation_m=abort_separation_m, onboard_clock=onboard_clock, timed_hold=timed_hold,
                          on_link_loss=on_link_loss, reacquire_timeout_s=reacquire_timeout_s, link_failsafe=link_failsafe)
     flight = Flight(fleet, options, console=_console())
     result = flight.fly()

@@ -107,6 +107,13 @@ class Autopilot(ABC):
     airspeed_from_wind: bool = False
     #: True: the keeper's feed-forward stops at the schedule's end (the plan's last speed; ClockKeeper.end_feedforward)
     end_feedforward: bool = False
+    #: --timed-hold: vehicle seconds from the ack of a mission uploaded in flight until the firmware's timer of a
+    #: NAV_LOITER_TIME hold starts (None: the firmware has no timed hold ``fly`` can use)
+    timed_hold_lag_s: float | None = None
+
+    def timed_hold_mission(self, items: list, hold_seq: int, duration_s: float) -> list:
+        """``items`` with the hold ``hold_seq`` made a hold that ends on board after ``duration_s`` (--timed-hold)."""
+        raise NotImplementedError(f"{self.firmware.value} has no timed hold")
 
     # -- telemetry
 

@@ -35,7 +35,7 @@ import math
 import re
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +77,7 @@ from mavplan.fly.waits import Wait, WaitAborted, WaitBoard, Waiting, WaitTimeout
 from mavplan.fly.wind import WindReading, WindWatch, wind_margin
 from mavplan.link.client import Link, MissionClient, MissionError
 from mavplan.link.connection import mavlink
+from mavplan.link.verify import compare_plans
 from mavplan.mission.builder import BuiltMission, build_vehicle_plans
 from mavplan.mission.items import Firmware
 
@@ -110,6 +111,11 @@ OUT_PAST_END_S = 60.0
 WIND_JUDGED = {"holding", "waiting release", "lead-in", "timed"}
 #: Vehicle seconds a release may come after the instant the start chose for it before the wait gives up.
 RELEASE_SLACK_S = 30.0
+#: --timed-hold: the shortest timer (vehicle s) worth uploading; a release nearer than this is left to the ground.
+TIMED_HOLD_MIN_S = 10.0
+#: --timed-hold: how far (vehicle s) the timer's end may be from the release instant; uploads tried at most.
+TIMED_HOLD_TOLERANCE_S = 0.5
+TIMED_HOLD_UPLOADS = 3
 
 
 @dataclass
@@ -154,6 +160,10 @@ class FlyOptions:
     #: --onboard-clock: the applet mavplan_clock.lua (put in each ArduPlane's scripts/ by the preflight, with its
     #: table) releases the hold and keeps the clock; the ground gives it t0 as a GPS instant and only watches
     onboard_clock: bool = False
+    #: --timed-hold (PX4): once the start is chosen, each mission is uploaded again with its hold as a
+    #: NAV_LOITER_TIME that ends at the UAV's release instant, so the release happens on board when the link is
+    #: gone then; the ground still releases it when the link is up (the timer is the fallback)
+    timed_hold: bool = False
     #: --on-link-loss: "continue" (a flying UAV out of contact flies on, each outage recorded) or "abort"
     #: (a link silent for link_timeout_s aborts the fleet, the behaviour before issue 17)
     on_link_loss: str = "continue"
@@ -193,6 +203,8 @@ class Flight:
         self.limits: dict[str, Limits] = {}
         self.clock = FleetClock()
         self.release_boot: dict[str, float] = {}
+        #: --timed-hold: vehicle -> what was set on board (flight.json "timed_hold"; :meth:`_set_timed_hold`)
+        self.timed_holds: dict[str, dict] = {}
         self.start_choice: StartChoice | None = None
         self.phase_keepers: dict[str, PhaseKeeper] = {}
         self.holding_wall: dict[str, float] = {}  # vehicle -> local monotonic time it was declared holding
@@ -316,6 +328,10 @@ class Flight:
                                                        link_failsafe=self.opt.link_failsafe)
                 if self.opt.onboard_clock and self.preflight[v.name].ok:
                     self._install_applet(v)
+                if self.opt.timed_hold and v.autopilot.timed_hold_lag_s is None:
+                    self.preflight[v.name].notes.append(
+                        f"--timed-hold: {v.plan.mission.firmware.value} has no timed hold mavplan sets in flight: "
+                        "released from the ground (on ArduPlane --onboard-clock releases on board)")
             except Exception as exc:  # a vehicle's failure is reported, never a traceback
                 self.preflight[v.name] = PreflightResult(v.name, problems=[f"{type(exc).__name__}: {exc}"])
 
@@ -575,6 +591,8 @@ class Flight:
             n_seen = len(v.samples)
             time.sleep(0.02)
         v.set_state("waiting release")
+        if self.opt.timed_hold:
+            self._set_timed_hold(v)
         if self.opt.onboard_clock:
             self._give_t0(v, self.start_choice.release_boot[v.name] if self.start_choice else v.now_boot_s())
         n_seen = self._align(v, tracker, ratio, n_seen)
@@ -589,9 +607,24 @@ class Flight:
         n_before = len(v.samples)
         if self.abort.is_set():  # made safe while the release came due
             raise _Aborted()
+        if v.name in self.timed_holds and self._out_of_contact(v):
+            self._wait_timed_release(v)
+            v.set_state("lead-in")
+            self._keep_clock(v, n_before)
+            return
+        held = self.timed_holds.get(v.name)
+        if held is not None and (v.telemetry.seq or 0) > rel.hold_seq:  # the timer came first: nothing to send
+            held["released_by"] = "timer, seen"
+            self.release_boot[v.name] = v.now_boot_s()
+            v.log("command", f"released on board by the timed hold: current item {v.telemetry.seq}")
+            v.set_state("lead-in")
+            self._keep_clock(v, n_before)
+            return
         try:
             client.set_current(rel.release_seq)
             self.release_boot[v.name] = v.now_boot_s()
+            if held is not None:
+                held["released_by"] = "ground"
             v.log("command", f"release: current item {rel.release_seq} via {client.set_current_via}")
         except MissionError as exc:
             if not self._out_of_contact(v):
@@ -616,8 +649,8 @@ class Flight:
         while True:
             if self.abort.is_set():
                 raise _Aborted()
-            if self.opt.onboard_clock and self._out_of_contact(v):
-                return n_seen  # out of reach: its applet releases on board at its instant (_wait_onboard_release)
+            if (self.opt.onboard_clock or v.name in self.timed_holds) and self._out_of_contact(v):
+                return n_seen  # out of reach: its applet or timed hold releases on board at its instant
             new = v.samples[n_seen:]
             n_seen += len(new)
             for s in new:
@@ -706,6 +739,86 @@ class Flight:
         else:
             self.say(f"{v.name}: out of contact at its release: its applet releases on board at {planned:.1f} s "
                      "(vehicle time); the ground hears it again when the link is back")
+
+    def _set_timed_hold(self, v: Vehicle) -> None:
+        """--timed-hold: upload ``v``'s mission again with its hold ending on board at its release instant.
+
+        The firmware's timer starts :attr:`~mavplan.fly.firmware.Autopilot.timed_hold_lag_s` after the
+        upload's ack, so the timer's length is the release instant less the ack's (the upload's time, guessed
+        at 0.1 s of wall time, then as the last upload took) less that lag.  An upload whose timer would end
+        more than TIMED_HOLD_TOLERANCE_S off the release instant is sent again (up to TIMED_HOLD_UPLOADS in
+        all); when none lands, the plain hold is put back and the ground releases ``v`` as without the
+        option.  Every upload is read back and compared.
+        """
+        rel = v.plan.mission.release
+        if self.start_choice is None or v.name not in self.start_choice.release_boot:
+            return
+        planned = float(self.start_choice.release_boot[v.name])
+        lag = float(v.autopilot.timed_hold_lag_s or 0.0)
+        client = self.clients[v.name]
+        base = list(v.plan.mission.plan.mission)
+        firmware_id = v.plan.mission.firmware.mav_autopilot
+        upload_boot = 0.1 * v.clock.rate  # a first guess: a mission on a local link takes about 0.1 s of wall time
+        tried: list[str] = []
+        try:
+            for _attempt in range(TIMED_HOLD_UPLOADS):
+                duration = planned - (v.now_boot_s() + upload_boot + lag)
+                if duration < TIMED_HOLD_MIN_S:
+                    tried.append(f"release {planned - v.now_boot_s():.0f} s away, under {TIMED_HOLD_MIN_S:g} s of timer")
+                    break
+                items = v.autopilot.timed_hold_mission(base, rel.hold_seq, duration)
+                sent_boot = v.now_boot_s()
+                report = client.upload(items)
+                ack_boot = v.clock.boot_at(report.acked_wall) if report.acked_wall is not None else v.now_boot_s()
+                upload_boot = max(0.0, ack_boot - sent_boot)
+                end = ack_boot + lag + duration
+                if abs(end - planned) > TIMED_HOLD_TOLERANCE_S:
+                    tried.append(f"upload took {upload_boot:.1f} s, timer {end - planned:+.1f} s off")
+                    continue
+                problems = compare_plans(items, client.download(), firmware_id)
+                if problems:
+                    tried.append(f"read back: {'; '.join(problems[:3])}")
+                    break
+                self.timed_holds[v.name] = {
+                    "hold_seq": rel.hold_seq, "duration_s": round(duration, 3), "sent_boot_s": round(sent_boot, 3),
+                    "ack_boot_s": round(ack_boot, 3), "lag_s": lag, "expected_release_boot_s": round(end, 3),
+                    "planned_release_boot_s": round(planned, 3), "uploads": len(tried) + 1, "released_by": None}
+                v.log("command", f"timed hold: item {rel.hold_seq} NAV_LOITER_TIME {duration:.1f} s, uploaded and read back")
+                self.say(f"{v.name}: timed hold set: item {rel.hold_seq} ends on board at {end:.1f} s (vehicle time, "
+                         f"{end - planned:+.1f} s from its release instant) if the link is gone then")
+                return
+            if tried and any("timer" in t or "read back" in t for t in tried):
+                self._put_back_hold(v, base)
+        except MissionError as exc:
+            tried.append(str(exc))
+            with contextlib.suppress(MissionError):
+                self._put_back_hold(v, base)
+        self.say(f"{v.name}: timed hold NOT set ({'; '.join(tried)}): the ground releases it")
+
+    def _put_back_hold(self, v: Vehicle, base: list) -> None:
+        """The plan's own mission again, its unlimited hold marked current (no timer on board)."""
+        items = [replace(it, current=int(it.seq == v.plan.mission.release.hold_seq)) for it in base]
+        self.clients[v.name].upload(items)
+        v.log("command", "timed hold taken back: the plan's hold uploaded again")
+
+    def _wait_timed_release(self, v: Vehicle) -> None:
+        """--timed-hold, out of contact at the release: the timer releases ``v``; wait (bounded) to see it or its instant."""
+        rel = v.plan.mission.release
+        held = self.timed_holds[v.name]
+        end = float(held["expected_release_boot_s"])
+        period = 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
+        bound = max(0.0, end - v.now_boot_s()) + 2 * period
+        self.say(f"{v.name}: out of contact at its release: its timed hold releases it on board at {end:.1f} s "
+                 "(vehicle time); the ground hears it again when the link is back")
+        self._wait(self._vehicle_wait(v, "the timed hold's release (the mission item after the hold)", bound, None,
+                                      lambda: f"current item {v.telemetry.seq}, hold item {rel.hold_seq}"),
+                   lambda: (v.telemetry.seq or 0) > rel.hold_seq or (self._out_of_contact(v) and v.now_boot_s() >= end))
+        if (v.telemetry.seq or 0) > rel.hold_seq:
+            held["released_by"] = "timer, seen"
+            v.log("command", f"released on board by the timed hold: current item {v.telemetry.seq}")
+        else:
+            held["released_by"] = "timer, unseen"
+        self.release_boot[v.name] = end if held["released_by"] == "timer, unseen" else v.now_boot_s()
 
     def _keep_clock(self, v: Vehicle, n_before: int) -> None:
         m = v.plan.mission
@@ -1086,9 +1199,10 @@ class Flight:
     def _start_overdue(self, now: float) -> None:
         """Abort when the start has not come within ``start_circles`` + START_SLACK_CIRCLES circles of the last hold."""
         if len(self.holding_wall) < len(self.vehicles) or all(
-                v.name in self.release_boot or (self.opt.onboard_clock and self.start_set.is_set() and self._out_of_contact(v))
+                v.name in self.release_boot or ((self.opt.onboard_clock or v.name in self.timed_holds)
+                                                and self.start_set.is_set() and self._out_of_contact(v))
                 for v in self.vehicles):
-            return  # (an on-board keeper out of contact after the start's choice releases itself)
+            return  # (an on-board keeper or timed hold out of contact after the start's choice releases itself)
         circle = max(self._period_boot_s(v) for v in self.vehicles)
         bound = (self.opt.start_circles + START_SLACK_CIRCLES) * circle
         since = self._since_last_hold_s()
@@ -1339,6 +1453,7 @@ class Flight:
                 "sysid": v.sysid,
                 "t0_boot_s": t0,
                 "release_boot_s": self.release_boot.get(v.name),
+                "timed_hold": self.timed_holds.get(v.name),
                 "speedup": v.clock.rate,
                 "parameters": self.preflight[v.name].parameters if v.name in self.preflight else {},
                 "tuned_for_flight": dict(self.set_for_flight.get(v.name, {})),

@@ -60,17 +60,28 @@ What PX4 does, as measured in PX4 v1.17-dev SITL with its SIH fixed wing
   (:attr:`Px4.command_lead_s`).  Replayed on the 16 campaign plans with that
   response, the along-track clock error p95 falls from 13.6 m (mean; the law
   before: the plan's steps, 6 s ahead) to 10.0 m.
+* a hold that ends on board (``--timed-hold``, issue 17; measured stop 24,
+  one SIH at factor 4 on its NAV_LOITER_UNLIM hold): the mission uploaded
+  again in flight with the hold as NAV_LOITER_TIME (param1 seconds, param3
+  the radius, param4 1) *and that item's ``current`` flag set* keeps the
+  current index, and the timer starts about 2.2 vehicle seconds after the
+  upload's ack (the UAV left 42.2 s after the ack of a 40 s hold).  Without
+  the flag PX4 restarts the mission at item 0 (it went 2 -> 0 -> 2 within
+  1 s, airborne).  At the timer's end the UAV leaves at once toward the next
+  item from wherever it is on the circle (no wait for the tangent): the timer
+  must end where the release point is passed.
 """
 
 from __future__ import annotations
 
 import struct
+from dataclasses import replace
 
 from mavplan.fly.firmware import Autopilot, Command, FlightParameter, Limits, ParameterVerdict
 from mavplan.fly.link_loss import PX4_PARAMETERS as LINK_LOSS_PARAMETERS
 from mavplan.fly.link_loss import LinkLossVerdict, px4_link_loss
 from mavplan.link.connection import mavlink
-from mavplan.mission.items import Firmware
+from mavplan.mission.items import Firmware, MissionItem
 from mavplan.mission.preflight import (
     PX4_PARAMETERS,
     SWITCH_DISTANCE_TOLERANCE_M,
@@ -118,6 +129,24 @@ class Px4(Autopilot):
     #: The averaged plan's speed falls to 0 past T: 4 s ahead the command sank to FW_AIRSPD_MIN for the last
     #: 4 s (mock: arrival +0.6/+0.8 s); the plan's last speed instead
     end_feedforward = True
+    #: Vehicle seconds from a flight upload's ack to the start of a NAV_LOITER_TIME's timer (module docstring)
+    timed_hold_lag_s = 2.2
+
+    def timed_hold_mission(self, items: list[MissionItem], hold_seq: int, duration_s: float) -> list[MissionItem]:
+        """``items`` with the NAV_LOITER_UNLIM ``hold_seq`` as a NAV_LOITER_TIME of ``duration_s`` (s), marked current.
+
+        The same centre, height and radius (param3, signed: the direction), so the circle flown does not change;
+        param4 1 (cross-track exit); ``current`` 1 keeps PX4 on this item when the mission is taken in flight.
+        """
+        hold = items[hold_seq]
+        if hold.command != mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+            raise ValueError(f"item {hold_seq} is {hold.command_name()}, not the NAV_LOITER_UNLIM hold")
+        if not duration_s > 0:
+            raise ValueError(f"a timed hold needs a positive duration, not {duration_s!r} s")
+        timed = replace(hold, command=mavlink.MAV_CMD_NAV_LOITER_TIME, param1=float(duration_s), param2=0.0,
+                        param4=1.0, current=1)
+        return [replace(it, current=0) for it in items[:hold_seq]] + [timed] + \
+            [replace(it, current=0) for it in items[hold_seq + 1:]]
 
     def mode_name(self, custom_mode: int, base_mode: int) -> str:
         if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

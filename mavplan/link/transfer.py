@@ -67,7 +67,18 @@ class TransferReport:
     tolerated_acks: list[str] = field(default_factory=list)
     acked: bool = False
     unconfirmed_error: str | None = None  # an error ack after the last item, left to the read-back
+    #: local monotonic time (s) the final ack arrived at the link's reader (before this client's thread took it)
+    acked_wall: float | None = None
 
+
+
+def _arrival_monotonic(msg) -> float:
+    """When ``msg`` was parsed by the link's reader thread, on the local monotonic clock (pymavlink stamps time.time())."""
+    stamp = getattr(msg, "_timestamp", None)
+    now = time.monotonic()
+    if not isinstance(stamp, float):
+        return now
+    return min(now, now - (time.time() - stamp))
 
 
 _UPLOAD_REPLIES = {"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"}
@@ -191,6 +202,7 @@ class MissionClient(VehicleChannel):
                     if result == mavlink.MAV_MISSION_ACCEPTED:
                         if count == 0 or sent_last:
                             report.acked = True
+                            report.acked_wall = _arrival_monotonic(msg)
                             return report
                         continue  # a stale ack from an earlier transfer
                     report.tolerated_acks.append(result_name(result))

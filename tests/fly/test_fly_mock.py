@@ -19,7 +19,6 @@ import sys
 import threading
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 
@@ -255,15 +254,6 @@ def test_tune_guidance_sets_the_l1_period_for_the_flight_and_restores_the_users_
             sent.append(("arm", None))
     first_arm = sent.index(("arm", None))
     assert ("set", period) in sent[:first_arm] and sent[-1] == ("set", 15.0), sent
-
-
-@pytest.fixture(scope="module")
-def px4_sitl_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("px4_sitl")
-    root = Path(__file__).resolve().parents[2]
-    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(root / "missions/px4_sitl.yaml"), "-o", str(out),
-                    "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
-    return out
 
 
 def _waypoint_acceptance(items) -> set[float]:

@@ -162,3 +162,23 @@ def test_px4_clock_keeper_follows_the_averaged_plan_for_its_airspeed_response():
     assert px4.speed_change_m_s2 == pytest.approx(0.8) and px4.command_lead_s == pytest.approx(4.0)
     assert (ArduPilot.speed_change_m_s2, ArduPilot.command_lead_s, ArduPilot.airspeed_from_wind) == (0.8, 3.0, True)
     assert px4.airspeed_from_wind is False  # SIH has no wind
+
+
+def test_a_timed_hold_is_the_same_circle_ending_after_its_duration_and_marked_current():
+    """--timed-hold: only the hold changes, to a NAV_LOITER_TIME PX4 keeps as its current item (docs/fly.md)."""
+    _scenario, built = _px4_mission()
+    items = list(built.plan.mission)
+    hold = built.release.hold_seq
+    timed = Px4().timed_hold_mission(items, hold, 37.5)
+    assert len(timed) == len(items)
+    t = timed[hold]
+    assert t.command == mavlink.MAV_CMD_NAV_LOITER_TIME and t.param1 == 37.5 and t.param4 == 1.0 and t.current == 1
+    assert (t.x, t.y, t.z, t.frame, t.param3) == (items[hold].x, items[hold].y, items[hold].z, items[hold].frame,
+                                                  items[hold].param3)  # the circle flown does not change
+    assert [i for i, it in enumerate(timed) if it.current] == [hold]
+    assert all(a.same_as(b) for i, (a, b) in enumerate(zip(items, timed)) if i != hold)
+    with pytest.raises(ValueError, match="not the NAV_LOITER_UNLIM hold"):
+        Px4().timed_hold_mission(items, built.release.release_seq, 30.0)
+    with pytest.raises(ValueError, match="positive duration"):
+        Px4().timed_hold_mission(items, hold, 0.0)
+    assert ArduPilot().timed_hold_lag_s is None and Px4().timed_hold_lag_s == pytest.approx(2.2)

@@ -119,6 +119,9 @@ if TYPE_CHECKING:
 
 C = mavlink
 _AP, _PX4 = Firmware.ARDUPILOT, Firmware.PX4
+#: Vehicle seconds from the ack of a mission uploaded in flight until PX4 flies its current item anew (a
+#: NAV_LOITER_TIME's timer starts then): 2.2 s in PX4 v1.17 SIH (mavplan.fly.px4, "a hold that ends on board")
+PX4_MISSION_TAKE_S = 2.2
 
 # ArduPlane mode numbers (custom_mode)
 AP_MANUAL, AP_CIRCLE, AP_STABILIZE, AP_FBWA, AP_FBWB, AP_CRUISE = 0, 1, 2, 5, 6, 7
@@ -256,6 +259,7 @@ class _Nav:
     turned: float = 0.0  # rad turned on the circle (LOITER_TURNS)
     alt_loiter: bool = False  # PX4: circling a waypoint to reach its height (NAV_FW_ALT_RAD)
     done: bool = False
+    item: MissionItem | None = None  # the item as begun (PX4 flies it until it takes a new mission)
 
 
 @dataclass
@@ -330,6 +334,7 @@ class Autopilot:
         self._rng = random.Random(cfg.seed + 7919 * cfg.sysid)
         self._last_wall = self.wall()
         self._sim = 0.0  # sim seconds integrated (physics time, continuous across reboots)
+        self._restart_at: float | None = None  # PX4: when a mission taken in flight restarts its current item
         self._nav: _Nav | None = None
         self.l1 = L1Controller()  # ArduPilot's lateral guidance (its state: indecision guard, integrator)
         self._prev_point: tuple[float, float] | None = None  # ArduPlane's prev_WP_loc for the next leg
@@ -602,6 +607,10 @@ class Autopilot:
             dt = min(_DT, dt_total)
             dt_total -= dt
             self._sim += dt
+            if self._restart_at is not None and self._sim >= self._restart_at:
+                self._restart_at = None
+                if self.behaviour() == MISSION and self.armed and self._nav is not None:
+                    self._begin(self.get_current(), announce=False)
             self._fly(dt)
             if self.script is not None:
                 self._script_wall = wall_now - dt_total / self.clock.speedup  # the script's "now"
@@ -900,10 +909,14 @@ class Autopilot:
             self._begin(seq, announce=True)
 
     def on_plan_changed(self) -> None:
+        """A new mission: the current item starts again (PX4: PX4_MISSION_TAKE_S vehicle s after the ack, as measured)."""
         self.mission_finished = False
         self._jumps.clear()
         if self.behaviour() == MISSION and self.armed and self._nav is not None:
-            self._begin(self.get_current(), announce=False)
+            if self.firmware is _PX4:
+                self._restart_at = self._sim + PX4_MISSION_TAKE_S  # the old item is flown until then
+            else:
+                self._begin(self.get_current(), announce=False)
 
     def _start_mission(self) -> None:
         items = self._mission()
@@ -932,7 +945,7 @@ class Autopilot:
                 start = (s.north, s.east)
                 if self.firmware is _AP and crosstrack and self._prev_point is not None:
                     start = self._prev_point
-                self._nav = _Nav(seq, start, s.up)
+                self._nav = _Nav(seq, start, s.up, item=item)
                 if self.firmware is _AP and item.command == C.MAV_CMD_NAV_WAYPOINT:
                     self._nav.turn_angle_deg = self._turn_angle(items, seq, start)
                 if item.command == C.MAV_CMD_NAV_RETURN_TO_LAUNCH and self.firmware is _PX4:
@@ -1142,7 +1155,7 @@ class Autopilot:
         if nav.seq >= len(items):
             self._finish_mission()
             return Demand(airspeed=self.airspeed_target, up=self.state.up)
-        item = items[nav.seq]
+        item = nav.item if nav.item is not None else items[nav.seq]
         s = self.state
         v = self.airspeed_target
         point, up = self._item_point(item)
