@@ -557,6 +557,9 @@ def main() -> int:
     ap.add_argument("--wind", default=None, metavar="SPEED,FROM_DEG,TURB",
                     help="ArduPilot backends: fly missions/plane_sitl_wind.yaml (planned for 6 m/s) in this wind "
                          "(mavplan fly --sim-wind, m/s, deg, m/s), e.g. 5,0,1; PX4 SIH has no wind")
+    ap.add_argument("--tune-guidance", default="off", metavar="auto|off|SECONDS",
+                    help="ArduPilot backends: mavplan fly --tune-guidance (default off: plane.parm's NAVL1_PERIOD 15, "
+                         "as the rows before stop 24; fly's own default is auto)")
     ap.add_argument("--timed-hold", action="store_true",
                     help="PX4 backends: fly with mavplan fly --timed-hold (the hold ends on board at the release "
                          "instant); case c's outage then starts 1 s after fly says the UAV's timed hold is set")
@@ -591,7 +594,7 @@ def main() -> int:
             # vehicle time, not fly's default of 300 wall s
             extra = ["--link-timeout", f"{10.0 / speedup:g}", "--reacquire-timeout", f"{300.0 / speedup:g}"] if mock else []
             if not px4:
-                extra += ["--onboard-clock", "--tune-guidance", "off"] + (["--sim-wind", args.wind] if args.wind else [])
+                extra += ["--onboard-clock", "--tune-guidance", args.tune_guidance] + (["--sim-wind", args.wind] if args.wind else [])
             elif args.timed_hold:
                 extra += ["--timed-hold"]
             baseline = None

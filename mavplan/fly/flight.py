@@ -103,6 +103,9 @@ END_RECORD_S = 5.0
 START_REPORT_S = 10.0
 #: Hold circles of slack the start may take beyond ``--start-circles`` before the flight gives up on it.
 START_SLACK_CIRCLES = 2.0
+#: Hold circles the start's choice keeps short of ``--start-circles`` when it can: a release sent late by a
+#: loaded ground station must still come within the bound (mock campaign seed 2480: 3.03 and 3.07 circles)
+START_MARGIN_CIRCLES = 0.2
 #: Vehicle seconds out of AUTO on the way to the hold (a firmware failsafe) before the flight says so and stops.
 LEFT_AUTO_S = 5.0
 #: Vehicle seconds after the end of its schedule a UAV may stay out of contact before the fleet is made safe.
@@ -1272,7 +1275,11 @@ class Flight:
         circle = max(h.profile.period_s for h in holds)
         elapsed = self._since_last_hold_s() / circle
         within = self.opt.start_circles - elapsed
-        choice = choose_start(holds, now, max_circles=within) if within > 0 else None
+        choice = None
+        for bound in (within - START_MARGIN_CIRCLES, within):  # the margin first, then the bound itself
+            choice = choose_start(holds, now, max_circles=bound) if bound > 0 else None
+            if choice is not None:
+                break
         if choice is None:  # not within the planned authority: the slack, a circle short of the time-out
             slack = self.opt.start_circles + START_SLACK_CIRCLES - elapsed - 1.0
             choice = choose_start(holds, now, max_circles=slack) if slack > 0 else None

@@ -11,12 +11,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture(scope="session")
-def plane_sitl_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("plane_sitl")
-    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/plane_sitl.yaml"), "-o", str(out),
+def _planned(tmp_path_factory, scenario: str) -> Path:
+    """``mavplan plan missions/<scenario>.yaml`` into a fresh directory (no Monte Carlo, no figures)."""
+    out = tmp_path_factory.mktemp(scenario)
+    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / f"missions/{scenario}.yaml"), "-o", str(out),
                     "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
     return out
+
+
+@pytest.fixture(scope="session")
+def plane_sitl_dir(tmp_path_factory) -> Path:
+    return _planned(tmp_path_factory, "plane_sitl")
 
 
 @pytest.fixture(scope="session")
@@ -28,7 +33,4 @@ def fleet(plane_sitl_dir):
 
 @pytest.fixture(scope="session")
 def px4_sitl_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("px4_sitl")
-    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/px4_sitl.yaml"), "-o", str(out),
-                    "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
-    return out
+    return _planned(tmp_path_factory, "px4_sitl")
