@@ -336,7 +336,7 @@ def test_phase_keeper_slows_a_uav_that_is_early_and_holds_the_command_at_the_end
 def test_a_start_not_reached_within_the_bound_and_its_slack_aborts_naming_each_vehicle(fleet, tmp_path):
     from types import SimpleNamespace
 
-    from mavplan.fly.flight import START_SLACK_CIRCLES, Flight, FlyOptions
+    from mavplan.fly.flight import START_MARGIN_CIRCLES, START_SLACK_CIRCLES, Flight, FlyOptions
 
     flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
     boot = {"t": 0.0}  # every vehicle's clock reads this much after the last hold (the least of them counts)
@@ -362,11 +362,12 @@ def test_a_start_not_reached_within_the_bound_and_its_slack_aborts_naming_each_v
 
 def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(fleet, tmp_path, monkeypatch):
     """A turn spent measuring the holds comes off the bound: the release is sought within 3 circles of the last
-    hold (then within its 2 circles of slack), never 3 circles from the moment of the choice."""
+    hold, first keeping START_MARGIN_CIRCLES short of it (a late release still comes within the bound), then at
+    the bound, then within its 2 circles of slack; never 3 circles from the moment of the choice."""
     from types import SimpleNamespace
 
     import mavplan.fly.flight as flight_module
-    from mavplan.fly.flight import START_SLACK_CIRCLES, Flight, FlyOptions
+    from mavplan.fly.flight import START_MARGIN_CIRCLES, START_SLACK_CIRCLES, Flight, FlyOptions
 
     flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
     period, rate, held = 25.0, 5.0, 1000.0
@@ -382,5 +383,6 @@ def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(
     now = held + 1.2 * period / rate  # 1.2 circles after the last UAV held
     monkeypatch.setattr(flight_module.time, "monotonic", lambda: now)
     flight._try_start()
-    assert asked == [pytest.approx(3.0 - 1.2), pytest.approx(3.0 + START_SLACK_CIRCLES - 1.2 - 1.0)]
+    assert asked == [pytest.approx(3.0 - 1.2 - START_MARGIN_CIRCLES), pytest.approx(3.0 - 1.2),
+                     pytest.approx(3.0 + START_SLACK_CIRCLES - 1.2 - 1.0)]
     assert not flight.start_set.is_set()
