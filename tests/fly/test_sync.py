@@ -336,7 +336,7 @@ def test_phase_keeper_slows_a_uav_that_is_early_and_holds_the_command_at_the_end
 def test_a_start_not_reached_within_the_bound_and_its_slack_aborts_naming_each_vehicle(fleet, tmp_path):
     from types import SimpleNamespace
 
-    from mavplan.fly.flight import START_MARGIN_CIRCLES, START_SLACK_CIRCLES, Flight, FlyOptions
+    from mavplan.fly.flight import START_SLACK_CIRCLES, Flight, FlyOptions
 
     flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
     boot = {"t": 0.0}  # every vehicle's clock reads this much after the last hold (the least of them counts)

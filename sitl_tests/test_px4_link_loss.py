@@ -1,0 +1,113 @@
+"""The jammer takes a PX4's link before its release, in real PX4 SITL (SIH): its timed hold releases it.
+
+Two PX4 SIH fly missions/px4_sitl.yaml with ``mavplan fly --timed-hold``.
+uav1's link goes through the fault relay (mavplan.link.relay), silenced from
+1 s (of uav1's time) after fly says ``uav1: timed hold set`` until 5 s after
+its last timed item: the release and the whole schedule happen without the
+ground.  PX4 has no scripting, so what releases uav1 is its mission's hold,
+uploaded again once the start is chosen as a NAV_LOITER_TIME that ends at its
+release instant.  The flight is judged from the test's own recording on each
+simulator's ground-station link, not through the relay
+(:func:`sitl_tests.harness.judge`).
+
+Bounds, with room for a loaded CI machine (bench/fly_jam_bench.py ``--backend
+px4 --cases c --timed-hold`` gives the figures: spread 0.49-0.74 s, arrival
+-1.1 to -2.0 s): start spread 2 s, arrival within 5 s, uav2 (ground keeper)
+clock error p95 90 m as in test_px4_fleet.py; uav1 flies its mission's speed
+items alone after its release (missions alone: 69-82 m p95), bounded at 200 m.
+Without the timed hold uav1 never leaves its hold and the fleet is aborted at
+the start's bound.
+
+Needs ``MAVPLAN_PX4`` (skipped with the reason without it).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mavplan.fly.plan import load_fleet_plan
+from mavplan.geodesy import enu_to_geodetic
+from mavplan.link.relay import FaultRelay, parse_outage
+from sitl_tests.harness import Observer, judge
+from sitl_tests.px4_harness import px4_root, start_px4_instances, stop_px4_instances
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEED_FACTOR = 4
+BOUNDS = {"start_spread_s": 2.0, "arrival_s": 5.0, "keeper_clock_p95_m": 90.0, "alone_clock_p95_m": 200.0}
+
+
+@pytest.fixture(scope="module")
+def px4():
+    root = px4_root()
+    if root is None:
+        pytest.skip("MAVPLAN_PX4 is not set (a PX4 SITL folder with bin/px4 and etc/); see sitl_tests/README.md")
+    return root
+
+
+@pytest.mark.timeout(1500)
+def test_a_px4_silent_from_before_its_release_to_the_end_leaves_on_time_by_its_timed_hold(px4, tmp_path):
+    planned = tmp_path / "plan"
+    subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/px4_sitl.yaml"), "-o", str(planned),
+                    "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
+    fleet = load_fleet_plan(planned)
+    last_timed = fleet.uavs[0].mission.timed_seqs[-1]
+    homes = [tuple(float(x) for x in enu_to_geodetic(*u.home_enu, fleet.origin)[:2]) for u in fleet.uavs]
+    instances = start_px4_instances(px4, tmp_path / "sitl", homes, speed_factor=SPEED_FACTOR)
+    observers: dict[str, Observer] = {}
+    relay: FaultRelay | None = None
+    lines: list[str] = []
+    out = tmp_path / "flight"
+    try:
+        for u, inst in zip(fleet.uavs, instances):  # first partner of each ground-station link
+            observers[u.name] = Observer(inst.observer_url, fleet.origin).start()
+        relay = FaultRelay(instances[0].url, outages=[], name="uav1").start()
+        cmd = [sys.executable, "-m", "mavplan", "fly", str(planned), "--link", f"uav1={relay.url}",
+               "--link", f"uav2={instances[1].url}", "--timed-hold", "--no-live", "--no-figures", "-o", str(out)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        assert proc.stdout is not None
+        for ln in proc.stdout:  # until fly exits (each of its waits is bounded; the test's timeout bounds it all)
+            lines.append(ln)
+            if "uav1: timed hold set" in ln and not relay.outages and relay.clock.boot_s is not None:
+                relay.outages.append(parse_outage(f"boot:{relay.clock.boot_s + 1.0:.1f},seq:{last_timed}+5"))
+        proc.wait(timeout=60)
+        time.sleep(40.0 / SPEED_FACTOR)  # PX4 completes the last waypoint NAV_ACC_RAD early: record to the end
+        for o in observers.values():
+            o.stop()
+        records = relay.records()
+        stdout = "".join(lines)
+        (tmp_path / "fly.log").write_text(stdout)
+        assert proc.returncode == 0, stdout[-4000:]
+        ev = judge(fleet, observers)
+    finally:
+        if relay is not None:
+            relay.stop()
+        for o in observers.values():
+            if not o._stop.is_set():
+                o.stop()
+        stop_px4_instances(instances)
+    report = json.loads((out / "flight.json").read_text())
+    lines_ev = [f"start spread {ev['start_spread_s']:.2f} s"] + [
+        f"{n}: clock error p95 {r['clock_error_m']['p95']:.1f} m, cross-track p95 {r['cross_track_m']['p95']:.1f} m, "
+        f"arrival {r['arrival_error_s']} s" for n, r in ev["uavs"].items()]
+    text = "\n".join(lines_ev) + "\n" + stdout[-2500:]
+    print("\n".join(lines_ev))
+    assert report["ok"] and {v["state"] for v in report["vehicles"].values()} == {"done"}, text
+    held = report["vehicles"]["uav1"]["timed_hold"]
+    assert held is not None and held["released_by"].startswith("timer"), (held, text)
+    (outage,) = records  # the relay silenced uav1 once, from before its release to the end of its schedule
+    assert outage.start_boot_s < held["expected_release_boot_s"] and outage.end_boot_s is not None, (outage, held)
+    assert len(report["vehicles"]["uav1"]["outages"]) == 1, report["vehicles"]["uav1"]["outages"]
+    assert "its timed hold releases it on board" in stdout
+    assert stdout.count("NAV_FW_ALT_RAD restored to") == 2, text  # with the link back, both restored
+    assert ev["start_spread_s"] <= BOUNDS["start_spread_s"], text
+    assert ev["min_separation_m"] >= fleet.d_min, text
+    for name, r in ev["uavs"].items():
+        assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= BOUNDS["arrival_s"], text
+        bound = BOUNDS["alone_clock_p95_m"] if name == "uav1" else BOUNDS["keeper_clock_p95_m"]
+        assert r["clock_error_m"]["p95"] <= bound, text
