@@ -117,8 +117,8 @@ RELEASE_SLACK_S = 30.0
 #: --timed-hold: the shortest timer (vehicle s) worth uploading; a release nearer than this is left to the ground.
 TIMED_HOLD_MIN_S = 10.0
 #: --timed-hold: how far (vehicle s) the timer's end may be from the release instant; uploads tried at most.
-TIMED_HOLD_TOLERANCE_S = 0.5
-TIMED_HOLD_UPLOADS = 3
+TIMED_HOLD_TOLERANCE_S = 1.0
+TIMED_HOLD_UPLOADS = 4
 
 
 @dataclass

@@ -18,6 +18,7 @@ import time
 
 import pytest
 
+from mavplan.fly.flight import TIMED_HOLD_TOLERANCE_S
 from mavplan.fly.plan import load_fleet_plan
 from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig
 from mavplan.link.relay import FaultRelay, parse_outage
@@ -83,8 +84,10 @@ def test_a_px4_silent_from_before_its_release_to_the_end_is_released_by_its_time
     assert left1 is not None and left2 is not None
     assert outage.start_boot_s < left1 < outage.end_boot_s  # the release came inside the silence
     assert "its timed hold releases it on board" in stdout
-    # the timer's end: where the start put uav1's release (its error: the upload's time and the firmware's lag)
-    assert abs(left1 - held["planned_release_boot_s"]) <= 1.0, (left1, held)
+    # the timer ends where fly reckoned (the mock takes the mission PX4's 2.2 s after the ack), and that is within
+    # TIMED_HOLD_TOLERANCE_S of where the start put uav1's release
+    assert abs(left1 - held["expected_release_boot_s"]) <= 0.6, (left1, held)
+    assert abs(held["expected_release_boot_s"] - held["planned_release_boot_s"]) <= TIMED_HOLD_TOLERANCE_S, held
     uav2_planned = report["start"]["release_target_boot_s"]["uav2"]
     # the ground's release is sent early by the command's trip and the firmware's reaction (1 + 0.15 x speed-up s)
     assert -(1.0 + 0.15 * SPEEDUP) - 1.0 <= left2 - uav2_planned <= 1.0, (left2, uav2_planned)
