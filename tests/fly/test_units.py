@@ -159,3 +159,44 @@ def test_lead_in_clock_covers_the_distance_and_ends_at_the_plan_speed(fleet):
     ts = np.linspace(-30.0, 0.0, 3001)
     v = np.array([k._lead_remaining(t)[1] for t in ts])
     assert float(np.sum((v[1:] + v[:-1]) / 2 * np.diff(ts))) == pytest.approx(560.0, rel=1e-4)
+
+
+class _QuietLink:
+    """A link that takes what is sent and answers nothing (or, with ``echo``, echoes each PARAM_SET)."""
+
+    def __init__(self) -> None:
+        import queue
+
+        self.sent: list[tuple] = []
+        self.echo_to = None
+        self._q = queue.Queue()
+
+    def subscribe(self, _sysid):
+        return self._q
+
+    def unsubscribe(self, _q) -> None:
+        pass
+
+    def send(self, name: str, *args) -> None:
+        self.sent.append((name, *args))
+        if name == "param_set" and self.echo_to is not None:
+            from mavplan.link.connection import mavlink
+
+            self.echo_to.put(mavlink.MAVLink_param_value_message(args[2], args[3], mavlink.MAV_PARAM_TYPE_REAL32, 1, 0))
+
+
+def test_a_parameter_is_set_on_its_echo_not_on_an_older_report_of_the_same_value(fleet):
+    """A PARAM_VALUE that came before the PARAM_SET (a read's late answer) does not confirm it."""
+    from mavplan.fly.vehicle import Vehicle
+    from mavplan.link.connection import mavlink
+
+    link = _QuietLink()
+    v = Vehicle(fleet.uavs[0], link, ArduPilot(), fleet.origin, sysid=1, compid=1)
+    try:
+        v._params.put(mavlink.MAVLink_param_value_message(b"NAVL1_PERIOD", 15.0, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0))
+        assert v.set_parameter("NAVL1_PERIOD", 15.0, timeout_s=0.05, retries=1) is False  # never echoed
+        assert [s[0] for s in link.sent].count("param_set") == 2
+        link.echo_to = v._params
+        assert v.set_parameter("NAVL1_PERIOD", 15.0, timeout_s=0.5, retries=0) is True
+    finally:
+        v.close()
