@@ -393,17 +393,7 @@ class Vehicle:
         return got
 
     def set_parameter(self, name: str, value: float, *, timeout_s: float = 2.0, retries: int = 3) -> bool:
-        """PARAM_SET and wait for the PARAM_VALUE echo (a PX4 INT32 parameter sent and read bit for bit).
-
-        PARAM_VALUEs that came before the PARAM_SET (a read's late answers, ArduPilot's broadcasts) are
-        dropped first: one of them carrying the same value is not the vehicle taking this one (a mock flight
-        said "restored" and the test read the old value right after).
-        """
-        while True:
-            try:
-                self._params.get_nowait()
-            except queue.Empty:
-                break
+        """PARAM_SET and wait for the PARAM_VALUE echo (a PX4 INT32 parameter sent and read bit for bit)."""
         as_int = self.autopilot.int_parameter(name)
         wire = struct.unpack("<f", struct.pack("<i", int(round(value))))[0] if as_int else float(value)
         kind = mavlink.MAV_PARAM_TYPE_INT32 if as_int else mavlink.MAV_PARAM_TYPE_REAL32
