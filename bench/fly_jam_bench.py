@@ -68,6 +68,7 @@ from mavplan.link.connection import mavlink, open_connection  # noqa: E402
 from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig  # noqa: E402
 from mavplan.link.relay import FaultRelay, parse_outage  # noqa: E402
 from mavplan.mission.items import Firmware  # noqa: E402
+from sitl_tests.harness import run_fly_with_late_outages, schedule_end  # noqa: E402
 
 CASES = {"a": "mid-schedule 60 s, uav1", "b": "mid-schedule 60 s, both", "c": "from t0 given (before the release) to the schedule's end, uav1"}
 BACKENDS = ("mock-ap", "mock-px4", "arduplane", "px4")
@@ -248,51 +249,12 @@ def _fly_cmd(plan: Path, links: dict[str, str], out: Path, extra: list[str]) -> 
 LATE = "late"
 
 
-def _schedule_end(fleet: FleetPlan, name: str) -> str:
-    """The end of case c's outage for ``name``: 5 s of its time after its last timed item became current."""
-    u = next(x for x in fleet.uavs if x.name == name)
-    return f"seq:{u.mission.timed_seqs[-1]}+5"
-
-
 def _late_trigger(name: str, onboard: bool, timed_hold: bool = False) -> str:
     """The line of fly's after which case c silences ``name``: t0 given on board (ArduPlane), its timed hold set
     (PX4 with --timed-hold), else the fleet's start chosen."""
     if onboard:
         return f"{name}: t0 GPS week"
     return f"{name}: timed hold set" if timed_hold else "start chosen: t0"
-
-
-def _run_fly(cmd: list[str], timeout_s: float, relays: dict[str, FaultRelay], late: dict[str, str]) -> tuple[int, str]:
-    """Run fly, reading its output as it comes; a UAV in ``late`` ({uav: (trigger text, end instant)}) gets its
-    outage (``boot:NOW+1`` to the end instant) once a line holds its trigger text.  Killed after ``timeout_s`` wall
-    seconds."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    pending = dict(late)
-
-    def read() -> None:
-        assert proc.stdout is not None
-        for ln in proc.stdout:
-            lines.append(ln)
-            for n, (trigger, end) in list(pending.items()):
-                boot = relays[n].clock.boot_s
-                if trigger in ln and boot is not None:
-                    relays[n].outages.append(parse_outage(f"boot:{boot + 1.0:.1f},{end}"))
-                    lines.append(f"[bench: {n}'s link silenced from vehicle time {boot + 1.0:.1f} s to {end}]\n")
-                    del pending[n]
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    try:
-        proc.wait(timeout=timeout_s)
-        rc = proc.returncode
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-        rc = -9
-        lines.append(f"\n[bench: mavplan fly did not finish in {timeout_s:.0f} s wall: killed]")
-    reader.join(timeout=5.0)
-    return rc, "".join(lines)
 
 
 def _report(out: Path) -> dict | None:
@@ -329,12 +291,12 @@ def fly_mock(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
         before = [{k: v.autopilot.params[k] for k in v.autopilot.params.names} for v in mocks.vehicles]
         relays = {n: FaultRelay(url, outages=[] if specs[n] == LATE else [parse_outage(specs[n])], name=n).start()
                   for n, url in zip(names, mocks.urls) if n in specs}
-        late = {n: (_late_trigger(n, ap, "--timed-hold" in extra), _schedule_end(fleet, n)) for n in specs
+        late = {n: (_late_trigger(n, ap, "--timed-hold" in extra), schedule_end(fleet, n)) for n in specs
                 if specs[n] == LATE}
         sampler = MockSampler(mocks.vehicles, names, fleet.origin).start()
         try:
             links = {n: relays[n].url if n in relays else url for n, url in zip(names, mocks.urls)}
-            rc, stdout = _run_fly(_fly_cmd(plan, links, work / "flight", extra), 900, relays, late)
+            rc, stdout = run_fly_with_late_outages(_fly_cmd(plan, links, work / "flight", extra), 900, relays, late)
             (work / "fly.log").write_text(stdout)
         finally:
             sampler.stop()
@@ -427,7 +389,7 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
     try:
         relays = {n: FaultRelay(url, outages=[] if specs[n] == LATE else [parse_outage(specs[n])], name=n).start()
                   for n, url in zip(names, urls) if n in specs}
-        late = {n: (_late_trigger(n, backend == "arduplane", "--timed-hold" in extra), _schedule_end(fleet, n))
+        late = {n: (_late_trigger(n, backend == "arduplane", "--timed-hold" in extra), schedule_end(fleet, n))
                 for n in specs if specs[n] == LATE}
         links = {n: relays[n].url if n in relays else url for n, url in zip(names, urls)}
 
@@ -438,7 +400,7 @@ def fly_sitl(plan: Path, fleet: FleetPlan, backend: str, specs: dict[str, str], 
 
         starter = threading.Thread(target=start_recorders, daemon=True)
         starter.start()
-        rc, stdout = _run_fly(_fly_cmd(plan, links, work / "flight", extra), 1200, relays, late)
+        rc, stdout = run_fly_with_late_outages(_fly_cmd(plan, links, work / "flight", extra), 1200, relays, late)
         starter.join(timeout=10.0)
         (work / "fly.log").write_text(stdout)
         for r in recorders.values():

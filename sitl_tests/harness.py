@@ -33,6 +33,7 @@ from mavplan.fly.analysis import crossing_time, evaluate_fleet
 from mavplan.fly.plan import load_fleet_plan
 from mavplan.geodesy import GeodeticOrigin, enu_to_geodetic, geodetic_to_enu
 from mavplan.link.connection import mavlink, open_connection
+from mavplan.link.relay import FaultRelay, parse_outage
 
 
 def arduplane_paths() -> tuple[Path, Path] | None:
@@ -301,3 +302,52 @@ def fly_and_judge(arduplane: tuple[Path, Path], planned: Path, tmp_path: Path, e
             if not o._stop.is_set():
                 o.stop()
         stop_instances(instances)
+
+
+def schedule_end(fleet, name: str) -> str:
+    """An outage end (parse_outage syntax) 5 s of ``name``'s time after its last timed item became current."""
+    u = next(x for x in fleet.uavs if x.name == name)
+    return f"seq:{u.mission.timed_seqs[-1]}+5"
+
+
+def run_fly_with_late_outages(cmd: list[str], timeout_s: float, relays: dict[str, FaultRelay],
+                              late: dict[str, tuple[str, str]]) -> tuple[int, str]:
+    """Run ``mavplan fly`` (``cmd``), reading its output as it comes; a UAV in ``late`` ({uav: (trigger text, end
+    instant)}) gets an outage on its relay (``boot:NOW+1`` to the end instant, on its own clock) once a line
+    holds its trigger text.  Killed after ``timeout_s`` wall seconds.  (exit status, the output)"""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    pending = dict(late)
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for ln in proc.stdout:
+            lines.append(ln)
+            for n, (trigger, end) in list(pending.items()):
+                boot = relays[n].clock.boot_s
+                if trigger in ln and boot is not None:
+                    relays[n].outages.append(parse_outage(f"boot:{boot + 1.0:.1f},{end}"))
+                    lines.append(f"[relay: {n}'s link silenced from vehicle time {boot + 1.0:.1f} s to {end}]\n")
+                    del pending[n]
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        proc.wait(timeout=timeout_s)
+        rc = proc.returncode
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        rc = -9
+        lines.append(f"\n[mavplan fly did not finish in {timeout_s:.0f} s wall: killed]")
+    reader.join(timeout=5.0)
+    return rc, "".join(lines)
+
+
+def figures(ev: dict, stdout: str) -> tuple[str, str]:
+    """(one line per figure of a judged flight, those lines with the end of fly's output) for a test's messages."""
+    lines = [f"start spread {ev['start_spread_s']:.2f} s"] + [
+        f"{n}: clock error p95 {r['clock_error_m']['p95']:.1f} m, cross-track p95 {r['cross_track_m']['p95']:.1f} m, "
+        f"arrival {r['arrival_error_s']} s" for n, r in ev["uavs"].items()]
+    summary = "\n".join(lines)
+    return summary, summary + "\n" + stdout[-2500:]

@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
+import threading
 from pathlib import Path
 
 import pytest
@@ -32,8 +32,16 @@ from mavplan.fly.onboard import APPLET, TABLE_NAME
 from mavplan.fly.onboard.table import write_tables
 from mavplan.fly.plan import load_fleet_plan
 from mavplan.geodesy import enu_to_geodetic
-from mavplan.link.relay import FaultRelay, parse_outage
-from sitl_tests.harness import Observer, judge, start_instances, stop_instances
+from mavplan.link.relay import FaultRelay
+from sitl_tests.harness import (
+    Observer,
+    figures,
+    judge,
+    run_fly_with_late_outages,
+    schedule_end,
+    start_instances,
+    stop_instances,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 BOUNDS = {"start_spread_s": 2.0, "clock_error_p95_m": 45.0, "arrival_s": 5.0}
@@ -46,7 +54,6 @@ def test_an_arduplane_silent_from_t0_to_the_end_is_released_and_kept_on_time_by_
     subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/plane_sitl.yaml"), "-o", str(planned),
                     "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
     fleet = load_fleet_plan(planned)
-    last_timed = fleet.uavs[0].mission.timed_seqs[-1]
     scripts = [{APPLET.name: APPLET, TABLE_NAME: t} for t in write_tables(fleet, planned)]
     homes = [tuple(float(x) for x in enu_to_geodetic(*u.home_enu, fleet.origin)) for u in fleet.uavs]
     sysids = [u.link.sysid or i + 1 for i, u in enumerate(fleet.uavs)]  # type: ignore[union-attr]
@@ -55,28 +62,25 @@ def test_an_arduplane_silent_from_t0_to_the_end_is_released_and_kept_on_time_by_
                                 params=SCRIPTING, scripts=scripts)
     observers: dict[str, Observer] = {}
     relay: FaultRelay | None = None
-    lines: list[str] = []
     out = tmp_path / "flight"
     try:
         relay = FaultRelay(instances[0].url, outages=[], name="uav1").start()
         cmd = [sys.executable, "-m", "mavplan", "fly", str(planned), "--link", f"uav1={relay.url}",
                "--link", f"uav2={instances[1].url}", "--onboard-clock", "--no-live", "--no-figures", "-o", str(out)]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        time.sleep(3.0)  # the simulation starts once SERIAL0 is held; the observers join on SERIAL1
-        for u, inst in zip(fleet.uavs, instances):
-            observers[u.name] = Observer(inst.observer_url, fleet.origin).start()
-        assert proc.stdout is not None
-        for ln in proc.stdout:  # until fly exits (each of its waits is bounded; the test's timeout bounds it all)
-            lines.append(ln)
-            if "uav1: t0 GPS week" in ln and not relay.outages and relay.clock.boot_s is not None:
-                relay.outages.append(parse_outage(f"boot:{relay.clock.boot_s + 1.0:.1f},seq:{last_timed}+5"))
-        proc.wait(timeout=60)
+        def observe() -> None:  # the simulation starts once SERIAL0 is held; the observers join on SERIAL1
+            for u, inst in zip(fleet.uavs, instances):
+                observers[u.name] = Observer(inst.observer_url, fleet.origin).start()
+
+        starter = threading.Timer(3.0, observe)
+        starter.start()
+        rc, stdout = run_fly_with_late_outages(cmd, 800.0, {"uav1": relay},
+                                               {"uav1": ("uav1: t0 GPS week", schedule_end(fleet, "uav1"))})
+        starter.join()
         for o in observers.values():
             o.stop()
         records = relay.records()
-        stdout = "".join(lines)
         (tmp_path / "fly.log").write_text(stdout)
-        assert proc.returncode == 0, stdout[-4000:]
+        assert rc == 0, stdout[-4000:]
         ev = judge(fleet, observers)
     finally:
         if relay is not None:
@@ -86,11 +90,8 @@ def test_an_arduplane_silent_from_t0_to_the_end_is_released_and_kept_on_time_by_
                 o.stop()
         stop_instances(instances)
     report = json.loads((out / "flight.json").read_text())
-    lines_ev = [f"start spread {ev['start_spread_s']:.2f} s"] + [
-        f"{n}: clock error p95 {r['clock_error_m']['p95']:.1f} m, cross-track p95 {r['cross_track_m']['p95']:.1f} m, "
-        f"arrival {r['arrival_error_s']} s" for n, r in ev["uavs"].items()]
-    text = "\n".join(lines_ev) + "\n" + stdout[-2500:]
-    print("\n".join(lines_ev))
+    summary, text = figures(ev, stdout)
+    print(summary)
     assert report["ok"] and {v["state"] for v in report["vehicles"].values()} == {"done"}, text
     (outage,) = records  # the relay silenced uav1 once, from before its release to the end of its schedule
     released = report["start"]["release_target_boot_s"]["uav1"]

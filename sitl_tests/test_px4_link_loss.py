@@ -42,8 +42,8 @@ import pytest
 
 from mavplan.fly.plan import load_fleet_plan
 from mavplan.geodesy import enu_to_geodetic
-from mavplan.link.relay import FaultRelay, parse_outage
-from sitl_tests.harness import Observer, judge
+from mavplan.link.relay import FaultRelay
+from sitl_tests.harness import Observer, figures, judge, run_fly_with_late_outages, schedule_end
 from sitl_tests.px4_harness import px4_root, start_px4_instances, stop_px4_instances
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,12 +66,10 @@ def test_a_px4_silent_from_before_its_release_to_the_end_leaves_on_time_by_its_t
     subprocess.run([sys.executable, "-m", "mavplan", "plan", str(ROOT / "missions/px4_sitl.yaml"), "-o", str(planned),
                     "--monte-carlo", "0", "--no-figures"], check=True, capture_output=True)
     fleet = load_fleet_plan(planned)
-    last_timed = fleet.uavs[0].mission.timed_seqs[-1]
     homes = [tuple(float(x) for x in enu_to_geodetic(*u.home_enu, fleet.origin)[:2]) for u in fleet.uavs]
     instances = start_px4_instances(px4, tmp_path / "sitl", homes, speed_factor=SPEED_FACTOR)
     observers: dict[str, Observer] = {}
     relay: FaultRelay | None = None
-    lines: list[str] = []
     out = tmp_path / "flight"
     try:
         for u, inst in zip(fleet.uavs, instances):  # first partner of each ground-station link
@@ -79,20 +77,14 @@ def test_a_px4_silent_from_before_its_release_to_the_end_leaves_on_time_by_its_t
         relay = FaultRelay(instances[0].url, outages=[], name="uav1").start()
         cmd = [sys.executable, "-m", "mavplan", "fly", str(planned), "--link", f"uav1={relay.url}",
                "--link", f"uav2={instances[1].url}", "--timed-hold", "--no-live", "--no-figures", "-o", str(out)]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        assert proc.stdout is not None
-        for ln in proc.stdout:  # until fly exits (each of its waits is bounded; the test's timeout bounds it all)
-            lines.append(ln)
-            if "uav1: timed hold set" in ln and not relay.outages and relay.clock.boot_s is not None:
-                relay.outages.append(parse_outage(f"boot:{relay.clock.boot_s + 1.0:.1f},seq:{last_timed}+5"))
-        proc.wait(timeout=60)
+        rc, stdout = run_fly_with_late_outages(cmd, 1200.0, {"uav1": relay},
+                                               {"uav1": ("uav1: timed hold set", schedule_end(fleet, "uav1"))})
         time.sleep(40.0 / SPEED_FACTOR)  # PX4 completes the last waypoint NAV_ACC_RAD early: record to the end
         for o in observers.values():
             o.stop()
         records = relay.records()
-        stdout = "".join(lines)
         (tmp_path / "fly.log").write_text(stdout)
-        assert proc.returncode == 0, stdout[-4000:]
+        assert rc == 0, stdout[-4000:]
         ev = judge(fleet, observers)
     finally:
         if relay is not None:
@@ -102,11 +94,8 @@ def test_a_px4_silent_from_before_its_release_to_the_end_leaves_on_time_by_its_t
                 o.stop()
         stop_px4_instances(instances)
     report = json.loads((out / "flight.json").read_text())
-    lines_ev = [f"start spread {ev['start_spread_s']:.2f} s"] + [
-        f"{n}: clock error p95 {r['clock_error_m']['p95']:.1f} m, cross-track p95 {r['cross_track_m']['p95']:.1f} m, "
-        f"arrival {r['arrival_error_s']} s" for n, r in ev["uavs"].items()]
-    text = "\n".join(lines_ev) + "\n" + stdout[-2500:]
-    print("\n".join(lines_ev))
+    summary, text = figures(ev, stdout)
+    print(summary)
     assert report["ok"] and {v["state"] for v in report["vehicles"].values()} == {"done"}, text
     held = report["vehicles"]["uav1"]["timed_hold"]
     assert held is not None and held["released_by"].startswith("timer"), (held, text)

@@ -727,21 +727,28 @@ class Flight:
 
     def _wait_onboard_release(self, v: Vehicle) -> None:
         """--onboard-clock: the ground's phase control is done; wait (bounded: two hold circles) for the applet's release."""
-        rel = v.plan.mission.release
         t0_boot = self.clock.t0_boot[v.name]
-        period = 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
-        bound = max(0.0, t0_boot - v.now_boot_s()) + 2 * period
         planned = self.start_choice.release_boot[v.name] if self.start_choice is not None else t0_boot
-        # out of contact past its planned release: the applet released on board (the link may be jammed at release)
-        unseen = lambda: self._out_of_contact(v) and v.now_boot_s() >= planned  # noqa: E731
-        self._wait(self._vehicle_wait(v, "the applet's release (the mission item after the hold)", bound, None,
-                                      lambda: f"current item {v.telemetry.seq}, hold item {rel.hold_seq}"),
-                   lambda: (v.telemetry.seq or 0) > rel.hold_seq or unseen())
-        if (v.telemetry.seq or 0) > rel.hold_seq:
+        if self._wait_release_on_board(v, "the applet's release", planned, bound_from=t0_boot):
             v.log("command", f"released on board: current item {v.telemetry.seq}")
         else:
             self.say(f"{v.name}: out of contact at its release: its applet releases on board at {planned:.1f} s "
                      "(vehicle time); the ground hears it again when the link is back")
+
+    def _wait_release_on_board(self, v: Vehicle, what: str, planned_boot: float, *, bound_from: float) -> bool:
+        """Wait (bounded: until ``bound_from`` plus two hold circles) for a release made on board; True when seen.
+
+        A vehicle out of contact past ``planned_boot`` (its vehicle seconds) counts as released (the link may be
+        jammed at the release): False then.
+        """
+        rel = v.plan.mission.release
+        period = 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
+        bound = max(0.0, bound_from - v.now_boot_s()) + 2 * period
+        unseen = lambda: self._out_of_contact(v) and v.now_boot_s() >= planned_boot  # noqa: E731
+        self._wait(self._vehicle_wait(v, f"{what} (the mission item after the hold)", bound, None,
+                                      lambda: f"current item {v.telemetry.seq}, hold item {rel.hold_seq}"),
+                   lambda: (v.telemetry.seq or 0) > rel.hold_seq or unseen())
+        return (v.telemetry.seq or 0) > rel.hold_seq
 
     def _set_timed_hold(self, v: Vehicle) -> None:
         """--timed-hold: upload ``v``'s mission again with its hold ending on board at its release instant.
@@ -806,22 +813,17 @@ class Flight:
 
     def _wait_timed_release(self, v: Vehicle) -> None:
         """--timed-hold, out of contact at the release: the timer releases ``v``; wait (bounded) to see it or its instant."""
-        rel = v.plan.mission.release
         held = self.timed_holds[v.name]
         end = float(held["expected_release_boot_s"])
-        period = 2 * math.pi / max(abs(self.trackers[v.name].omega), 1e-3)
-        bound = max(0.0, end - v.now_boot_s()) + 2 * period
         self.say(f"{v.name}: out of contact at its release: its timed hold releases it on board at {end:.1f} s "
                  "(vehicle time); the ground hears it again when the link is back")
-        self._wait(self._vehicle_wait(v, "the timed hold's release (the mission item after the hold)", bound, None,
-                                      lambda: f"current item {v.telemetry.seq}, hold item {rel.hold_seq}"),
-                   lambda: (v.telemetry.seq or 0) > rel.hold_seq or (self._out_of_contact(v) and v.now_boot_s() >= end))
-        if (v.telemetry.seq or 0) > rel.hold_seq:
+        if self._wait_release_on_board(v, "the timed hold's release", end, bound_from=end):
             held["released_by"] = "timer, seen"
             v.log("command", f"released on board by the timed hold: current item {v.telemetry.seq}")
+            self.release_boot[v.name] = v.now_boot_s()
         else:
             held["released_by"] = "timer, unseen"
-        self.release_boot[v.name] = end if held["released_by"] == "timer, unseen" else v.now_boot_s()
+            self.release_boot[v.name] = end
 
     def _keep_clock(self, v: Vehicle, n_before: int) -> None:
         m = v.plan.mission
