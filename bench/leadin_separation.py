@@ -1,14 +1,21 @@
 """Bench: how close do two UAVs' lead-ins come, as planned? (issue 16, a gap found in stop 24)
 
 The holds and climb-outs of a plan are deconflicted by construction
-(mavplan.mission.holds); the lead-ins are not.  Every UAV leaves its hold at
+(mavplan.mission.holds), and since stop 25 the lead-ins too
+(mavplan.mission.leadins: turned about q0 where they would come within
+d_min + 30 m).  Every UAV leaves its hold at
 its release point and flies release point -> A -> q0 so as to reach q0 at
 t0, all at the same time.  This prints, for each planned directory, the
 smallest 3-D distance between two UAVs' lead-ins when each is flown at its
 planned lead-in ground speed (``Release.ground_speed_m_s``), its height
 going linearly from the hold's to q0's, over the last 60 s before t0.  It
 is a model, not a flight: the start chooses each lead-in's speed inside a
-window, so flown distances differ (ap-2480-2: 66 m here, 28 m flown).
+window, so flown distances differ (ap-2480-2: 66 m here, 28 m flown).  So it
+also prints the builder's own bound over that window (``bound``): the least
+distance at any of the window's speeds (ap-2480-2 before the turn: 31 m).
+The missions are built anew from each directory's solution by today's
+builder (as ``mavplan fly`` does), so directories planned before stop 25
+show the turns too; ``git stash`` the builder to see the old lead-ins.
 
     python bench/leadin_separation.py 'runs/**/plan'      # a glob of directories written by mavplan plan
 """
@@ -26,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mavplan.fly.plan import load_fleet_plan  # noqa: E402
+from mavplan.mission import leadins  # noqa: E402
 from mavplan.mission.builder import Release  # noqa: E402
 
 WINDOW_S = 60.0
@@ -53,21 +61,28 @@ def lead_in_positions(rel: Release, q0: np.ndarray, t: np.ndarray) -> np.ndarray
     return out
 
 
-def closest_lead_ins(directory: Path) -> tuple[float, str, float, float]:
-    """(smallest distance m, the pair, at plan time s, d_min m) of one planned directory."""
+def closest_lead_ins(directory: Path) -> tuple[float, str, float, float, float]:
+    """(smallest distance m at the planned speeds, the pair, at plan time s, d_min m, the window bound m) of one directory."""
     fleet = load_fleet_plan(directory)
     t = np.arange(-WINDOW_S, STEP_S / 2, STEP_S)
     paths = {u.name: lead_in_positions(u.mission.release, u.trajectory[0], t) for u in fleet.uavs}
-    best, pair, when = np.inf, "-", np.nan
+    sc = fleet.scenario
+    lo, hi = leadins.speed_window(sc.limits.v_min, sc.limits.v_max, sc.vehicle.airspeed_min, sc.vehicle.airspeed_max,
+                                  sc.vehicle.groundspeed_ratio, sc.vehicle.wind_max)
+    lines = {u.name: leadins.LeadIn.from_line(u.name, u.mission.release.release_point_enu,
+                                              u.mission.release.lead_in_start_enu, u.trajectory[0], lo, hi)
+             for u in fleet.uavs}
+    best, pair, when, bound = np.inf, "-", np.nan, np.inf
     names = list(paths)
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
+            bound = min(bound, leadins.clearance_m(lines[names[i]], 0.0, lines[names[j]], 0.0))
             d = np.linalg.norm(paths[names[i]] - paths[names[j]], axis=1)
             if np.isfinite(d).any():
                 k = int(np.nanargmin(d))
                 if d[k] < best:
                     best, pair, when = float(d[k]), f"{names[i]}/{names[j]}", float(t[k])
-    return best, pair, when, float(fleet.d_min)
+    return best, pair, when, float(fleet.d_min), bound
 
 
 def main() -> int:
@@ -78,13 +93,16 @@ def main() -> int:
     if not dirs:
         print(f"no planned directory matches {args.pattern!r}", file=sys.stderr)
         return 2
-    near = 0
+    near = short = 0
     for d in dirs:
-        best, pair, when, d_min = closest_lead_ins(d)
+        best, pair, when, d_min, bound = closest_lead_ins(d)
         flag = " within 2 d_min" if best < 2 * d_min else ""
         near += bool(flag)
-        print(f"{d}: lead-ins {pair} {best:.0f} m apart at t {when:+.1f} s (d_min {d_min:g}){flag}")
-    print(f"{near} of {len(dirs)} plans have two lead-ins within 2 d_min")
+        short += bound < d_min + leadins.LEAD_IN_MARGIN_M
+        print(f"{d}: lead-ins {pair} {best:.0f} m apart at t {when:+.1f} s (d_min {d_min:g}){flag}; "
+              f"bound over the start's window {bound:.0f} m")
+    print(f"{near} of {len(dirs)} plans have two lead-ins within 2 d_min at the planned speeds; "
+          f"{short} a bound under d_min + {leadins.LEAD_IN_MARGIN_M:g} m")
     return 0
 
 

@@ -70,7 +70,10 @@ heading, and overshot the first turn by 84 m):
   ``release.time_to_start_s(p)`` gives the time from any position, for
   staggered releases;
 * the hold radius is at least ``hold_radius_min_m`` (80 m = WP_LOITER_RAD) and
-  25 % above the turn radius at the lead-in speed and ``max_bank_deg``.
+  25 % above the turn radius at the lead-in speed and ``max_bank_deg``;
+* lead-ins that could come closer than d_min + 30 m at the start's speeds are
+  turned about q0 by at most 30 deg (mavplan.mission.leadins); the hold, the
+  release point and A turn with them, and the UAV turns onto ``d`` at q0.
 
 Releasing a team so the schedule starts for all at wall-clock time T0: while
 each UAV loiters, send it ``MISSION_SET_CURRENT(release_seq)`` (or
@@ -156,7 +159,7 @@ import numpy as np
 
 from mavplan.errors import InputError, JobError, Problem
 from mavplan.geodesy import GeodeticOrigin, enu_points_to_geodetic, relative_altitude
-from mavplan.mission import holds
+from mavplan.mission import holds, leadins
 from mavplan.mission import mavlink_ids as mavlink
 from mavplan.mission.fence import FenceDecision, FlownGeometry, jammer_fence, rally_at
 from mavplan.mission.flyability import (
@@ -631,10 +634,10 @@ class _HoldGeometry:
     takeoff_point: np.ndarray
 
 
-def _hold_geometry(p: _Prepared, scenario, lead_time_s: float) -> _HoldGeometry:
+def _hold_geometry(p: _Prepared, scenario, lead_time_s: float, turn_deg: float = 0.0) -> _HoldGeometry:
     v = scenario.vehicle
     home = np.asarray(scenario.uav_homes[p.u], dtype=float)
-    d = _first_course(p.q, home)
+    d = _lead_in_spec(p, scenario, lead_time_s).turned_course(turn_deg)
     left = np.array([-d[1], d[0], 0.0])
     q0 = p.q[0].copy()
     radius = p.hold_radius
@@ -652,11 +655,56 @@ def _hold_geometry(p: _Prepared, scenario, lead_time_s: float) -> _HoldGeometry:
     return _HoldGeometry(d, q0, lead_in, a_point, release_point, hold, takeoff_point)
 
 
-def _stacked_holds(prepared: list[_Prepared], scenario, lead_time_s: float) -> dict[int, float]:
+def _lead_in_spec(p: _Prepared, scenario, lead_time_s: float) -> leadins.LeadIn:
+    """``p``'s lead-in before any turn, with the start's lead-in speed window (mavplan.mission.leadins)."""
+    v, lim = scenario.vehicle, scenario.limits
+    lo, hi = leadins.speed_window(lim.v_min, lim.v_max, v.airspeed_min, v.airspeed_max, v.groundspeed_ratio,
+                                  float(getattr(v, "wind_max", 0.0) or 0.0))
+    home = np.asarray(scenario.uav_homes[p.u], dtype=float)
+    return leadins.LeadIn(p.name, p.q[0].copy(), _first_course(p.q, home), p.lead_ground_speed * lead_time_s,
+                          3.0 * p.hold_radius, lo, hi)
+
+
+def _lead_in_turns(prepared: list[_Prepared], scenario, lead_time_s: float) -> dict[int, float]:
+    """The turn at q0 (deg) of each UAV's lead-in that keeps lead-ins d_min + LEAD_IN_MARGIN_M apart (mavplan.mission.leadins).
+
+    A turn is allowed where the fillet onto the first segment, at the top of
+    the lead-in window and ``max_bank_deg``, fits in half the first timed leg
+    and half the lead-in.  Notes what was turned, and any pair left short.
+    """
+    specs = [_lead_in_spec(p, scenario, lead_time_s) for p in prepared]
+    allowed = []
+    for p, sp in zip(prepared, specs):
+        r = turn_radius_for_bank(max(sp.speed_hi_m_s, p.lead_ground_speed), scenario.vehicle.max_bank_deg)
+        pts = np.asarray(p.speed.points, dtype=float)
+        first_leg = float(np.hypot(*(pts[1] - pts[0])[:2])) if len(pts) > 1 else 0.0
+        room = 0.5 * min(first_leg, sp.lead_in_m)
+        allowed.append([a for a in leadins.turn_candidates() if r * math.tan(math.radians(abs(a)) / 2) <= room])
+    clear_m = float(scenario.limits.d_min) + leadins.LEAD_IN_MARGIN_M
+    choice = leadins.choose_turns(specs, clear_m, allowed)
+    for (i, j), after in choice.after_m.items():
+        before = choice.before_m[(i, j)]
+        if before >= clear_m and after >= clear_m:
+            continue
+        a, b = prepared[i], prepared[j]
+        turned = ", ".join(f"{prepared[k].name} {choice.turns_deg[k]:+.0f} deg" for k in (i, j) if choice.turns_deg[k])
+        if after >= clear_m:
+            text = (f"lead-in: turned at q0 off the first segment ({turned}) so the lead-ins of {a.name} and {b.name} "
+                    f"stay {after:.0f} m apart at any lead-in speed (else {before:.0f} m; need d_min + "
+                    f"{leadins.LEAD_IN_MARGIN_M:g} = {clear_m:g} m)")
+        else:
+            text = (f"lead-in: the lead-ins of {a.name} and {b.name} may come {after:.0f} m apart before the start "
+                    f"(need {clear_m:g} m; {turned or 'no turn'} at q0 is the best within {leadins.MAX_TURN_DEG:g} deg)")
+        a.notes.append(text)
+        b.notes.append(text)
+    return {p.u: choice.turns_deg[k] for k, p in enumerate(prepared)}
+
+
+def _stacked_holds(prepared: list[_Prepared], scenario, lead_time_s: float, turns: dict[int, float]) -> dict[int, float]:
     """How far (m) each UAV's hold is raised above its start altitude by the stacking rule (mavplan.mission.holds)."""
     specs = []
     for p in prepared:
-        g = _hold_geometry(p, scenario, lead_time_s)
+        g = _hold_geometry(p, scenario, lead_time_s, turns[p.u])
         specs.append(holds.HoldSpec(p.name, np.asarray(scenario.uav_homes[p.u], dtype=float), g.takeoff_point, g.hold,
                                     p.hold_radius))
     d_min = float(scenario.limits.d_min)
@@ -667,7 +715,7 @@ def _stacked_holds(prepared: list[_Prepared], scenario, lead_time_s: float) -> d
 
 
 def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: BuildOptions, lead_time_s: float,
-               hold_raise_m: float = 0.0) -> BuiltMission:
+               hold_raise_m: float = 0.0, turn_deg: float = 0.0) -> BuiltMission:
     v = scenario.vehicle
     origin = scenario.origin
     home = np.asarray(scenario.uav_homes[p.u], dtype=float)
@@ -679,7 +727,7 @@ def _build_one(p: _Prepared, scenario, solution_slot: float, fw: Firmware, opt: 
     cruise_air = min(max(v.cruise_speed, v.airspeed_min), v.airspeed_max)
 
     # Geometry of the hold and the lead-in.
-    g = _hold_geometry(p, scenario, lead_time_s)
+    g = _hold_geometry(p, scenario, lead_time_s, turn_deg)
     d, q0, radius, lead_in, a_point = g.course, g.q0, p.hold_radius, g.lead_in_m, g.a_point
     release_point, hold, takeoff_point = g.release_point.copy(), g.hold.copy(), g.takeoff_point
     # a hold stacked above the start altitude (mavplan.mission.holds): the UAV glides down from its
@@ -875,8 +923,10 @@ def build_vehicle_plans(
     prepared = [_prepare(u, name, traj[u], solution.slot_s, scenario, fws[u], opt) for u, name in enumerate(solution.uav_names)]
     # Same lead-in time for every UAV: released together, they start the schedule together.
     lead_time = max(p.lead_in_min / p.lead_ground_speed for p in prepared)
-    raise_m = _stacked_holds(prepared, scenario, lead_time)
-    built = [_build_one(p, scenario, solution.slot_s, fws[p.u], opt, lead_time, raise_m[p.u]) for p in prepared]
+    turns = _lead_in_turns(prepared, scenario, lead_time)
+    raise_m = _stacked_holds(prepared, scenario, lead_time, turns)
+    built = [_build_one(p, scenario, solution.slot_s, fws[p.u], opt, lead_time, raise_m[p.u], turns[p.u])
+             for p in prepared]
 
     _note_hold_conflicts(built, scenario.limits.d_min)
     over = [b for b in built if len(b.plan.mission) > (opt.max_items if opt.max_items is not None else MAX_ITEMS[b.firmware])]

@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavplan.errors import InputError, JobError
 from mavplan.geodesy import enu_to_geodetic, geodetic_to_enu
+from mavplan.mission import leadins
 from mavplan.mission.builder import PX4_SWITCH_DISTANCE_M, BuiltMission, build_vehicle_plans
 from mavplan.mission.items import Firmware, MissionType, e7_to_deg
 from mavplan.model import NO_GT
@@ -390,6 +391,41 @@ def test_overlapping_hold_circles_are_stacked_in_altitude():
     assert [leg.climb_deg for leg in descent] == pytest.approx([slope, slope], abs=0.3)
     assert not any(leg.flagged for leg in descent), descent
     assert not any("come within" in n for b in built for n in b.notes)  # no conflict left to note
+
+
+def test_lead_ins_that_would_cross_are_turned_at_q0_until_they_clear_by_d_min_and_the_margin():
+    """Flight ap-2480-2 of issue 16: paths fanning out from q0s 100 m apart had lead-ins crossing 10-15 s before t = 0.
+
+    Extended backwards, uav1's first segment (heading north-west) and uav2's
+    (north-east) cross.  The builder turns one or both lead-ins about q0 by
+    at most 30 deg, so that at any speed of the start's window the lead-ins
+    stay d_min + 30 m apart, and says so; the timed part is untouched.
+    """
+    scenario = _straight_scenario()
+    f = np.linspace(0.0, 1.0, 21)[:, None]
+    q0s = [np.array([-50.0, 0.0, 120.0]), np.array([50.0, 0.0, 120.0])]
+    heads = [np.array([-0.5, math.sqrt(3) / 2, 0.0]), np.array([0.5, math.sqrt(3) / 2, 0.0])]
+    traj = np.array([q + f * 800.0 * h for q, h in zip(q0s, heads)])
+    built = build_vehicle_plans(_solution(scenario, traj, 2.0), scenario, Firmware.ARDUPILOT)
+    clear = scenario.limits.d_min + leadins.LEAD_IN_MARGIN_M
+    lims = scenario.limits
+    lo, hi = leadins.speed_window(lims.v_min, lims.v_max, scenario.vehicle.airspeed_min,
+                                  scenario.vehicle.airspeed_max, 1.0, scenario.vehicle.wind_max)
+
+    straight = [leadins.LeadIn(b.name, traj[k, 0], heads[k], b.release.lead_in_m, 3.0 * b.release.hold_radius_m, lo, hi)
+                for k, b in enumerate(built)]
+    assert leadins.clearance_m(straight[0], 0.0, straight[1], 0.0) < scenario.limits.d_min  # as they were
+    flown = [leadins.LeadIn.from_line(b.name, b.release.release_point_enu, b.release.lead_in_start_enu,
+                                      b.release.start_enu, lo, hi) for b in built]  # as the missions fly them
+    assert leadins.clearance_m(flown[0], 0.0, flown[1], 0.0) >= clear
+    turns = [math.degrees(math.acos(float(np.clip(fl.course @ h, -1, 1)))) for fl, h in zip(flown, heads)]
+    assert max(turns) > 5.0 and all(t <= leadins.MAX_TURN_DEG + 1e-6 for t in turns)
+    for b, k in zip(built, range(2)):
+        np.testing.assert_allclose(b.release.start_enu, traj[k, 0])  # q0 and the timed part stay the plan's
+        assert b.release.release_point_enu[:2] == pytest.approx(
+            (b.release.lead_in_start_enu - 3.0 * b.release.hold_radius_m * flown[k].course)[:2], abs=0.05)
+        assert not any(leg.flagged for leg in b.flyability.legs if leg.kind in ("lead-in", "timed")), b.flyability.render()
+    assert any(n.startswith("lead-in: turned at q0") for n in built[0].notes + built[1].notes)
 
 
 # --------------------------------------------------------------------------- properties
