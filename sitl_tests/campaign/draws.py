@@ -25,7 +25,8 @@ What is drawn (lengths m, speeds m/s, times s unless named):
   d_min + 20 m apart in the plan, room for both aircraft's tracking error; the
   flight is still judged against d_min);
 * the conditions: wind 0-6 m/s from any direction with 0-1.5 m/s turbulence
-  (ArduPlane's SIM_WIND_*; PX4's SIH has no wind model: none), a home altitude
+  (ArduPlane's SIM_WIND_*, planned for with ``vehicle.wind_max`` 7.5 m/s,
+  gusts included; PX4's SIH has no wind model: none), a home altitude
   0-30 m above or below the plan's per UAV (PX4: one for all, as its SIH home
   is at sea level for every instance and the plan's origin moves instead),
   launch delays (0-40 vehicle s before a UAV can arm, the first at 0) and a
@@ -51,11 +52,15 @@ HORIZONS_S = (100.0, 120.0, 140.0, 160.0)
 SLOT_S = 2.0
 D_MIN_M = (40.0, 50.0, 60.0)
 WIND_MAX_M_S = 6.0
+TURBULENCE_MAX_M_S = 1.5
+#: vehicle.wind_max of the ArduPlane draws' scenarios (m/s): the strongest wind they are flown in, gusts included.
+#: Until stop 25 the plans said 6, the steady wind alone: flight ap-2480-4 met 5.5 m/s with 1.1 m/s of turbulence
+#: on a leg planned at the band's top (1.066 x 30 - 6 m/s), its keeper ran out of airspeed and fell 44 m behind.
+PLAN_WIND_MAX_M_S = WIND_MAX_M_S + TURBULENCE_MAX_M_S
 #: vehicle.separation_margin of every draw (m): the plans keep each pair d_min + this apart.  In the kept
 #: recordings (39 ArduPlane pairs of 23 flights, seeds 2412-2414; 24 PX4 pairs of 24 flights, seeds 2412-2417) a pair's closest approach
 #: in flight fell at most 13.2 m (ArduPlane, in 0-6 m/s wind) and 7.9 m (PX4 SIH) below the planned one.
 SEPARATION_MARGIN_M = 20.0
-TURBULENCE_MAX_M_S = 1.5
 HOME_OFFSET_MAX_M = 30.0
 LAUNCH_DELAY_MAX_S = 40.0
 LATENCY_MAX_MS = 100.0
@@ -82,7 +87,7 @@ ARDUPLANE = Airframe(
     path_speed=(18.0, 23.0), wind=True,
     vehicle={"firmware": "ardupilot", "type": "plane", "cruise_speed": 20.0, "airspeed_min": 10.0,
              "airspeed_max": 30.0, "max_bank_deg": 45.0, "max_climb_rate": 5.0, "groundspeed_ratio": 1.066,
-             "wind_max": WIND_MAX_M_S, "separation_margin": SEPARATION_MARGIN_M, "takeoff_alt": 50.0, "end": "loiter"},
+             "wind_max": PLAN_WIND_MAX_M_S, "separation_margin": SEPARATION_MARGIN_M, "takeoff_alt": 50.0, "end": "loiter"},
 )
 PX4 = Airframe(
     firmware="px4", origin=(47.397742, 8.545594, 0.0), v_min=11.0, v_max=19.0, h_min=80.0, h_max=140.0,
