@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -84,7 +85,7 @@ def test_an_arduplane_route_follows_its_heading():
 
 
 def _stacked_shared_home_plan(plane_sitl_dir, tmp_path):
-    """plane_sitl (one home) with uav2 flying uav1's line 100 m to the south: the two holds overlap."""
+    """plane_sitl (one home) with uav2 flying uav1's line 100 m to the south: the two holds within 2 d_min, stacked."""
     out = tmp_path / "plan"
     shutil.copytree(plane_sitl_dir, out)
     doc = json.loads((out / "solution.json").read_text())
@@ -107,7 +108,9 @@ def test_two_mock_planes_from_one_home_with_stacked_holds_launch_hold_and_fly_wi
     stdout = proc.stdout
     assert proc.returncode == 0, stdout[-3000:] + proc.stderr[-2000:]
     assert "launch plan (uav1 -> uav2;" in stdout
-    assert "holds uav1/uav2: -72 m apart horizontally, 70 m in altitude: stacked" in stdout
+    # the holds within 2 d_min of each other (72 m overlapping before stop 25's lead-in turn, 15 m apart since)
+    gap = re.search(r"holds uav1/uav2: (-?\d+) m apart horizontally, 70 m in altitude: stacked", stdout)
+    assert gap and int(gap.group(1)) < 2 * 60, stdout[-3000:]
     assert "uav2: launch gate open" in stdout
     assert "ABORT" not in stdout
     report = json.loads((out / "flight.json").read_text())
