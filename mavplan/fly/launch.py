@@ -121,7 +121,7 @@ class LaunchPlan:
             r = s.route()
             length = float(sum(np.hypot(*(r[i + 1] - r[i])[:2]) for i in range(len(r) - 1)))
             gate = "first" if k == 1 else (f"after {self.order[k - 2]} is past its take-off and clear of this route")
-            out.append(f"  {k}. {n}: {gate}; climb-out {_xy(r[0])} -> take-off {_xy(r[1])} -> hold at {_xy(r[2])}, "
+            out.append(f"  {k}. {n}: {gate}; climb-out {_xy(r[0])} -> take-off {_xy(r[1])} -> hold at {_xy(r[-1])}, "
                        f"{length:.0f} m; hold centre {_xy(s.centre_enu)} r {s.radius_m:.0f} m at {s.altitude:.0f} m")
         names = list(self.specs)
         for i, a in enumerate(names):

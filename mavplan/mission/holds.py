@@ -1,7 +1,8 @@
 """Holds and climb-outs deconflicted by construction: the geometry, the launch precedence, the stacking rule.
 
 Every UAV climbs out from its home along its *climb-out route* (home ->
-take-off point -> the point where it joins its hold circle) and then circles
+take-off point -> its turn there, drawn at 1.25 hold radii -> the point
+where it joins its hold circle) and then circles
 its hold until the synchronized start.  Both firmwares fly the route about as
 drawn (PX4 takes the take-off course toward the hold, ArduPlane climbs out on
 its heading at arming and then turns toward the hold; ``mavplan fly`` checks
@@ -33,6 +34,7 @@ radii), which the flyability check judges like any other leg.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +43,44 @@ import numpy as np
 HOLD_ALT_TOLERANCE_M = 10.0
 #: Horizontal clearance of routes and holds, in d_min.
 CLEAR_D_MIN = 2.0
+#: The climb-out's turn at its take-off point is drawn at this many hold radii.  The mock flew one at
+#: about 1.2 in 3.8 m/s of wind (campaign flight mo-2471-11, stop 25: the straight route was clear of
+#: another hold by 80 m, the turn's swing came 21 m from its ring); ArduPlane at its bank limit turns tighter.
+CLIMB_OUT_TURN_RADII = 1.25
+#: The turn is drawn in steps of this (deg).
+TURN_STEP_DEG = 10.0
+
+
+def climb_out_turn(home, takeoff, join, radius_m: float) -> np.ndarray:
+    """Points (K, 3) ENU m of the turn at ``takeoff`` from the climb-out's course toward ``join`` (K = 0: no turn).
+
+    The UAV reaches its take-off point on the course home -> take-off point,
+    then turns at ``radius_m`` toward the point where it joins its hold (the
+    turn's swing lies beyond the corner, on the side it turns to), and flies
+    straight on from where it points there.  At the take-off point's height.
+    """
+    h0, to, j = (np.asarray(x, dtype=float) for x in (home, takeoff, join))
+    course = to[:2] - h0[:2]
+    if float(np.hypot(*course)) < 1e-6 or radius_m <= 0:
+        return np.zeros((0, 3))
+    course = course / float(np.hypot(*course))
+
+    def side(heading: np.ndarray, p: np.ndarray) -> float:  # + : join to the left of heading, - : right
+        v = j[:2] - p
+        return float(heading[0] * v[1] - heading[1] * v[0])
+
+    sign = 1.0 if side(course, to[:2]) >= 0 else -1.0
+    centre = to[:2] + sign * radius_m * np.array([-course[1], course[0]])
+    points = []
+    for k in range(1, int(round(180.0 / TURN_STEP_DEG)) + 1):
+        a = sign * math.radians(k * TURN_STEP_DEG)
+        rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        p = centre + rot @ (to[:2] - centre)
+        heading = rot @ course
+        if float(np.hypot(*(j[:2] - centre))) <= radius_m or sign * side(heading, p) <= 0:
+            break  # pointing at the join point (or it lies inside the turn)
+        points.append([p[0], p[1], to[2]])
+    return np.array(points).reshape(-1, 3)
 
 
 @dataclass(frozen=True)
@@ -58,13 +98,15 @@ class HoldSpec:
         return float(self.centre_enu[2])
 
     def route(self) -> np.ndarray:
-        """The climb-out route (3, 3): home, take-off point, the point it joins its hold circle."""
+        """The climb-out route (K, 3): home, take-off point, the turn there (:func:`climb_out_turn`), the point it joins its hold."""
         to = np.asarray(self.takeoff_enu, dtype=float)
         c = np.asarray(self.centre_enu, dtype=float)
         d = c[:2] - to[:2]
         n = float(np.hypot(*d))
         join = c.copy() if n < 1e-6 else np.array([*(c[:2] - self.radius_m * d / n), c[2]])
-        return np.array([np.asarray(self.home_enu, dtype=float), to, join])
+        home = np.asarray(self.home_enu, dtype=float)
+        turn = climb_out_turn(home, to, join, CLIMB_OUT_TURN_RADII * self.radius_m)
+        return np.vstack([home, to, turn, join])
 
     def with_altitude(self, z: float) -> HoldSpec:
         c = np.asarray(self.centre_enu, dtype=float).copy()

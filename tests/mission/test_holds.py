@@ -76,3 +76,30 @@ def test_any_layout_is_deconflicted_by_the_rule_and_no_hold_is_lowered(seed):
     assert all(zz >= s.altitude for zz, s in zip(z, specs))
     stacked = [s.with_altitude(zz) for s, zz in zip(specs, z)]
     assert holds.check(stacked, order, CLEAR, STACK) == []
+
+
+def test_the_climb_out_turns_at_its_take_off_point_toward_its_hold():
+    """North to the take-off point, then a right turn (swinging east of the corner) until it points at the join point."""
+    pts = holds.climb_out_turn([0, 0, 0], [0, 200, 30], [1000, 200, 120], 100.0)
+    assert len(pts) >= 7
+    centre = np.array([100.0, 200.0])
+    assert np.allclose(np.hypot(*(pts[:, :2] - centre).T), 100.0)
+    assert np.all(pts[:, 0] > 0) and np.all(pts[:, 1] > 200 - 1e-9) and np.all(pts[:, 2] == 30)
+    assert pts[-1, 0] == pytest.approx(100.0, abs=20.0)  # about 90 deg round: heading east, toward the join point
+    # straight on: no turn; a turn to the left swings west
+    assert holds.climb_out_turn([0, 0, 0], [0, 200, 30], [0, 900, 120], 100.0).shape == (0, 3)
+    assert np.all(holds.climb_out_turn([0, 0, 0], [0, 200, 30], [-1000, 200, 120], 100.0)[:, 0] < 0)
+
+
+def test_a_hold_beside_the_climb_out_turn_is_crossed_though_the_straight_route_clears_it():
+    """Campaign flight mo-2471-11: uav3 climbed out north, turned right toward its hold east-south-east, and its
+    turn swung 21 m from uav2's ring (38 m at 36 m below), where the straight route kept 80 m."""
+    uav3 = _spec("uav3", [0, 0, 0], [1600, -300, 100])
+    uav3 = HoldSpec("uav3", uav3.home_enu, np.array([0.0, 200.0, 30.0]), uav3.centre_enu, 80.0)  # climbs out north
+    uav2 = HoldSpec("uav2", np.zeros(3), np.array([0.0, 200.0, 30.0]), np.array([150.0, 390.0, 98.0]), 80.0)
+    straight = np.array([uav3.home_enu, uav3.takeoff_enu, uav3.route()[-1]])
+    assert holds.route_to_ring_m(straight, uav2.centre_enu, uav2.radius_m) > CLEAR  # the corner alone: clear
+    assert holds.crosses(uav3, uav2, CLEAR, STACK)  # its turn: not
+    order = holds.launch_order([uav2, uav3], CLEAR, STACK)
+    assert order == [1, 0]  # so uav3 launches first, before uav2's hold is flown
+    assert holds.check([uav2, uav3], order, CLEAR, STACK) == []
