@@ -31,6 +31,7 @@ and the figures (:mod:`mavplan.fly.figures`).
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import re
 import threading
@@ -45,7 +46,7 @@ from mavplan.check import closest_approach, separation_note
 from mavplan.errors import JobError
 from mavplan.fly.analysis import evaluate_fleet
 from mavplan.fly.ardupilot import L1_PERIOD_ADVICE_S
-from mavplan.fly.clock import ClockKeeper, RatioEstimator
+from mavplan.fly.clock import ClockKeeper, RatioEstimator, wind_triangle_airspeed
 from mavplan.fly.firmware import Limits, autopilot_for
 from mavplan.fly.launch import Airborne, LaunchPlan, plan_launch
 from mavplan.fly.plan import FleetPlan
@@ -1180,8 +1181,14 @@ class Flight:
                                         still_ratio=watch.ratio if watch is not None else None)
             v_nom = float(np.clip(rel.ground_speed_m_s, v_lo, v_hi))
             air = v.commanded_airspeed if v.commanded_airspeed is not None else float(v.plan.mission.speed.commands[0].airspeed_m_s)
+            # the lead-in's airspeed for a ground speed: the wind triangle, else the hold's ground/air ratio
+            wind_ne, still = ((watch.estimate_ne, watch.ratio)
+                              if watch is not None and watch.estimate_ne is not None and watch.ratio
+                              else ((0.0, 0.0), max(ratio, 1e-3)))
+            lead_air = functools.partial(wind_triangle_airspeed, course=(float(course[0]), float(course[1]), 0.0),
+                                         wind_ne=wind_ne, still_ratio=still)
             holds.append(HoldState(v.name, prof, theta, lead, v_nom, v_lo, v_hi, air, lim.airspeed_min, lim.airspeed_max,
-                                   v.clock.boot_at, v.clock.rate))
+                                   v.clock.boot_at, v.clock.rate, lead_air))
         return holds
 
     def _followed_t0(self, v: Vehicle) -> float:
@@ -1292,9 +1299,11 @@ class Flight:
                      f"{100 * AUTHORITY_USED:.0f} % of the airspeed authority; within {slack + elapsed:.1f} (the slack)")
         for h in holds:
             lo, hi = h.band()
+            # leave the hold at the lead-in's airspeed (sync.SETTLE_S)
+            end = h.lead_in_airspeed(choice.lead_in_speed[h.name]) if h.lead_in_airspeed is not None else None
             self.phase_keepers[h.name] = PhaseKeeper(h.profile, choice.release_angle[h.name], choice.release_boot[h.name],
                                                      airspeed_ref=h.airspeed_ref, airspeed_lo=lo, airspeed_hi=hi,
-                                                     reported_ref=h.profile.airspeed_m_s)
+                                                     reported_ref=h.profile.airspeed_m_s, end_airspeed=end)
         self.start_choice = choice
         self.clock.t0_boot.update(choice.t0_boot)
         self.start_info = {"usage": round(choice.usage, 3), "max_circles": self.opt.start_circles,

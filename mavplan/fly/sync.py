@@ -56,6 +56,11 @@ AUTHORITY_USED = 0.6
 RESPONSE_TAU_S = 6.0
 #: The hold airspeed command is frozen in the last seconds (vehicle time) before the release pass.
 FREEZE_S = 4.0
+#: With a lead-in airspeed to end at, the hold's last seconds (vehicle time) before the release pass fly that
+#: airspeed instead (planned for by the guidance before them): campaign flight ap-2490-2's uav3 met its release at
+#: 26 m/s (the phase guidance's last command, 27.7) for a 17.5 m/s lead-in, slowed at ArduPlane's 0.5 m/s^2
+#: for 20 s and passed q0 1.08 s early (start spread 1.20 s).
+SETTLE_S = 8.0
 #: How much of a relative airspeed change shows in the hold's angular rate (the firmware flies a faster hold on a
 #: wider circle: ArduPlane's L1 loiter, about 80 + 0.9 v m for an 80 m hold, gives 0.8); planned with, and steered by.
 SPEED_SENSITIVITY = 0.75
@@ -268,6 +273,7 @@ class HoldState:
     airspeed_hi: float
     boot_at: Callable[[float], float]  # wall -> this vehicle's boot seconds
     rate: float  # vehicle seconds per wall second
+    lead_in_airspeed: Callable[[float], float] | None = None  # lead-in ground speed m/s -> airspeed (command units)
 
     def band(self) -> tuple[float, float]:
         """The hold airspeeds the start plans with (:data:`AUTHORITY_USED` of each side of the band)."""
@@ -446,12 +452,20 @@ class PhaseKeeper:
     when it changes by ``min_change`` (or every ``refresh_s``), never in the
     last ``freeze_s``.  Airspeeds in command units: a reported airspeed is
     scaled by ``airspeed_ref / reported_ref`` (the profile's mean report).
+
+    With ``end_airspeed`` (the lead-in's airspeed), the last ``settle_s``
+    before the release pass command it instead of freezing, so the UAV
+    leaves its hold at about the lead-in's speed; the guidance before them
+    plans for that: commanding ``a`` until ``T - settle_s`` and
+    ``end_airspeed`` after covers ``a (T1 - L1) + a_now L1 + L2 (a (1 - e1)
+    + a_now e1) + end (S - L2)`` (``T1 = T - S``, ``e1 = exp(-T1 / tau)``,
+    ``L1 = tau (1 - e1)``, ``L2 = tau (1 - exp(-S / tau))``), set to ``A``.
     """
 
     def __init__(self, profile: HoldProfile, target_angle: float, target_boot: float, *, airspeed_ref: float,
                  airspeed_lo: float, airspeed_hi: float, reported_ref: float = math.nan, tau_s: float = RESPONSE_TAU_S,
                  freeze_s: float = FREEZE_S, min_change: float = 0.2, refresh_s: float = 2.0,
-                 sensitivity: float = SPEED_SENSITIVITY):
+                 sensitivity: float = SPEED_SENSITIVITY, end_airspeed: float | None = None, settle_s: float = SETTLE_S):
         self.profile = profile
         self.target_angle = target_angle
         self.target_boot = target_boot
@@ -461,6 +475,9 @@ class PhaseKeeper:
         self.tau_s, self.freeze_s = tau_s, freeze_s
         self.sensitivity = sensitivity
         self.min_change, self.refresh_s = min_change, refresh_s
+        self.end_airspeed = (None if end_airspeed is None or not math.isfinite(end_airspeed)
+                             else float(np.clip(end_airspeed, airspeed_lo, airspeed_hi)))
+        self.settle_s = settle_s if self.end_airspeed is not None else 0.0
         self.command: float | None = None
         self._sent: tuple[float, float] | None = None
 
@@ -486,17 +503,23 @@ class PhaseKeeper:
         """The airspeed (command units) the guidance wants now (see the class docstring)."""
         T = self.target_boot - boot_s
         a_now = self._now(reported)
+        if self.end_airspeed is not None and T <= self.settle_s:
+            return self.end_airspeed
         if T <= 1e-3:
             return a_now
-        lag = self.tau_s * (1.0 - math.exp(-T / self.tau_s))
         S = self.sensitivity
         need = self.airspeed_ref * (self.time_to_go_ref(angle) - (1.0 - S) * T) / S
-        a = (need - a_now * lag) / (T - lag)
+        settle, end = self.settle_s, (self.end_airspeed if self.end_airspeed is not None else 0.0)
+        T1 = T - settle
+        e1 = math.exp(-T1 / self.tau_s)
+        lag1 = self.tau_s * (1.0 - e1)
+        lag2 = self.tau_s * (1.0 - math.exp(-settle / self.tau_s))
+        a = (need - a_now * (lag1 + lag2 * e1) - end * (settle - lag2)) / ((T1 - lag1) + lag2 * (1.0 - e1))
         return float(np.clip(a, self.airspeed_lo, self.airspeed_hi))
 
     def update(self, boot_s: float, angle: float, reported: float) -> float | None:
         """The airspeed to send now (m/s, rounded to 0.1), None: nothing to send (unchanged, or frozen)."""
-        if self.target_boot - boot_s <= self.freeze_s:
+        if self.end_airspeed is None and self.target_boot - boot_s <= self.freeze_s:
             return None
         cmd = round(self.airspeed_for(boot_s, angle, reported), 1)
         if self._sent is not None:
