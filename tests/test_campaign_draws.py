@@ -208,3 +208,14 @@ def test_the_start_pass_is_the_first_crossing_of_q0_after_the_release():
     assert start_pass_boot(boot, enu, trajectory, None) == pytest.approx(5.0)
     assert start_pass_boot(boot, enu, trajectory, 60.0) == pytest.approx(75.0)  # released at 60, 300 m to go at 20 m/s
     assert start_pass_boot(boot, enu, trajectory, 90.0) is None  # no crossing after a release at 90
+
+
+def test_the_straight_paths_fly_inside_the_band_the_planned_wind_leaves():
+    """A path slower than the band's floor cannot be planned (ap-2500-10 at 18.03 m/s under 18.16 failed to plan)."""
+    from mavplan.scenario import speed_band
+
+    for af in dr.AIRFRAMES.values():
+        v = af.vehicle
+        lo, hi = speed_band(af.v_min, af.v_max, v["airspeed_min"], v["airspeed_max"], v["groundspeed_ratio"],
+                            v.get("wind_max", 0.0))
+        assert lo <= af.path_speed[0] < af.path_speed[1] <= hi, (af.firmware, lo, hi, af.path_speed)

@@ -84,7 +84,7 @@ class Airframe:
 
 ARDUPLANE = Airframe(
     firmware="ardupilot", origin=(-35.363261, 149.165230, 584.0), v_min=14.0, v_max=26.0, h_min=80.0, h_max=150.0,
-    path_speed=(18.0, 23.0), wind=True,
+    path_speed=(19.0, 23.0), wind=True,  # inside the band the wind leaves: 1.066 x 10 + 7.5 = 18.16 .. 1.066 x 30 - 7.5 = 24.48
     vehicle={"firmware": "ardupilot", "type": "plane", "cruise_speed": 20.0, "airspeed_min": 10.0,
              "airspeed_max": 30.0, "max_bank_deg": 45.0, "max_climb_rate": 5.0, "groundspeed_ratio": 1.066,
              "wind_max": PLAN_WIND_MAX_M_S, "separation_margin": SEPARATION_MARGIN_M, "takeoff_alt": 50.0, "end": "loiter"},
