@@ -10,7 +10,8 @@ Used by ``mavplan fly`` (its own telemetry), by ``sitl_tests`` and
 * clock error: at each ``t = n dt`` the distance between where the UAV is
   (interpolated) and where the plan puts it, ``|p(t) - q_u[n]|``;
 * start / arrival: when the UAV crosses the plane through ``q_u[0]`` /
-  ``q_u[N]`` perpendicular to the plan's course there, against 0 / T;
+  ``q_u[N]`` perpendicular to the plan's course there, against 0 / T (the
+  first crossing of the start's; of the finish's after it, the nearest T);
 * separation: the smallest pair distance on a common 0.5 s grid;
 * throughput: the worst-case throughput of the *flown* positions at
   ``t = n dt`` with the plan's schedule and power
@@ -32,23 +33,30 @@ def _interp(t_query, t, pos) -> np.ndarray:
     return np.column_stack([np.interp(t_query, t, pos[:, i]) for i in range(3)])
 
 
-def crossing_time(t, pos, point, direction, *, near_m: float = 300.0) -> float | None:
-    """First time (s) the track crosses the plane through ``point`` perpendicular to ``direction`` (horizontal),
-    while within ``near_m`` of the point; None if it never does."""
+def crossing_times(t, pos, point, direction, *, near_m: float = 300.0) -> list[float]:
+    """Every time (s) the track crosses the plane through ``point`` perpendicular to ``direction`` (horizontal),
+    in that direction, while within ``near_m`` of the point."""
     d = np.asarray(direction, dtype=float).copy()
     d[2] = 0.0
     n = float(np.linalg.norm(d))
     if n == 0:
-        return None
+        return []
     d /= n
     rel = np.asarray(pos, dtype=float) - np.asarray(point, dtype=float)
     side = rel @ d
     dist = np.linalg.norm(rel[:, :2], axis=1)
+    out = []
     for i in range(len(side) - 1):
         if side[i] < 0 <= side[i + 1] and min(dist[i], dist[i + 1]) < near_m:
             f = -side[i] / (side[i + 1] - side[i])
-            return float(t[i] + f * (t[i + 1] - t[i]))
-    return None
+            out.append(float(t[i] + f * (t[i + 1] - t[i])))
+    return out
+
+
+def crossing_time(t, pos, point, direction, *, near_m: float = 300.0) -> float | None:
+    """The first of :func:`crossing_times`; None if the track never crosses."""
+    times = crossing_times(t, pos, point, direction, near_m=near_m)
+    return times[0] if times else None
 
 
 def _summary(x) -> dict:
@@ -76,7 +84,10 @@ def evaluate_uav(plan: UavPlan, t, pos) -> dict:
     clock = np.linalg.norm(flown - plan.trajectory, axis=1)
     traj = plan.trajectory
     start = crossing_time(t, pos, traj[0], traj[1] - traj[0])
-    end = crossing_time(t, pos, traj[-1], traj[-1] - traj[-2])
+    # the arrival: of the crossings after the start, the one nearest T (a climb-out or hold may cross the
+    # finish's plane long before: campaign flight ap-2510-3 was judged 468.8 s early, fly itself 0.1 s late)
+    ends = [c for c in crossing_times(t, pos, traj[-1], traj[-1] - traj[-2]) if start is None or c >= start]
+    end = min(ends, key=lambda c: abs(c - T)) if ends else None
     return {
         "cross_track_m": _summary(xt),
         "clock_error_m": _summary(clock[covered]),

@@ -127,6 +127,23 @@ def test_evaluation_of_the_plan_itself_is_exact_and_a_late_track_is_late(fleet):
     assert crossing_time(t, pos, pos[0] + [1e6, 0, 0], [1, 0, 0]) is None
 
 
+def test_the_arrival_is_the_finish_crossing_after_the_start_nearest_t(fleet):
+    """Campaign flight ap-2510-3: a UAV crossed its finish's plane near q_N long before its start (its climb-out
+    from a shared home), and the first crossing judged it 468.8 s early; fly, from the release on, said -0.1 s."""
+    u = fleet.uavs[0]
+    T = u.horizon_s
+    t = np.arange(-20.0, T + 20.0, 0.2)
+    pos = np.array([u.position_at(min(max(tt, 0.0), T)) for tt in t])
+    pos[t < 0] = u.trajectory[0] + (u.trajectory[0] - u.trajectory[1]) / u.slot_s * (-t[t < 0])[:, None]  # the lead-in
+    pos[t > T] = u.trajectory[-1] + (u.trajectory[-1] - u.trajectory[-2]) / u.slot_s * (t[t > T] - T)[:, None]
+    course = (u.trajectory[-1] - u.trajectory[-2]) / np.linalg.norm((u.trajectory[-1] - u.trajectory[-2])[:2])
+    early_t = np.arange(-480.0, -460.0, 0.2)  # a pass through q_N on the finish's course, 470 s before t = 0
+    early = u.trajectory[-1] + course * ((early_t + 470.0) * 20.0)[:, None]
+    r = evaluate_uav(u, np.concatenate([early_t, t + 0.7]), np.concatenate([early, pos]))
+    assert r["arrival_error_s"] == pytest.approx(0.7, abs=0.05)
+    assert r["start_pass_s"] == pytest.approx(0.7, abs=0.05)
+
+
 def test_ardupilot_refuses_a_mission_whose_speeds_the_vehicle_would_refuse(fleet):
     u = fleet.uavs[0]
     ap = ArduPilot()
