@@ -665,12 +665,28 @@ def _lead_in_spec(p: _Prepared, scenario, lead_time_s: float) -> leadins.LeadIn:
                           3.0 * p.hold_radius, lo, hi)
 
 
+def _in_jammer_cylinder(p: _Prepared, scenario, lead_time_s: float, turn_deg: float) -> bool:
+    """Whether ``p``'s hold circle or its line release point -> q0, turned ``turn_deg``, comes within a jammer's
+    radius + ``jammer_margin`` horizontally."""
+    g = _hold_geometry(p, scenario, lead_time_s, turn_deg)
+    margin = float(scenario.limits.jammer_margin)
+    for pos, radius in zip(np.asarray(scenario.jammer_positions, dtype=float).reshape(-1, 3), scenario.jammer_radii):
+        keep = float(radius) + margin
+        if holds.point_to_segment_xy_m(pos, g.release_point, g.q0) <= keep:
+            return True
+        if float(np.hypot(*(pos - g.hold)[:2])) - p.hold_radius <= keep:
+            return True
+    return False
+
+
 def _lead_in_turns(prepared: list[_Prepared], scenario, lead_time_s: float) -> dict[int, float]:
     """The turn at q0 (deg) of each UAV's lead-in that keeps lead-ins d_min + LEAD_IN_MARGIN_M apart (mavplan.mission.leadins).
 
     A turn is allowed where the fillet onto the first segment, at the top of
     the lead-in window and ``max_bank_deg``, fits in half the first timed leg
-    and half the lead-in.  Notes what was turned, and any pair left short.
+    and half the lead-in, and where it does not bring a lead-in or hold that
+    was clear of every jammer's cylinder into one.  Notes what was turned,
+    and any pair left short.
     """
     specs = [_lead_in_spec(p, scenario, lead_time_s) for p in prepared]
     allowed = []
@@ -679,7 +695,10 @@ def _lead_in_turns(prepared: list[_Prepared], scenario, lead_time_s: float) -> d
         pts = np.asarray(p.speed.points, dtype=float)
         first_leg = float(np.hypot(*(pts[1] - pts[0])[:2])) if len(pts) > 1 else 0.0
         room = 0.5 * min(first_leg, sp.lead_in_m)
-        allowed.append([a for a in leadins.turn_candidates() if r * math.tan(math.radians(abs(a)) / 2) <= room])
+        fits = [a for a in leadins.turn_candidates() if r * math.tan(math.radians(abs(a)) / 2) <= room]
+        # a lead-in and hold clear of every jammer's cylinder stay clear when turned (the fence keeps its circles)
+        inside = _in_jammer_cylinder(p, scenario, lead_time_s, 0.0)
+        allowed.append([a for a in fits if inside or not _in_jammer_cylinder(p, scenario, lead_time_s, a)])
     clear_m = float(scenario.limits.d_min) + leadins.LEAD_IN_MARGIN_M
     choice = leadins.choose_turns(specs, clear_m, allowed)
     for (i, j), after in choice.after_m.items():

@@ -428,6 +428,46 @@ def test_lead_ins_that_would_cross_are_turned_at_q0_until_they_clear_by_d_min_an
     assert any(n.startswith("lead-in: turned at q0") for n in built[0].notes + built[1].notes)
 
 
+def test_a_lead_in_is_not_turned_into_a_jammers_cylinder_it_was_clear_of():
+    """The paper's scenario: the first turn that cleared its lead-ins took uav1's 13 m from jammer j1's centre,
+    and j1's fence circle was left out.  A turn that brings a clear lead-in or hold into a cylinder is not used."""
+    scenario = _straight_scenario()
+    f = np.linspace(0.0, 1.0, 21)[:, None]
+    q0s = [np.array([-50.0, 0.0, 120.0]), np.array([50.0, 0.0, 120.0])]
+    heads = [np.array([-0.5, math.sqrt(3) / 2, 0.0]), np.array([0.5, math.sqrt(3) / 2, 0.0])]
+    traj = np.array([q + f * 800.0 * h for q, h in zip(q0s, heads)])
+    sol = _solution(scenario, traj, 2.0)
+    first = build_vehicle_plans(sol, scenario, Firmware.ARDUPILOT)
+    def course(b):
+        d = (b.release.start_enu - b.release.lead_in_start_enu)[:2]
+        return d / np.linalg.norm(d)
+
+    turned = [b for b in first if float(course(b) @ heads[b.uav_index][:2]) < math.cos(math.radians(5.0))]
+    assert turned  # the fanning pair of the test above
+    b = turned[0]
+    mid = 0.5 * (b.release.lead_in_start_enu + b.release.start_enu)  # a jammer on that turned lead-in
+    doc = _doc("plane_sitl")
+    doc["time"] = {"horizon": 40.0, "slot": 2.0}
+    doc["uavs"][0].update(start=q0s[0].tolist(), end=(q0s[0] + 800.0 * heads[0]).tolist())
+    doc["uavs"][1].update(start=q0s[1].tolist(), end=(q0s[1] + 800.0 * heads[1]).tolist())
+    doc["vehicle"]["groundspeed_ratio"] = 1.0
+    doc["jammers"] = [{"name": "j1", "position": [float(mid[0]), float(mid[1]), 0.0], "radius": 30, "power": 0.4},
+                      {"name": "j2", "position": [3000, 3000, 0], "radius": 30, "power": 0.4}]
+    jammed = parse_scenario(doc)
+    keep = 30.0 + jammed.limits.jammer_margin
+    rebuilt = build_vehicle_plans(_solution(jammed, traj, 2.0), jammed, Firmware.ARDUPILOT)
+    r = rebuilt[b.uav_index].release
+    seg = np.array([r.release_point_enu, r.start_enu])
+    from mavplan.mission.holds import point_to_segment_xy_m
+
+    along = float(np.dot(mid[:2] - traj[b.uav_index, 0, :2], -heads[b.uav_index][:2]))
+    off = float(np.linalg.norm(mid[:2] - traj[b.uav_index, 0, :2] + along * heads[b.uav_index][:2]))
+    assert off > keep  # the unturned line was clear of the jammer
+    assert point_to_segment_xy_m(mid, seg[0], seg[1]) > keep  # and the lead-in flown is too
+    fence = {d.jammer: d.included for d in rebuilt[b.uav_index].fence_decisions}
+    assert fence["j1"], rebuilt[b.uav_index].fence_decisions  # so its exclusion circle is kept
+
+
 # --------------------------------------------------------------------------- properties
 
 
