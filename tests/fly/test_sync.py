@@ -134,13 +134,15 @@ def fly_start(holds: list[SimHold], releases: list[float], leads: list[tuple[flo
 
 def _scenario(n: int, equal: bool, same_phase: bool, seed: int):
     """``n`` holds: radius 80-150 m, hold airspeed 15-24 m/s in a band of AIRSPEED_MIN 9-13 .. AIRSPEED_MAX 27-31 m/s
-    (at least 4 m/s either side), wind 0-6 m/s; ``equal``: one airframe, radius and wind for all (equal periods);
-    ``same_phase``: all at one phase with one release angle too."""
+    (at least 4 m/s and a quarter of the hold airspeed either side: the bound's condition in docs/fly.md), wind 0-6 m/s;
+    ``equal``: one airframe, radius and wind for all (equal periods); ``same_phase``: all at one phase with one
+    release angle too.  Outside the condition a start may need the flight's slack: six equal holds at 22.8 m/s with
+    21.5 % of it above (27.7), in 4.9 m/s of wind, had none within 3 circles (seed 2328, stop 25)."""
     rng = np.random.default_rng(seed)
 
     def airframe():
         lo, hi = rng.uniform(9.0, 13.0), rng.uniform(27.0, 31.0)
-        a0 = rng.uniform(max(15.0, lo + 4.0), min(24.0, hi - 4.0))
+        a0 = rng.uniform(max(15.0, lo + 4.0, lo / 0.75), min(24.0, hi - 4.0, hi / 1.25))
         w, frm = rng.uniform(0.0, 6.0), rng.uniform(0.0, TWO_PI)
         return rng.uniform(80.0, 150.0), a0, (lo, hi), (w * math.cos(frm), w * math.sin(frm))
 
