@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mavplan.fly.clock import wind_triangle_ground_speed
+from mavplan.mission import leadins
 
 TWO_PI = 2.0 * math.pi
 #: The fraction of the airspeed band (hold airspeed to AIRSPEED_MIN, and to AIRSPEED_MAX) the start plans to use.
@@ -222,10 +223,6 @@ class HoldTracker:
         return [prof.end_boot_s + prof.time_to_turn(prof.end_angle, turn0 + TWO_PI * k) for k in range(count)]
 
 
-#: Ground speed (m/s) the lead-in window keeps in hand at each end for the clock keeper's trim.
-LEAD_IN_AUTHORITY_M_S = 1.5
-
-
 def lead_in_window(v_min: float, v_max: float, airspeed_min: float, airspeed_max: float, ratio: float, *,
                    course_ne=None, wind_ne=None, still_ratio: float | None = None) -> tuple[float, float]:
     """The lead-in ground speeds ``(v_lo, v_hi)`` (m/s) the start may plan with.
@@ -236,7 +233,7 @@ def lead_in_window(v_min: float, v_max: float, airspeed_min: float, airspeed_max
     still-air ratio are known, else the airspeeds times the measured
     ground/air ``ratio`` (a hold's average, blind to which way the lead-in
     points: a UAV planned at the top of that window into a headwind arrives
-    late).  :data:`LEAD_IN_AUTHORITY_M_S` is kept at each end; a window the
+    late).  :data:`~mavplan.mission.leadins.LEAD_IN_AUTHORITY_M_S` is kept at each end; a window the
     wind closes shrinks to 0.5 m/s around its middle.
     """
     if course_ne is not None and wind_ne is not None and still_ratio:
@@ -244,12 +241,7 @@ def lead_in_window(v_min: float, v_max: float, airspeed_min: float, airspeed_max
         g_hi = wind_triangle_ground_speed(airspeed_max, course_ne, wind_ne, still_ratio)
     else:
         g_lo, g_hi = airspeed_min * ratio, airspeed_max * ratio
-    v_lo = max(v_min, g_lo) + LEAD_IN_AUTHORITY_M_S
-    v_hi = min(v_max, g_hi) - LEAD_IN_AUTHORITY_M_S
-    if v_hi - v_lo < 0.5:
-        mid = 0.5 * (v_lo + v_hi)
-        v_lo, v_hi = mid - 0.25, mid + 0.25
-    return v_lo, v_hi
+    return leadins.window(v_min, v_max, g_lo, g_hi)
 
 
 @dataclass(frozen=True)

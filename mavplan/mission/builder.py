@@ -669,14 +669,12 @@ def _in_jammer_cylinder(p: _Prepared, scenario, lead_time_s: float, turn_deg: fl
     """Whether ``p``'s hold circle or its line release point -> q0, turned ``turn_deg``, comes within a jammer's
     radius + ``jammer_margin`` horizontally."""
     g = _hold_geometry(p, scenario, lead_time_s, turn_deg)
+    flown = FlownGeometry(disks=[("hold", g.hold, p.hold_radius)])
+    flown.add_polyline("lead-in", np.array([g.release_point, g.q0]))
     margin = float(scenario.limits.jammer_margin)
-    for pos, radius in zip(np.asarray(scenario.jammer_positions, dtype=float).reshape(-1, 3), scenario.jammer_radii):
-        keep = float(radius) + margin
-        if holds.point_to_segment_xy_m(pos, g.release_point, g.q0) <= keep:
-            return True
-        if float(np.hypot(*(pos - g.hold)[:2])) - p.hold_radius <= keep:
-            return True
-    return False
+    return any(flown.horizontal_clearance(pos)[0] <= float(radius) + margin
+               for pos, radius in zip(np.asarray(scenario.jammer_positions, dtype=float).reshape(-1, 3),
+                                      scenario.jammer_radii))
 
 
 def _lead_in_turns(prepared: list[_Prepared], scenario, lead_time_s: float) -> dict[int, float]:

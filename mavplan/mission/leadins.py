@@ -42,8 +42,8 @@ LEAD_IN_MARGIN_M = 30.0
 TURN_STEP_DEG = 10.0
 #: ... of at most this (deg).
 MAX_TURN_DEG = 30.0
-#: Ground speed (m/s) the start keeps in hand at each end of its lead-in window (mavplan.fly.sync.LEAD_IN_AUTHORITY_M_S).
-WINDOW_AUTHORITY_M_S = 1.5
+#: Ground speed (m/s) the start keeps in hand at each end of its lead-in window, for the clock keeper's trim.
+LEAD_IN_AUTHORITY_M_S = 1.5
 #: Time step (s) of the clearance's bound (it is conservative by up to the two speeds times this).
 TIME_STEP_S = 0.25
 #: Sweeps of the coordinate search over the UAVs.
@@ -106,8 +106,17 @@ def speed_window(v_min: float, v_max: float, airspeed_min: float, airspeed_max: 
     widened by the wind, met with ``v_min..v_max``, less the authority the
     start keeps at each end.
     """
-    lo = max(v_min, airspeed_min * ratio - wind_max) + WINDOW_AUTHORITY_M_S
-    hi = min(v_max, airspeed_max * ratio + wind_max) - WINDOW_AUTHORITY_M_S
+    return window(v_min, v_max, airspeed_min * ratio - wind_max, airspeed_max * ratio + wind_max)
+
+
+def window(v_min: float, v_max: float, ground_lo: float, ground_hi: float) -> tuple[float, float]:
+    """The lead-in window (m/s): the plan's band ``v_min..v_max`` met with the ground speeds the airframe makes,
+    :data:`LEAD_IN_AUTHORITY_M_S` kept at each end; a window that closes shrinks to 0.5 m/s around its middle.
+
+    Shared by the builder (:func:`speed_window`) and the flight's start (mavplan.fly.sync.lead_in_window).
+    """
+    lo = max(v_min, ground_lo) + LEAD_IN_AUTHORITY_M_S
+    hi = min(v_max, ground_hi) - LEAD_IN_AUTHORITY_M_S
     if hi - lo < 0.5:
         mid = 0.5 * (lo + hi)
         lo, hi = mid - 0.25, mid + 0.25
