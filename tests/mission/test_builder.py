@@ -19,6 +19,7 @@ from mavplan.errors import InputError, JobError
 from mavplan.geodesy import enu_to_geodetic, geodetic_to_enu
 from mavplan.mission import leadins
 from mavplan.mission.builder import PX4_SWITCH_DISTANCE_M, BuiltMission, build_vehicle_plans
+from mavplan.mission.holds import point_to_segment_xy_m
 from mavplan.mission.items import Firmware, MissionType, e7_to_deg
 from mavplan.model import NO_GT
 from mavplan.scenario import parse_scenario
@@ -458,8 +459,6 @@ def test_a_lead_in_is_not_turned_into_a_jammers_cylinder_it_was_clear_of():
     rebuilt = build_vehicle_plans(_solution(jammed, traj, 2.0), jammed, Firmware.ARDUPILOT)
     r = rebuilt[b.uav_index].release
     seg = np.array([r.release_point_enu, r.start_enu])
-    from mavplan.mission.holds import point_to_segment_xy_m
-
     along = float(np.dot(mid[:2] - traj[b.uav_index, 0, :2], -heads[b.uav_index][:2]))
     off = float(np.linalg.norm(mid[:2] - traj[b.uav_index, 0, :2] + along * heads[b.uav_index][:2]))
     assert off > keep  # the unturned line was clear of the jammer
