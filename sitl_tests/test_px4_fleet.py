@@ -12,7 +12,14 @@ against the local clock, t = 0 the mean of the start passes).
 
 ``test_mixed_fleet_one_px4_one_arduplane_flies_together`` (needs ``MAVPLAN_ARDUPLANE`` too)
 flies the same scenario with uav2 on ArduPlane (``uavs[1].firmware: ardupilot``), both
-simulators at speed-up 4, ArduPlane recorded on its second port (TCP 5762+10N).
+simulators at speed-up 3 (MIXED_SPEEDUP), ArduPlane recorded on its second port (TCP 5762+10N).
+A synchronized start is one wall instant, so two simulators must keep their paces: ArduPlane
+SITL keeps its speed-up exactly, PX4 SIH does not on a 2-core machine.  Measured there
+(pace in 5-s windows, two idle SIH, ``PX4_SIM_SPEED_FACTOR``): factor 4 ran 3.43 +- 0.38
+vehicle s per wall s (2.4-3.8), factor 3 2.84 +- 0.10 (2.6-2.9).  At factor 4 beside an
+ArduPlane at 4 the PX4 ran 2.9 -> 3.8 across the start, and the start missed by 4-20 s
+in three runs (the lead-ins cannot absorb that); fly now also waits for steady clocks
+before it chooses the start (mavplan.fly.flight.CLOCK_STEADY_TOLERANCE).
 
 PX4's SIH has no wind model, so PX4 flies in still air only (wind cases fly
 on ArduPlane).  The bounds are the issue's targets with room for one run under
@@ -51,6 +58,8 @@ from sitl_tests.px4_harness import (
 ROOT = Path(__file__).resolve().parents[1]
 #: Start spread: 0.19-0.94 s in most runs here, 2.9 s once (the lead-in trims PX4's slow airspeed response).
 BOUNDS = {"start_spread_s": 3.0, "cross_track_p95_m": 30.0, "clock_error_p95_m": 90.0, "arrival_s": 5.0}
+#: The mixed fleet's speed-up for both simulators: a pace PX4 SIH keeps on a 2-core machine (module docstring).
+MIXED_SPEEDUP = 3
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +112,7 @@ def test_px4_fleet_flies_the_plan_on_its_clock_with_homes_20_m_below_the_plans(p
 
 
 def test_mixed_fleet_one_px4_one_arduplane_flies_together(px4, tmp_path):
-    """px4_sitl.yaml with uav2 on ArduPlane (``uavs[1].firmware: ardupilot``), both simulators at speed-up 4."""
+    """px4_sitl.yaml with uav2 on ArduPlane (``uavs[1].firmware: ardupilot``), both simulators at MIXED_SPEEDUP."""
     arduplane = arduplane_paths()
     if arduplane is None:
         pytest.skip("MAVPLAN_ARDUPLANE is not set: the mixed fleet needs an ArduPlane SITL beside PX4")
@@ -121,11 +130,12 @@ def test_mixed_fleet_one_px4_one_arduplane_flies_together(px4, tmp_path):
     fleet = load_fleet_plan(planned)
     assert [u.mission.firmware.value for u in fleet.uavs] == ["px4", "ardupilot"]
     homes = [tuple(float(x) for x in enu_to_geodetic(*u.home_enu, fleet.origin)) for u in fleet.uavs]
-    px4_inst = start_px4_instances(px4, tmp_path / "sitl", [homes[0][:2]], speed_factor=4)
+    px4_inst = start_px4_instances(px4, tmp_path / "sitl", [homes[0][:2]], speed_factor=MIXED_SPEEDUP)
     ap_inst: list = []
     observers: dict[str, Observer] = {}
     try:
-        ap_inst = start_instances(*arduplane, tmp_path / "sitl_ap", [homes[1]], speedup=4, sysids=[2], first=4)
+        ap_inst = start_instances(*arduplane, tmp_path / "sitl_ap", [homes[1]], speedup=MIXED_SPEEDUP, sysids=[2],
+                                      first=4)
         links = ["--link", f"uav1={px4_inst[0].url}", "--link", f"uav2={ap_inst[0].url}"]
         out = tmp_path / "flight"
         observers["uav1"] = Observer(px4_inst[0].observer_url, fleet.origin).start()

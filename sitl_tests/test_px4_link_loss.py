@@ -27,6 +27,12 @@ figures too (the CI rehearsal with 7.66 s: uav2 arriving +3.6 s, 78.6 m).
 Without the timed hold uav1 never leaves its hold and the fleet is aborted at
 the start's bound.
 
+Speed factor 3, not 4: a silent UAV cannot follow its simulator's pace against
+the other's, and the judge's start is one wall instant.  PX4 SIH at factor 4
+on a 2-core machine ran 3.43 +- 0.38 vehicle s per wall s in 5-s windows (two
+idle instances; 1.6-3.7 inside this test, when it failed with a 14.2 s spread
+here and 11.8 s in CI), at factor 3 2.84 +- 0.10.
+
 Needs ``MAVPLAN_PX4`` (skipped with the reason without it).
 """
 
@@ -47,7 +53,7 @@ from sitl_tests.harness import Observer, figures, judge, run_fly_with_late_outag
 from sitl_tests.px4_harness import px4_root, start_px4_instances, stop_px4_instances
 
 ROOT = Path(__file__).resolve().parents[1]
-SPEED_FACTOR = 4
+SPEED_FACTOR = 3
 BOUNDS = {"start_spread_s": 10.0, "keeper_arrival_s": 8.0, "alone_arrival_s": 10.0, "keeper_clock_p95_m": 150.0,
           "alone_clock_p95_m": 200.0}
 

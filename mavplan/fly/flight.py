@@ -107,6 +107,15 @@ START_SLACK_CIRCLES = 2.0
 #: Hold circles the start's choice keeps short of ``--start-circles`` when it can: a release sent late by a
 #: loaded ground station must still come within the bound (mock campaign seed 2480: 3.03 and 3.07 circles)
 START_MARGIN_CIRCLES = 0.2
+#: The start is chosen on clocks that keep their pace: a vehicle whose pace changed by more than this
+#: fraction over its clock's window (:meth:`~mavplan.fly.vehicle.BootClock.pace_change`; a simulator still
+#: catching up with its speed-up) would put the start's instant far off on its clock.  The start waits for
+#: every clock to be steady for at most CLOCK_STEADY_WAIT_CIRCLES hold circles after the last UAV held
+#: (PX4 SIH at factor 4 beside an ArduPlane SITL took 5.5); ``--start-circles`` count from the end of it.
+CLOCK_STEADY_TOLERANCE = 0.05
+CLOCK_STEADY_WAIT_CIRCLES = 8.0
+#: Wall seconds of silence after which a vehicle's clock fit no longer counts as measured (sync.followed_t0).
+CLOCK_FRESH_S = 2.0
 #: Vehicle seconds out of AUTO on the way to the hold (a firmware failsafe) before the flight says so and stops.
 LEFT_AUTO_S = 5.0
 #: Vehicle seconds after the end of its schedule a UAV may stay out of contact before the fleet is made safe.
@@ -212,8 +221,13 @@ class Flight:
         self.start_choice: StartChoice | None = None
         self.phase_keepers: dict[str, PhaseKeeper] = {}
         self.holding_wall: dict[str, float] = {}  # vehicle -> local monotonic time it was declared holding
-        #: vehicle -> its own boot time when the last UAV was declared holding (the start's bound counts from it)
+        #: vehicle -> its own boot time when the last UAV was declared holding
         self.last_hold_boot: dict[str, float] = {}
+        #: vehicle -> its own boot time when every clock kept its pace after the last hold (CLOCK_STEADY_TOLERANCE);
+        #: the start's bound counts from it
+        self.steady_boot: dict[str, float] = {}
+        self.clock_wait_s = 0.0  # vehicle s the start waited for steady clocks after the last hold
+        self._clocks_waited = False
         self.start_info: dict[str, Any] = {}
         self._start_said = -math.inf
         self.nearest: dict[str, float] = {}
@@ -1196,8 +1210,10 @@ class Flight:
         choice = self.start_choice
         assert choice is not None
         fleet = [u for u in self.vehicles if u.name in choice.t0_boot]
+        heard = {u.name for u in fleet if u.silent_for_s() <= CLOCK_FRESH_S}
         t0 = followed_t0({u.name: choice.t0_boot[u.name] for u in fleet},
-                         {u.name: u.clock.boot_at(choice.wall) for u in fleet}, {u.name: u.clock.rate for u in fleet})
+                         {u.name: u.clock.boot_at(choice.wall) for u in fleet}, {u.name: u.clock.rate for u in fleet},
+                         heard)
         return t0[v.name]
 
     def _period_boot_s(self, v: Vehicle) -> float:
@@ -1217,6 +1233,8 @@ class Flight:
             return  # (an on-board keeper or timed hold out of contact after the start's choice releases itself)
         circle = max(self._period_boot_s(v) for v in self.vehicles)
         bound = (self.opt.start_circles + START_SLACK_CIRCLES) * circle
+        if not self.steady_boot:  # (the wait for steady clocks is bounded by CLOCK_STEADY_WAIT_CIRCLES)
+            bound += CLOCK_STEADY_WAIT_CIRCLES * circle
         since = self._since_last_hold_s()
         if since <= bound:
             return
@@ -1226,12 +1244,44 @@ class Flight:
                            f"({bound:.0f} s of vehicle time) after the last UAV held: {states}", ()))
 
     def _since_last_hold_s(self) -> float:
-        """Vehicle seconds since the last UAV was declared holding: the least any vehicle's own clock has run
-        (wall seconds times a fitted rate overcount when a loaded simulator slows down: a mock fleet at nice 15
-        beside four PX4 SIH was aborted at '5 circles' while its clocks had run under 4)."""
-        if not self.last_hold_boot:
+        """Vehicle seconds since the start's count began: the last UAV declared holding, or, once known, the
+        fleet's clocks found steady after it (:meth:`_clocks_steady`).  The least any vehicle's own clock has
+        run (wall seconds times a fitted rate overcount when a loaded simulator slows down: a mock fleet at
+        nice 15 beside four PX4 SIH was aborted at '5 circles' while its clocks had run under 4)."""
+        since = self.steady_boot or self.last_hold_boot
+        if not since:
             return 0.0
-        return min(v.now_boot_s() - self.last_hold_boot[v.name] for v in self.vehicles if v.name in self.last_hold_boot)
+        return min(v.now_boot_s() - since[v.name] for v in self.vehicles if v.name in since)
+
+    def _clocks_steady(self, circle_s: float, now: float) -> bool:
+        """Whether the start may be chosen on the vehicles' clocks: each keeps its pace (CLOCK_STEADY_TOLERANCE),
+        or CLOCK_STEADY_WAIT_CIRCLES hold circles of ``circle_s`` (vehicle s) have passed since the last hold.
+        Said while it waits, and when the wait ends without it; the start's circles count from then on."""
+        if self.steady_boot:
+            return True
+        unsteady = {v.name: c for v in self.vehicles
+                    if (c := v.clock.pace_change()) is not None and abs(c) > CLOCK_STEADY_TOLERANCE}
+        waited = min((v.now_boot_s() - self.last_hold_boot[v.name] for v in self.vehicles if v.name in self.last_hold_boot),
+                     default=0.0)
+        paces = ", ".join(f"{n}'s {100 * c:+.0f} % ({self._vehicle(n).clock.rate:.2f} vehicle s per wall s)"
+                          for n, c in unsteady.items())
+        if unsteady and waited < CLOCK_STEADY_WAIT_CIRCLES * circle_s:
+            if now - self._start_said >= START_REPORT_S:
+                self._start_said = now
+                self.say(f"start waits for steady clocks (up to {CLOCK_STEADY_WAIT_CIRCLES:g} hold circles, "
+                         f"{CLOCK_STEADY_WAIT_CIRCLES * circle_s:.0f} s of vehicle time; {waited:.0f} s so far): pace "
+                         f"changed over the last {self.vehicles[0].clock.window_s:.0f} wall s: {paces}")
+            self._clocks_waited = True
+            return False
+        if unsteady:
+            self.say(f"start: clocks still unsteady after {CLOCK_STEADY_WAIT_CIRCLES:g} hold circles ({paces}): "
+                     "chosen on them; the lead-ins absorb what the start's instant moves")
+        if self._clocks_waited or unsteady:
+            self.steady_boot = {v.name: v.now_boot_s() for v in self.vehicles}
+            self.clock_wait_s = waited
+        else:  # steady at the first look: the count began at the last hold
+            self.steady_boot = dict(self.last_hold_boot)
+        return True
 
     def _align_text(self, v: Vehicle) -> str:
         """How ``v``'s alignment stands: its radius, phase gap and circles (for the start's progress lines)."""
@@ -1282,6 +1332,8 @@ class Flight:
             return
         # the bound counts from the last UAV holding, not from this choice (a turn may have gone to measuring)
         circle = max(h.profile.period_s for h in holds)
+        if not self._clocks_steady(circle, now):
+            return
         elapsed = self._since_last_hold_s() / circle
         within = self.opt.start_circles - elapsed
         choice = None
@@ -1308,6 +1360,7 @@ class Flight:
         self.clock.t0_boot.update(choice.t0_boot)
         self.start_info = {"usage": round(choice.usage, 3), "max_circles": self.opt.start_circles,
                            "chosen_after_last_hold_s": (now - max(self.holding_wall.values())) * self.vehicles[0].clock.rate,
+                           "clock_wait_s": round(self.clock_wait_s, 1),
                            "release_target_boot_s": choice.release_boot, "hold_shift_s": choice.hold_shift_s,
                            # t0 as chosen; each vehicle's t0_boot_s says where it ended (mavplan.fly.sync.followed_t0)
                            "t0_chosen_boot_s": dict(choice.t0_boot),
@@ -1524,6 +1577,9 @@ class Flight:
             out["release_after_last_hold_circles"] = {
                 v.name: round((v.clock.wall_at(self.release_boot[v.name]) - last) * v.clock.rate / circle, 3)
                 for v in self.vehicles if v.name in self.release_boot}
+            if self.clock_wait_s:  # the start's --start-circles count from steady clocks
+                out["release_after_steady_clocks_circles"] = {
+                    n: round(c - self.clock_wait_s / circle, 3) for n, c in out["release_after_last_hold_circles"].items()}
         return out
 
     def _close(self) -> None:

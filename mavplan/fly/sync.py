@@ -410,7 +410,8 @@ def choose_start(holds: list[HoldState], now_wall: float, *, max_circles: float 
                        lead_in_speed=out["v"], hold_shift_s=out["d"], circles=out["c"], usage=float(worst[i]))
 
 
-def followed_t0(chosen: dict[str, float], now_at_wall: dict[str, float], rates: dict[str, float]) -> dict[str, float]:
+def followed_t0(chosen: dict[str, float], now_at_wall: dict[str, float], rates: dict[str, float],
+                heard: set[str] | None = None) -> dict[str, float]:
     """Each vehicle's t0 (its boot s) until the start, following only how the vehicles' clocks drift *apart*.
 
     ``chosen``: t0 as chosen, the boot time each vehicle's clock fit gave the
@@ -426,10 +427,18 @@ def followed_t0(chosen: dict[str, float], now_at_wall: dict[str, float], rates: 
     passed q0 34 s early).  What differs between them (a PX4 beside an
     ArduPlane, each slowed by the load its own way) is followed, so the fleet
     still passes q0 at one wall instant.  One vehicle keeps its t0 as chosen.
+
+    ``heard``: the vehicles whose clocks are measured now (default: all).  A
+    vehicle out of contact keeps its t0 (its timer or applet releases it on
+    its own clock) and its frozen clock fit says nothing of its pace: it
+    counts as drifting with the fleet.  Counted as keeping its last pace, it
+    moved the other PX4's t0 26.7 s later (both SIH sped up together, the
+    heard one alone was seen to) and that UAV arrived 21.7 s late.
     """
-    drift = {n: (now_at_wall[n] - chosen[n]) / max(rates[n], 1e-9) for n in chosen}
+    known = [n for n in chosen if heard is None or n in heard]
+    drift = {n: (now_at_wall[n] - chosen[n]) / max(rates[n], 1e-9) for n in known}
     shared = sum(drift.values()) / len(drift) if drift else 0.0
-    return {n: chosen[n] + (drift[n] - shared) * rates[n] for n in chosen}
+    return {n: chosen[n] + (drift.get(n, shared) - shared) * rates[n] for n in chosen}
 
 
 class PhaseKeeper:

@@ -101,6 +101,26 @@ class BootClock:
     def ready(self) -> bool:
         return len(self._samples) >= 10 and self._samples[-1][0] - self._samples[0][0] > 3.0
 
+    def pace_change(self) -> float | None:
+        """How much the vehicle's pace changed over the fit's window: the rate over its newer half against
+        the rate over its older half, less 1 (0.1: 10 % faster now).  None until each half holds 5 reports
+        over 3 wall seconds.
+
+        About 0 for a real vehicle (one second per second) and for a simulator that keeps its speed-up.
+        A simulator catching up with its speed-up after a loaded boot moves it: PX4 SIH at factor 4 beside
+        an ArduPlane SITL ran 2.9 vehicle s per wall s when its hold was measured and 3.8 some 16 wall s
+        later, so an instant chosen on the first pace came 36 vehicle s off on its clock.
+        """
+        if len(self._samples) < 10:
+            return None
+        a = np.array(self._samples)
+        mid = 0.5 * (a[0, 0] + a[-1, 0])
+        halves = (a[a[:, 0] < mid], a[a[:, 0] >= mid])
+        if any(len(h) < 5 or h[-1, 0] - h[0, 0] < 3.0 for h in halves):
+            return None
+        old, new = (float(np.polyfit(h[:, 0] - mid, h[:, 1], 1)[0]) for h in halves)
+        return new / old - 1.0 if old > 0 else None
+
     def boot_at(self, wall: float) -> float:
         """The vehicle's boot time (s) at local monotonic time ``wall``."""
         return self.rate * wall + self.offset

@@ -49,7 +49,7 @@ AIRBORNE_M = 15.0
 COLUMNS = [
     "label", "backend", "seed", "index", "uavs", "pattern", "homes", "horizon_s", "d_min_m", "closest_m",
     "lead_in_m", "wind_m_s", "wind_from_deg", "turbulence_m_s", "home_offset_m", "launch_delay_s", "latency_ms",
-    "outcome", "reason", "started", "hold_radius_m", "hold_period_s", "start_wait_s", "start_circles",
+    "outcome", "reason", "started", "hold_radius_m", "hold_period_s", "start_wait_s", "clock_wait_s", "start_circles",
     "cross_track_p95_m", "clock_error_p95_m", "arrival_error_s", "start_spread_s", "min_separation_m",
     "min_separation_flight_m", "throughput_planned", "throughput_flown", "throughput_ratio",
     "ok_start", "ok_cross_track", "ok_clock", "ok_arrival", "ok_spread", "ok_separation", "ok_all",
@@ -525,6 +525,11 @@ def judge(fleet, out: Path, report: dict | None) -> dict:
             end_wall = min(t.wall[-1] for t in tracks.values())
             wait = (end_wall - holding_wall[last]) * rate
             res["start_wait_lower_bound"] = True
+        # the start's count begins once the clocks keep their pace (mavplan.fly.flight.CLOCK_STEADY_TOLERANCE)
+        clock_wait = float(((report or {}).get("start") or {}).get("clock_wait_s") or 0.0)
+        if clock_wait:
+            res["clock_wait_s"] = clock_wait
+        wait -= clock_wait
         res["start_wait_s"] = wait
         if period:
             res["start_circles"] = wait / period
@@ -701,7 +706,7 @@ def _judged(row: dict, d: Draw, fleet, out: Path, code: int, stopped: str, outpu
     row["outcome"], row["reason"] = classify(code, stopped, report, output, res, hard_min)
     if res.get("judge_error"):
         row["reason"] = (row["reason"] + " | judge: " + res["judge_error"]).strip(" |")
-    for k in ("started", "hold_radius_m", "hold_period_s", "start_wait_s", "start_circles", "cross_track_p95_m",
+    for k in ("started", "hold_radius_m", "hold_period_s", "start_wait_s", "clock_wait_s", "start_circles", "cross_track_p95_m",
               "clock_error_p95_m", "arrival_error_s", "start_spread_s", "min_separation_m", "min_separation_flight_m",
               "throughput_planned", "throughput_flown"):
         if k in res:

@@ -289,6 +289,19 @@ def test_t0_follows_the_wall_instant_where_the_vehicles_clocks_drift_apart():
     assert t0["px4"] == pytest.approx(295.0) and t0["ap"] == pytest.approx(912.5)
 
 
+def test_a_vehicle_out_of_contact_keeps_its_t0_and_counts_as_drifting_with_the_fleet():
+    # two PX4 SIH that sped up together; uav1 is silent, its frozen clock fit still says the chosen instant
+    chosen = {"uav1": 157.1, "uav2": 156.0}
+    now = {"uav1": 157.1, "uav2": 209.4}  # the heard uav2 puts the wall instant 53.4 vehicle s later now
+    t0 = followed_t0(chosen, now, {"uav1": 2.4, "uav2": 2.4}, heard={"uav2"})
+    assert t0 == pytest.approx(chosen)  # nothing drifted apart that anyone could see
+    # three vehicles, b out of contact
+    three = followed_t0({"a": 10.0, "b": 20.0, "c": 30.0}, {"a": 10.0, "b": 20.0, "c": 36.0}, {"a": 3.0, "b": 3.0, "c": 3.0},
+                        heard={"a", "c"})
+    # a and c drifted 2 wall s apart (6 vehicle s on c): split between them; the silent b keeps its t0
+    assert three == pytest.approx({"a": 7.0, "b": 20.0, "c": 33.0})
+
+
 def test_one_vehicle_keeps_its_t0_as_chosen():
     assert followed_t0({"uav1": 50.0}, {"uav1": 80.0}, {"uav1": 3.0}) == {"uav1": 50.0}
 
@@ -373,6 +386,7 @@ def test_a_start_not_reached_within_the_bound_and_its_slack_aborts_naming_each_v
     held = 1000.0
     flight.holding_wall = {v.name: held - 20.0 * i for i, v in enumerate(flight.vehicles)}
     flight.last_hold_boot = {v.name: v.now_boot_s() for v in flight.vehicles}
+    flight.steady_boot = dict(flight.last_hold_boot)  # the clocks were steady at once (the count begins there)
     circle = max(flight._period_boot_s(v) for v in flight.vehicles)  # type: ignore[arg-type]
     bound = (3.0 + START_SLACK_CIRCLES) * circle  # vehicle seconds
     boot["t"] = bound - 1.0
@@ -398,7 +412,8 @@ def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(
 
     flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
     period, rate, held = 25.0, 5.0, 1000.0
-    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u, clock=SimpleNamespace(rate=rate),  # type: ignore[misc]
+    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u,  # type: ignore[misc]
+                                       clock=SimpleNamespace(rate=rate, pace_change=lambda: 0.01),  # steady
                                        now_boot_s=lambda i=i: 200.0 * i + 1.2 * period)  # 1.2 circles after the hold
                        for i, u in enumerate(fleet.uavs)]
     flight.holding_wall = {v.name: held - 20.0 * i for i, v in enumerate(flight.vehicles)}
@@ -413,3 +428,86 @@ def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(
     assert asked == [pytest.approx(3.0 - 1.2 - START_MARGIN_CIRCLES), pytest.approx(3.0 - 1.2),
                      pytest.approx(3.0 + START_SLACK_CIRCLES - 1.2 - 1.0)]
     assert not flight.start_set.is_set()
+
+
+def test_the_start_waits_for_clocks_that_keep_their_pace_and_counts_its_circles_from_then(fleet, tmp_path, monkeypatch):
+    """A simulator still catching up with its speed-up (its pace 20 % up over its clock's window) would put the
+    start's instant seconds off on its clock: the start waits, says so and why, and its --start-circles count
+    from the moment every clock is steady; the wait itself is bounded (CLOCK_STEADY_WAIT_CIRCLES)."""
+    from types import SimpleNamespace
+
+    import mavplan.fly.flight as flight_module
+    from mavplan.fly.flight import (
+        CLOCK_STEADY_WAIT_CIRCLES,
+        START_MARGIN_CIRCLES,
+        START_SLACK_CIRCLES,
+        Flight,
+        FlyOptions,
+    )
+
+    flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
+    period, rate, held = 25.0, 4.0, 1000.0
+    pace = {"uav1": 0.20, "uav2": 0.0}
+    boot = {"t": 0.5 * period}  # vehicle seconds since the last UAV held
+    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u,  # type: ignore[misc]
+                                       clock=SimpleNamespace(rate=rate, window_s=20.0, pace_change=lambda n=u.name: pace[n]),
+                                       now_boot_s=lambda i=i: 300.0 * i + boot["t"])
+                       for i, u in enumerate(fleet.uavs)]
+    flight.holding_wall = {v.name: held for v in flight.vehicles}
+    flight.last_hold_boot = {v.name: 300.0 * i for i, v in enumerate(flight.vehicles)}
+    holds = [SimpleNamespace(name=v.name, rate=rate, profile=SimpleNamespace(period_s=period)) for v in flight.vehicles]
+    monkeypatch.setattr(flight, "_hold_states", lambda now: holds)
+    asked: list[float] = []
+    monkeypatch.setattr(flight_module, "choose_start", lambda holds, now, max_circles: asked.append(max_circles))
+    monkeypatch.setattr(flight_module.time, "monotonic", lambda: held + boot["t"] / rate)
+    said: list[str] = []
+    monkeypatch.setattr(flight, "say", said.append)
+
+    flight._try_start()
+    assert asked == [] and not flight.steady_boot
+    assert any(t.startswith("start waits for steady clocks") and "uav1's +20 %" in t for t in said), said
+    assert not any("uav2's" in t for t in said)
+    # while it waits, the fleet's time-out is the start's bound plus the wait's (planned circles: no trackers here)
+    circle = max(flight._period_boot_s(v) for v in flight.vehicles)  # type: ignore[arg-type]
+    boot["t"] = (3.0 + START_SLACK_CIRCLES + CLOCK_STEADY_WAIT_CIRCLES) * circle - 1.0
+    flight._start_overdue(held)
+    assert not flight.abort.is_set()
+    boot["t"] = (3.0 + START_SLACK_CIRCLES + CLOCK_STEADY_WAIT_CIRCLES) * circle + 1.0
+    flight._start_overdue(held)
+    assert flight.abort.is_set()
+    flight.abort.clear()
+
+    boot["t"] = 2.0 * period  # uav1's pace settles two circles after the last hold
+    pace["uav1"] = 0.02
+    flight._try_start()
+    assert flight.steady_boot == {v.name: v.now_boot_s() for v in flight.vehicles}
+    assert flight.clock_wait_s == pytest.approx(2.0 * period)
+    # the start's circles count from the steady clocks: all three of them are still ahead
+    assert asked[:2] == [pytest.approx(3.0 - START_MARGIN_CIRCLES), pytest.approx(3.0)]
+
+
+def test_clocks_that_never_settle_get_a_start_after_the_wait_and_it_is_said(fleet, tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    import mavplan.fly.flight as flight_module
+    from mavplan.fly.flight import CLOCK_STEADY_WAIT_CIRCLES, Flight, FlyOptions
+
+    flight = Flight(fleet, FlyOptions(out_dir=tmp_path, start_circles=3.0))
+    period, rate, held = 25.0, 4.0, 1000.0
+    t = CLOCK_STEADY_WAIT_CIRCLES * period + 1.0
+    flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u,  # type: ignore[misc]
+                                       clock=SimpleNamespace(rate=rate, window_s=20.0, pace_change=lambda: -0.3),
+                                       now_boot_s=lambda: t)
+                       for u in fleet.uavs]
+    flight.holding_wall = {v.name: held for v in flight.vehicles}
+    flight.last_hold_boot = {v.name: 0.0 for v in flight.vehicles}
+    holds = [SimpleNamespace(name=v.name, rate=rate, profile=SimpleNamespace(period_s=period)) for v in flight.vehicles]
+    monkeypatch.setattr(flight, "_hold_states", lambda now: holds)
+    asked: list[float] = []
+    monkeypatch.setattr(flight_module, "choose_start", lambda holds, now, max_circles: asked.append(max_circles))
+    monkeypatch.setattr(flight_module.time, "monotonic", lambda: held + t / rate)
+    said: list[str] = []
+    monkeypatch.setattr(flight, "say", said.append)
+    flight._try_start()
+    assert asked, "no start sought after the wait for steady clocks"
+    assert any(s.startswith(f"start: clocks still unsteady after {CLOCK_STEADY_WAIT_CIRCLES:g} hold circles") for s in said)

@@ -46,6 +46,37 @@ def test_boot_clock_recovers_speedup_and_offset_despite_latency():
     assert clock.wall_at(clock.boot_at(123.0)) == pytest.approx(123.0)
 
 
+def _paced_clock(rate_at, seconds: float = 20.0, hz: float = 10.0, jitter_s: float = 0.02) -> BootClock:
+    """A BootClock fed ``seconds`` of reports at ``hz`` (wall), the vehicle's pace ``rate_at(wall)``,
+    each report up to ``jitter_s`` late."""
+    rng = np.random.default_rng(7)
+    clock, boot = BootClock(), 10.0
+    for i in range(int(seconds * hz)):
+        wall = 500.0 + i / hz
+        boot += rate_at(wall) / hz
+        clock.add(wall + rng.uniform(0.0, jitter_s), boot)
+    return clock
+
+
+def test_boot_clock_pace_is_steady_for_a_clock_that_keeps_its_speed_up():
+    change = _paced_clock(lambda w: 4.0).pace_change()
+    assert change is not None and abs(change) < 0.01
+
+
+def test_boot_clock_pace_change_shows_a_simulator_catching_up_with_its_speed_up():
+    # PX4 SIH at factor 4 beside an ArduPlane: 2.9 -> 3.8 vehicle s per wall s over 20 wall s
+    change = _paced_clock(lambda w: 2.9 + 0.9 * (w - 500.0) / 20.0).pace_change()
+    # the halves' mean paces, 3.125 and 3.575: well over the start's 5 % (CLOCK_STEADY_TOLERANCE)
+    assert change is not None and change == pytest.approx(3.575 / 3.125 - 1.0, abs=0.02)
+    slowing = _paced_clock(lambda w: 4.0 if w < 510.0 else 3.0).pace_change()
+    assert slowing is not None and slowing == pytest.approx(3.0 / 4.0 - 1.0, abs=0.03)
+
+
+def test_boot_clock_pace_change_needs_both_halves_of_its_window():
+    assert _paced_clock(lambda w: 4.0, seconds=0.8).pace_change() is None
+    assert BootClock().pace_change() is None
+
+
 def test_hold_tracker_measures_a_clockwise_circle_and_predicts_its_passes():
     c = np.array([100.0, -50.0, 120.0])
     r, w = 90.0, -0.25  # rad/s, clockwise
