@@ -72,6 +72,7 @@ from mavplan.fly.sync import (
     choose_start,
     followed_t0,
     lead_in_window,
+    paces_apart,
 )
 from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
 from mavplan.fly.waits import Wait, WaitAborted, WaitBoard, Waiting, WaitTimeout
@@ -107,13 +108,14 @@ START_SLACK_CIRCLES = 2.0
 #: Hold circles the start's choice keeps short of ``--start-circles`` when it can: a release sent late by a
 #: loaded ground station must still come within the bound (mock campaign seed 2480: 3.03 and 3.07 circles)
 START_MARGIN_CIRCLES = 0.2
-#: The start is chosen on clocks that keep their pace: a vehicle whose pace changed by more than this
-#: fraction over its clock's window (:meth:`~mavplan.fly.vehicle.BootClock.pace_change`; a simulator still
-#: catching up with its speed-up) would put the start's instant far off on its clock.  The start waits for
-#: every clock to be steady for at most CLOCK_STEADY_WAIT_CIRCLES hold circles after the last UAV held
-#: (PX4 SIH at factor 4 beside an ArduPlane SITL took 5.5); ``--start-circles`` count from the end of it.
+#: The start is chosen on clocks that keep pace with each other: two vehicles whose paces changed by more
+#: than this fraction apart over their clocks' window (:meth:`~mavplan.fly.vehicle.BootClock.pace_change`,
+#: :func:`~mavplan.fly.sync.paces_apart`; a simulator still catching up with its speed-up beside one that
+#: keeps it) would put the start's instant seconds apart on their clocks.  The start waits for that for at
+#: most CLOCK_STEADY_WAIT_CIRCLES hold circles after the last UAV held (PX4 SIH at factor 4 beside an
+#: ArduPlane SITL took 5.5); ``--start-circles`` count from the end of the wait.
 CLOCK_STEADY_TOLERANCE = 0.05
-CLOCK_STEADY_WAIT_CIRCLES = 8.0
+CLOCK_STEADY_WAIT_CIRCLES = 6.0
 #: Wall seconds of silence after which a vehicle's clock fit no longer counts as measured (sync.followed_t0).
 CLOCK_FRESH_S = 2.0
 #: Vehicle seconds out of AUTO on the way to the hold (a firmware failsafe) before the flight says so and stops.
@@ -1254,29 +1256,30 @@ class Flight:
         return min(v.now_boot_s() - since[v.name] for v in self.vehicles if v.name in since)
 
     def _clocks_steady(self, circle_s: float, now: float) -> bool:
-        """Whether the start may be chosen on the vehicles' clocks: each keeps its pace (CLOCK_STEADY_TOLERANCE),
-        or CLOCK_STEADY_WAIT_CIRCLES hold circles of ``circle_s`` (vehicle s) have passed since the last hold.
-        Said while it waits, and when the wait ends without it; the start's circles count from then on."""
+        """Whether the start may be chosen on the vehicles' clocks: their paces do not change apart
+        (:func:`~mavplan.fly.sync.paces_apart`, CLOCK_STEADY_TOLERANCE), or CLOCK_STEADY_WAIT_CIRCLES hold
+        circles of ``circle_s`` (vehicle s) have passed since the last hold.  Said while it waits, and when
+        the wait ends without them; the start's circles count from then on."""
         if self.steady_boot:
             return True
-        unsteady = {v.name: c for v in self.vehicles
-                    if (c := v.clock.pace_change()) is not None and abs(c) > CLOCK_STEADY_TOLERANCE}
+        changes = {v.name: v.clock.pace_change() for v in self.vehicles}
+        apart = paces_apart(changes, CLOCK_STEADY_TOLERANCE)
         waited = min((v.now_boot_s() - self.last_hold_boot[v.name] for v in self.vehicles if v.name in self.last_hold_boot),
                      default=0.0)
-        paces = ", ".join(f"{n}'s {100 * c:+.0f} % ({self._vehicle(n).clock.rate:.2f} vehicle s per wall s)"
-                          for n, c in unsteady.items())
-        if unsteady and waited < CLOCK_STEADY_WAIT_CIRCLES * circle_s:
+        paces = ", ".join(f"{n} {100 * c:+.0f} % (now {self._vehicle(n).clock.rate:.2f} vehicle s per wall s)"
+                          for n, c in changes.items() if c is not None)
+        if apart and waited < CLOCK_STEADY_WAIT_CIRCLES * circle_s:
             if now - self._start_said >= START_REPORT_S:
                 self._start_said = now
-                self.say(f"start waits for steady clocks (up to {CLOCK_STEADY_WAIT_CIRCLES:g} hold circles, "
-                         f"{CLOCK_STEADY_WAIT_CIRCLES * circle_s:.0f} s of vehicle time; {waited:.0f} s so far): pace "
-                         f"changed over the last {self.vehicles[0].clock.window_s:.0f} wall s: {paces}")
+                self.say(f"start waits for clocks that keep pace with each other (up to {CLOCK_STEADY_WAIT_CIRCLES:g} "
+                         f"hold circles, {CLOCK_STEADY_WAIT_CIRCLES * circle_s:.0f} s of vehicle time; {waited:.0f} s so "
+                         f"far): pace changed over the last {self.vehicles[0].clock.window_s:.0f} wall s: {paces}")
             self._clocks_waited = True
             return False
-        if unsteady:
-            self.say(f"start: clocks still unsteady after {CLOCK_STEADY_WAIT_CIRCLES:g} hold circles ({paces}): "
-                     "chosen on them; the lead-ins absorb what the start's instant moves")
-        if self._clocks_waited or unsteady:
+        if apart:
+            self.say(f"start: clocks still changing pace apart after {CLOCK_STEADY_WAIT_CIRCLES:g} hold circles "
+                     f"({paces}): chosen on them; the lead-ins absorb what the start's instant moves")
+        if self._clocks_waited or apart:
             self.steady_boot = {v.name: v.now_boot_s() for v in self.vehicles}
             self.clock_wait_s = waited
         else:  # steady at the first look: the count began at the last hold

@@ -410,6 +410,17 @@ def choose_start(holds: list[HoldState], now_wall: float, *, max_circles: float 
                        lead_in_speed=out["v"], hold_shift_s=out["d"], circles=out["c"], usage=float(worst[i]))
 
 
+def paces_apart(changes: dict[str, float | None], tolerance: float) -> bool:
+    """Whether the vehicles' clocks are changing their paces *apart*: the largest less the smallest pace
+    change (:meth:`~mavplan.fly.vehicle.BootClock.pace_change`; None, not known yet, is left out) is over
+    ``tolerance``.  A change every clock shares (one machine's load on simulators alike: two PX4 SIH at
+    factor 4 sped up and slowed together) moves no UAV against another, and :func:`followed_t0` leaves it
+    out; a PX4 speeding up 20 % beside an ArduPlane that keeps its speed-up moves the start's instant
+    seconds apart on their clocks."""
+    known = [c for c in changes.values() if c is not None]
+    return len(known) >= 2 and max(known) - min(known) > tolerance
+
+
 def followed_t0(chosen: dict[str, float], now_at_wall: dict[str, float], rates: dict[str, float],
                 heard: set[str] | None = None) -> dict[str, float]:
     """Each vehicle's t0 (its boot s) until the start, following only how the vehicles' clocks drift *apart*.

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from mavplan.fly.flight import CLOCK_STEADY_WAIT_CIRCLES
 from sitl_tests.campaign.draws import Draw
 
 PLAN_TIMEOUT_S = 300.0
@@ -247,8 +248,9 @@ def _stop_procs(procs: list[subprocess.Popen]) -> None:
 #: Wall seconds ``mavplan fly`` has after SIGTERM to make the vehicles safe and write flight.json (a loaded
 #: machine needed more than 30 s with four vehicles).
 STOP_GRACE_S = 60.0
-#: A flight whose UAVs all hold this many circles (at the nominal speed-up) without a start is stopped: "no start".
-NO_START_CIRCLES = 8.0
+#: A flight whose UAVs all hold this many circles (at the nominal speed-up) without a start is stopped: "no start"
+#: (fly's own bounded wait for clocks that keep pace with each other comes first).
+NO_START_CIRCLES = 8.0 + CLOCK_STEADY_WAIT_CIRCLES
 _HOLDING = re.compile(r"^(\S+): holding \(radius \d+ m, ([\d.]+) s per circle", re.M)
 
 

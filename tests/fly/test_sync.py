@@ -30,6 +30,7 @@ from mavplan.fly.sync import (
     choose_start,
     followed_t0,
     lead_in_window,
+    paces_apart,
 )
 
 #: ArduPlane SITL's airspeed response (m/s^2), and the lag and delay of the model
@@ -430,10 +431,11 @@ def test_the_start_is_sought_within_the_bound_counted_from_the_last_uav_holding(
     assert not flight.start_set.is_set()
 
 
-def test_the_start_waits_for_clocks_that_keep_their_pace_and_counts_its_circles_from_then(fleet, tmp_path, monkeypatch):
-    """A simulator still catching up with its speed-up (its pace 20 % up over its clock's window) would put the
-    start's instant seconds off on its clock: the start waits, says so and why, and its --start-circles count
-    from the moment every clock is steady; the wait itself is bounded (CLOCK_STEADY_WAIT_CIRCLES)."""
+def test_the_start_waits_for_clocks_that_keep_pace_with_each_other_and_counts_its_circles_from_then(fleet, tmp_path, monkeypatch):
+    """A simulator still catching up with its speed-up (its pace 20 % up over its clock's window) beside one that
+    keeps it would put the start's instant seconds apart on their clocks: the start waits, says so and why,
+    and its --start-circles count from the moment the clocks keep pace; the wait is bounded
+    (CLOCK_STEADY_WAIT_CIRCLES).  Paces that change together wait for nothing."""
     from types import SimpleNamespace
 
     import mavplan.fly.flight as flight_module
@@ -465,8 +467,8 @@ def test_the_start_waits_for_clocks_that_keep_their_pace_and_counts_its_circles_
 
     flight._try_start()
     assert asked == [] and not flight.steady_boot
-    assert any(t.startswith("start waits for steady clocks") and "uav1's +20 %" in t for t in said), said
-    assert not any("uav2's" in t for t in said)
+    assert any(t.startswith("start waits for clocks that keep pace with each other") and "uav1 +20 %" in t
+               and "uav2 +0 %" in t for t in said), said
     # while it waits, the fleet's time-out is the start's bound plus the wait's (planned circles: no trackers here)
     circle = max(flight._period_boot_s(v) for v in flight.vehicles)  # type: ignore[arg-type]
     boot["t"] = (3.0 + START_SLACK_CIRCLES + CLOCK_STEADY_WAIT_CIRCLES) * circle - 1.0
@@ -486,7 +488,7 @@ def test_the_start_waits_for_clocks_that_keep_their_pace_and_counts_its_circles_
     assert asked[:2] == [pytest.approx(3.0 - START_MARGIN_CIRCLES), pytest.approx(3.0)]
 
 
-def test_clocks_that_never_settle_get_a_start_after_the_wait_and_it_is_said(fleet, tmp_path, monkeypatch):
+def test_clocks_that_never_keep_pace_get_a_start_after_the_wait_and_it_is_said(fleet, tmp_path, monkeypatch):
     from types import SimpleNamespace
 
     import mavplan.fly.flight as flight_module
@@ -496,9 +498,9 @@ def test_clocks_that_never_settle_get_a_start_after_the_wait_and_it_is_said(flee
     period, rate, held = 25.0, 4.0, 1000.0
     t = CLOCK_STEADY_WAIT_CIRCLES * period + 1.0
     flight.vehicles = [SimpleNamespace(name=u.name, state="holding", plan=u,  # type: ignore[misc]
-                                       clock=SimpleNamespace(rate=rate, window_s=20.0, pace_change=lambda: -0.3),
+                                       clock=SimpleNamespace(rate=rate, window_s=20.0, pace_change=lambda k=k: -0.3 * k),
                                        now_boot_s=lambda: t)
-                       for u in fleet.uavs]
+                       for k, u in enumerate(fleet.uavs)]
     flight.holding_wall = {v.name: held for v in flight.vehicles}
     flight.last_hold_boot = {v.name: 0.0 for v in flight.vehicles}
     holds = [SimpleNamespace(name=v.name, rate=rate, profile=SimpleNamespace(period_s=period)) for v in flight.vehicles]
@@ -510,4 +512,13 @@ def test_clocks_that_never_settle_get_a_start_after_the_wait_and_it_is_said(flee
     monkeypatch.setattr(flight, "say", said.append)
     flight._try_start()
     assert asked, "no start sought after the wait for steady clocks"
-    assert any(s.startswith(f"start: clocks still unsteady after {CLOCK_STEADY_WAIT_CIRCLES:g} hold circles") for s in said)
+    assert any(s.startswith(f"start: clocks still changing pace apart after {CLOCK_STEADY_WAIT_CIRCLES:g} hold circles")
+               for s in said), said
+
+
+def test_paces_that_change_together_are_not_apart():
+    assert not paces_apart({"uav1": 0.15, "uav2": 0.13}, 0.05)  # two SIH speeding up together
+    assert paces_apart({"px4": 0.20, "ap": 0.0}, 0.05)
+    assert paces_apart({"a": -0.03, "b": 0.01, "c": 0.04}, 0.05)
+    assert not paces_apart({"uav1": 0.30, "uav2": None}, 0.05)  # one clock not known yet: nothing to compare
+    assert not paces_apart({"uav1": 0.30}, 0.05)
