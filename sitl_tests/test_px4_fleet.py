@@ -14,9 +14,10 @@ against the local clock, t = 0 the mean of the start passes).
 flies the same scenario with uav2 on ArduPlane (``uavs[1].firmware: ardupilot``), both
 simulators at speed-up 3 (MIXED_SPEEDUP), ArduPlane recorded on its second port (TCP 5762+10N).
 A synchronized start is one wall instant, so two simulators must keep their paces: ArduPlane
-SITL keeps its speed-up exactly, PX4 SIH does not on a 2-core machine.  Measured there
-(pace in 5-s windows, two idle SIH, ``PX4_SIM_SPEED_FACTOR``): factor 4 ran 3.43 +- 0.38
-vehicle s per wall s (2.4-3.8), factor 3 2.84 +- 0.10 (2.6-2.9).  At factor 4 beside an
+SITL keeps its speed-up exactly, PX4 SIH does not always on a 2-core machine.  Measured
+there (bench/sitl_pace.py: pace in 5-s windows, two idle SIH): factor 4 ran 3.43 +- 0.38
+vehicle s per wall s (2.4-3.8) once and 3.84 +- 0.02 an hour later, factor 3 2.84 +- 0.10
+and 2.92 +- 0.01; the two instances alike each time.  At factor 4 beside an
 ArduPlane at 4 the PX4 ran 2.9 -> 3.8 across the start, and the start missed by 4-20 s
 in three runs (the lead-ins cannot absorb that); fly now also waits for steady clocks
 before it chooses the start (mavplan.fly.flight.CLOCK_STEADY_TOLERANCE).

@@ -29,9 +29,10 @@ the start's bound.
 
 Speed factor 3, not 4: a silent UAV cannot follow its simulator's pace against
 the other's, and the judge's start is one wall instant.  PX4 SIH at factor 4
-on a 2-core machine ran 3.43 +- 0.38 vehicle s per wall s in 5-s windows (two
-idle instances; 1.6-3.7 inside this test, when it failed with a 14.2 s spread
-here and 11.8 s in CI), at factor 3 2.84 +- 0.10.
+on a 2-core machine ran 3.43 +- 0.38 vehicle s per wall s in 5-s windows once
+and 3.84 +- 0.02 an hour later (bench/sitl_pace.py, two idle instances), and
+1.6-3.7 inside this test when it failed with a 14.2 s spread here (11.8 s in
+CI); at factor 3 2.84 +- 0.10 and 2.92 +- 0.01.
 
 Needs ``MAVPLAN_PX4`` (skipped with the reason without it).
 """
