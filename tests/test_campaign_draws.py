@@ -15,6 +15,7 @@ import yaml
 from mavplan.scenario import parse_scenario
 from sitl_tests.campaign import draws as dr
 from sitl_tests.campaign.run import (
+    NO_START_CIRCLES,
     _hold_stalled,
     _no_start_for,
     classify,
@@ -149,7 +150,10 @@ def test_a_fleet_holding_past_the_bound_is_a_no_start():
     assert _no_start_for(text, 2, since, 5.0) is None  # uav2 not holding yet
     text += "uav2: holding (radius 97 m, 25.0 s per circle, ground/air speed ratio 1.0)\n"
     assert _no_start_for(text, 2, since, 5.0) is None  # just now
-    since = {k: v - 41.0 for k, v in since.items()}  # 41 wall s = 8.2 circles of 25 s at speed-up 5
+    # fly's own wait for clocks that keep pace comes first: NO_START_CIRCLES (8 + that wait's 6) circles
+    just_under = (NO_START_CIRCLES - 0.2) * 25.0 / 5.0  # wall s: circles of 25 s at speed-up 5
+    assert _no_start_for(text, 2, {k: v - just_under for k, v in since.items()}, 5.0) is None
+    since = {k: v - just_under - 2.0 for k, v in since.items()}  # 0.2 circles past the bound
     assert _no_start_for(text, 2, since, 5.0) is not None
     assert _no_start_for(text + "start chosen: t0 in 30 s\n", 2, since, 5.0) is None
 
