@@ -126,7 +126,9 @@ def mutated(draw):
         elif action == "delete" and isinstance(container, dict):
             del container[key]
         elif action == "extra" and isinstance(container, dict):
-            container[draw(st.sampled_from(["extra", "Name", "alt", "home", 1]))] = draw(st.sampled_from(VALUES))
+            # a copy, as for "set": a later mutation inside a shared VALUES entry changed the strategy itself
+            # (hypothesis: FlakyStrategyDefinition, in a CI rehearsal)
+            container[draw(st.sampled_from(["extra", "Name", "alt", "home", 1]))] = copy.deepcopy(draw(st.sampled_from(VALUES)))
     return base
 
 
