@@ -19,8 +19,8 @@ import argparse
 import os
 import sys
 import tempfile
-import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -78,11 +78,8 @@ def main() -> int:
     data: list[list[tuple[float, float]]] = [[] for _ in instances]
     try:
         started = time.monotonic()
-        threads = [threading.Thread(target=read_clock, args=(inst.url, args.seconds, d)) for inst, d in zip(instances, data)]
-        for th in threads:
-            th.start()
-        for th in threads:
-            th.join()
+        with ThreadPoolExecutor(len(instances)) as pool:  # every instance read over the same wall seconds
+            list(pool.map(lambda pair: read_clock(pair[0].url, args.seconds, pair[1]), zip(instances, data)))
     finally:
         stop_px4_instances(instances)
     windows = [paces(d, started + BOOT_S, started + args.seconds) for d in data]
