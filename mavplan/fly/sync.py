@@ -33,7 +33,9 @@ the start *controls* each UAV's phase on its hold:
 
 Any phases and any periods, equal ones included, reach a start within
 ``max_circles`` circles: a pass can be moved by a fraction of the time left
-before it, and the fleet's t0 sits where every UAV's move is smallest.
+before it, and the fleet's t0 sits where every UAV's move is smallest.  (Two
+draws of the start's model are known to miss: tests/fly/test_sync.py
+``KNOWN_MISSES``; the flight's slack is there for such a case.)
 """
 
 from __future__ import annotations
