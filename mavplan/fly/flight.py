@@ -73,8 +73,9 @@ from mavplan.fly.sync import (
     followed_t0,
     lead_in_window,
     paces_apart,
+    silent_pace,
 )
-from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
+from mavplan.fly.vehicle import CLOCK_FRESH_S, CommandFailed, FleetClock, Vehicle
 from mavplan.fly.waits import Wait, WaitAborted, WaitBoard, Waiting, WaitTimeout
 from mavplan.fly.wind import WindReading, WindWatch, wind_margin
 from mavplan.link.client import Link, MissionClient, MissionError
@@ -116,8 +117,6 @@ START_MARGIN_CIRCLES = 0.2
 #: ArduPlane SITL took 5.5); ``--start-circles`` count from the end of the wait.
 CLOCK_STEADY_TOLERANCE = 0.05
 CLOCK_STEADY_WAIT_CIRCLES = 6.0
-#: Wall seconds of silence after which a vehicle's clock fit no longer counts as measured (sync.followed_t0).
-CLOCK_FRESH_S = 2.0
 #: Vehicle seconds out of AUTO on the way to the hold (a firmware failsafe) before the flight says so and stops.
 LEFT_AUTO_S = 5.0
 #: Vehicle seconds after the end of its schedule a UAV may stay out of contact before the fleet is made safe.
@@ -271,7 +270,15 @@ class Flight:
 
     def _vehicle_wait(self, v: Vehicle, what: str, bound_s: float, option: str | None, sees) -> Wait:
         """A wait of ``v`` bounded in its own seconds (wall seconds x its measured speed-up)."""
-        return Wait(f"{v.name} {what}", bound_s, "vehicle", sees=sees, option=option, rate=lambda: v.clock.rate)
+        return Wait(f"{v.name} {what}", bound_s, "vehicle", sees=sees, option=option, rate=lambda: self._pace(v))
+
+    def _pace(self, v: Vehicle) -> float:
+        """``v``'s vehicle seconds per wall second for its waits: as measured, or while it is out of contact
+        (silent over CLOCK_FRESH_S) at most the heard vehicles' (:func:`~mavplan.fly.sync.silent_pace`)."""
+        if v.silent_for_s() <= CLOCK_FRESH_S:
+            return v.clock.rate
+        return silent_pace(v.clock.rate, [u.clock.rate for u in self.vehicles
+                                          if u is not v and u.clock.ready and u.silent_for_s() <= CLOCK_FRESH_S])
 
     # ------------------------------------------------------------------ connect + preflight
 
@@ -589,7 +596,11 @@ class Flight:
             ours = v.name in self.watch.loitering()  # our own LOITER_HERE (a separation warning)
             left_auto_since = None if v.telemetry.mode == "AUTO" or ours else (left_auto_since or now_boot)
             if left_auto_since is not None and now_boot - left_auto_since >= LEFT_AUTO_S:
-                said = "; ".join(e.text for e in v.events if e.kind == "statustext" and (e.boot_s or 0.0) >= left_auto_since - 5.0)
+                # why, in the texts around the mode change: a firmware says it just before its heartbeat
+                # shows the new mode, which may be seconds before this loop saw it on a busy machine
+                changed = v.telemetry.mode_since_boot_s
+                since = (left_auto_since if changed is None else min(changed, left_auto_since)) - LEFT_AUTO_S
+                said = "; ".join(e.text for e in v.events if e.kind == "statustext" and (e.boot_s or 0.0) >= since)
                 raise CommandFailed(f"{v.name} left AUTO for {v.telemetry.mode} on its way to the hold, "
                                     f"{now_boot - left_auto_since:.0f} s ago (vehicle time), without a command from "
                                     f"mavplan; the vehicle said: {said or 'nothing'}")
@@ -682,7 +693,11 @@ class Flight:
                 continue
             b, angle = latest
             air = new[-1].airspeed
-            if keeper.release_due(b, angle, air, latency_boot + max(0.0, v.now_boot_s() - b)):
+            # the report's age from its arrival, not from the clock fit: a simulator slowing down (PX4 SIH
+            # 10x -> 4x in a mock, 2.9 -> 1.0 on a loaded machine) bends its clock under the fit's line for a
+            # window, and now - b read off the fit released a UAV 13.5 s early
+            age_boot = max(0.0, time.monotonic() - new[-1].wall) * v.clock.rate
+            if keeper.release_due(b, angle, air, latency_boot + age_boot):
                 return n_seen
             cmd = keeper.update(b, angle, air)
             if cmd is not None:
@@ -866,7 +881,7 @@ class Flight:
         else:
             to_end = max(10.0, t0 + v.plan.horizon_s + OUT_PAST_END_S - v.now_boot_s())
             first = Wait(f"{v.name} position after the release", to_end, "vehicle", option=None,
-                         sees=lambda: f"silent for {v.silent_for_s():.1f} s", announce=False, rate=lambda: v.clock.rate)
+                         sees=lambda: f"silent for {v.silent_for_s():.1f} s", announce=False, rate=lambda: self._pace(v))
         self._wait(first, lambda: len(v.samples) > n_before)
         s0 = v.samples[-1]
         keeper.set_lead_in(s0.boot_s - t0, keeper.remaining_lead_in_m(s0.enu, past_a=False))
@@ -1044,7 +1059,15 @@ class Flight:
                                  f"end of its schedule", (v.name,))
         return None
 
+    def _coast_silent_clocks(self) -> None:
+        """A vehicle out of contact reads its clock at the heard vehicles' pace (Vehicle.now_boot_s): one
+        machine's load slows every simulator on it, and a frozen fit overcounted a silent PX4 SIH's seconds
+        by half (2.9 against 1.0-1.9): fly reckoned its schedule over and made the fleet safe while it flew."""
+        for v in self.vehicles:
+            v.coast_rate = self._pace(v) if v.silent_for_s() > CLOCK_FRESH_S else None
+
     def _safety(self) -> None:
+        self._coast_silent_clocks()
         a = self._watch_links()
         if a:
             self.trigger(a)
@@ -1250,10 +1273,11 @@ class Flight:
         fleet's clocks found steady after it (:meth:`_clocks_steady`).  The least any vehicle's own clock has
         run (wall seconds times a fitted rate overcount when a loaded simulator slows down: a mock fleet at
         nice 15 beside four PX4 SIH was aborted at '5 circles' while its clocks had run under 4)."""
-        since = self.steady_boot or self.last_hold_boot
-        if not since:
-            return 0.0
-        return min(v.now_boot_s() - since[v.name] for v in self.vehicles if v.name in since)
+        return self._least_run_since(self.steady_boot or self.last_hold_boot)
+
+    def _least_run_since(self, ref: dict[str, float]) -> float:
+        """The least any vehicle's clock has run since its own reading ``ref`` of one moment (vehicle s; 0 without)."""
+        return min((v.now_boot_s() - ref[v.name] for v in self.vehicles if v.name in ref), default=0.0) if ref else 0.0
 
     def _clocks_steady(self, circle_s: float, now: float) -> bool:
         """Whether the start may be chosen on the vehicles' clocks: their paces do not change apart
@@ -1264,8 +1288,7 @@ class Flight:
             return True
         changes = {v.name: v.clock.pace_change() for v in self.vehicles}
         apart = paces_apart(changes, CLOCK_STEADY_TOLERANCE)
-        waited = min((v.now_boot_s() - self.last_hold_boot[v.name] for v in self.vehicles if v.name in self.last_hold_boot),
-                     default=0.0)
+        waited = self._least_run_since(self.last_hold_boot)
         paces = ", ".join(f"{n} {100 * c:+.0f} % (now {self._vehicle(n).clock.rate:.2f} vehicle s per wall s)"
                           for n, c in changes.items() if c is not None)
         if apart and waited < CLOCK_STEADY_WAIT_CIRCLES * circle_s:

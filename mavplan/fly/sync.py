@@ -454,6 +454,19 @@ def followed_t0(chosen: dict[str, float], now_at_wall: dict[str, float], rates: 
     return {n: chosen[n] + (drift.get(n, shared) - shared) * rates[n] for n in chosen}
 
 
+def silent_pace(last_rate: float, heard_rates: list[float]) -> float:
+    """Vehicle seconds per wall second that a wait on a vehicle out of contact may count.
+
+    Its clock fit stopped at its last report, so ``last_rate`` is its pace then.  A simulator's pace
+    falls with the machine's load, and vehicles on one machine fall together: PX4 SIH at factor 3, its
+    link silenced, ran 1.0-1.9 vehicle s per wall s while its fit still said 2.9, and a wait bounded
+    in its seconds gave up 86 wall s in, before the vehicle had flown what it waited for (the heard
+    SIH beside it showed the fall).  So the slowest heard vehicle's pace counts when it is lower: a
+    bound never ends before the silent vehicle's own clock can have run it (it may end later).
+    """
+    return min([last_rate, *heard_rates])
+
+
 class PhaseKeeper:
     """Hold airspeed commands that bring one UAV to its release pass at ``target_boot`` (vehicle s).
 

@@ -56,6 +56,11 @@ def relative_heights(mission: BuiltMission) -> bool:
     return bool(frames) and frames <= RELATIVE_FRAMES
 
 
+#: Wall seconds of silence after which a vehicle's clock fit no longer counts as measured (its pace since is
+#: not known: Vehicle.now_boot_s, sync.followed_t0, sync.silent_pace).
+CLOCK_FRESH_S = 2.0
+
+
 class BootClock:
     """Vehicle boot time (s) against the local monotonic clock: ``boot = rate * wall + offset``.
 
@@ -157,6 +162,7 @@ class Telemetry:
     heading_deg: float | None = None
     armed: bool = False
     mode: str = "?"
+    mode_since_boot_s: float | None = None  # vehicle s of the first report in ``mode`` (the last position's time)
     system_status: int | None = None
     vehicle_type: int | None = None
     autopilot: int | None = None
@@ -214,6 +220,7 @@ class Vehicle:
         self.wind_reports: list[tuple[float, float, float, str]] = []
         self.state = "connected"
         self.commanded_airspeed: float | None = None
+        self.coast_rate: float | None = None  # vehicle s per wall s while out of contact (now_boot_s); None: the fit's
         self._acks: queue.Queue = queue.Queue()
         self._params: queue.Queue = queue.Queue()
         self._queue = link.subscribe(sysid)
@@ -241,10 +248,19 @@ class Vehicle:
     # -- time
 
     def now_boot_s(self) -> float:
-        """The vehicle's boot time now (s), from the fitted clock; the last report's if the fit is not ready."""
-        if self.clock.ready:
-            return self.clock.boot_at(time.monotonic())
-        return self.telemetry.boot_s or 0.0
+        """The vehicle's boot time now (s), from the fitted clock; the last report's if the fit is not ready.
+
+        Out of contact for over CLOCK_FRESH_S, the fit says nothing of the vehicle's pace since: from then
+        on the clock runs at ``coast_rate`` when one is set (fly sets the heard vehicles' pace,
+        :func:`mavplan.fly.sync.silent_pace`), continuous with the fit.
+        """
+        if not self.clock.ready:
+            return self.telemetry.boot_s or 0.0
+        now = time.monotonic()
+        last = self.telemetry.last_heard_wall
+        if self.coast_rate is None or last is None or now - last <= CLOCK_FRESH_S:
+            return self.clock.boot_at(now)
+        return self.clock.boot_at(last + CLOCK_FRESH_S) + (now - last - CLOCK_FRESH_S) * self.coast_rate
 
     def wait_boot(self, seconds: float, stop: threading.Event | None = None) -> None:
         """Sleep ``seconds`` of the vehicle's time (wall seconds / speed-up)."""
@@ -293,7 +309,9 @@ class Vehicle:
             if msg.type == mavlink.MAV_TYPE_GCS:
                 return
             t.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            t.mode = self.autopilot.mode_name(msg.custom_mode, msg.base_mode)
+            mode = self.autopilot.mode_name(msg.custom_mode, msg.base_mode)
+            if mode != t.mode:
+                t.mode, t.mode_since_boot_s = mode, t.boot_s
             t.system_status = msg.system_status
             t.vehicle_type = msg.type
             t.autopilot = msg.autopilot
@@ -360,8 +378,7 @@ class Vehicle:
         Raises :class:`CommandFailed` when no ack comes after ``retries`` re-sends.
         """
         for attempt in range(retries + 1):
-            while not self._acks.empty():
-                self._acks.get_nowait()
+            self._drop_queued(self._acks)  # an ack queued before this send answers an earlier command
             self.link.send("command_long", self.sysid, self.compid, cmd.command, attempt, *cmd.params)
             self.log("command", cmd.name or str(cmd.command))
             deadline = time.monotonic() + timeout_s
@@ -418,6 +435,7 @@ class Vehicle:
         wire = struct.unpack("<f", struct.pack("<i", int(round(value))))[0] if as_int else float(value)
         kind = mavlink.MAV_PARAM_TYPE_INT32 if as_int else mavlink.MAV_PARAM_TYPE_REAL32
         for _attempt in range(retries + 1):
+            self._drop_queued(self._params)  # an echo queued before this PARAM_SET tells nothing of it
             self.link.send("param_set", self.sysid, self.compid, name.encode(), wire, kind)
             deadline = time.monotonic() + timeout_s
             while True:
@@ -434,6 +452,14 @@ class Vehicle:
                     self.log("command", f"param {name} = {value:g}")
                     return True
         return False
+
+    @staticmethod
+    def _drop_queued(replies: queue.Queue) -> None:
+        while True:
+            try:
+                replies.get_nowait()
+            except queue.Empty:
+                return
 
     def change_airspeed(self, airspeed: float) -> None:
         """DO_CHANGE_SPEED (airspeed) without waiting: the clock keeper sends it again if it does not take."""

@@ -9,8 +9,6 @@ home; its position in the plan's frame is the same as a vehicle at the plan's ho
 from __future__ import annotations
 
 import copy
-import queue
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -21,44 +19,23 @@ from mavplan.fly.vehicle import RELATIVE_FRAMES, Vehicle, relative_heights
 from mavplan.geodesy import enu_to_geodetic
 from mavplan.link.connection import mavlink
 
-
-class _Link:  # the subscription side of mavplan.link.client.Link
-    def __init__(self) -> None:
-        self.q: queue.Queue = queue.Queue()
-
-    def subscribe(self, sysid):
-        return self.q
-
-    def unsubscribe(self, q) -> None:
-        pass
-
-
-def _parsed(msg):
-    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    parser = mavlink.MAVLink(None)
-    out = None
-    for byte in msg.pack(enc):
-        out = parser.parse_char(bytes([byte])) or out
-    assert out is not None
-    return out
+from .wire import QueueLink, parsed, wait_for
 
 
 def _position_of(uav, origin, *, home_alt_m: float, height_above_home_m: float) -> np.ndarray:
     """The ENU position the vehicle reads from one GLOBAL_POSITION_INT over the plan's hold centre."""
-    link = _Link()
+    link = QueueLink()
     v = Vehicle(uav, link, ArduPilot(), origin, sysid=1, compid=1)
     lat, lon, _ = enu_to_geodetic(*uav.mission.release.hold_centre_enu, origin)
     try:
-        link.q.put(_parsed(mavlink.MAVLink_gps_raw_int_message(0, 6, 0, 0, 0, 121, 200, 0, 0, 10)))
-        link.q.put(_parsed(mavlink.MAVLink_global_position_int_message(
+        link.q.put(parsed(mavlink.MAVLink_gps_raw_int_message(0, 6, 0, 0, 0, 121, 200, 0, 0, 10)))
+        link.q.put(parsed(mavlink.MAVLink_global_position_int_message(
             5000, int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)),
             int(round((home_alt_m + height_above_home_m) * 1000)), int(round(height_above_home_m * 1000)), 0, 0, 0, 0)))
-        deadline = time.monotonic() + 5.0
-        while v.telemetry.enu is None and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_for(lambda: v.telemetry.enu is not None, "read the position")
     finally:
         v.close()
-    assert v.telemetry.enu is not None, "the position was not read"
+    assert v.telemetry.enu is not None
     return v.telemetry.enu
 
 

@@ -31,6 +31,7 @@ from mavplan.fly.sync import (
     followed_t0,
     lead_in_window,
     paces_apart,
+    silent_pace,
 )
 
 #: ArduPlane SITL's airspeed response (m/s^2), and the lag and delay of the model
@@ -541,3 +542,11 @@ def test_paces_that_change_together_are_not_apart():
     assert paces_apart({"a": -0.03, "b": 0.01, "c": 0.04}, 0.05)
     assert not paces_apart({"uav1": 0.30, "uav2": None}, 0.05)  # one clock not known yet: nothing to compare
     assert not paces_apart({"uav1": 0.30}, 0.05)
+
+
+def test_a_silent_vehicles_waits_count_at_the_heard_pace_when_it_is_lower():
+    """A frozen fit said 2.9 while the silent PX4 SIH ran 1.0-1.9 beside a heard one that showed it."""
+    assert silent_pace(2.9, [1.4]) == 1.4  # the machine slowed both: the heard pace counts
+    assert silent_pace(2.9, [3.8]) == 2.9  # never faster than it was last measured
+    assert silent_pace(4.0, [2.9, 1.2]) == 1.2  # the slowest heard: a bound may end later, never before
+    assert silent_pace(2.9, []) == 2.9  # nobody heard: its last pace is all there is

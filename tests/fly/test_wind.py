@@ -20,6 +20,8 @@ from mavplan.fly.wind import WindWatch, from_deg, wind_margin
 from mavplan.link.connection import mavlink
 from mavplan.scenario import speed_band
 
+from .wire import QueueLink, parsed, wait_for
+
 R = 1.066
 
 
@@ -86,40 +88,20 @@ def test_the_firmware_report_wins_over_the_estimate():
 
 def test_the_vehicle_reads_ardupilots_wind_message(fleet):
     """A WIND message framed and parsed by pymavlink, queued to the vehicle's reader thread as the link does."""
-    import queue
-    import time
-
     from mavplan.fly.ardupilot import ArduPilot
     from mavplan.fly.vehicle import Vehicle
 
-    class _Link:  # the subscription side of mavplan.link.client.Link
-        def __init__(self):
-            self.q: queue.Queue = queue.Queue()
-
-        def subscribe(self, sysid):
-            return self.q
-
-        def unsubscribe(self, q):
-            pass
-
     enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    parser = mavlink.MAVLink(None)
-    msg = None
-    for frame in (enc.wind_encode(direction=90.0, speed=5.0, speed_z=0.0).pack(enc),):
-        for byte in frame:
-            msg = parser.parse_char(bytes([byte])) or msg
-    assert msg is not None and msg.get_type() == "WIND"
-    link = _Link()
+    msg = parsed(enc.wind_encode(direction=90.0, speed=5.0, speed_z=0.0))
+    assert msg.get_type() == "WIND"
+    link = QueueLink()
     v = Vehicle(fleet.uavs[0], link, ArduPilot(), fleet.origin, sysid=1, compid=1)
     try:
         v.telemetry.boot_s = 12.5  # a position was heard
         link.q.put(msg)
-        deadline = time.monotonic() + 5.0
-        while not v.wind_reports and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_for(lambda: bool(v.wind_reports), "read the WIND message")
     finally:
         v.close()
-    assert v.wind_reports, "the WIND message was not read"
     boot_s, east, north, source = v.wind_reports[0]
     assert boot_s == 12.5 and source == "WIND"
     assert (east, north) == pytest.approx((-5.0, 0.0), abs=1e-9)  # from the east: blowing west

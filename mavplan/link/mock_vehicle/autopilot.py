@@ -198,22 +198,39 @@ MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME = getattr(C, "MAV_RESULT_COMMAND_UNSUPP
 
 
 class SimClock:
-    """A vehicle's boot clock: ``speedup`` sim seconds per wall second since its boot (``wall`` is injectable)."""
+    """A vehicle's boot clock: ``speedup`` sim seconds per wall second since its boot (``wall`` is injectable).
+
+    :meth:`set_speedup` changes the pace from now on, as a loaded machine slows a real simulator: the
+    clock is piecewise linear in wall time, continuous, and :meth:`at` reads any wall instant of it.
+    """
 
     def __init__(self, speedup: float, offset_s: float = 0.0, wall: Callable[[], float] = time.monotonic):
         if not speedup > 0:
             raise ValueError(f"speedup = {speedup!r}, expected > 0")
         self.speedup = speedup
         self._wall = wall
-        self._boot_wall = wall()
-        self._offset = offset_s
+        self._pieces: list[tuple[float, float, float]] = [(wall(), offset_s, speedup)]  # (wall from, sim then, pace)
 
     def reboot(self) -> None:
-        self._boot_wall, self._offset = self._wall(), 0.0
+        self._pieces = [(self._wall(), 0.0, self.speedup)]
+
+    def set_speedup(self, speedup: float) -> None:
+        """From now on, ``speedup`` sim seconds per wall second."""
+        if not speedup > 0:
+            raise ValueError(f"speedup = {speedup!r}, expected > 0")
+        now = self._wall()
+        self._pieces.append((now, self.at(now), speedup))
+        self.speedup = speedup
 
     def at(self, wall_now: float) -> float:
         """Sim seconds since boot at wall time ``wall_now``."""
-        return self._offset + (wall_now - self._boot_wall) * self.speedup
+        piece = self._pieces[0]
+        for p in reversed(self._pieces):
+            if p[0] <= wall_now:
+                piece = p
+                break
+        wall_from, sim_from, pace = piece
+        return sim_from + (wall_now - wall_from) * pace
 
     def now(self) -> float:
         return self.at(self._wall())
@@ -600,7 +617,7 @@ class Autopilot:
         return max(0.0, min(min(dues) - sim, _DT * 4) / self.clock.speedup)
 
     def tick(self, wall_now: float, send_mission_current: Callable[[], None]) -> None:
-        dt_total = max(0.0, (wall_now - self._last_wall) * self.clock.speedup)
+        dt_total = max(0.0, self.clock.at(wall_now) - self.clock.at(self._last_wall))
         self._last_wall = wall_now
         dt_total = min(dt_total, 30.0)  # a stalled thread does not teleport the aircraft
         while dt_total > 1e-9:

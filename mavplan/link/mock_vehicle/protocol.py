@@ -141,6 +141,14 @@ class MockVehicle:
                 raise RuntimeError(f"sysid {self.sysid} does not fly (MockVehicleConfig.fly=False)")
             self.autopilot.failsafe(text)
 
+    def set_speedup(self, speedup: float) -> None:
+        """Fault injection: the simulator's pace changes from now on (a loaded machine slows PX4 SIH at
+        factor 3 to 1.0-1.9 sim s per wall s); its boot clock stays continuous."""
+        with self._lock:
+            if self.autopilot is None:
+                raise RuntimeError(f"sysid {self.sysid} does not fly (MockVehicleConfig.fly=False)")
+            self.autopilot.clock.set_speedup(speedup)
+
     def set_param(self, name: str, value: float) -> None:
         """Set a parameter as a PARAM_SET would (e.g. SIM_WIND_SPD mid-flight)."""
         with self._lock:

@@ -144,6 +144,20 @@ def test_sim_clock_runs_speedup_times_the_wall_clock_from_its_own_boot():
         SimClock(0.0)
 
 
+def test_a_sim_clock_slowed_mid_flight_stays_continuous_and_reads_its_past():
+    """A loaded machine slows the simulator: the boot clock changes pace, never jumps."""
+    wall = [100.0]
+    clock = SimClock(10.0, wall=lambda: wall[0])
+    wall[0] = 104.0
+    clock.set_speedup(4.0)
+    assert clock.now() == pytest.approx(40.0)
+    wall[0] = 106.5
+    assert clock.now() == pytest.approx(50.0)
+    assert clock.at(102.0) == pytest.approx(20.0)  # a past instant on the pace it ran then
+    with pytest.raises(ValueError):
+        clock.set_speedup(-1.0)
+
+
 def test_a_demand_bounds_the_sink_rate_tighter_than_the_airframe():
     """PX4's TECS descends at FW_T_SINK_R_SP in AUTO, below FW_T_SINK_MAX."""
     s = airborne()
