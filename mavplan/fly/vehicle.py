@@ -56,6 +56,19 @@ def relative_heights(mission: BuiltMission) -> bool:
     return bool(frames) and frames <= RELATIVE_FRAMES
 
 
+#: BootClock refits at most this often (wall s); between fits ``boot_at`` runs on at the fitted rate.
+FIT_EVERY_S = 0.25
+#: Fewest reports BootClock fits its rate on, and takes its offset from (whatever their wall span).
+MIN_RATE_REPORTS, MIN_OFFSET_REPORTS = 10, 5
+
+
+def _newest(reports: np.ndarray, window_s: float, at_least: int) -> np.ndarray:
+    """The rows (wall s, boot s) of the last ``window_s`` wall seconds, and never fewer than ``at_least``."""
+    since = reports[-1, 0] - window_s
+    n = max(int(np.count_nonzero(reports[:, 0] >= since)), at_least)
+    return reports[-n:]
+
+
 #: Wall seconds of silence after which a vehicle's clock fit no longer counts as measured (its pace since is
 #: not known: Vehicle.now_boot_s, sync.followed_t0, sync.silent_pace).
 CLOCK_FRESH_S = 2.0
@@ -64,15 +77,34 @@ CLOCK_FRESH_S = 2.0
 class BootClock:
     """Vehicle boot time (s) against the local monotonic clock: ``boot = rate * wall + offset``.
 
-    The rate is fitted by least squares over the samples of the last
-    ``window_s`` wall seconds; the offset takes the *largest* residual (the
-    sample that travelled fastest), since link latency only ever makes a
-    message look older.  ``rate`` is the vehicle's speed-up against the wall
-    (1 for a real vehicle, about S for a SITL at speed-up S).
+    The rate is fitted by least squares over the reports of the last
+    ``rate_window_s`` wall seconds; the offset takes the *largest* residual
+    over the last ``offset_window_s`` (the report that travelled fastest),
+    since link latency only ever makes a message look older.  ``rate`` is the
+    vehicle's speed-up against the wall (1 for a real vehicle, about S for a
+    SITL at speed-up S).  Each takes at least :data:`MIN_RATE_REPORTS` and
+    :data:`MIN_OFFSET_REPORTS` reports (a real vehicle reporting at 2 Hz).
+
+    The windows are short because a simulator's pace moves with the machine's
+    load (PX4 SIH at factor 3 on a loaded 2-core machine: 2.9, then 1.0-1.9
+    vehicle s per wall s in 10-s windows), and ``boot_at(now)`` is what the
+    start's instant, the releases and the timed holds are read from.  A line
+    fitted over 20 s and put through its highest residual over those 20 s lies
+    above a clock that has just slowed by ``(fit rate - pace) * seconds since``.
+    Replayed over 31 recorded PX4 SITL tlogs (``bench/clock_replay.py``), that
+    was 6.1 vehicle s off at the 99th percentile and 13.4 at worst, against 0.65
+    and 5.3 with these windows; a CI flight's PX4 crossed its start 7.6 s off the
+    t0 fly had read off it.  Over all 892 recorded tlogs (SITL and mock): 99th
+    percentile 4.5 -> 0.44 s, mean 0.24 -> 0.07 s.  What the short windows cost
+    a real vehicle (its pace 1 and steady) is the latency of the fastest of its
+    last few reports instead of the fastest of 20 s.
+    ``window_s`` (20 s) is kept for :meth:`pace_change`, which compares its halves.
     """
 
-    def __init__(self, window_s: float = 20.0):
+    def __init__(self, window_s: float = 20.0, rate_window_s: float = 6.0, offset_window_s: float = 1.0):
         self.window_s = window_s
+        self.rate_window_s = min(rate_window_s, window_s)
+        self.offset_window_s = min(offset_window_s, self.rate_window_s)
         self._samples: deque[tuple[float, float]] = deque()
         self.rate = 1.0
         self.offset = 0.0
@@ -84,7 +116,7 @@ class BootClock:
         self._samples.append((wall, boot_s))
         while self._samples and self._samples[0][0] < wall - self.window_s:
             self._samples.popleft()
-        if wall - self._last_fit >= 0.5:
+        if wall - self._last_fit >= FIT_EVERY_S:
             self._fit()
             self._last_fit = wall
 
@@ -95,12 +127,13 @@ class BootClock:
                 self.offset = b - self.rate * w
             return
         a = np.array(self._samples)
-        span = a[-1, 0] - a[0, 0]
-        if span > 2.0:
-            rate = float(np.polyfit(a[:, 0], a[:, 1], 1)[0])
+        recent = _newest(a, self.rate_window_s, MIN_RATE_REPORTS)
+        if recent[-1, 0] - recent[0, 0] > 2.0:
+            rate = float(np.polyfit(recent[:, 0], recent[:, 1], 1)[0])
             if 0.05 < rate < 100:
                 self.rate = rate
-        self.offset = float(np.max(a[:, 1] - self.rate * a[:, 0]))
+        newest = _newest(a, self.offset_window_s, MIN_OFFSET_REPORTS)
+        self.offset = float(np.max(newest[:, 1] - self.rate * newest[:, 0]))
 
     @property
     def ready(self) -> bool:

@@ -58,6 +58,32 @@ def _paced_clock(rate_at, seconds: float = 20.0, hz: float = 10.0, jitter_s: flo
     return clock
 
 
+def test_boot_clock_follows_a_simulator_that_slows_down_within_seconds():
+    # PX4 SIH at factor 3 on a loaded 2-core machine: 2.9 vehicle s per wall s, then 1.5 from wall 510
+    rng = np.random.default_rng(3)
+    clock, boot = BootClock(), 10.0
+    errors = {}
+    for i in range(200):  # 20 wall s at 10 Hz, each report up to 20 ms late
+        wall = 500.0 + i / 10.0
+        boot += (2.9 if wall < 510.0 else 1.5) / 10.0
+        clock.add(wall + rng.uniform(0.0, 0.02), boot)
+        if wall >= 510.0:
+            errors[round(wall - 510.0, 1)] = clock.boot_at(wall) - boot
+    # within a latency (x rate) once the rate window (6 s) is past the change; before that, at most the
+    # pace's fall over the offset window (1 s): the line keeps the older rate through the newest reports
+    assert max(abs(e) for t, e in errors.items() if t >= 6.5) < 0.02 * 2.9 + 0.05
+    assert max(abs(e) for t, e in errors.items()) < (2.9 - 1.5) * 1.0 + 0.1
+    assert clock.rate == pytest.approx(1.5, rel=0.01)
+    # the former 20-s fit through its highest residual: about 7 vehicle s ahead of the clock 10 s after
+    former = BootClock(rate_window_s=20.0, offset_window_s=20.0)
+    boot = 10.0
+    for i in range(200):
+        wall = 500.0 + i / 10.0
+        boot += (2.9 if wall < 510.0 else 1.5) / 10.0
+        former.add(wall, boot)
+    assert former.boot_at(wall) - boot > 5.0
+
+
 def test_boot_clock_pace_is_steady_for_a_clock_that_keeps_its_speed_up():
     change = _paced_clock(lambda w: 4.0).pace_change()
     assert change is not None and abs(change) < 0.01
