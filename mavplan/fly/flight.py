@@ -75,7 +75,7 @@ from mavplan.fly.sync import (
     paces_apart,
     silent_pace,
 )
-from mavplan.fly.vehicle import CLOCK_FRESH_S, CommandFailed, FleetClock, Vehicle
+from mavplan.fly.vehicle import CommandFailed, FleetClock, Vehicle
 from mavplan.fly.waits import Wait, WaitAborted, WaitBoard, Waiting, WaitTimeout
 from mavplan.fly.wind import WindReading, WindWatch, wind_margin
 from mavplan.link.client import Link, MissionClient, MissionError
@@ -274,11 +274,11 @@ class Flight:
 
     def _pace(self, v: Vehicle) -> float:
         """``v``'s vehicle seconds per wall second for its waits: as measured, or while it is out of contact
-        (silent over CLOCK_FRESH_S) at most the heard vehicles' (:func:`~mavplan.fly.sync.silent_pace`)."""
-        if v.silent_for_s() <= CLOCK_FRESH_S:
+        (its clock not measured, Vehicle.clock_measured) at most the heard vehicles' (:func:`~mavplan.fly.sync.silent_pace`)."""
+        if v.clock_measured():
             return v.clock.rate
         return silent_pace(v.clock.rate, [u.clock.rate for u in self.vehicles
-                                          if u is not v and u.clock.ready and u.silent_for_s() <= CLOCK_FRESH_S])
+                                          if u is not v and u.clock.ready and u.clock_measured()])
 
     # ------------------------------------------------------------------ connect + preflight
 
@@ -1064,7 +1064,7 @@ class Flight:
         machine's load slows every simulator on it, and a frozen fit overcounted a silent PX4 SIH's seconds
         by half (2.9 against 1.0-1.9): fly reckoned its schedule over and made the fleet safe while it flew."""
         for v in self.vehicles:
-            v.coast_rate = self._pace(v) if v.silent_for_s() > CLOCK_FRESH_S else None
+            v.coast_rate = None if v.clock_measured() else self._pace(v)
 
     def _safety(self) -> None:
         self._coast_silent_clocks()
@@ -1235,7 +1235,7 @@ class Flight:
         choice = self.start_choice
         assert choice is not None
         fleet = [u for u in self.vehicles if u.name in choice.t0_boot]
-        heard = {u.name for u in fleet if u.silent_for_s() <= CLOCK_FRESH_S}
+        heard = {u.name for u in fleet if u.clock_measured()}
         t0 = followed_t0({u.name: choice.t0_boot[u.name] for u in fleet},
                          {u.name: u.clock.boot_at(choice.wall) for u in fleet}, {u.name: u.clock.rate for u in fleet},
                          heard)

@@ -506,6 +506,10 @@ class Vehicle:
         last = self.telemetry.last_heard_wall
         return math.inf if last is None else time.monotonic() - last
 
+    def clock_measured(self) -> bool:
+        """Whether its clock fit reads its pace now: heard within :data:`CLOCK_FRESH_S` wall seconds."""
+        return self.silent_for_s() <= CLOCK_FRESH_S
+
     def describe(self) -> str:
         t = self.telemetry
         armed = "armed" if t.armed else "disarmed"

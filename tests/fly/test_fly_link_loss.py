@@ -23,7 +23,10 @@ from mavplan.link.mock_vehicle import MockFleet, MockVehicleConfig
 from mavplan.link.relay import FaultRelay, parse_outage
 
 SPEEDUP = 10.0
-LINK_TIMEOUT = "1.0"  # wall s: 10 s of vehicle time at the speed-up, well inside the 60 s outage
+#: wall s: 20 s of vehicle time at the speed-up, inside the 60 s outage.  At 1 s a loaded CI machine held
+#: the reading back long enough for a false outage (uav1 "OUT OF CONTACT" while holding, before the relay
+#: had silenced anything).
+LINK_TIMEOUT = "2.0"
 
 
 def _configs():
@@ -34,6 +37,12 @@ def _fly(plane_sitl_dir, out, url1, url2, *extra):
     args = [sys.executable, "-m", "mavplan", "fly", str(plane_sitl_dir), "--link", f"uav1={url1}", "--link",
             f"uav2={url2}", "--no-live", "--no-figures", "--link-timeout", LINK_TIMEOUT, "-o", str(out), *extra]
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _out_of_contact_now(lines: list[str], name: str) -> bool:
+    """Whether fly's last word on ``name``'s link is that it is out of contact."""
+    said = [ln for ln in list(lines) if f"{name}: OUT OF CONTACT" in ln or f"{name}: link back after" in ln]
+    return bool(said) and "OUT OF CONTACT" in said[-1]
 
 
 def _release_seq(fleet_plan) -> int:
@@ -96,7 +105,10 @@ def test_fly_does_not_exit_while_a_uav_out_of_contact_is_not_safe(plane_sitl_dir
         reader = threading.Thread(target=read, daemon=True)
         reader.start()
         deadline = time.monotonic() + 250
-        while not any("uav1: OUT OF CONTACT" in ln for ln in lines):
+        while not relay.silenced:  # the relay's outage, not a loaded machine's pause in fly's reading
+            assert proc.poll() is None and time.monotonic() < deadline, "".join(lines)
+            time.sleep(0.1)
+        while not _out_of_contact_now(lines, "uav1"):
             assert proc.poll() is None and time.monotonic() < deadline, "".join(lines)
             time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
