@@ -694,8 +694,8 @@ class Flight:
             b, angle = latest
             air = new[-1].airspeed
             # the report's age from its arrival, not from the clock fit: a simulator slowing down (PX4 SIH
-            # 10x -> 4x in a mock, 2.9 -> 1.0 on a loaded machine) bends its clock under the fit's line for a
-            # window, and now - b read off the fit released a UAV 13.5 s early
+            # 10x -> 4x in a mock, 2.9 -> 1.0 on a loaded machine) bends its clock under the fit's line until
+            # the fit catches up, and now - b read off a 20-s fit released a UAV 13.5 s early
             age_boot = max(0.0, time.monotonic() - new[-1].wall) * v.clock.rate
             if keeper.release_due(b, angle, air, latency_boot + age_boot):
                 return n_seen
@@ -1064,7 +1064,7 @@ class Flight:
         machine's load slows every simulator on it, and a frozen fit overcounted a silent PX4 SIH's seconds
         by half (2.9 against 1.0-1.9): fly reckoned its schedule over and made the fleet safe while it flew."""
         for v in self.vehicles:
-            v.coast_rate = None if v.clock_measured() else self._pace(v)
+            v.coast(None if v.clock_measured() else self._pace(v))
 
     def _safety(self) -> None:
         self._coast_silent_clocks()

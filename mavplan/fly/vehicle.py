@@ -167,6 +167,18 @@ class BootClock:
         return (boot_s - self.offset) / self.rate
 
 
+@dataclass(frozen=True)
+class Coast:
+    """A silent vehicle's clock from ``wall`` (monotonic s) on: ``boot_s`` then, ``rate`` vehicle s per wall s."""
+
+    wall: float
+    boot_s: float
+    rate: float
+
+    def at(self, wall: float) -> float:
+        return self.boot_s + max(0.0, wall - self.wall) * self.rate
+
+
 @dataclass
 class Sample:
     """One position report, in the vehicle's time (s since its boot) and ENU metres."""
@@ -253,7 +265,7 @@ class Vehicle:
         self.wind_reports: list[tuple[float, float, float, str]] = []
         self.state = "connected"
         self.commanded_airspeed: float | None = None
-        self.coast_rate: float | None = None  # vehicle s per wall s while out of contact (now_boot_s); None: the fit's
+        self._coast: Coast | None = None  # the clock while out of contact (coast, now_boot_s); None: the fit's
         self._acks: queue.Queue = queue.Queue()
         self._params: queue.Queue = queue.Queue()
         self._queue = link.subscribe(sysid)
@@ -280,20 +292,44 @@ class Vehicle:
 
     # -- time
 
-    def now_boot_s(self) -> float:
-        """The vehicle's boot time now (s), from the fitted clock; the last report's if the fit is not ready.
+    @property
+    def coast_rate(self) -> float | None:
+        """The pace its clock coasts at while out of contact (vehicle s per wall s); None: the fit's."""
+        return self._coast.rate if self._coast is not None else None
+
+    def coast(self, rate: float | None, now: float | None = None) -> None:
+        """While out of contact: count its clock on at ``rate`` from ``now`` (monotonic s); None: back to the fit.
+
+        Fly sets the heard vehicles' pace (:func:`mavplan.fly.sync.silent_pace`) at every safety tick.  The
+        clock is counted piece by piece, so a new pace changes only the time to come: one rate times the
+        whole silence once took a PX4 SIH 150 wall s at about 0.5 as 150 s at 2.5, the heard one's pace when
+        the load lifted, and fly made the fleet safe while the silent UAV still held.
+        """
+        if rate is None:
+            self._coast = None
+            return
+        now = time.monotonic() if now is None else now
+        if self._coast is None:
+            last = self.telemetry.last_heard_wall
+            start = min(now, last + CLOCK_FRESH_S) if last is not None else now
+            self._coast = Coast(start, self.clock.boot_at(start), rate)
+        else:
+            self._coast = Coast(now, self._coast.at(now), rate)
+
+    def now_boot_s(self, now: float | None = None) -> float:
+        """The vehicle's boot time (s) at ``now`` (monotonic s, default: now), from the fitted clock; the last
+        report's if the fit is not ready.
 
         Out of contact for over CLOCK_FRESH_S, the fit says nothing of the vehicle's pace since: from then
-        on the clock runs at ``coast_rate`` when one is set (fly sets the heard vehicles' pace,
-        :func:`mavplan.fly.sync.silent_pace`), continuous with the fit.
+        on the clock runs at the paces :meth:`coast` set, continuous with the fit.
         """
         if not self.clock.ready:
             return self.telemetry.boot_s or 0.0
-        now = time.monotonic()
+        now = time.monotonic() if now is None else now
         last = self.telemetry.last_heard_wall
-        if self.coast_rate is None or last is None or now - last <= CLOCK_FRESH_S:
+        if self._coast is None or last is None or now - last <= CLOCK_FRESH_S:
             return self.clock.boot_at(now)
-        return self.clock.boot_at(last + CLOCK_FRESH_S) + (now - last - CLOCK_FRESH_S) * self.coast_rate
+        return self._coast.at(now)
 
     def wait_boot(self, seconds: float, stop: threading.Event | None = None) -> None:
         """Sleep ``seconds`` of the vehicle's time (wall seconds / speed-up)."""

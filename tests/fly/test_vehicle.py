@@ -6,6 +6,8 @@ the link delivers them (tests/fly/wire.py); nothing is sent over a socket.
 
 from __future__ import annotations
 
+import pytest
+
 from mavplan.fly.ardupilot import ArduPilot
 from mavplan.fly.vehicle import Vehicle
 from mavplan.link.connection import mavlink
@@ -72,3 +74,26 @@ def test_a_mode_change_is_dated_by_the_last_position_before_its_first_heartbeat(
         v.close()
     assert v.telemetry.mode == "LOITER"
     assert v.telemetry.mode_since_boot_s == 7.0  # the second LOITER heartbeat does not move it
+
+
+def test_a_silent_vehicles_clock_coasts_piece_by_piece_at_the_paces_set(fleet):
+    """Out of contact, the clock runs at each pace from when it was set (a loaded machine's SIH: 0.5 for
+    150 wall s, then 2.5 when the load lifts), not at the newest pace times the whole silence."""
+    v = Vehicle(fleet.uavs[0], QueueLink(lambda name, args: []), ArduPilot(), fleet.origin, sysid=1, compid=1)
+    try:
+        for i in range(50):  # 5 wall s of reports at 10 Hz, 3 vehicle s per wall s
+            v.clock.add(100.0 + i / 10.0, 50.0 + 3.0 * i / 10.0)
+        last, b_last = 104.9, 50.0 + 3.0 * 4.9
+        v.telemetry.last_heard_wall = last
+        assert v.now_boot_s(now=last + 1.0) == pytest.approx(b_last + 3.0, abs=0.01)  # heard 1 s ago: the fit
+        v.coast(0.5, now=last + 2.5)  # silent over CLOCK_FRESH_S (2 s): counted on from last + 2 s
+        v.coast(0.5, now=last + 100.0)
+        v.coast(2.5, now=last + 150.0)
+        assert v.coast_rate == 2.5
+        # 2 s on the fit (3), 148 s at 0.5, 10 s at 2.5
+        assert v.now_boot_s(now=last + 160.0) == pytest.approx(b_last + 2 * 3.0 + 148 * 0.5 + 10 * 2.5, abs=0.01)
+        v.coast(None)  # heard again: the fit's line
+        assert v.coast_rate is None
+        assert v.now_boot_s(now=last + 1.0) == pytest.approx(b_last + 3.0, abs=0.01)
+    finally:
+        v.close()
