@@ -91,7 +91,7 @@ class BootClock:
     start's instant, the releases and the timed holds are read from.  A line
     fitted over 20 s and put through its highest residual over those 20 s lies
     above a clock that has just slowed by ``(fit rate - pace) * seconds since``.
-    Replayed over 31 recorded PX4 SITL tlogs (``bench/clock_replay.py``), that
+    Replayed over 31 recorded SITL tlogs, 22 of them PX4 (``bench/clock_replay.py``), that
     was 6.1 vehicle s off at the 99th percentile and 13.4 at worst, against 0.65
     and 5.3 with these windows; a CI flight's PX4 crossed its start 7.6 s off the
     t0 fly had read off it.  Over all 892 recorded tlogs (SITL and mock): 99th

@@ -224,6 +224,12 @@ class _StubVehicle:
     def silent_for_s(self):
         return 0.0
 
+    def clock_measured(self):
+        return True
+
+    def coast(self, rate, now=None):
+        assert rate is None  # heard just now: its clock is the fit's
+
     def log(self, kind, text):
         self.logged.append(text)
 
