@@ -16,6 +16,12 @@ coasts, an outage) and the first 30 wall s (the boot) are left out.
     python bench/clock_replay.py RUN_DIR [RUN_DIR ...]           # every uav*.tlog below them
     python bench/clock_replay.py --rate-window 20 --offset-window 20 RUN_DIR   # other windows
 
+With ``--pairs`` it compares instead the UAVs of each flight (the folders holding two or more
+``uav*.tlog``), at the same instants: what one UAV's estimate is off less what another's is.  That
+difference, over a vehicle's pace, is what a start at one wall instant misses by.
+
+    python bench/clock_replay.py --pairs RUN_DIR [RUN_DIR ...]
+
 Prints, per tlog, the pace range (vehicle s per wall s in 5-s windows) and the
 error's percentiles and extremes in vehicle seconds, then all tlogs together.
 Run by hand: the figures are the recordings', not this machine's.
@@ -76,6 +82,32 @@ def replay(samples: np.ndarray, make_clock, step_s: float = 0.25) -> np.ndarray:
     return np.array(errors)
 
 
+def replay_pair(samples: list[np.ndarray], make_clock, step_s: float = 0.25) -> list[np.ndarray]:
+    """For each two of one flight's tlogs, ``error_a - error_b`` (vehicle s) at the instants both are known."""
+    lo = max(s[0, 0] for s in samples) + SKIP_S
+    hi = min(s[-1, 0] for s in samples) - 2.0
+    walls = np.arange(lo, hi, step_s)
+    errors = []
+    for s in samples:
+        clock, i, e = make_clock(), 0, np.full(len(walls), np.nan)
+        for k, now in enumerate(walls):
+            while i < len(s) and s[i, 0] <= now:
+                clock.add(*s[i])
+                i += 1
+            if i == 0 or now - s[i - 1, 0] > 2.0 or not clock.ready:
+                continue
+            truth = hindsight(s, now)
+            if truth is not None:
+                e[k] = clock.boot_at(now) - truth
+        errors.append(e)
+    out = []
+    for a in range(len(errors)):
+        for b in range(a + 1, len(errors)):
+            d = errors[a] - errors[b]
+            out.append(d[np.isfinite(d)])
+    return out
+
+
 def pace_range(samples: np.ndarray, window_s: float = 5.0) -> tuple[float, float]:
     w, b = samples[:, 0], samples[:, 1]
     rates = []
@@ -91,9 +123,13 @@ def main() -> None:
     ap.add_argument("runs", nargs="+", type=Path, help="tlogs, or folders searched for uav*.tlog")
     ap.add_argument("--rate-window", type=float, default=None, help="BootClock's rate_window_s (default: its own)")
     ap.add_argument("--offset-window", type=float, default=None, help="BootClock's offset_window_s (default: its own)")
+    ap.add_argument("--pairs", action="store_true", help="the UAVs of each flight against each other")
     args = ap.parse_args()
     windows = {k: v for k, v in (("rate_window_s", args.rate_window), ("offset_window_s", args.offset_window))
                if v is not None}
+    if args.pairs:
+        main_pairs(args.runs, windows)
+        return
     tlogs = sorted(p for r in args.runs for p in ([r] if r.suffix == ".tlog" else r.rglob("uav*.tlog")))
     print(f"{'tlog':64s} {'pace':>11s} {'n':>5s} {'p1':>6s} {'median':>6s} {'p99':>6s} {'min':>6s} {'max':>6s}")
     every, worst = [], []
@@ -117,6 +153,28 @@ def main() -> None:
         print(f"{len(every)} tlogs, {len(e)} instants, windows rate {clock.rate_window_s:g} s, offset "
               f"{clock.offset_window_s:g} s: error p1 {q[0]:.2f}, median {q[1]:.2f}, p99 {q[2]:.2f}, "
               f"mean |error| {np.mean(np.abs(e)):.3f}, largest |error| {max(worst):.2f} vehicle s")
+
+
+def main_pairs(runs: list[Path], windows: dict[str, float]) -> None:
+    flights = sorted({p.parent for r in runs for p in r.rglob("uav*.tlog")})
+    every = []
+    for f in flights:
+        samples = [positions(t) for t in sorted(f.glob("uav*.tlog"))]
+        if len(samples) < 2 or min(len(s) for s in samples) < 100:
+            continue
+        pairs = replay_pair(samples, lambda: BootClock(**windows))
+        every += pairs
+        d = np.abs(np.concatenate(pairs))
+        if len(d):
+            print(f"{str(f)[-64:]:64s} {len(samples)} UAVs: |difference| median {np.median(d):.3f}, "
+                  f"p99 {np.percentile(d, 99):.3f}, largest {d.max():.2f} vehicle s")
+    if every:
+        d = np.abs(np.concatenate(every))
+        q = np.percentile(d, [50, 95, 99])
+        clock = BootClock(**windows)
+        print(f"{len(every)} pairs, {len(d)} instants, windows rate {clock.rate_window_s:g} s, offset "
+              f"{clock.offset_window_s:g} s: |difference| median {q[0]:.3f}, p95 {q[1]:.3f}, p99 {q[2]:.3f}, "
+              f"largest {d.max():.2f} vehicle s")
 
 
 if __name__ == "__main__":
