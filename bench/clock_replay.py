@@ -66,40 +66,32 @@ def hindsight(samples: np.ndarray, wall: float, half_s: float = 1.5) -> float | 
     return float(rate * wall + np.max(near[:, 1] - rate * near[:, 0]))
 
 
-def replay(samples: np.ndarray, make_clock, step_s: float = 0.25) -> np.ndarray:
-    """``boot_at(now) - hindsight(now)`` (vehicle s) every ``step_s`` wall s, the clock fed as fly feeds it."""
-    clock = make_clock()
-    i, n, errors = 0, len(samples), []
-    for now in np.arange(samples[0, 0] + SKIP_S, samples[-1, 0] - 2.0, step_s):
-        while i < n and samples[i, 0] <= now:
+def errors_at(samples: np.ndarray, walls: np.ndarray, make_clock) -> np.ndarray:
+    """``boot_at(now) - hindsight(now)`` (vehicle s) at each of ``walls`` (ascending), the clock fed as fly
+    feeds it; NaN where it is not known (before the clock is ready, 2 s after a report, no hindsight)."""
+    clock, i, errors = make_clock(), 0, np.full(len(walls), np.nan)
+    for k, now in enumerate(walls):
+        while i < len(samples) and samples[i, 0] <= now:
             clock.add(*samples[i])
             i += 1
         if i == 0 or now - samples[i - 1, 0] > 2.0 or not clock.ready:
             continue
         truth = hindsight(samples, now)
         if truth is not None:
-            errors.append(clock.boot_at(now) - truth)
-    return np.array(errors)
+            errors[k] = clock.boot_at(now) - truth
+    return errors
+
+
+def replay(samples: np.ndarray, make_clock, step_s: float = 0.25) -> np.ndarray:
+    """The known errors (vehicle s) of one tlog every ``step_s`` wall s after its first SKIP_S."""
+    e = errors_at(samples, np.arange(samples[0, 0] + SKIP_S, samples[-1, 0] - 2.0, step_s), make_clock)
+    return e[np.isfinite(e)]
 
 
 def replay_pair(samples: list[np.ndarray], make_clock, step_s: float = 0.25) -> list[np.ndarray]:
     """For each two of one flight's tlogs, ``error_a - error_b`` (vehicle s) at the instants both are known."""
-    lo = max(s[0, 0] for s in samples) + SKIP_S
-    hi = min(s[-1, 0] for s in samples) - 2.0
-    walls = np.arange(lo, hi, step_s)
-    errors = []
-    for s in samples:
-        clock, i, e = make_clock(), 0, np.full(len(walls), np.nan)
-        for k, now in enumerate(walls):
-            while i < len(s) and s[i, 0] <= now:
-                clock.add(*s[i])
-                i += 1
-            if i == 0 or now - s[i - 1, 0] > 2.0 or not clock.ready:
-                continue
-            truth = hindsight(s, now)
-            if truth is not None:
-                e[k] = clock.boot_at(now) - truth
-        errors.append(e)
+    walls = np.arange(max(s[0, 0] for s in samples) + SKIP_S, min(s[-1, 0] for s in samples) - 2.0, step_s)
+    errors = [errors_at(s, walls, make_clock) for s in samples]
     out = []
     for a in range(len(errors)):
         for b in range(a + 1, len(errors)):
