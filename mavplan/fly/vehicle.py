@@ -326,8 +326,7 @@ class Vehicle:
         if not self.clock.ready:
             return self.telemetry.boot_s or 0.0
         now = time.monotonic() if now is None else now
-        last = self.telemetry.last_heard_wall
-        if self._coast is None or last is None or now - last <= CLOCK_FRESH_S:
+        if self._coast is None or self.telemetry.last_heard_wall is None or self.clock_measured(now):
             return self.clock.boot_at(now)
         return self._coast.at(now)
 
@@ -537,14 +536,15 @@ class Vehicle:
 
     # -- views
 
-    def silent_for_s(self) -> float:
-        """Wall seconds since the last message from the vehicle (inf if never heard)."""
+    def silent_for_s(self, now: float | None = None) -> float:
+        """Wall seconds since the last message from the vehicle at ``now`` (monotonic s, default: now; inf if
+        never heard)."""
         last = self.telemetry.last_heard_wall
-        return math.inf if last is None else time.monotonic() - last
+        return math.inf if last is None else (time.monotonic() if now is None else now) - last
 
-    def clock_measured(self) -> bool:
-        """Whether its clock fit reads its pace now: heard within :data:`CLOCK_FRESH_S` wall seconds."""
-        return self.silent_for_s() <= CLOCK_FRESH_S
+    def clock_measured(self, now: float | None = None) -> bool:
+        """Whether its clock fit reads its pace at ``now``: heard within :data:`CLOCK_FRESH_S` wall seconds."""
+        return self.silent_for_s(now) <= CLOCK_FRESH_S
 
     def describe(self) -> str:
         t = self.telemetry
