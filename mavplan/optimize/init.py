@@ -485,7 +485,7 @@ def _jammer_clearance(s: Scenario, path: np.ndarray) -> float:
 # --------------------------------------------------------------------------- separation
 
 
-def feasible_paths(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, list[str]]:
+def feasible_paths(s: Scenario, trajectories: np.ndarray, max_steps: int | None = None) -> tuple[np.ndarray, list[str]]:
     """The initial trajectories (U, N+1, 3) m made feasible: vertical tents first, else feasibility restoration.
 
     The tents (:func:`separate_paths`) keep the horizontal paths and are tried first;
@@ -493,7 +493,8 @@ def feasible_paths(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, l
     several UAVs meeting at one point) or another constraint is still broken (a path
     through a jammer's margin), :func:`mavplan.optimize.restore.restore_feasibility`
     moves the waypoints in all three dimensions until every true constraint holds,
-    or raises a JobError naming what is still violated.
+    or raises a JobError naming what is still violated.  ``max_steps``: the restoration's
+    phase-1 steps at most (None: its own limit).
     """
     paths = np.array(trajectories, dtype=float)
     try:
@@ -507,7 +508,7 @@ def feasible_paths(s: Scenario, trajectories: np.ndarray) -> tuple[np.ndarray, l
         tried = "after vertical tents still " + "; ".join(problems)
     from mavplan.optimize.restore import restore_feasibility
 
-    fixed = restore_feasibility(s, q, tried=tried)
+    fixed = restore_feasibility(s, q, tried=tried) if max_steps is None else restore_feasibility(s, q, max_steps, tried=tried)
     notes.append(
         f"initial paths restored to feasibility ({tried}): {fixed.steps} phase-1 SCA step(s) "
         f"({fixed.accepted} accepted, {fixed.seconds:.2f} s) moved waypoints by up to "

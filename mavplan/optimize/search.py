@@ -24,10 +24,21 @@ Candidates (``U`` UAVs, ``K`` terminals):
   over every association and order (sampled when there are too many);
 * every candidate whose paths come closer than ``d_min`` is separated by
   vertical tents both ways round (which UAV goes over: the crossing order).
+
+Then it hops (iterated local search): the best plan so far is displaced by a
+few smooth random bumps per UAV (start and end kept), made feasible again
+(:func:`mavplan.optimize.init.feasible_paths`) and refined with BCD/SCA; a hop
+that ends higher becomes the plan the next hops start from.  The starts above
+reach the basins that discrete choices decide; the hops reach the nearby
+basins no SCA step leaves (how long a UAV stays on each terminal, where
+exactly it turns), which the enumeration cannot name.  The hops are seeded
+and run ``HOP_BATCH`` at a time whatever the number of cores, so a plan does
+not depend on the machine that made it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import time
@@ -70,6 +81,17 @@ REFINE_UAV_SLOTS = 1_000  # ... and at most this many UAV-slots of them, at leas
 # beyond in spawned processes, one per core (the Python side of a large refinement then runs in
 # parallel too; swarm's takes 10 s).
 THREAD_UAV_SLOTS = 400
+HOPS = 120  # perturbation hops after the refinements ...
+HOP_UAV_SLOTS = 9_600  # ... at most this many UAV-slots of them in all (paper_noangle: 120 hops) ...
+ANGLE_HOP_UAV_SLOTS = 4_800  # ... with turn, climb or minimum-speed limits, whose hops need the restoration (paper: 60, plane_sitl: 30) ...
+HOP_MAX_UAV_SLOTS = 400  # ... and none for larger plans (swarm's single refinement takes 10 s)
+HOP_BATCH = 2  # hops run this many at a time from the same best plan (worker processes, or Dask tasks)
+HOP_SEED = 18
+HOP_REACH = (0.3, 4.0)  # a hop's bump amplitude is drawn in this range of slots flown at v_max (m = x v_max dt)
+HOP_BUMPS = (1, 3)  # bumps per UAV and hop (inclusive)
+HOP_WIDTH = (0.05, 0.3)  # a bump's standard deviation, fraction of the horizon
+HOP_RESTORE_STEPS = 12  # a hop's restoration gives up after this many phase-1 steps (most that succeed need 2-7)
+HOP_WARP = (0.3, 0.1)  # a UAV's hop also slides it along its path with this probability, by up to this fraction of the horizon
 ROTARY_VISITS = 8  # visit starts per altitude profile (rotary wings)
 LOITER_SPEED_USES = (0.9, 0.8, 0.7)  # fractions of v_max a loiter start's line is flown at
 
@@ -212,6 +234,71 @@ def _interleaved(found: list[Candidate]) -> list[Candidate]:
     return out
 
 
+def perturbed_paths(s: Scenario, trajectories: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``trajectories`` (U, N+1, 3) m displaced by a hop: smooth random bumps per UAV, start and end kept.
+
+    Each UAV gets ``HOP_BUMPS`` Gaussian bumps in time (width ``HOP_WIDTH`` of the horizon,
+    amplitude ``HOP_REACH`` slots of flight at ``v_max``, a third of it vertically), tapered to
+    zero at both ends, and with probability ``HOP_WARP[0]`` a monotone time warp that slides it
+    along its path.  Altitudes are clipped to the band; the result is generally not feasible
+    (speed, turn and climb limits, separation) until :func:`mavplan.optimize.init.feasible_paths`.
+    """
+    q = np.array(trajectories, dtype=float)
+    t = np.linspace(0.0, 1.0, s.n_slots + 1)
+    taper = np.sin(np.pi * t)
+    step = s.limits.v_max * s.slot_s
+    amp = rng.uniform(*HOP_REACH) * step
+    for u in range(s.n_uavs):
+        if rng.random() < HOP_WARP[0]:
+            warp = t + rng.uniform(-HOP_WARP[1], HOP_WARP[1]) * taper * np.sin(np.pi * t * rng.integers(1, 3))
+            warp = np.clip(np.maximum.accumulate(warp), 0.0, 1.0)
+            q[u] = np.stack([np.interp(warp, t, q[u, :, d]) for d in range(3)], axis=1)
+        for _ in range(int(rng.integers(HOP_BUMPS[0], HOP_BUMPS[1] + 1))):
+            centre, width = rng.uniform(0.05, 0.95), rng.uniform(*HOP_WIDTH)
+            bump = np.exp(-0.5 * ((t - centre) / width) ** 2) * taper
+            q[u] += bump[:, None] * rng.normal(0.0, 1.0, 3) * np.array([amp, amp, amp / 3.0])
+    q[:, :, 2] = np.clip(q[:, :, 2], s.limits.h_min, s.limits.h_max)
+    q[:, 0], q[:, -1] = trajectories[:, 0], trajectories[:, -1]
+    return q
+
+
+def hop_limit(s: Scenario, hops: int | None = None) -> int:
+    """How many hops :func:`search` makes: at most ``hops`` (None: HOPS), within the UAV-slot budget, none above HOP_MAX_UAV_SLOTS.
+
+    The budget is HOP_UAV_SLOTS, or ANGLE_HOP_UAV_SLOTS where a turn or climb limit or a minimum
+    speed holds (every fixed wing; missions/paper.yaml): displaced paths break those limits, and
+    restoring them costs several times a hop without them (plane_sitl about 1.3 s of CPU a hop,
+    paper 0.8 s, paper_noangle 0.16 s).
+    """
+    size = s.n_uavs * s.n_slots
+    lim = s.limits
+    limited = lim.v_min > 0 or lim.turn_max_deg < 180.0 or lim.climb_max_deg < 90.0
+    budget = ANGLE_HOP_UAV_SLOTS if limited else HOP_UAV_SLOTS
+    return 0 if size > HOP_MAX_UAV_SLOTS else min(HOPS if hops is None else hops, budget // size)
+
+
+def _hop(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str) -> dict[str, Any]:
+    """One hop from perturbed paths ``q``: made feasible, schedule and power refreshed, then :func:`_refine`.
+
+    A hop whose paths cannot be made feasible returns ``value`` None (and no plan).
+    """
+    from mavplan.optimize.init import feasible_paths
+    from mavplan.scenario import parse_scenario
+
+    s = parse_scenario(document).for_planning()
+    t0 = time.perf_counter()
+    try:
+        q, _ = feasible_paths(s, q, max_steps=HOP_RESTORE_STEPS)
+    except JobError:
+        q = None
+    if q is None or constraint_violations(s, q):
+        return {"label": label, "value": None, "seconds": time.perf_counter() - t0, "solves": 0, "iterations": 0}
+    update = schedule_and_power(link_quality(s, q), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
+    out = _refine(document, q, update.schedule, update.power_w, label)
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
 def _refine(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str) -> dict[str, Any]:
     """BCD/SCA from one start to convergence (runs in a thread, a worker process or on a Dask worker)."""
     from mavplan.optimize.bcd import MULTISTART_MAX_LINKS, _Descent
@@ -219,7 +306,7 @@ def _refine(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarr
     from mavplan.optimize.trajectory import TrajectoryProblem
     from mavplan.scenario import parse_scenario
 
-    s = parse_scenario(document)
+    s = parse_scenario(document).for_planning()  # the document is the user's: its margin is added here too
     t0 = time.perf_counter()
     with ThreadPoolExecutor(_cores()) as pool:  # a large plan's trajectory step per UAV, as the quick optimizer solves it
         blocks = uav_blocks(s) if s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS else []
@@ -251,6 +338,11 @@ def _workers_label(s: Scenario, count: int) -> str:
 def _run_refinements(s: Scenario, chosen: list[Candidate], scheduler: str | None) -> list[dict[str, Any]]:
     """Refine ``chosen`` in parallel, one per core: threads (small problems) or spawned processes, or on the Dask cluster at ``scheduler``."""
     args = [(s.document, c.start.trajectories, c.start.schedule, c.start.power_w, c.label) for c in chosen]
+    return _run_parallel(s, _refine, args, scheduler)
+
+
+def _run_parallel(s: Scenario, task: Callable[..., dict[str, Any]], args: list[tuple], scheduler: str | None) -> list[dict[str, Any]]:
+    """``task(*a)`` for each ``a`` of ``args``, in order: threads (small problems), spawned processes, or the Dask cluster at ``scheduler``."""
     if not args:
         return []
     if scheduler is not None:
@@ -264,18 +356,44 @@ def _run_refinements(s: Scenario, chosen: list[Candidate], scheduler: str | None
         except (OSError, TimeoutError) as exc:
             raise JobError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         try:
-            futures = [client.submit(_refine, *a, pure=False) for a in args]
+            futures = [client.submit(task, *a, pure=False) for a in args]
             return list(client.gather(futures))
         finally:
             client.close()
     workers = max(1, min(_cores(), len(args)))
     if workers == 1:
-        return [_refine(*a) for a in args]
+        return [task(*a) for a in args]
     if s.n_uavs * s.n_slots <= THREAD_UAV_SLOTS:  # small: threads (Clarabel releases the GIL), no process to start
         with ThreadPoolExecutor(workers) as threads:
-            return list(threads.map(_refine, *zip(*args, strict=True)))
+            return list(threads.map(task, *zip(*args, strict=True)))
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-        return list(pool.map(_refine, *zip(*args, strict=True)))
+        return list(pool.map(task, *zip(*args, strict=True)))
+
+
+def _hops(s: Scenario, best: dict[str, Any], hops: int, scheduler: str | None, seed: int = HOP_SEED) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """``hops`` hops from ``best`` (q, schedule, power, value, label), ``HOP_BATCH`` at a time; the best plan and every hop's record.
+
+    Locally the hops run in worker processes started once for all of them (a hop's feasibility
+    restoration is mostly CVXPY's Python, which threads would serialize); on one core, here.
+    """
+    rng = np.random.default_rng(seed)
+    records: list[dict[str, Any]] = []
+    workers = min(_cores(), HOP_BATCH)
+    local = scheduler is None and workers > 1 and hops > 1
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) if local else contextlib.nullcontext() as pool:
+        while len(records) < hops:
+            batch = min(HOP_BATCH, hops - len(records))
+            args = [(s.document, perturbed_paths(s, np.asarray(best["q"]), rng), best["schedule"], best["power"],
+                     f"hop {len(records) + i + 1}") for i in range(batch)]
+            if pool is not None:
+                done = list(pool.map(_hop, *zip(*args, strict=True)))
+            else:
+                done = _run_parallel(s, _hop, args, scheduler)
+            for r in done:
+                records.append({k: r[k] for k in ("label", "value", "iterations", "solves", "seconds")})
+                if r["value"] is not None and r["value"] > best["value"]:
+                    best = r
+    return best, records
 
 
 def search(
@@ -285,13 +403,15 @@ def search(
     on_iteration: Callable[[IterationRecord], None] | None = None,
     console: Any = None,
     refine: int = REFINE,
+    hops: int | None = None,
     stages: dict[str, Any] | None = None,
 ) -> Solution:
     """The thorough plan: the quick plan, then the candidates' best few refined; the best on the true objective.
 
     ``stages``, when given, receives where the time went (seconds of wall from the start, counts):
-    quick_s, scored_s, pruned_s, refined_s; candidates, pruned, refined, and per refinement its
-    label, bit/Hz, BCD iterations, SCA solves and seconds inside its worker (``refinements``).
+    quick_s, scored_s, pruned_s, refined_s, hopped_s; candidates, pruned, refined, and per refinement
+    and per hop its label, bit/Hz (None: a hop that could not be made feasible), BCD iterations,
+    SCA solves and seconds inside its worker (``refinements``, ``hops``).
     """
     from mavplan import bound as B
     from mavplan.optimize.bcd import run_scheme
@@ -328,25 +448,48 @@ def search(
                       f"refining {len(chosen)} ({'Dask ' + scheduler if scheduler else _workers_label(s, len(chosen))})")
     t_pruned = time.perf_counter() - t0
     results = _run_refinements(s, chosen, scheduler)
+    t_refined = time.perf_counter() - t0
+    best = {"label": "quick plan", "value": incumbent, "q": quick.trajectories, "schedule": quick.schedule, "power": quick.power_w}
+    for r in results:
+        if r["value"] > best["value"]:
+            best = r
+    asked = hops
+    hops = hop_limit(s, hops)
+    if console is not None and hops:
+        workers = min(_cores(), HOP_BATCH)
+        where = "Dask " + scheduler if scheduler else (f"{workers} processes" if workers > 1 and hops > 1 else "in this process")
+        console.print(f"  search: best so far {best['value']:.6g} bit/Hz ({best['label']}); {hops} hops from it, "
+                      f"{HOP_BATCH} at a time ({where})")
+    before_hops = best["value"]
+    best, hopped = _hops(s, best, hops, scheduler)
     if stages is not None:
-        stages.update(quick_s=t_quick, scored_s=t_scored, pruned_s=t_pruned, refined_s=time.perf_counter() - t0,
+        stages.update(quick_s=t_quick, scored_s=t_scored, pruned_s=t_pruned, refined_s=t_refined, hopped_s=time.perf_counter() - t0,
                       candidates=len(found), pruned=pruned, refined=len(results), quick=incumbent,
-                      refinements=[{k: r[k] for k in ("label", "value", "iterations", "solves", "seconds")} for r in results])
-    best = max(results, key=lambda r: r["value"], default=None)
+                      refinements=[{k: r[k] for k in ("label", "value", "iterations", "solves", "seconds")} for r in results],
+                      hops=hopped)
     notes = list(quick.notes)
     tried = "; ".join(f"{r['label']}: {r['value']:.6g}" for r in results)
     notes.append(f"thorough search: quick plan {incumbent:.6g} bit/Hz in {t_quick:.1f} s; {len(found)} candidate starts "
                  f"(associations, orders, loiter placements, crossing orders) scored, {pruned} pruned by the bound "
                  f"restricted to their association, {len(results)} refined (bit/Hz): {tried or 'none'}")
+    if hops:
+        gains = [r for r in hopped if r["value"] is not None]
+        notes.append(f"thorough search: {len(hopped)} hops (seed {HOP_SEED}) from the best so far ({before_hops:.6g} bit/Hz), "
+                     f"{len(hopped) - len(gains)} could not be made feasible; best hop {max((r['value'] for r in gains), default=float('nan')):.6g}, "
+                     f"the plan {best['value']:.6g} bit/Hz")
+    elif asked == 0:
+        notes.append("thorough search: no hops (none asked for)")
+    else:
+        notes.append(f"thorough search: no hops (a plan of {s.n_uavs * s.n_slots} UAV-slots, above {HOP_MAX_UAV_SLOTS})")
     solver = dict(quick.solver)
     solver["wall_seconds"] = time.perf_counter() - t0
-    solver["solves"] = int(solver.get("solves", 0)) + sum(int(r["solves"]) for r in results)
-    if best is None or best["value"] <= incumbent:
-        quick.notes = notes + ["thorough search: the quick plan is kept (no refined candidate beat it)"]
+    solver["solves"] = int(solver.get("solves", 0)) + sum(int(r["solves"]) for r in results) + sum(int(r["solves"]) for r in hopped)
+    if best["value"] <= incumbent:
+        quick.notes = notes + ["thorough search: the quick plan is kept (no refined candidate or hop beat it)"]
         quick.solver = solver
         return quick
     value = true_throughput(s, best["q"], best["schedule"], best["power"])
-    notes.append(f"thorough search: kept the refined start '{best['label']}' ({value:.6g} bit/Hz, "
+    notes.append(f"thorough search: kept '{best['label']}' ({value:.6g} bit/Hz, "
                  f"+{100 * (value / incumbent - 1):.2f} % over the quick plan)")
     history = list(quick.history) + [IterationRecord(len(quick.history), value, solver["wall_seconds"], None, 0, "search")]
     return Solution(

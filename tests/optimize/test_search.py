@@ -64,11 +64,11 @@ def test_search_is_never_worse_than_the_quick_plan(fixed_wing):
     s = fixed_wing
     quick = run_scheme(s, "joint")
     stages: dict = {}
-    plan = S.search(s, refine=2, stages=stages)
+    plan = S.search(s, refine=2, hops=0, stages=stages)
     assert plan.throughput_bits_per_hz >= quick.throughput_bits_per_hz * (1 - 1e-12)
     # where the time went: stages in order, counts that add up, each refinement's own record
-    assert 0 < stages["quick_s"] <= stages["scored_s"] <= stages["pruned_s"] <= stages["refined_s"]
-    assert stages["refined"] == len(stages["refinements"]) <= 2
+    assert 0 < stages["quick_s"] <= stages["scored_s"] <= stages["pruned_s"] <= stages["refined_s"] <= stages["hopped_s"]
+    assert stages["refined"] == len(stages["refinements"]) <= 2 and stages["hops"] == []
     assert stages["refined"] + stages["pruned"] <= stages["candidates"]
     assert max([r["value"] for r in stages["refinements"]] + [stages["quick"]]) == pytest.approx(plan.throughput_bits_per_hz)
     assert plan.throughput_bits_per_hz == pytest.approx(true_throughput(s, plan.trajectories, plan.schedule, plan.power_w))
@@ -76,11 +76,12 @@ def test_search_is_never_worse_than_the_quick_plan(fixed_wing):
     assert any("thorough search" in n for n in plan.notes)
 
 
-def test_plan_effort_thorough_is_recorded(tmp_path):
+def test_plan_effort_thorough_is_recorded(tmp_path, monkeypatch):
     import yaml
 
     from mavplan.pipeline import run_plan
 
+    monkeypatch.setattr(S, "HOPS", 2)  # the search itself is specified above; here what the pipeline records
     doc = copy.deepcopy(FIXED_WING)
     doc["solver"]["max_iterations"] = 3
     path = tmp_path / "fw.yaml"
@@ -153,3 +154,109 @@ def test_refinements_in_processes_give_the_threads_result(fixed_wing, monkeypatc
     for a, b in zip(threads, processes, strict=True):
         assert b["value"] == pytest.approx(a["value"], rel=1e-9)
         assert np.allclose(a["q"], b["q"])
+
+
+def test_perturbed_paths_keep_the_ends_and_the_band_and_follow_the_seed(fixed_wing):
+    from mavplan.optimize.bcd import run_scheme
+
+    s = fixed_wing
+    q = run_scheme(s, "joint").trajectories
+    a = S.perturbed_paths(s, q, np.random.default_rng(5))
+    b = S.perturbed_paths(s, q, np.random.default_rng(5))
+    c = S.perturbed_paths(s, q, np.random.default_rng(6))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)  # seeded
+    assert np.array_equal(a[:, 0], q[:, 0]) and np.array_equal(a[:, -1], q[:, -1])  # C1 kept
+    assert s.limits.h_min <= a[:, :, 2].min() and a[:, :, 2].max() <= s.limits.h_max
+    moved = np.linalg.norm(a - q, axis=2)[:, 1:-1]
+    assert (moved.max(axis=1) > 1.0).all()  # every UAV's interior is displaced
+    assert moved.max() < 3 * 3 * S.HOP_REACH[1] * s.limits.v_max * s.slot_s * 1.5  # bumps of bounded size (3 bumps, 3 sigma)
+
+
+def test_a_hop_ends_feasible_or_says_it_could_not(fixed_wing, monkeypatch):
+    from mavplan.errors import JobError
+    from mavplan.optimize import init
+    from mavplan.optimize.bcd import run_scheme
+
+    s = fixed_wing
+    quick = run_scheme(s, "joint")
+    q = S.perturbed_paths(s, quick.trajectories, np.random.default_rng(1))
+    assert constraint_violations(s, q)  # a hop's raw paths break the limits ...
+    out = S._hop(s.document, q, quick.schedule, quick.power_w, "hop 1")
+    assert out["value"] is not None and not constraint_violations(s, out["q"])  # ... and are made feasible
+    assert out["value"] == pytest.approx(true_throughput(s, out["q"], out["schedule"], out["power"]))
+
+    def fails(*_args, **_kwargs):
+        raise JobError("no feasible point")
+
+    monkeypatch.setattr(init, "feasible_paths", fails)
+    lost = S._hop(s.document, q, quick.schedule, quick.power_w, "hop 2")
+    assert lost["value"] is None and "q" not in lost
+
+
+def test_hops_do_not_depend_on_the_number_of_cores(fixed_wing, monkeypatch):
+    from mavplan.optimize.bcd import run_scheme
+
+    s = fixed_wing
+    quick = run_scheme(s, "joint")
+    start = {"label": "quick plan", "value": quick.throughput_bits_per_hz, "q": quick.trajectories,
+             "schedule": quick.schedule, "power": quick.power_w}
+    best2, hops2 = S._hops(s, start, 4, None)
+    monkeypatch.setattr(S, "_cores", lambda: 1)
+    best1, hops1 = S._hops(s, start, 4, None)
+    assert [h["value"] for h in hops1] == pytest.approx([h["value"] for h in hops2], rel=1e-9)
+    assert best1["value"] == pytest.approx(best2["value"], rel=1e-9) and best1["value"] >= start["value"]
+    assert [h["label"] for h in hops1] == [f"hop {i}" for i in range(1, 5)]
+
+
+def test_hops_run_on_a_dask_scheduler_with_the_local_result(fixed_wing):
+    from dask.distributed import LocalCluster
+
+    from mavplan.optimize.bcd import run_scheme
+
+    s = fixed_wing
+    quick = run_scheme(s, "joint")
+    start = {"label": "quick plan", "value": quick.throughput_bits_per_hz, "q": quick.trajectories,
+             "schedule": quick.schedule, "power": quick.power_w}
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:
+        remote, hops = S._hops(s, start, 2, cluster.scheduler_address)
+    local, local_hops = S._hops(s, start, 2, None)
+    assert [h["value"] for h in hops] == pytest.approx([h["value"] for h in local_hops], rel=1e-9)
+    assert remote["value"] == pytest.approx(local["value"], rel=1e-9)
+
+
+def test_search_hops_and_keeps_the_best_of_everything(fixed_wing):
+    s = fixed_wing
+    stages: dict = {}
+    plan = S.search(s, refine=1, hops=4, stages=stages)
+    assert stages["refined_s"] <= stages["hopped_s"] and len(stages["hops"]) == 4
+    ended = [h["value"] for h in stages["hops"] if h["value"] is not None]
+    best = max(ended + [r["value"] for r in stages["refinements"]] + [stages["quick"]])
+    assert plan.throughput_bits_per_hz == pytest.approx(best)
+    assert not constraint_violations(s, plan.trajectories)
+    assert any("4 hops (seed" in n for n in plan.notes)
+
+
+def test_hop_budget_shrinks_with_the_problem(fixed_wing):
+    import dataclasses
+
+    assert S.hop_limit(fixed_wing) == min(S.HOPS, S.ANGLE_HOP_UAV_SLOTS // 60)  # 2 UAVs x 30 slots
+    assert S.hop_limit(fixed_wing, 3) == 3
+    free = {**FIXED_WING["limits"], "v_min": 0.0, "turn_max_deg": 180.0, "climb_max_deg": 90.0}
+    rotary = parse_scenario({**copy.deepcopy(FIXED_WING), "limits": free})  # no limit a hop can break but speed
+    assert S.hop_limit(rotary) == min(S.HOPS, S.HOP_UAV_SLOTS // 60) > S.hop_limit(fixed_wing)
+    turning = parse_scenario({**copy.deepcopy(FIXED_WING), "limits": {**free, "turn_max_deg": 45.0}})
+    assert S.hop_limit(turning) == S.hop_limit(fixed_wing)
+    big = dataclasses.replace(fixed_wing, horizon_s=1200.0)
+    assert S.hop_limit(big) == 0  # 1200 UAV-slots: no hops
+
+
+def test_thorough_search_keeps_the_separation_margin():
+    from mavplan.check import closest_approach
+
+    doc = copy.deepcopy(FIXED_WING)  # the two lines cross: separation is active
+    doc["uavs"][0]["end"], doc["uavs"][1]["end"] = [500.0, -200.0, 120.0], [500.0, 200.0, 120.0]
+    doc["vehicle"] = {"separation_margin": 25.0}
+    s = parse_scenario(doc)
+    plan = S.search(s, refine=2, hops=2)  # a hop beats the quick plan here (with d_min alone it ended 60 m apart)
+    sep = closest_approach(plan.trajectories, s.uav_names, s.limits.d_min)
+    assert sep.closest_approach_m >= s.limits.d_min + 25.0 - 1e-3  # every refinement and hop planned at d_min + margin
