@@ -17,6 +17,7 @@ Hold /tmp/mavplan-sitl.lock around real-SITL runs (``flock``).
     python bench/fly_campaign.py --backend mock --seed 1 --count 20 --csv out/campaign_mock.csv
     MAVPLAN_ARDUPLANE=/path/arduplane flock /tmp/mavplan-sitl.lock python bench/fly_campaign.py --backend arduplane --seed 1 --count 3 --max-uavs 2
     MAVPLAN_PX4=/path/px4 flock /tmp/mavplan-sitl.lock python bench/fly_campaign.py --backend px4 --seed 1 --count 3 --max-uavs 2
+    python bench/fly_campaign.py --backend mock --seed 1 --count 3 --plan-arg=--effort --plan-arg=thorough   # thorough plans
 
 One row per flight (conditions, time from the last UAV holding to the last
 release in hold circles, cross-track p95, clock error p95, arrival error,
@@ -159,6 +160,7 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=None, help="wall seconds per flight (default from the draw)")
     ap.add_argument("--hard-min", type=float, default=None, help="an abort is true only below this distance, m (d_min / 2)")
     ap.add_argument("--fly-arg", action="append", default=[], help="an extra argument of mavplan fly (repeat)")
+    ap.add_argument("--plan-arg", action="append", default=[], help="an extra argument of mavplan plan (repeat; --plan-arg=--effort --plan-arg=thorough)")
     ap.add_argument("--csv", type=Path, default=None, help="write the rows here (rewritten after every flight)")
     ap.add_argument("--work", type=Path, default=None, help="keep each flight's plan, logs and tlogs here")
     ap.add_argument("--markdown", action="store_true", help="print the rows as a Markdown table at the end")
@@ -196,7 +198,7 @@ def main() -> int:
                 continue
             try:
                 r = fly_draw(d, args.backend, work, speedup=speedup, extra=args.fly_arg, bound_s=args.timeout,
-                             hard_min_m=args.hard_min, arduplane=arduplane, px4=px4)
+                             hard_min_m=args.hard_min, arduplane=arduplane, px4=px4, plan_extra=args.plan_arg)
             except KeyboardInterrupt:
                 print("interrupted: the simulators of the current flight are stopped", file=sys.stderr)
                 break

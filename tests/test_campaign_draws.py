@@ -202,6 +202,19 @@ def test_a_small_draw_plans_feasibly(tmp_path: Path, firmware: str):
     assert sep["closest_approach_m"] >= d.d_min_m + dr.SEPARATION_MARGIN_M - 0.05
 
 
+@pytest.mark.timeout(300)
+def test_a_draw_planned_thorough_keeps_the_separation_margin(tmp_path: Path):
+    from sitl_tests.campaign.run import plan_draw
+
+    d = dr.draw(dr.seed_from_commit("0123abcd"), 0, "ardupilot", max_uavs=2)
+    plan_dir, seconds, err = plan_draw(d, tmp_path, ["--effort", "thorough"])  # what --plan-arg passes
+    assert plan_dir is not None, err
+    data = json.loads((plan_dir / "solution.json").read_text())
+    assert data["effort"] == "thorough" and any("hops (seed" in n for n in data["notes"])
+    sep = data["check"]["separation"]
+    assert sep["closest_approach_m"] >= d.d_min_m + dr.SEPARATION_MARGIN_M - 0.05  # every hop planned with the margin
+
+
 def test_the_start_pass_is_the_first_crossing_of_q0_after_the_release():
     """A climb-out from a shared home crosses q0's plane near q0 before the hold: that is not the start pass."""
     trajectory = np.array([[0.0, 0.0, 120.0], [20.0, 0.0, 120.0]])  # the plan starts at the origin, flying east

@@ -72,8 +72,8 @@ def with_links(d: Draw) -> dict:
     return doc
 
 
-def plan_draw(d: Draw, work: Path) -> tuple[Path | None, float, str]:
-    """(plan directory or None, seconds, the error's last lines) of ``mavplan plan`` on the draw."""
+def plan_draw(d: Draw, work: Path, extra: list[str] | None = None) -> tuple[Path | None, float, str]:
+    """(plan directory or None, seconds, the error's last lines) of ``mavplan plan`` on the draw (``extra``: more arguments)."""
     work.mkdir(parents=True, exist_ok=True)
     source = work / "scenario.yaml"
     source.write_text(yaml.safe_dump(with_links(d), sort_keys=False))
@@ -84,7 +84,7 @@ def plan_draw(d: Draw, work: Path) -> tuple[Path | None, float, str]:
     started = time.monotonic()
     try:
         proc = subprocess.run([sys.executable, "-m", "mavplan", "plan", str(source), "-o", str(out), "--monte-carlo", "0",
-                               "--no-figures"], capture_output=True, text=True, timeout=PLAN_TIMEOUT_S)
+                               "--no-figures", *(extra or [])], capture_output=True, text=True, timeout=PLAN_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         return None, time.monotonic() - started, f"mavplan plan took longer than {PLAN_TIMEOUT_S:g} s"
     seconds = time.monotonic() - started
@@ -637,14 +637,17 @@ def _lead_ins(row: dict, fleet) -> None:
 
 def fly_draw(d: Draw, backend: str, work: Path, *, speedup: float, extra: list[str] | None = None,
              bound_s: float | None = None, hard_min_m: float | None = None,
-             arduplane: tuple[Path, Path] | None = None, px4: Path | None = None) -> dict:
+             arduplane: tuple[Path, Path] | None = None, px4: Path | None = None,
+             plan_extra: list[str] | None = None) -> dict:
     """Plan ``d``, fly it on ``backend`` (mock, arduplane, px4) and judge it: one row (see :data:`COLUMNS`).
+
+    ``extra``: more arguments of ``mavplan fly``; ``plan_extra``: of ``mavplan plan`` (``--effort thorough``).
 
     What the flight gave (exit status, why it was stopped, wall time) is kept in ``work/run.json``, so
     :func:`rejudge` can judge it again.
     """
     row = _row(d, backend, work)
-    plan_dir, row["plan_s"], err = plan_draw(d, work)
+    plan_dir, row["plan_s"], err = plan_draw(d, work, plan_extra)
     if plan_dir is None:
         row.update(outcome="plan failed", reason=err, ok_all=False)
         return row
