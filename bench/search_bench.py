@@ -42,10 +42,9 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 
 def _run(queue, path: str) -> None:
+    from mavplan.bound import throughput_bound
     from mavplan.optimize.search import search
     from mavplan.scenario import load_scenario
-
-    from mavplan.bound import throughput_bound
 
     s = load_scenario(path)
     stages: dict = {}

@@ -287,14 +287,15 @@ def _hop(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray,
 
     s = parse_scenario(document).for_planning()
     t0 = time.perf_counter()
+    lost = {"label": label, "value": None, "solves": 0, "iterations": 0}
     try:
-        q, _ = feasible_paths(s, q, max_steps=HOP_RESTORE_STEPS)
+        fixed, _ = feasible_paths(s, q, max_steps=HOP_RESTORE_STEPS)
     except JobError:
-        q = None
-    if q is None or constraint_violations(s, q):
-        return {"label": label, "value": None, "seconds": time.perf_counter() - t0, "solves": 0, "iterations": 0}
-    update = schedule_and_power(link_quality(s, q), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
-    out = _refine(document, q, update.schedule, update.power_w, label)
+        return {**lost, "seconds": time.perf_counter() - t0}
+    if constraint_violations(s, fixed):
+        return {**lost, "seconds": time.perf_counter() - t0}
+    update = schedule_and_power(link_quality(s, fixed), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
+    out = _refine(document, fixed, update.schedule, update.power_w, label)
     out["seconds"] = time.perf_counter() - t0
     return out
 
@@ -449,7 +450,7 @@ def search(
     t_pruned = time.perf_counter() - t0
     results = _run_refinements(s, chosen, scheduler)
     t_refined = time.perf_counter() - t0
-    best = {"label": "quick plan", "value": incumbent, "q": quick.trajectories, "schedule": quick.schedule, "power": quick.power_w}
+    best: dict[str, Any] = {"label": "quick plan", "value": incumbent, "q": quick.trajectories, "schedule": quick.schedule, "power": quick.power_w}
     for r in results:
         if r["value"] > best["value"]:
             best = r
