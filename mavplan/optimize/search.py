@@ -43,7 +43,7 @@ import itertools
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any
@@ -278,7 +278,7 @@ def hop_limit(s: Scenario, hops: int | None = None) -> int:
 
 
 def _hop(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str) -> dict[str, Any]:
-    """One hop from perturbed paths ``q``: made feasible, schedule and power refreshed, then :func:`_refine`.
+    """One hop from perturbed paths ``q``: made feasible, schedule and power refreshed, then BCD/SCA (:func:`_descend`).
 
     A hop whose paths cannot be made feasible returns ``value`` None (and no plan).
     """
@@ -295,20 +295,23 @@ def _hop(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray,
     if constraint_violations(s, fixed):
         return {**lost, "seconds": time.perf_counter() - t0}
     update = schedule_and_power(link_quality(s, fixed), schedule, power, s.radio.p_peak_w, s.radio.p_mean_w, s.slot_s)
-    out = _refine(document, fixed, update.schedule, update.power_w, label)
-    out["seconds"] = time.perf_counter() - t0
-    return out
+    return _descend(s, fixed, update.schedule, update.power_w, label, t0)
 
 
 def _refine(document: dict, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str) -> dict[str, Any]:
     """BCD/SCA from one start to convergence (runs in a thread, a worker process or on a Dask worker)."""
-    from mavplan.optimize.bcd import MULTISTART_MAX_LINKS, _Descent
-    from mavplan.optimize.blocks import BlockTrajectory, uav_blocks
-    from mavplan.optimize.trajectory import TrajectoryProblem
     from mavplan.scenario import parse_scenario
 
     s = parse_scenario(document).for_planning()  # the document is the user's: its margin is added here too
-    t0 = time.perf_counter()
+    return _descend(s, q, schedule, power, label, time.perf_counter())
+
+
+def _descend(s: Scenario, q: np.ndarray, schedule: np.ndarray, power: np.ndarray, label: str, t0: float) -> dict[str, Any]:
+    """BCD/SCA on the planning scenario ``s`` from (q, schedule, power) to convergence; its record, seconds from ``t0``."""
+    from mavplan.optimize.bcd import MULTISTART_MAX_LINKS, _Descent
+    from mavplan.optimize.blocks import BlockTrajectory, uav_blocks
+    from mavplan.optimize.trajectory import TrajectoryProblem
+
     with ThreadPoolExecutor(_cores()) as pool:  # a large plan's trajectory step per UAV, as the quick optimizer solves it
         blocks = uav_blocks(s) if s.n_uavs * s.n_slots > MULTISTART_MAX_LINKS else []
         problem = BlockTrajectory(s, blocks, pool) if len(blocks) > 1 else TrajectoryProblem(s)
@@ -342,8 +345,10 @@ def _run_refinements(s: Scenario, chosen: list[Candidate], scheduler: str | None
     return _run_parallel(s, _refine, args, scheduler)
 
 
-def _run_parallel(s: Scenario, task: Callable[..., dict[str, Any]], args: list[tuple], scheduler: str | None) -> list[dict[str, Any]]:
-    """``task(*a)`` for each ``a`` of ``args``, in order: threads (small problems), spawned processes, or the Dask cluster at ``scheduler``."""
+def _run_parallel(s: Scenario, task: Callable[..., dict[str, Any]], args: list[tuple], scheduler: str | None,
+                  pool: Executor | None = None) -> list[dict[str, Any]]:
+    """``task(*a)`` for each ``a`` of ``args``, in order: on the Dask cluster at ``scheduler``, in ``pool`` when
+    given, else in threads (small problems) or spawned processes started for this call."""
     if not args:
         return []
     if scheduler is not None:
@@ -361,6 +366,8 @@ def _run_parallel(s: Scenario, task: Callable[..., dict[str, Any]], args: list[t
             return list(client.gather(futures))
         finally:
             client.close()
+    if pool is not None:
+        return list(pool.map(task, *zip(*args, strict=True)))
     workers = max(1, min(_cores(), len(args)))
     if workers == 1:
         return [task(*a) for a in args]
@@ -369,6 +376,11 @@ def _run_parallel(s: Scenario, task: Callable[..., dict[str, Any]], args: list[t
             return list(threads.map(task, *zip(*args, strict=True)))
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
         return list(pool.map(task, *zip(*args, strict=True)))
+
+
+def _record(r: dict[str, Any]) -> dict[str, Any]:
+    """What ``stages`` keeps of a refinement or a hop: label, bit/Hz, BCD iterations, SCA solves, seconds."""
+    return {k: r[k] for k in ("label", "value", "iterations", "solves", "seconds")}
 
 
 def _hops(s: Scenario, best: dict[str, Any], hops: int, scheduler: str | None, seed: int = HOP_SEED) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -386,12 +398,8 @@ def _hops(s: Scenario, best: dict[str, Any], hops: int, scheduler: str | None, s
             batch = min(HOP_BATCH, hops - len(records))
             args = [(s.document, perturbed_paths(s, np.asarray(best["q"]), rng), best["schedule"], best["power"],
                      f"hop {len(records) + i + 1}") for i in range(batch)]
-            if pool is not None:
-                done = list(pool.map(_hop, *zip(*args, strict=True)))
-            else:
-                done = _run_parallel(s, _hop, args, scheduler)
-            for r in done:
-                records.append({k: r[k] for k in ("label", "value", "iterations", "solves", "seconds")})
+            for r in _run_parallel(s, _hop, args, scheduler, pool):
+                records.append(_record(r))
                 if r["value"] is not None and r["value"] > best["value"]:
                     best = r
     return best, records
@@ -466,7 +474,7 @@ def search(
     if stages is not None:
         stages.update(quick_s=t_quick, scored_s=t_scored, pruned_s=t_pruned, refined_s=t_refined, hopped_s=time.perf_counter() - t0,
                       candidates=len(found), pruned=pruned, refined=len(results), quick=incumbent,
-                      refinements=[{k: r[k] for k in ("label", "value", "iterations", "solves", "seconds")} for r in results],
+                      refinements=[_record(r) for r in results],
                       hops=hopped)
     notes = list(quick.notes)
     tried = "; ".join(f"{r['label']}: {r['value']:.6g}" for r in results)
